@@ -1,0 +1,1 @@
+"""Runnable CPU baselines and adapters from other methods' native outputs (to come)."""

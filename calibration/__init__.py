@@ -1,0 +1,1 @@
+"""Calibration of real captures: camera-MoCap extrinsic, clock offset, reference poses (to come)."""

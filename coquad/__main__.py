@@ -1,0 +1,3 @@
+from coquad.cli import main
+
+raise SystemExit(main())

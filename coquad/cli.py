@@ -1,0 +1,199 @@
+"""The `coquad` command line. Subcommands import their stage lazily, so `coquad evaluate` starts
+fast; bad input gives one line on standard error and exit code 2, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from coquad import __version__
+from coquad.errors import CoquadError
+
+EXIT_BAD_INPUT = 2
+EXIT_CHECK_FAILED = 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (plus the hint to --help) and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _scenes_arg(s: str | None) -> list[str] | None:
+    return [x.strip() for x in s.split(",") if x.strip()] if s else None
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from coquad.dataset import check_dataset
+
+    rep = check_dataset(args.dataset, progress=not args.quiet)
+    print(rep.summary())
+    return 0 if rep.ok else EXIT_CHECK_FAILED
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from coquad.dataset import Dataset
+    from coquad.submission import load_submission, validate_submission
+
+    ds = Dataset(args.data)
+    with load_submission(args.submission) as sub:
+        rep = validate_submission(sub, ds, _resolve_scenes(ds, args.scenes))
+        for p in rep.problems:
+            print(p)
+        miss = sum(rep.missing_predictions.values())
+        if rep.ok:
+            print(f"OK: {args.submission}: method {sub.method.name!r}, track {sub.method.track}, "
+                  f"{len(sub.scenes)} scene(s), {rep.num_masks} mask(s) valid"
+                  + (f"; {miss} prediction(s) and {len(rep.missing_transforms)} transform(s) missing "
+                     "(they will score zero / as identity)" if miss or rep.missing_transforms else ""))
+            return 0
+        print(f"FAILED: {len(rep.problems)} problem(s)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _resolve_scenes(ds, scenes: str | None) -> list[str] | None:
+    """`--scenes S1,sim/S3`: names with or without the split."""
+    names = _scenes_arg(scenes)
+    if names is None:
+        return None
+    out = []
+    from coquad.evaluate import EvaluationError
+
+    for n in names:
+        if "/" in n:
+            hits = [k for k in ds.scene_keys if k == n]
+        else:
+            hits = [k for k in ds.scene_keys if k.split("/")[1] == n]
+        if not hits:
+            raise EvaluationError(f"--scenes: no scene {n!r} in {ds.root} (scenes: {', '.join(ds.scene_keys)})")
+        out.extend(hits)
+    return out
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from coquad.dataset import Dataset
+    from coquad.evaluate import Evaluator
+    from coquad.submission import load_submission
+
+    ds = Dataset(args.data)
+    with load_submission(args.submission) as sub:
+        ev = Evaluator(ds, sub, _resolve_scenes(ds, args.scenes), progress=not args.quiet)
+        ev.load().evaluate()
+        ev.accumulate()
+        if not args.quiet:
+            print(ev.summarize())
+        out = ev.write(args.out)
+    print(f"wrote {out / 'results.json'} and {out / 'per_query.csv'}")
+    return 0
+
+
+def cmd_toy(args: argparse.Namespace) -> int:
+    from coquad.toyscene import ToyConfig, make_toy_dataset
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.overwrite:
+        raise CoquadError(f"{out}: exists and is not empty (pass --overwrite)")
+    names = tuple(_scenes_arg(args.scenes) or ["T0", "T1"])
+    make_toy_dataset(out, names, seed=args.seed, config=ToyConfig(frames=args.frames))
+    print(f"wrote toy dataset {out} ({len(names)} scene(s))")
+    return 0
+
+
+def cmd_reference_submission(args: argparse.Namespace) -> int:
+    from coquad.sanity import reference_submission
+
+    out = reference_submission(args.data, args.out, args.kind, seed=args.seed)
+    print(f"wrote {out / 'submission.json'}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from coquad.demo import run_demo
+
+    return run_demo(args.out, fast=args.fast)
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="coquad", description="CoQuad-Ref: cooperative referring scene understanding benchmark toolkit.")
+    p.add_argument("--version", action="version", version=f"coquad {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    d = sub.add_parser("demo", help="run the whole benchmark on a small built-in scene and print the tables",
+                       description="Generate a small scene, run the methods that exist, evaluate them and print "
+                                   "the tables; says which stages are still to come.")
+    d.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    d.add_argument("--fast", action="store_true", help="smallest settings (for a quick look)")
+    d.set_defaults(func=cmd_demo)
+
+    c = sub.add_parser("check", help="verify a dataset's format and checksums",
+                       description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest "
+                                   "(presence, sha256) and each scene's format. Exit 0 if clean, 1 if not.")
+    c.add_argument("dataset", help="dataset root (the folder holding coquad.json)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_check)
+
+    v = sub.add_parser("validate-submission", help="report every problem of a submission",
+                       description="Validate a submission (folder or .zip) against a dataset: unknown scenes or "
+                                   "queries, wrong mask sizes, NaN, non-orthonormal rotations, bad scales.")
+    v.add_argument("submission", help="submission folder, .zip or submission.json")
+    v.add_argument("--data", required=True, help="dataset root")
+    v.add_argument("--scenes", help="comma-separated scenes to check (default: all)")
+    v.set_defaults(func=cmd_validate)
+
+    e = sub.add_parser("evaluate", help="score a submission: registration and referring metrics",
+                       description="Score a submission against a dataset's annotations; writes "
+                                   "OUT/results.json (coquad-results/1) and OUT/per_query.csv and prints a table.")
+    e.add_argument("--data", required=True, help="dataset root (with annotations/)")
+    e.add_argument("--submission", required=True, help="submission folder, .zip or submission.json")
+    e.add_argument("--out", required=True, help="results folder")
+    e.add_argument("--scenes", help="comma-separated scenes to score (default: all in the dataset)")
+    e.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    e.set_defaults(func=cmd_evaluate)
+
+    t = sub.add_parser("toy", help="write the tiny analytic toy dataset (no renderer needed)",
+                       description="Ray-cast boxes seen by two agents into a dataset of format 1. For trying "
+                                   "the format, the evaluator and the CLI without MuJoCo.")
+    t.add_argument("--out", required=True, help="dataset root to write")
+    t.add_argument("--scenes", help="comma-separated scene names (default: T0,T1)")
+    t.add_argument("--frames", type=int, default=8, help="mapping frames per agent (default: 8)")
+    t.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    t.add_argument("--overwrite", action="store_true", help="replace existing scenes")
+    t.set_defaults(func=cmd_toy)
+
+    r = sub.add_parser("reference-submission", help="write an oracle / perturbed / empty submission from the truth",
+                       description="Submissions made from a dataset's annotations, to check an evaluation setup: "
+                                   "oracle must score 0°/100%%, empty 0%%; perturbed lies between.")
+    r.add_argument("--data", required=True, help="dataset root (with annotations/)")
+    r.add_argument("--kind", choices=["oracle", "perturbed", "empty"], default="oracle")
+    r.add_argument("--out", required=True, help="submission folder to write")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=cmd_reference_submission)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return int(args.func(args) or 0)
+    except CoquadError as e:
+        print(f"coquad {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"coquad {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,109 @@
+"""`coquad demo`: the whole benchmark on a small built-in scene, end to end.
+
+It runs every stage that exists and names the ones still to come, so a newcomer sees at once
+what works. Stages: dataset → check → submissions → evaluate → tables (→ report).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import time
+from pathlib import Path
+
+from coquad.errors import CoquadError
+
+#: Stages not built yet, each with the issue that brings it. A stage leaves this list when its
+#: module exists; the demo then runs it instead of announcing it.
+PLANNED = [
+    ("sim_scenes.generate", "MuJoCo scene generation with two quadrupeds (simulated-split issue)"),
+    ("methods.corefgs.run", "CoRef-GS reference method (CoRef-GS issues 1/2 and 2/2)"),
+    ("baselines.run", "runnable CPU baselines (baselines issue)"),
+    ("leaderboard.tables", "paper-style leaderboard tables (leaderboard issue)"),
+    ("coquad.report", "HTML report with images and trajectories (first-run issue)"),
+]
+
+
+def _available(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
+    from coquad.dataset import check_dataset
+    from coquad.evaluate import evaluate, format_results_table
+    from coquad.sanity import reference_submission
+    from coquad.toyscene import ToyConfig, make_toy_dataset
+
+    out = Path(out)
+    t0 = time.time()
+    done: list[str] = []
+    if out.exists():
+        if not (out / "data" / "coquad.json").is_file() and any(out.iterdir()):
+            raise CoquadError(f"{out}: exists and is not a demo folder; choose another --out")
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+
+    print("[1/4] dataset: toy scene (analytic ray casting; the MuJoCo generator is still to come)")
+    cfg = ToyConfig(frames=4 if fast else 8, query_views=3)
+    data = make_toy_dataset(out / "data", ("T0",) if fast else ("T0", "T1"), config=cfg)
+    done.append(f"dataset      {data}")
+
+    print("[2/4] check: manifest and format")
+    rep = check_dataset(data)
+    print("      " + rep.summary().replace("\n", "\n      "))
+    if not rep.ok:
+        raise CoquadError("the demo dataset failed its own check")
+
+    print("[3/4] submissions: evaluator reference submissions (oracle, perturbed, empty)")
+    subs = {}
+    for kind in ("oracle", "perturbed", "empty"):
+        subs[kind] = reference_submission(data, out / "submissions" / kind, kind)
+    done.append(f"submissions  {out / 'submissions'}")
+
+    print("[4/4] evaluate")
+    results = {}
+    for kind, sub in subs.items():
+        results[kind] = evaluate(data, sub, out / "results" / kind)
+    done.append(f"results      {out / 'results'}/<submission>/results.json, per_query.csv")
+
+    print()
+    for kind, res in results.items():
+        print(format_results_table(res))
+        print()
+    print(_comparison(results))
+    print()
+    print(f"demo finished in {time.time() - t0:.1f} s. Written:")
+    for d in done:
+        print(f"  {d}")
+    missing = [(m, what) for m, what in PLANNED if not _available(m)]
+    if missing:
+        print("Stages still to come (not run):")
+        for m, what in missing:
+            print(f"  TO COME  {what}  [{m}]")
+    return 0
+
+
+def _comparison(results: dict) -> str:
+    """One line per submission: split means of registration and fused referring."""
+    lines = [f"{'submission':<22} {'Rot°':>7} {'T-dir°':>7} {'ATE m':>7} {'fused mIoU':>11} {'fused mAcc':>11} "
+             f"{'A mIoU':>7} {'B mIoU':>7}"]
+    for name, res in results.items():
+        for split, sp in res["splits"].items():
+            r = sp["registration"]
+            f = sp["referring"].get("fused", {}).get("amodal", {})
+            a = sp["referring"].get("A", {}).get("amodal", {})
+            b = sp["referring"].get("B", {}).get("amodal", {})
+
+            def p(x):
+                return "—" if x is None else f"{100 * x:.1f}"
+
+            def g(x):
+                return "—" if x is None else f"{x:.3f}"
+
+            lines.append(f"{name + ' (' + split + ')':<22} {g(r['rot_deg']['mean']):>7} {g(r['tdir_deg']['mean']):>7} "
+                         f"{g(r['ate_rmse']['mean']):>7} {p(f.get('mIoU')):>11} {p(f.get('mAcc')):>11} "
+                         f"{p(a.get('mIoU')):>7} {p(b.get('mIoU')):>7}")
+    return "\n".join(lines)

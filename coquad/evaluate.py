@@ -1,0 +1,475 @@
+"""`coquad evaluate`: score a submission against a dataset, in the steps of COCOeval.
+
+    ev = Evaluator(dataset, submission)
+    ev.load()         # truth and predictions per scene, validated (nothing scored yet)
+    ev.evaluate()     # one record per (query, map setting, mask type), one per scene registration
+    ev.accumulate()   # per scene, per setting, split means (macro over scenes), breakdowns
+    print(ev.summarize())
+    ev.write(out_dir) # results.json (coquad-results/1) and per_query.csv, atomically
+
+Each step leaves its output on the object (`query_records`, `registration_records`, `results`)
+so it can be inspected. Missing predictions score zero and are counted, never skipped; a missing
+transform is scored as the identity (the no-alignment starting point) and counted.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import math
+import os
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from coquad import RESULTS_FORMAT, __version__
+from coquad.dataset import MASK_TYPES, Dataset, DatasetError, SceneTruth
+from coquad.errors import CoquadError
+from coquad.geometry import GeometryError, Sim3, umeyama_alignment
+from coquad.io import atomic_directory, atomic_write_json, atomic_write_text, dumps_json, rle_to_coco
+from coquad.metrics import (
+    ACC50_IOU_THRESHOLD,
+    ACC_IOU_THRESHOLD,
+    joint_ate,
+    registration_errors,
+    registration_induced_rmse,
+    rle_iou,
+)
+from coquad.submission import (
+    FUSED,
+    Submission,
+    SubmissionError,
+    associate,
+    decode_mask,
+    read_trajectory,
+    transform,
+    validate_submission,
+)
+
+
+class EvaluationError(CoquadError):
+    """The submission cannot be scored against this dataset."""
+
+
+@dataclass
+class QueryRecord:
+    scene: str
+    query_id: str
+    agent: str
+    view: str
+    setting: str
+    mask: str  # amodal | visible
+    iou: float
+    intersection: int
+    union: int
+    pred_area: int
+    gt_area: int
+    missing: bool
+    kind: str
+    relation_type: str
+    relation: str
+    num_distractors: int
+    text: str
+
+
+@dataclass
+class RegistrationRecord:
+    scene: str
+    agent: str
+    rot_deg: float
+    tdir_deg: float
+    scale_err: float
+    induced_rmse: float
+    missing: bool
+
+
+@dataclass
+class SceneRegistration:
+    scene: str
+    per_agent: list[RegistrationRecord]
+    ate_rmse: float | None
+    ate_num_poses: int
+    frames_without_pose: int
+    note: str = ""
+
+
+def _nan_to_none(x: float) -> float | None:
+    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else x
+
+
+def _mean(xs: Iterable[float]) -> float | None:
+    a = [x for x in xs if x is not None and math.isfinite(x)]
+    return float(np.mean(a)) if a else None
+
+
+def _median(xs: Iterable[float]) -> float | None:
+    a = [x for x in xs if x is not None and math.isfinite(x)]
+    return float(np.median(a)) if a else None
+
+
+def _seg_stats(records: list[QueryRecord]) -> dict:
+    ious = np.array([r.iou for r in records], dtype=np.float64)
+    n = int(ious.size)
+    inter = sum(r.intersection for r in records)
+    union = sum(r.union for r in records)
+    return {
+        "mIoU": float(ious.mean()) if n else None,
+        "mAcc": float(np.mean(ious > ACC_IOU_THRESHOLD)) if n else None,
+        "acc50": float(np.mean(ious > ACC50_IOU_THRESHOLD)) if n else None,
+        "oIoU": (inter / union) if union else None,
+        "num_queries": n,
+        "num_missing": sum(r.missing for r in records),
+    }
+
+
+BREAKDOWNS = {
+    "kind": lambda r: r.kind,
+    "relation_type": lambda r: r.relation_type,
+    "num_distractors": lambda r: str(r.num_distractors),
+}
+
+
+class Evaluator:
+    def __init__(self, dataset: Dataset, submission: Submission, scene_keys: list[str] | None = None,
+                 progress: bool = False):
+        self.ds = dataset
+        self.sub = submission
+        self.progress = progress
+        if scene_keys is None:
+            scene_keys = list(dataset.scene_keys)
+        for k in scene_keys:
+            if k not in dataset.scene_keys:
+                raise EvaluationError(f"no scene {k!r} in {dataset.root} (scenes: {', '.join(dataset.scene_keys)})")
+        self.scene_keys = scene_keys
+        self.query_records: list[QueryRecord] = []
+        self.registration_records: list[SceneRegistration] = []
+        self.results: dict | None = None
+        self.occluded_queries: list[str] = []  # empty visible truth: not in the visible scores
+        self._loaded: dict[str, dict] = {}
+
+    # ------------------------------------------------------------------ load
+
+    def load(self) -> "Evaluator":
+        """Validate the submission against the dataset and read every scene's truth."""
+        rep = validate_submission(self.sub, self.ds, self.scene_keys, check_masks=False)
+        if not rep.ok:
+            more = f" (and {len(rep.problems) - 1} more; run `coquad validate-submission`)" if len(rep.problems) > 1 else ""
+            raise EvaluationError(rep.problems[0] + more)
+        for key in self.scene_keys:
+            sc = self.ds.scene(key)
+            ann = self.ds.annotations(key)
+            self._loaded[key] = {"scene": sc, "ann": ann, "truth": ann.truth}
+        return self
+
+    # ------------------------------------------------------------------ evaluate
+
+    def evaluate(self) -> "Evaluator":
+        if not self._loaded:
+            self.load()
+        keys: Iterable[str] = self.scene_keys
+        if self.progress:
+            from tqdm import tqdm
+
+            keys = tqdm(keys, desc="evaluate", unit="scene")
+        self.query_records, self.registration_records = [], []
+        self.occluded_queries = []
+        for key in keys:
+            self.registration_records.append(self._evaluate_registration(key))
+            self.query_records.extend(self._evaluate_referring(key))
+        return self
+
+    def _evaluate_registration(self, key: str) -> SceneRegistration:
+        L = self._loaded[key]
+        sc, ann, truth = L["scene"], L["ann"], L["truth"]
+        ss = self.sub.scenes.get(key)
+        rgb_track = self.sub.method.track == "rgb"
+        where = f"submission.json: scenes.{key}"
+        local, world, T_est, missing = {}, {}, {}, {}
+        frames_without_pose = 0
+        S_W_L_truth = dict(truth.S_W_L)
+        for a in sc.agents:
+            W = ann.world_poses(a, sc.info.agents[a].num_frames).positions
+            if rgb_track:
+                tr = read_trajectory(self.sub, ss, a, f"{where}.registration.trajectories.{a}")
+                fi, pi = associate(tr, sc.timestamps(a), f"{where}.registration.trajectories.{a}")
+                frames_without_pose += sc.info.agents[a].num_frames - len(fi)
+                local[a], world[a] = tr.positions[pi], W[fi]
+                # the truth for this estimate's frames: its own local frame fitted onto the world
+                try:
+                    S_W_L_truth[a] = umeyama_alignment(local[a], world[a], with_scale=True)
+                except GeometryError as e:
+                    raise EvaluationError(f"{where}.registration.trajectories.{a}: {e}") from None
+            else:
+                local[a], world[a] = sc.poses(a).positions, W
+        for a in sc.agents:
+            if a == "A":
+                continue
+            T = transform(ss, a, where) if ss is not None else None
+            missing[a] = T is None
+            T_est[a] = T if T is not None else Sim3.identity()
+        per_agent = []
+        for a in T_est:
+            T_gt = S_W_L_truth["A"].inverse() @ S_W_L_truth[a]
+            e = registration_errors(T_est[a], T_gt)
+            per_agent.append(RegistrationRecord(
+                key, a, e.rot_deg, e.tdir_deg, e.scale_err,
+                registration_induced_rmse(local[a], T_est[a], T_gt), missing[a],
+            ))
+        note = ""
+        try:
+            ate = joint_ate(local, world, T_est)
+            ate_rmse, n = ate.rmse, ate.num_poses
+        except GeometryError as e:
+            ate_rmse, n, note = float("nan"), 0, f"ATE undefined: {e}"
+        return SceneRegistration(key, per_agent, ate_rmse, n, frames_without_pose, note)
+
+    def _evaluate_referring(self, key: str) -> list[QueryRecord]:
+        from pycocotools import mask as mask_utils
+
+        L = self._loaded[key]
+        sc, ann, truth = L["scene"], L["ann"], L["truth"]
+        truth: SceneTruth
+        ss = self.sub.scenes.get(key)
+        size = (sc.info.height, sc.info.width)
+        settings = [FUSED] + sc.agents
+        out = []
+        where = f"submission.json: scenes.{key}.referring"
+        for q in sc.queries():
+            qt = truth.queries.get(q.query_id)
+            if qt is None:
+                raise EvaluationError(f"{ann.dir / 'gt.json'}: no truth for query {q.query_id}")
+            gt_raw = ann.query_masks_rle(q.query_id)
+            gt = {m: rle_to_coco(gt_raw[m], f"{ann.dir}/masks/{q.query_id}.json: {m}") for m in MASK_TYPES}
+            gt_empty_visible = int(mask_utils.area(gt["visible"])) == 0
+            if gt_empty_visible:
+                self.occluded_queries.append(f"{key}:{q.query_id}")
+            for s in settings:
+                raw = ss.referring.get(s, {}).get(q.query_id) if ss is not None else None
+                pred = None if raw is None else decode_mask(self.sub, raw, f"{where}.{s}.{q.query_id}", size)
+                for m in MASK_TYPES:
+                    if m == "visible" and gt_empty_visible:
+                        continue  # fully occluded target: scored amodally only (counted in results)
+                    sc_ = rle_iou(pred, gt[m])
+                    out.append(QueryRecord(
+                        key, q.query_id, q.agent, q.view, s, m, sc_.iou, sc_.intersection, sc_.union,
+                        sc_.pred_area, sc_.gt_area, raw is None, qt.kind, qt.relation_type,
+                        qt.relation or "", qt.num_distractors, q.text,
+                    ))
+        return out
+
+    # ------------------------------------------------------------------ accumulate
+
+    def accumulate(self) -> dict:
+        if not self.registration_records and not self.query_records:
+            self.evaluate()
+        by_scene: dict[str, dict] = {}
+        groups: dict[tuple, list[QueryRecord]] = defaultdict(list)
+        for r in self.query_records:
+            groups[(r.scene, r.setting, r.mask)].append(r)
+        for reg in self.registration_records:
+            by_scene[reg.scene] = {"registration": self._scene_registration_json(reg), "referring": {}}
+        for (scene, setting, mask), recs in groups.items():
+            st = _seg_stats(recs)
+            st["breakdown"] = {
+                name: {val: _seg_stats([r for r in recs if f(r) == val]) for val in sorted({f(r) for r in recs})}
+                for name, f in BREAKDOWNS.items()
+            }
+            by_scene[scene]["referring"].setdefault(setting, {})[mask] = st
+        for scene in by_scene:
+            if not by_scene[scene]["referring"]:
+                by_scene[scene]["referring"] = {}
+        splits: dict[str, dict] = {}
+        for split in sorted({k.split("/")[0] for k in self.scene_keys}):
+            keys = [k for k in self.scene_keys if k.split("/")[0] == split]
+            splits[split] = self._split_summary(keys, by_scene, groups)
+        missing_pred = defaultdict(int)
+        for r in self.query_records:
+            if r.missing and r.mask == "amodal":
+                missing_pred[r.setting] += 1
+        self.results = {
+            "format": RESULTS_FORMAT,
+            "coquad_version": __version__,
+            "evaluated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "method": self.sub.method.to_json(),
+            "dataset": {
+                "root": str(self.ds.root),
+                "format": self.ds.manifest.get("format"),
+                "generator": self.ds.manifest.get("generator", {}),
+                "manifest_sha256": self.ds.manifest_sha256,
+                "scenes": list(self.scene_keys),
+            },
+            "units": {"rot_deg": "degrees", "tdir_deg": "degrees", "scale_err": "|log(s_e/s_g)|",
+                      "ate_rmse": "metres (world)", "mIoU": "fraction 0-1", "mAcc": "fraction 0-1, IoU > 0.25"},
+            "official": {"mask": "amodal", "setting": FUSED},
+            "scenes": by_scene,
+            "splits": splits,
+            "missing": {
+                "transforms": [f"{r.scene}:{p.agent}" for r in self.registration_records for p in r.per_agent if p.missing],
+                "predictions": dict(missing_pred),
+                "occluded_targets_not_in_visible_scores": list(self.occluded_queries),
+                "queries_per_setting": {s: sum(1 for r in self.query_records if r.setting == s and r.mask == "amodal")
+                                        for s in sorted({r.setting for r in self.query_records})},
+            },
+        }
+        return self.results
+
+    @staticmethod
+    def _scene_registration_json(reg: SceneRegistration) -> dict:
+        return {
+            "rot_deg": _mean(p.rot_deg for p in reg.per_agent),
+            "tdir_deg": _mean(p.tdir_deg for p in reg.per_agent),
+            "scale_err": _mean(p.scale_err for p in reg.per_agent),
+            "ate_rmse": _nan_to_none(reg.ate_rmse),
+            "ate_num_poses": reg.ate_num_poses,
+            "frames_without_pose": reg.frames_without_pose,
+            "missing": any(p.missing for p in reg.per_agent),
+            "per_agent": {p.agent: {"rot_deg": p.rot_deg, "tdir_deg": p.tdir_deg, "scale_err": p.scale_err,
+                                    "registration_induced_rmse": p.induced_rmse, "missing": p.missing}
+                          for p in reg.per_agent},
+            **({"note": reg.note} if reg.note else {}),
+        }
+
+    @staticmethod
+    def _split_summary(keys: list[str], by_scene: dict, groups: dict) -> dict:
+        reg = {}
+        for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse"):
+            vals = [by_scene[k]["registration"][m] for k in keys]
+            reg[m] = {"mean": _mean(vals), "median": _median(vals)}
+        ref: dict[str, dict] = {}
+        settings = sorted({s for (k, s, _) in groups if k in keys})
+        for s in settings:
+            for mask in MASK_TYPES:
+                per = [by_scene[k]["referring"][s][mask] for k in keys if s in by_scene[k]["referring"]]
+                pooled = _seg_stats([r for k in keys for r in groups.get((k, s, mask), [])])
+                entry = {
+                    "mIoU": _mean(p["mIoU"] for p in per),
+                    "mAcc": _mean(p["mAcc"] for p in per),
+                    "acc50": _mean(p["acc50"] for p in per),
+                    "num_scenes": len(per),
+                    "num_queries": pooled["num_queries"],
+                    "num_missing": pooled["num_missing"],
+                    "pooled": {"mIoU": pooled["mIoU"], "mAcc": pooled["mAcc"], "oIoU": pooled["oIoU"]},
+                    "breakdown": {},
+                }
+                # breakdowns: macro over the scenes that have queries of that group
+                for name in BREAKDOWNS:
+                    vals = sorted({v for p in per for v in p["breakdown"][name]})
+                    entry["breakdown"][name] = {
+                        v: {
+                            "mIoU": _mean(p["breakdown"][name][v]["mIoU"] for p in per if v in p["breakdown"][name]),
+                            "mAcc": _mean(p["breakdown"][name][v]["mAcc"] for p in per if v in p["breakdown"][name]),
+                            "num_scenes": sum(v in p["breakdown"][name] for p in per),
+                            "num_queries": sum(p["breakdown"][name][v]["num_queries"] for p in per if v in p["breakdown"][name]),
+                        }
+                        for v in vals
+                    }
+                ref.setdefault(s, {})[mask] = entry
+        return {"num_scenes": len(keys), "registration": reg, "referring": ref}
+
+    # ------------------------------------------------------------------ summarize
+
+    def summarize(self) -> str:
+        if self.results is None:
+            self.accumulate()
+        return format_results_table(self.results)
+
+    # ------------------------------------------------------------------ write
+
+    def per_query_csv(self) -> str:
+        buf = _io.StringIO()
+        fields = list(QueryRecord.__dataclass_fields__)
+        wr = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+        wr.writeheader()
+        for r in self.query_records:
+            d = asdict(r)
+            d["iou"] = f"{r.iou:.6f}"
+            wr.writerow(d)
+        return buf.getvalue()
+
+    def write(self, out_dir: str | os.PathLike, overwrite: bool = True) -> Path:
+        """Write results.json and per_query.csv into `out_dir`, all or nothing."""
+        if self.results is None:
+            self.accumulate()
+        out = Path(out_dir)
+        text = dumps_json(self.results)  # fails before anything is written
+        csv_text = self.per_query_csv()
+        if out.exists() and not out.is_dir():
+            raise EvaluationError(f"{out}: exists and is not a folder")
+        if out.is_dir():
+            atomic_write_text(out / "per_query.csv", csv_text)
+            atomic_write_text(out / "results.json", text)
+        else:
+            with atomic_directory(out) as tmp:
+                atomic_write_text(tmp / "per_query.csv", csv_text)
+                atomic_write_text(tmp / "results.json", text)
+        return out
+
+
+def _fmt(x: Any, pct: bool = False, nd: int = 3) -> str:
+    if x is None:
+        return "—"
+    return f"{100 * x:.1f}" if pct else f"{x:.{nd}f}"
+
+
+def format_results_table(results: dict) -> str:
+    """A plain-text table of one results.json: registration and referring per scene, split means."""
+    lines = [f"method: {results['method']['name']} ({results['method']['track']})"]
+    scenes = results["scenes"]
+    hdr = f"{'scene':<12} {'Rot°':>8} {'T-dir°':>8} {'ATE m':>8}"
+    settings = []
+    for s in scenes.values():
+        for k in s["referring"]:
+            if k not in settings:
+                settings.append(k)
+    settings = sorted(settings, key=lambda s: (s != "fused", s))
+    for s in settings:
+        hdr += f" {s + ' mIoU':>11} {s + ' mAcc':>11}"
+    lines.append(hdr)
+    lines.append("-" * len(hdr))
+    for key, s in scenes.items():
+        r = s["registration"]
+        row = f"{key:<12} {_fmt(r['rot_deg']):>8} {_fmt(r['tdir_deg']):>8} {_fmt(r['ate_rmse']):>8}"
+        for st in settings:
+            a = s["referring"].get(st, {}).get("amodal")
+            row += f" {_fmt(a and a['mIoU'], True):>11} {_fmt(a and a['mAcc'], True):>11}"
+        lines.append(row)
+    for split, sp in results["splits"].items():
+        r = sp["registration"]
+        row = (f"{split + ' mean':<12} {_fmt(r['rot_deg']['mean']):>8} {_fmt(r['tdir_deg']['mean']):>8} "
+               f"{_fmt(r['ate_rmse']['mean']):>8}")
+        for st in settings:
+            a = sp["referring"].get(st, {}).get("amodal")
+            row += f" {_fmt(a and a['mIoU'], True):>11} {_fmt(a and a['mAcc'], True):>11}"
+        lines.append("-" * len(hdr))
+        lines.append(row)
+    lines.append("mIoU / mAcc in %, amodal masks (official); mAcc = IoU > 0.25. Lower is better for Rot, T-dir, ATE.")
+    miss = results["missing"]
+    if miss["transforms"] or any(miss["predictions"].values()):
+        parts = []
+        if miss["transforms"]:
+            parts.append(f"{len(miss['transforms'])} transform(s) missing (scored as identity)")
+        for s, n in sorted(miss["predictions"].items()):
+            if n:
+                parts.append(f"{s}: {n}/{miss['queries_per_setting'].get(s, '?')} predictions missing (scored 0)")
+        lines.append("missing: " + "; ".join(parts))
+    return "\n".join(lines)
+
+
+def evaluate(dataset_root: str | os.PathLike, submission_path: str | os.PathLike,
+             out_dir: str | os.PathLike | None = None, scene_keys: list[str] | None = None,
+             progress: bool = False) -> dict:
+    """Load, evaluate, accumulate and (if `out_dir`) write; returns the results dict."""
+    from coquad.submission import load_submission
+
+    ds = Dataset(dataset_root)
+    with load_submission(submission_path) as sub:
+        ev = Evaluator(ds, sub, scene_keys, progress=progress)
+        ev.load().evaluate()
+        res = ev.accumulate()
+        if out_dir is not None:
+            ev.write(out_dir)
+    return res

@@ -1,0 +1,163 @@
+"""The metrics of CoQuad-Ref, exactly as DESIGN §5 and docs/METRICS.md define them.
+
+Registration (per scene, estimate and truth both B→A): rotation error, translation-direction
+error, scale error, aligned ATE RMSE over the joint A+B trajectory (equal to
+`evo_ape tum truth.txt estimate.txt -a -s`). Referring (per query): IoU of binary masks; a scene's
+mIoU is the mean IoU, mAcc the fraction with IoU > 0.25 (strict); a split's value is the plain
+mean of its scenes'.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from coquad.errors import CoquadError
+from coquad.geometry import Sim3, direction_angle_deg, rotation_angle_deg, umeyama_alignment
+
+#: mAcc counts a query as correct when IoU is strictly greater than this (OpenGaussian LERF).
+ACC_IOU_THRESHOLD = 0.25
+ACC50_IOU_THRESHOLD = 0.5
+
+
+class MetricsError(CoquadError):
+    """Inputs a metric cannot be computed on (empty truth, mismatched shapes)."""
+
+
+# --------------------------------------------------------------------------- registration
+
+
+@dataclass(frozen=True)
+class RegistrationErrors:
+    rot_deg: float
+    tdir_deg: float
+    scale_err: float  # |log(s_e / s_g)|
+
+    def to_json(self) -> dict:
+        return {"rot_deg": self.rot_deg, "tdir_deg": self.tdir_deg, "scale_err": self.scale_err}
+
+
+def registration_errors(T_est: Sim3, T_gt: Sim3) -> RegistrationErrors:
+    """Rotation, translation-direction and scale errors of an estimated B→A similarity.
+
+    A `Sim3` already holds R with the scale removed (from a matrix it is split by
+    `geometry.split_scaled_rotation`: s = det^(1/3), R = polar(sR / s)), so the clip in the
+    arccos cannot hide an error. The direction angle is not folded to 0–90°; a zero estimated
+    translation (e.g. the identity a missing transform is scored as) counts as 180°.
+    """
+    if not np.linalg.norm(T_gt.t) > 0:
+        raise MetricsError("the true translation is zero: its direction is undefined")
+    # An estimate with no translation has no direction: scored as the worst one, 180°.
+    tdir = direction_angle_deg(T_est.t, T_gt.t) if np.linalg.norm(T_est.t) > 0 else 180.0
+    return RegistrationErrors(
+        rot_deg=rotation_angle_deg(T_est.R, T_gt.R),
+        tdir_deg=tdir,
+        scale_err=abs(math.log(T_est.scale / T_gt.scale)),
+    )
+
+
+@dataclass(frozen=True)
+class ATEResult:
+    rmse: float
+    alignment: Sim3  # estimate → truth
+    num_poses: int
+    errors: np.ndarray  # per-pose ‖s R p + t − q‖
+
+
+def aligned_ate(est_positions: np.ndarray, ref_positions: np.ndarray) -> ATEResult:
+    """Aligned ATE RMSE: one Umeyama Sim(3) of the estimate onto the truth, then the RMSE.
+
+    `sqrt(mean ‖s R p_i + t − q_i‖²)` over all poses, estimate → reference, with scale — evo's
+    `-a -s` (metrics.md §3).
+    """
+    S = umeyama_alignment(est_positions, ref_positions, with_scale=True)
+    e = np.linalg.norm(S.apply(est_positions) - np.asarray(ref_positions, dtype=np.float64), axis=1)
+    return ATEResult(float(np.sqrt(np.mean(e * e))), S, int(e.size), e)
+
+
+def joint_ate(
+    centres_local: dict[str, np.ndarray],
+    centres_world: dict[str, np.ndarray],
+    T_to_A: dict[str, Sim3],
+) -> ATEResult:
+    """ATE of the cooperative trajectory (DESIGN §5): A's centres in L_A plus every other agent's
+    centres mapped into L_A by its estimated `T_<X>_to_A`, aligned jointly onto the world truth.
+
+    Aligning B alone would absorb the registration error entirely (metrics.md §2.5 pitfall).
+    """
+    est, ref = [], []
+    for a in sorted(centres_local):
+        p = np.asarray(centres_local[a], dtype=np.float64)
+        est.append(p if a == "A" else T_to_A[a].apply(p))
+        ref.append(np.asarray(centres_world[a], dtype=np.float64))
+    return aligned_ate(np.concatenate(est), np.concatenate(ref))
+
+
+def registration_induced_rmse(centres_B: np.ndarray, T_est: Sim3, T_gt: Sim3) -> float:
+    """Un-aligned diagnostic: RMSE of ‖T_est(c) − T_gt(c)‖ over B's centres, in A's units."""
+    d = T_est.apply(centres_B) - T_gt.apply(centres_B)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+# --------------------------------------------------------------------------- referring
+
+
+@dataclass(frozen=True)
+class MaskScore:
+    iou: float
+    intersection: int
+    union: int
+    pred_area: int
+    gt_area: int
+
+
+def mask_iou(pred: np.ndarray | None, gt: np.ndarray) -> MaskScore:
+    """IoU of two dense boolean masks from integer counts; a missing prediction scores 0."""
+    g = np.asarray(gt, dtype=bool)
+    ga = int(g.sum())
+    if ga == 0:
+        raise MetricsError("ground-truth mask is empty (the dataset builder must reject such queries)")
+    if pred is None:
+        return MaskScore(0.0, 0, ga, 0, ga)
+    p = np.asarray(pred, dtype=bool)
+    if p.shape != g.shape:
+        raise MetricsError(f"prediction is {p.shape}, truth is {g.shape}")
+    inter = int(np.count_nonzero(p & g))
+    union = int(np.count_nonzero(p | g))
+    return MaskScore(inter / union, inter, union, int(p.sum()), ga)
+
+
+def rle_iou(pred_rle: dict | None, gt_rle: dict) -> MaskScore:
+    """IoU of two compressed COCO RLEs (pycocotools, without decoding to pixels).
+
+    Counts come from `area` and the RLE intersection (`merge(intersect=True)`), so the IoU is
+    the ratio of integers, identical to the dense computation.
+    """
+    from pycocotools import mask as mask_utils
+
+    ga = int(mask_utils.area(gt_rle))
+    if ga == 0:
+        raise MetricsError("ground-truth mask is empty (the dataset builder must reject such queries)")
+    if pred_rle is None:
+        return MaskScore(0.0, 0, ga, 0, ga)
+    if list(pred_rle["size"]) != list(gt_rle["size"]):
+        raise MetricsError(f"prediction is {pred_rle['size']}, truth is {gt_rle['size']}")
+    pa = int(mask_utils.area(pred_rle))
+    if pa == 0:
+        return MaskScore(0.0, 0, ga, 0, ga)
+    inter = int(mask_utils.area(mask_utils.merge([pred_rle, gt_rle], intersect=True)))
+    union = pa + ga - inter
+    return MaskScore(inter / union, inter, union, pa, ga)
+
+
+def miou(ious: np.ndarray) -> float:
+    a = np.asarray(ious, dtype=np.float64)
+    return float(a.mean()) if a.size else float("nan")
+
+
+def macc(ious: np.ndarray, threshold: float = ACC_IOU_THRESHOLD) -> float:
+    """Fraction of queries with IoU strictly greater than `threshold` (0.25 by default)."""
+    a = np.asarray(ious, dtype=np.float64)
+    return float(np.mean(a > threshold)) if a.size else float("nan")

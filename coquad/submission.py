@@ -1,0 +1,398 @@
+"""Submissions (DESIGN §4): reading from a folder or a `.zip`, and validation against a dataset.
+
+    submission.json = {
+      "format": "coquad-submission/1",
+      "method": {"name", "version", "url", "track": "rgbd-posed" | "rgb", "inputs": [...]},
+      "scenes": {"sim/S1": {
+          "registration": {"T_B_to_A": Sim3, "trajectories": {"A": "path.txt", "B": "..."}},
+          "referring": {"fused": {query_id: RLE | "mask.png"}, "A": {...}, "B": {...}}}}}
+
+A mask is a COCO RLE object or the path (inside the submission) of a 0/255 PNG. A `.zip` is
+extracted only after every member is checked: no absolute path, no `..`, no link, bounded size.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import stat
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import numpy as np
+
+from coquad import SUBMISSION_FORMAT
+from coquad.dataset import AGENT_RE, Dataset, DatasetError, Scene
+from coquad.errors import CoquadError
+from coquad.geometry import GeometryError, Sim3
+from coquad.io import IOFormatError, Trajectory, read_mask_png, read_tum, rle_encode, rle_to_coco
+
+TRACKS = ("rgbd-posed", "rgb")
+FUSED = "fused"
+#: Limits for a submission archive: total uncompressed bytes and number of members.
+MAX_ZIP_BYTES = 8 << 30
+MAX_ZIP_MEMBERS = 200_000
+#: A submitted trajectory pose is matched to the frame whose timestamp is within this (s).
+STAMP_TOL_S = 0.01
+
+
+class SubmissionError(CoquadError):
+    """A submission that cannot be read, or that does not fit the dataset."""
+
+
+@dataclass
+class MethodInfo:
+    name: str
+    version: str = ""
+    url: str = ""
+    track: str = "rgbd-posed"
+    inputs: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "version": self.version, "url": self.url, "track": self.track,
+                "inputs": list(self.inputs)}
+
+
+@dataclass
+class SceneSubmission:
+    transforms: dict[str, Any] = field(default_factory=dict)  # agent → raw Sim3 JSON (T_<X>_to_A)
+    trajectories: dict[str, str] = field(default_factory=dict)  # agent → relative TUM path
+    referring: dict[str, dict[str, Any]] = field(default_factory=dict)  # setting → qid → mask
+
+
+@dataclass
+class Submission:
+    root: Path
+    method: MethodInfo
+    scenes: dict[str, SceneSubmission]
+    _tmp: Path | None = None
+
+    def close(self) -> None:
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __enter__(self) -> "Submission":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def resolve(self, rel: str, where: str) -> Path:
+        """A path inside the submission; refuses absolute paths and `..`."""
+        p = PurePosixPath(rel)
+        if not rel or p.is_absolute() or ".." in p.parts or "\\" in rel:
+            raise SubmissionError(f"{where}: path {rel!r} must be relative and inside the submission")
+        return self.root / p
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def _safe_extract(zpath: Path, dest: Path, max_bytes: int = MAX_ZIP_BYTES) -> None:
+    try:
+        zf = zipfile.ZipFile(zpath)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise SubmissionError(f"{zpath}: not a readable zip archive ({e})") from None
+    with zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_ZIP_MEMBERS:
+            raise SubmissionError(f"{zpath}: {len(infos)} members, more than the limit {MAX_ZIP_MEMBERS}")
+        total = 0
+        for info in infos:
+            name = info.filename
+            p = PurePosixPath(name)
+            if name.startswith("/") or name.startswith("\\") or re.match(r"^[A-Za-z]:", name):
+                raise SubmissionError(f"{zpath}: member {name!r} has an absolute path")
+            if ".." in p.parts or "\\" in name:
+                raise SubmissionError(f"{zpath}: member {name!r} leaves the archive folder ('..')")
+            mode = info.external_attr >> 16
+            if stat.S_ISLNK(mode):
+                raise SubmissionError(f"{zpath}: member {name!r} is a symbolic link")
+            total += info.file_size
+            if total > max_bytes:
+                raise SubmissionError(f"{zpath}: uncompressed size exceeds {max_bytes} bytes")
+        for info in infos:
+            target = dest / PurePosixPath(info.filename)
+            if info.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with zf.open(info) as src, open(target, "wb") as dst:
+                # copy with a running bound: a member may lie about its size in the directory
+                written = 0
+                while True:
+                    b = src.read(1 << 20)
+                    if not b:
+                        break
+                    written += len(b)
+                    if written > info.file_size:
+                        raise SubmissionError(f"{zpath}: member {info.filename!r} is larger than declared")
+                    dst.write(b)
+
+
+def load_submission(path: str | os.PathLike) -> Submission:
+    """Read a submission folder or `.zip` (its `submission.json` at the top or in one folder)."""
+    path = Path(path)
+    tmp = None
+    if path.is_file() and zipfile.is_zipfile(path):
+        tmp = Path(tempfile.mkdtemp(prefix="coquad-sub-"))
+        try:
+            _safe_extract(path, tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        root = tmp
+        if not (root / "submission.json").is_file():
+            subs = [d for d in root.iterdir() if d.is_dir() and (d / "submission.json").is_file()]
+            if len(subs) == 1:
+                root = subs[0]
+    elif path.is_dir():
+        root = path
+    elif path.is_file() and path.name == "submission.json":
+        root = path.parent
+    elif path.exists():
+        raise SubmissionError(f"{path}: not a folder, a .zip or a submission.json")
+    else:
+        raise SubmissionError(f"{path}: not found")
+    try:
+        return _parse(root, tmp)
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _parse(root: Path, tmp: Path | None) -> Submission:
+    sj = root / "submission.json"
+    if not sj.is_file():
+        raise SubmissionError(f"{root}: no submission.json")
+    try:
+        # NaN is let through here so that validation can say where it is
+        obj = json.loads(sj.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise SubmissionError(f"{sj}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SubmissionError(f"{sj}: cannot read ({e})") from None
+    if not isinstance(obj, dict):
+        raise SubmissionError(f"{sj}: must be a JSON object")
+    if obj.get("format") != SUBMISSION_FORMAT:
+        raise SubmissionError(f"{sj}: format is {obj.get('format')!r}, expected {SUBMISSION_FORMAT!r}")
+    m = obj.get("method")
+    if not isinstance(m, dict) or not isinstance(m.get("name"), str) or not m["name"].strip():
+        raise SubmissionError(f"{sj}: method.name must be a non-empty string")
+    track = m.get("track", "rgbd-posed")
+    if track not in TRACKS:
+        raise SubmissionError(f"{sj}: method.track must be one of {', '.join(TRACKS)}, got {track!r}")
+    inputs = m.get("inputs", [])
+    if not isinstance(inputs, list) or not all(isinstance(i, str) for i in inputs):
+        raise SubmissionError(f"{sj}: method.inputs must be a list of strings")
+    method = MethodInfo(m["name"], str(m.get("version", "")), str(m.get("url", "")), track, inputs)
+    scenes_obj = obj.get("scenes")
+    if not isinstance(scenes_obj, dict):
+        raise SubmissionError(f"{sj}: 'scenes' must be an object keyed by 'split/scene'")
+    scenes: dict[str, SceneSubmission] = {}
+    for key, so in scenes_obj.items():
+        w = f"{sj}: scenes.{key}"
+        if not isinstance(so, dict):
+            raise SubmissionError(f"{w}: must be an object")
+        ss = SceneSubmission()
+        reg = so.get("registration", {}) or {}
+        if not isinstance(reg, dict):
+            raise SubmissionError(f"{w}.registration: must be an object")
+        for k, v in reg.items():
+            mm = re.match(r"^T_([A-Z])_to_A$", k)
+            if mm:
+                ss.transforms[mm.group(1)] = v
+            elif k == "trajectories":
+                if not isinstance(v, dict) or not all(isinstance(p, str) for p in v.values()):
+                    raise SubmissionError(f"{w}.registration.trajectories: must map agents to file paths")
+                ss.trajectories = dict(v)
+            else:
+                raise SubmissionError(f"{w}.registration: unknown field {k!r} (expected T_<X>_to_A, trajectories)")
+        ref = so.get("referring", {}) or {}
+        if not isinstance(ref, dict) or not all(isinstance(v, dict) for v in ref.values()):
+            raise SubmissionError(f"{w}.referring: must map settings to objects of query_id → mask")
+        ss.referring = {k: dict(v) for k, v in ref.items()}
+        scenes[key] = ss
+    return Submission(root, method, scenes, tmp)
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+def decode_mask(sub: Submission, mask: Any, where: str, size: tuple[int, int]) -> dict:
+    """The compressed COCO RLE of one submitted mask, checked against the image size (h, w)."""
+    if isinstance(mask, str):
+        try:
+            m = read_mask_png(sub.resolve(mask, where))
+        except IOFormatError as e:
+            raise SubmissionError(f"{where}: {e}") from None
+        coco = rle_to_coco(rle_encode(m), where)
+    else:
+        try:
+            coco = rle_to_coco(mask, where)
+        except IOFormatError as e:
+            raise SubmissionError(str(e)) from None
+    if tuple(coco["size"]) != tuple(size):
+        raise SubmissionError(f"{where}: mask is {coco['size'][0]}×{coco['size'][1]} (h×w), the view is {size[0]}×{size[1]}")
+    return coco
+
+
+def transform(ss: SceneSubmission, agent: str, where: str) -> Sim3 | None:
+    raw = ss.transforms.get(agent)
+    if raw is None:
+        return None
+    try:
+        return Sim3.from_json(raw)
+    except GeometryError as e:
+        raise SubmissionError(f"{where}.registration.T_{agent}_to_A: {e}") from None
+
+
+def associate(traj: Trajectory, frame_stamps: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Match submitted poses to frames by timestamp (|Δt| ≤ 10 ms, one to one).
+
+    Returns (frame indices, pose indices). Unmatched poses are an error; frames without a pose
+    are simply absent (dropped and counted by the evaluator, as evo drops them).
+    """
+    idx = np.searchsorted(frame_stamps, traj.stamps)
+    best = np.empty(len(traj), dtype=np.int64)
+    for k, (i, t) in enumerate(zip(idx, traj.stamps)):
+        cands = [j for j in (i - 1, i) if 0 <= j < len(frame_stamps)]
+        best[k] = min(cands, key=lambda j: abs(frame_stamps[j] - t))
+    dt = np.abs(frame_stamps[best] - traj.stamps)
+    bad = np.nonzero(dt > STAMP_TOL_S)[0]
+    if bad.size:
+        raise SubmissionError(
+            f"{where}: pose at t={traj.stamps[bad[0]]!r} matches no frame within {STAMP_TOL_S} s "
+            f"({bad.size} such pose(s)); stamps must be the frames' (timestamps.txt)"
+        )
+    if len(np.unique(best)) != len(best):
+        raise SubmissionError(f"{where}: two poses match the same frame")
+    return best, np.arange(len(traj))
+
+
+def read_trajectory(sub: Submission, ss: SceneSubmission, agent: str, where: str) -> Trajectory | None:
+    rel = ss.trajectories.get(agent)
+    if rel is None:
+        return None
+    try:
+        return read_tum(sub.resolve(rel, where))
+    except IOFormatError as e:
+        raise SubmissionError(f"{where}: {e}") from None
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@dataclass
+class ValidationReport:
+    problems: list[str] = field(default_factory=list)
+    missing_predictions: dict[str, int] = field(default_factory=dict)  # setting → count
+    missing_transforms: list[str] = field(default_factory=list)
+    num_masks: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _settings(scene: Scene) -> list[str]:
+    return [FUSED] + scene.agents
+
+
+def validate_submission(sub: Submission, ds: Dataset, scene_keys: list[str] | None = None,
+                        check_masks: bool = True) -> ValidationReport:
+    """Every problem of a submission against a dataset, each with its location."""
+    rep = ValidationReport()
+    keys = scene_keys if scene_keys is not None else ds.scene_keys
+    base = "submission.json: scenes"
+    for key in sub.scenes:
+        if key not in ds.scene_keys:
+            rep.problems.append(f"{base}.{key}: unknown scene (dataset has {', '.join(ds.scene_keys)})")
+    for key in keys:
+        sc = ds.scene(key)
+        ss = sub.scenes.get(key)
+        w = f"{base}.{key}"
+        if ss is None:
+            rep.missing_transforms.extend(f"{key}:{a}" for a in sc.agents if a != "A")
+            for s in _settings(sc):
+                rep.missing_predictions[s] = rep.missing_predictions.get(s, 0) + len(sc.queries())
+            continue
+        for a in ss.transforms:
+            if a not in sc.info.agents or a == "A":
+                rep.problems.append(f"{w}.registration.T_{a}_to_A: scene has no agent {a} other than the reference A")
+        for a in sc.agents:
+            if a == "A":
+                continue
+            try:
+                if transform(ss, a, w) is None:
+                    rep.missing_transforms.append(f"{key}:{a}")
+            except SubmissionError as e:
+                rep.problems.append(str(e))
+        for a, rel in ss.trajectories.items():
+            tw = f"{w}.registration.trajectories.{a}"
+            if a not in sc.info.agents:
+                rep.problems.append(f"{tw}: scene has no agent {a}")
+                continue
+            try:
+                tr = read_trajectory(sub, ss, a, tw)
+                associate(tr, sc.timestamps(a), tw)
+            except (SubmissionError, DatasetError) as e:
+                rep.problems.append(str(e))
+        if sub.method.track == "rgb":
+            for a in sc.agents:
+                if a not in ss.trajectories:
+                    rep.problems.append(f"{w}.registration.trajectories.{a}: required in the rgb track")
+        qids = {q.query_id for q in sc.queries()}
+        size = (sc.info.height, sc.info.width)
+        settings = _settings(sc)
+        for s, preds in ss.referring.items():
+            if s not in settings:
+                rep.problems.append(f"{w}.referring.{s}: unknown map setting (expected {', '.join(settings)})")
+                continue
+            for qid, mask in preds.items():
+                mw = f"{w}.referring.{s}.{qid}"
+                if qid not in qids:
+                    rep.problems.append(f"{mw}: unknown query id")
+                    continue
+                if check_masks:
+                    try:
+                        decode_mask(sub, mask, mw, size)
+                        rep.num_masks += 1
+                    except (SubmissionError, IOFormatError) as e:
+                        rep.problems.append(str(e))
+        for s in settings:
+            n = len(qids - set(ss.referring.get(s, {})))
+            if n:
+                rep.missing_predictions[s] = rep.missing_predictions.get(s, 0) + n
+    return rep
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def write_submission(out: str | os.PathLike, method: MethodInfo, scenes: dict[str, dict]) -> Path:
+    """Write `submission.json` (atomically) into `out`; `scenes` is the JSON body per scene."""
+    from coquad.io import atomic_write_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for key, body in scenes.items():
+        T = body.get("registration", {})
+        for k, v in T.items():
+            if k.startswith("T_") and isinstance(v, Sim3):
+                T[k] = v.to_json()
+    atomic_write_json(out / "submission.json",
+                      {"format": SUBMISSION_FORMAT, "method": method.to_json(), "scenes": scenes}, indent=None)
+    return out
+
+
+def _is_finite_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))

@@ -1,0 +1,1 @@
+"""Reference methods for CoQuad-Ref."""

@@ -1,0 +1,1 @@
+"""CoRef-GS, the reference method (to come)."""
