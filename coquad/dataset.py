@@ -412,6 +412,10 @@ class Scene:
             raise DatasetError(f"{p}: each line must be 'frame_name seconds'") from None
         if len(t) != self.info.agents[agent].num_frames:
             raise DatasetError(f"{p}: {len(t)} lines, scene.json says {self.info.agents[agent].num_frames} frames")
+        if [r[0] for r in rows] != self.frame_ids(agent):
+            raise DatasetError(f"{p}: frame names must be {frame_name(0)}, {frame_name(1)}, … in order")
+        if len(t) > 1 and not np.all(np.diff(t) > 0):
+            raise DatasetError(f"{p}: timestamps must increase")
         return t
 
     def frame_ids(self, agent: str) -> list[str]:
@@ -821,8 +825,8 @@ def _check_scene_structure(ds: Dataset, key: str, with_annotations: bool) -> lis
             cam = sc.camera(a)
             if (cam.width, cam.height) != (W, H):
                 out.append(f"{key}: agent {a}: camera.json size {cam.width}×{cam.height} ≠ scene {W}×{H}")
-            sc.poses(a)
-            sc.timestamps(a)
+            if not np.array_equal(sc.poses(a).stamps, sc.timestamps(a)):
+                out.append(f"{key}: agent_{a}: timestamps.txt differs from the stamps of poses.txt")
             nq = sc.info.agents[a].num_query_views
             if nq:
                 sc.query_view_poses(a)

@@ -133,6 +133,10 @@ BREAKDOWNS = {
 }
 
 
+def _group_order(v: str) -> tuple:
+    return (0, int(v), "") if v.isdigit() else (1, 0, v)
+
+
 class Evaluator:
     def __init__(self, dataset: Dataset, submission: Submission, scene_keys: list[str] | None = None,
                  progress: bool = False):
@@ -186,7 +190,9 @@ class Evaluator:
         L = self._loaded[key]
         sc, ann, truth = L["scene"], L["ann"], L["truth"]
         ss = self.sub.scenes.get(key)
-        rgb_track = self.sub.method.track == "rgb"
+        # a scene left out of an rgb-track submission has no trajectories: it is scored like a
+        # missing transform over the dataset's own local poses
+        rgb_track = self.sub.method.track == "rgb" and ss is not None
         where = f"submission.json: scenes.{key}"
         local, world, T_est, missing = {}, {}, {}, {}
         frames_without_pose = 0
@@ -243,7 +249,9 @@ class Evaluator:
             if qt is None:
                 raise EvaluationError(f"{ann.dir / 'gt.json'}: no truth for query {q.query_id}")
             gt_raw = ann.query_masks_rle(q.query_id)
-            gt = {m: rle_to_coco(gt_raw[m], f"{ann.dir}/masks/{q.query_id}.json: {m}") for m in MASK_TYPES}
+            # the dataset's own masks: their run lengths were verified by `coquad check`
+            gt = {m: rle_to_coco(gt_raw[m], f"{ann.dir}/masks/{q.query_id}.json: {m}", check_cover=False)
+                  for m in MASK_TYPES}
             gt_empty_visible = int(mask_utils.area(gt["visible"])) == 0
             if gt_empty_visible:
                 self.occluded_queries.append(f"{key}:{q.query_id}")
@@ -275,7 +283,8 @@ class Evaluator:
         for (scene, setting, mask), recs in groups.items():
             st = _seg_stats(recs)
             st["breakdown"] = {
-                name: {val: _seg_stats([r for r in recs if f(r) == val]) for val in sorted({f(r) for r in recs})}
+                name: {val: _seg_stats([r for r in recs if f(r) == val])
+                       for val in sorted({f(r) for r in recs}, key=_group_order)}
                 for name, f in BREAKDOWNS.items()
             }
             by_scene[scene]["referring"].setdefault(setting, {})[mask] = st
@@ -309,6 +318,9 @@ class Evaluator:
             "splits": splits,
             "missing": {
                 "transforms": [f"{r.scene}:{p.agent}" for r in self.registration_records for p in r.per_agent if p.missing],
+                "frames_without_pose": {r.scene: r.frames_without_pose for r in self.registration_records
+                                        if r.frames_without_pose},
+                "ate_undefined": [r.scene for r in self.registration_records if not math.isfinite(r.ate_rmse)],
                 "predictions": dict(missing_pred),
                 "occluded_targets_not_in_visible_scores": list(self.occluded_queries),
                 "queries_per_setting": {s: sum(1 for r in self.query_records if r.setting == s and r.mask == "amodal")
@@ -338,12 +350,14 @@ class Evaluator:
         reg = {}
         for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse"):
             vals = [by_scene[k]["registration"][m] for k in keys]
-            reg[m] = {"mean": _mean(vals), "median": _median(vals)}
+            reg[m] = {"mean": _mean(vals), "median": _median(vals),
+                      "num_undefined": sum(v is None for v in vals)}
         ref: dict[str, dict] = {}
         settings = sorted({s for (k, s, _) in groups if k in keys})
         for s in settings:
             for mask in MASK_TYPES:
-                per = [by_scene[k]["referring"][s][mask] for k in keys if s in by_scene[k]["referring"]]
+                per = [by_scene[k]["referring"][s][mask] for k in keys
+                       if mask in by_scene[k]["referring"].get(s, {})]
                 pooled = _seg_stats([r for k in keys for r in groups.get((k, s, mask), [])])
                 entry = {
                     "mIoU": _mean(p["mIoU"] for p in per),
@@ -357,7 +371,7 @@ class Evaluator:
                 }
                 # breakdowns: macro over the scenes that have queries of that group
                 for name in BREAKDOWNS:
-                    vals = sorted({v for p in per for v in p["breakdown"][name]})
+                    vals = sorted({v for p in per for v in p["breakdown"][name]}, key=_group_order)
                     entry["breakdown"][name] = {
                         v: {
                             "mIoU": _mean(p["breakdown"][name][v]["mIoU"] for p in per if v in p["breakdown"][name]),

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from coquad.errors import CoquadError
 
@@ -38,11 +37,28 @@ def quat_xyzw_to_matrix(q_xyzw: Any) -> np.ndarray:
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > QUAT_NORM_TOL:
         raise GeometryError(f"rotation_xyzw is not a unit quaternion (norm {n:.6g})")
-    return Rotation.from_quat(q / n).as_matrix()
+    return quats_xyzw_to_matrices(q / n)
+
+
+def quats_xyzw_to_matrices(q_xyzw: np.ndarray) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in x, y, z, w order.
+
+    Written out in numpy rather than through scipy's Rotation: importing scipy.spatial costs
+    ~0.8 s, which `coquad evaluate` would pay at every start for a ten-term formula.
+    """
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
 
 
 def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (x, y, z, w) of a rotation matrix, with w >= 0 for a canonical sign."""
+    from scipy.spatial.transform import Rotation
+
     q = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
     return -q if q[3] < 0 else q
 
@@ -96,8 +112,8 @@ def direction_angle_deg(v_est: np.ndarray, v_gt: np.ndarray) -> float:
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
     if na == 0.0 or nb == 0.0 or not (math.isfinite(na) and math.isfinite(nb)):
         raise GeometryError("a translation direction is undefined for a zero or non-finite vector")
-    c = float(a @ b) / (na * nb)
-    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+    # atan2(|a×b|, a·b): the same angle as arccos of the cosine, without its ~1e-6° floor
+    return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
 
 
 # --------------------------------------------------------------------------- transforms
@@ -303,9 +319,13 @@ def umeyama_alignment(
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A rotation drawn uniformly from SO(3) with the given generator (never the global RNG)."""
+    from scipy.spatial.transform import Rotation
+
     return Rotation.random(random_state=rng).as_matrix()
 
 
 def axis_angle_rotation(axis: Any, angle_deg: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     a = np.asarray(axis, dtype=np.float64)
     return Rotation.from_rotvec(a / np.linalg.norm(a) * math.radians(angle_deg)).as_matrix()

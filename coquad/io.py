@@ -21,7 +21,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from coquad.errors import CoquadError
-from coquad.geometry import SE3, GeometryError, quat_xyzw_to_matrix, matrix_to_quat_xyzw
+from coquad.geometry import SE3, matrix_to_quat_xyzw, quat_xyzw_to_matrix, quats_xyzw_to_matrices
 
 
 class IOFormatError(CoquadError):
@@ -148,10 +148,8 @@ class Trajectory:
         return [self.pose(i) for i in range(len(self))]
 
     def matrices(self) -> np.ndarray:
-        from scipy.spatial.transform import Rotation
-
         T = np.tile(np.eye(4), (len(self), 1, 1))
-        T[:, :3, :3] = Rotation.from_quat(self.quats_xyzw).as_matrix()
+        T[:, :3, :3] = quats_xyzw_to_matrices(self.quats_xyzw)
         T[:, :3, 3] = self.positions
         return T
 
@@ -328,11 +326,12 @@ def rle_encode(mask: np.ndarray) -> dict:
     return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": rle["counts"].decode("ascii")}
 
 
-def rle_to_coco(rle: Any, where: str = "mask") -> dict:
+def rle_to_coco(rle: Any, where: str = "mask", check_cover: bool = True) -> dict:
     """Validate a JSON RLE and return the compressed form pycocotools takes (counts as bytes).
 
     Accepts compressed (`counts` a string) and uncompressed (`counts` a list of run lengths
-    summing to h·w) RLE, as COCO does.
+    summing to h·w) RLE, as COCO does. `check_cover=False` skips the run-length sum for trusted
+    masks (a dataset's own, verified by `coquad check`); never for a submission's.
     """
     from pycocotools import mask as mask_utils
 
@@ -354,7 +353,7 @@ def rle_to_coco(rle: Any, where: str = "mask") -> dict:
         except Exception:  # pycocotools raises bare exceptions on garbage
             raise IOFormatError(f"{where}: undecodable RLE counts") from None
         # A corrupt string can decode to runs longer than the image; pycocotools does not check.
-        if area < 0 or area > h * w or _rle_total(coco) != h * w:
+        if area < 0 or area > h * w or (check_cover and _rle_total(coco) != h * w):
             raise IOFormatError(f"{where}: RLE counts do not cover {h}×{w} pixels")
         return coco
     if isinstance(counts, list):

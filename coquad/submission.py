@@ -336,7 +336,8 @@ def validate_submission(sub: Submission, ds: Dataset, scene_keys: list[str] | No
                     rep.missing_transforms.append(f"{key}:{a}")
             except SubmissionError as e:
                 rep.problems.append(str(e))
-        for a, rel in ss.trajectories.items():
+        # trajectories are scored in the rgb track only; in rgbd-posed the dataset's poses are used
+        for a, rel in (ss.trajectories.items() if sub.method.track == "rgb" else ()):
             tw = f"{w}.registration.trajectories.{a}"
             if a not in sc.info.agents:
                 rep.problems.append(f"{tw}: scene has no agent {a}")
@@ -393,6 +394,3 @@ def write_submission(out: str | os.PathLike, method: MethodInfo, scenes: dict[st
                       {"format": SUBMISSION_FORMAT, "method": method.to_json(), "scenes": scenes}, indent=None)
     return out
 
-
-def _is_finite_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))

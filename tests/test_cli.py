@@ -1,0 +1,48 @@
+import pytest
+
+from coquad.cli import build_parser
+
+from conftest import run_cli
+
+COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
+
+
+def test_expected_commands_exist():
+    assert {"demo", "check", "validate-submission", "evaluate"} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_help_everywhere(cmd):
+    r = run_cli(cmd, "--help")
+    assert r.returncode == 0 and "usage: coquad " + cmd in r.stdout
+
+
+def test_usage_errors_are_one_line_and_exit_2(tmp_path):
+    r = run_cli("evaluate", "--data", tmp_path)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "required" in r.stderr
+    r = run_cli("no-such-command")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    r = run_cli()
+    assert r.returncode == 2 and "usage" in r.stdout
+
+
+def test_evaluate_on_a_missing_submission_writes_nothing(toy_root, tmp_path):
+    r = run_cli("evaluate", "--data", toy_root, "--submission", tmp_path / "none", "--out", tmp_path / "res")
+    assert r.returncode == 2 and "not found" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "res").exists()
+
+
+def test_demo_runs_end_to_end_and_names_what_is_to_come(tmp_path):
+    r = run_cli("demo", "--fast", "--out", tmp_path / "demo")
+    assert r.returncode == 0, r.stderr
+    assert "oracle" in r.stdout and "100.0" in r.stdout
+    assert "TO COME" in r.stdout
+    for kind in ("oracle", "perturbed", "empty"):
+        assert (tmp_path / "demo" / "results" / kind / "results.json").is_file()
+    # it refuses to delete a folder that is not its own
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "precious.txt").write_text("x")
+    r = run_cli("demo", "--fast", "--out", other)
+    assert r.returncode == 2 and (other / "precious.txt").exists()
