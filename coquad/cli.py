@@ -112,6 +112,34 @@ def cmd_reference_submission(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resolution(s: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in s.lower().split("x"))
+    except ValueError:
+        raise CoquadError(f"--resolution must be WIDTHxHEIGHT, e.g. 640x480, got {s!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise CoquadError(f"--resolution {s}: each side must be 16–4096 pixels")
+    return w, h
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from sim_scenes.generate import GenerateConfig, main as generate_main
+
+    w, h = _resolution(args.resolution)
+    if args.frames < 2 or args.query_views < 1:
+        raise CoquadError("--frames must be ≥ 2 and --query-views ≥ 1")
+    cfg = GenerateConfig(frames=args.frames, query_views=args.query_views, width=w, height=h,
+                         motion=args.motion, seed=args.seed)
+    return generate_main(args.split, args.out, _scenes_arg(args.scenes), cfg, workers=args.workers,
+                         shard=args.shard, resume=args.resume, progress=not args.quiet)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from baselines.export import main as export_main
+
+    return export_main(args.dataset, args.scene, args.agent, args.format, args.out)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from coquad.demo import run_demo
 
@@ -132,6 +160,34 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
     d.add_argument("--fast", action="store_true", help="smallest settings (for a quick look)")
     d.set_defaults(func=cmd_demo)
+
+    g = sub.add_parser("generate", help="generate the simulated split (MuJoCo scenes, two quadrupeds)",
+                       description="Procedural rooms, two Go2-sized robots walking complementary paths, "
+                                   "RGB / depth / instances / poses, written as dataset format 1 with its manifest.")
+    g.add_argument("--split", required=True, choices=["sim", "train"], help="sim (S1–S7, test) or train (T01–T13)")
+    g.add_argument("--out", required=True, help="dataset root to write (created if needed)")
+    g.add_argument("--scenes", help="comma-separated scene names (default: the whole split)")
+    g.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
+    g.add_argument("--query-views", type=int, default=10, help="held-out query views per agent (default: 10)")
+    g.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT (default: 640x480)")
+    g.add_argument("--workers", type=int, default=1, help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)")
+    g.add_argument("--shard", help="i/n: generate every n-th scene starting at i (for cluster schedulers)")
+    g.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
+    g.add_argument("--seed", type=int, default=0, help="global seed mixed into every scene's seed (default: 0)")
+    g.add_argument("--motion", choices=["physics", "kinematic"], default="physics",
+                   help="physics: trot controller in MuJoCo (default); kinematic: faster path + gait motion")
+    g.add_argument("--quiet", action="store_true", help="no progress bars")
+    g.set_defaults(func=cmd_generate)
+
+    x = sub.add_parser("export", help="export one agent of a scene for 3DGS tools (COLMAP or nerfstudio)",
+                       description="Write one agent's public images, depth and local poses as a COLMAP text "
+                                   "model (sparse/0) or a nerfstudio transforms.json, in the agent's local frame.")
+    x.add_argument("dataset", help="dataset root")
+    x.add_argument("--scene", required=True, help="split/scene, e.g. sim/S1")
+    x.add_argument("--agent", required=True, help="agent letter, e.g. A")
+    x.add_argument("--format", required=True, choices=["colmap", "nerfstudio"])
+    x.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
+    x.set_defaults(func=cmd_export)
 
     c = sub.add_parser("check", help="verify a dataset's format and checksums",
                        description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest "

@@ -8,7 +8,8 @@ Layout (DESIGN §3; every field, unit and frame is documented in docs/FORMAT.md)
         rgb/NNNNNN.png, depth/NNNNNN.png, masks2d/NNNNNN.png,
         query_views/rgb/vNNN.png, query_views/poses.txt
     <root>/annotations/<split>/<scene>/gt.json, masks/<query_id>.json,
-        agent_<X>/poses_world.txt, agent_<X>/instance/NNNNNN.png
+        agent_<X>/poses_world.txt, agent_<X>/instance/NNNNNN.png,
+        agent_<X>/query_views_poses_world.txt, agent_<X>/query_views/instance/vNNN.png
 
 Methods read only the public part (`Scene`); the evaluator reads `SceneTruth` too.
 """
@@ -500,6 +501,16 @@ class SceneAnnotations:
     def instance_map(self, agent: str, i: int) -> np.ndarray:
         return read_instance_png(self.dir / f"agent_{agent}" / "instance" / f"{frame_name(i)}.png")
 
+    def query_view_instance_map(self, agent: str, view: str) -> np.ndarray:
+        return read_instance_png(self.dir / f"agent_{agent}" / "query_views" / "instance" / f"{view}.png")
+
+    def query_view_world_poses(self, agent: str) -> Trajectory:
+        p = self.dir / f"agent_{agent}" / "query_views_poses_world.txt"
+        try:
+            return read_tum(p)
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+
     def query_masks_rle(self, query_id: str) -> dict:
         """`{"amodal": RLE, "visible": RLE}` of a query, as stored (JSON RLE)."""
         p = self.dir / "masks" / f"{query_id}.json"
@@ -642,6 +653,11 @@ class SceneWriter:
             self.ann / f"agent_{agent}" / "query_views_poses_world.txt", T_W_C,
             header=f"T_W_C of agent {agent}'s query views",
         )
+
+    def write_query_view_instance(self, agent: str, v: int, instance: np.ndarray) -> None:
+        """The query view's global instance map (annotations: the query generator's input)."""
+        self._a(agent)
+        write_instance_png(self.ann / f"agent_{agent}" / "query_views" / "instance" / f"{view_name(v)}.png", instance)
 
     def write_query_masks(self, query_id: str, amodal: np.ndarray, visible: np.ndarray) -> None:
         if not QUERY_ID_RE.match(query_id):
