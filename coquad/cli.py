@@ -140,6 +140,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     return export_main(args.dataset, args.scene, args.agent, args.format, args.out)
 
 
+def cmd_show(args: argparse.Namespace) -> int:
+    from coquad.show import show
+
+    out = show(args.dataset, args.scene, args.out, args.query)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from coquad.demo import run_demo
 
@@ -188,6 +196,15 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--format", required=True, choices=["colmap", "nerfstudio"])
     x.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
     x.set_defaults(func=cmd_export)
+
+    sh = sub.add_parser("show", help="draw a query (or a scene's gallery of queries) with its truth",
+                        description="Draw a query view with the text, the target's amodal outline, its visible "
+                                    "part and the landmark; without --query, an HTML gallery of the whole scene.")
+    sh.add_argument("dataset", help="dataset root (with annotations/)")
+    sh.add_argument("--scene", required=True, help="split/scene, e.g. sim/S1")
+    sh.add_argument("--query", help="one query id (default: every query, as an HTML gallery)")
+    sh.add_argument("--out", required=True, help="FILE.png for one query, a folder (or FILE.html) for a gallery")
+    sh.set_defaults(func=cmd_show)
 
     c = sub.add_parser("check", help="verify a dataset's format and checksums",
                        description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest "

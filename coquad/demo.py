@@ -46,9 +46,25 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
         shutil.rmtree(out)
     out.mkdir(parents=True)
 
-    print("[1/4] dataset: toy scene (analytic ray casting; the MuJoCo generator is still to come)")
-    cfg = ToyConfig(frames=4 if fast else 8, query_views=3)
-    data = make_toy_dataset(out / "data", ("T0",) if fast else ("T0", "T1"), config=cfg)
+    if _available("sim_scenes.generate"):
+        from sim_scenes.generate import GenerateConfig, main as generate_main
+
+        print("[1/4] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
+        gcfg = GenerateConfig(frames=24 if fast else 60, query_views=6 if fast else 10, width=320, height=240,
+                              motion="kinematic" if fast else "physics")
+        data = out / "data"
+        generate_main("sim", str(data), ["S1"], gcfg, progress=True)
+        from sim_scenes.sheet import contact_sheet
+
+        contact_sheet(data, "sim/S1", out / "sim_S1_contact_sheet.png")
+        done.append(f"contact sheet {out / 'sim_S1_contact_sheet.png'}")
+        from coquad.show import show
+
+        done.append(f"query gallery {show(data, 'sim/S1', out / 'queries')}")
+    else:
+        print("[1/4] dataset: toy scene (analytic ray casting; install the 'sim' extra for MuJoCo scenes)")
+        cfg = ToyConfig(frames=4 if fast else 8, query_views=3)
+        data = make_toy_dataset(out / "data", ("T0",) if fast else ("T0", "T1"), config=cfg)
     done.append(f"dataset      {data}")
 
     print("[2/4] check: manifest and format")

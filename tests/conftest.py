@@ -31,3 +31,28 @@ def run_cli(*args, cwd=None):
     env.pop("PYTHONWARNINGS", None)
     return subprocess.run([sys.executable, "-m", "coquad", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, env=env, timeout=300)
+
+
+# a small generated MuJoCo scene, shared by the simulation and query tests
+def _small_sim_config():
+    from sim_scenes.generate import GenerateConfig
+
+    return GenerateConfig(frames=10, query_views=4, width=200, height=150, motion="kinematic", shadows=False)
+
+
+try:
+    SMALL_SIM = _small_sim_config()
+except ImportError:  # the sim extra is not installed
+    SMALL_SIM = None
+
+
+@pytest.fixture(scope="session")
+def sim_root(tmp_path_factory) -> Path:
+    from coquad.dataset import write_manifest
+    from sim_scenes.generate import generate_scene
+    from sim_scenes.splits import SceneDef
+
+    root = tmp_path_factory.mktemp("sim") / "data"
+    generate_scene(root, SceneDef("sim", "S1", "living", 1000), SMALL_SIM, progress=False)
+    write_manifest(root)
+    return root

@@ -1,0 +1,93 @@
+"""Generation speed: frames per second with all modalities, against the bare MuJoCo render calls.
+
+Generates one scene of the sim split at the default settings (or the ones given), then renders
+the very same camera poses again with nothing but `mujoco.Renderer` calls (RGB, depth,
+segmentation, read back), and prints both rates and their ratio. The overhead of everything else
+(layout, build, walking, PNG encoding, masks2d, manifests) is the ratio minus one.
+
+Run:  python bench/generate.py [--scene S1] [--frames 200] [--resolution 640x480] [--motion physics]
+Target (simulated-split issue): overhead ≤ 1.3×; the whole split in < 15 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="S1")
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--query-views", type=int, default=10)
+    ap.add_argument("--resolution", default="640x480")
+    ap.add_argument("--motion", default="physics", choices=["physics", "kinematic"])
+    args = ap.parse_args()
+    w, h = (int(v) for v in args.resolution.split("x"))
+
+    from sim_scenes.generate import GenerateConfig, generate_scene
+    from sim_scenes.render import mujoco_module
+    from sim_scenes.splits import scenes_of
+
+    mujoco = mujoco_module()
+    cfg = GenerateConfig(frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion)
+    scene = scenes_of("sim", [args.scene])[0]
+    tmp = Path(tempfile.mkdtemp(prefix="coquad-bench-gen-"))
+    try:
+        t0 = time.perf_counter()
+        summary = generate_scene(tmp, scene, cfg, progress=False)
+        t_gen = time.perf_counter() - t0
+        n_views = 2 * (args.frames + args.query_views)
+
+        # the same poses, bare render calls only
+        from coquad.dataset import Dataset, write_manifest
+        from sim_scenes.build import build_scene
+        from sim_scenes.generate import stage_rngs
+        from sim_scenes.layout import make_layout
+        from sim_scenes.render import SceneRenderer
+
+        write_manifest(tmp)
+        ds = Dataset(tmp)
+        ann = ds.annotations(scene.key)
+        poses = []
+        for a in ("A", "B"):
+            poses += list(ann.world_poses(a).matrices()) + list(ann.query_view_world_poses(a).matrices())
+        rngs = stage_rngs(scene, cfg.seed)
+        built = build_scene(make_layout(rngs["layout"], scene.room_type), rngs["materials"], w, h)
+        with SceneRenderer(built.model, w, h, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
+            r = rend.r
+            t0 = time.perf_counter()
+            for T in poses:
+                rend.set_pose(T)
+                rend._update()
+                r.render()
+                r.enable_depth_rendering()
+                rend._update()
+                r.render()
+                r.disable_depth_rendering()
+                r.enable_segmentation_rendering()
+                rend._update()
+                r.render()
+                r.disable_segmentation_rendering()
+            t_bare = time.perf_counter() - t0
+        print(f"scene {scene.key} ({scene.room_type}), {w}×{h}, {args.motion} motion, "
+              f"{n_views} views (mapping frames + query views, both robots)")
+        print(f"coquad generate : {t_gen:7.1f} s  {n_views / t_gen:6.2f} views/s  (all modalities, PNGs, walk, layout)")
+        print(f"bare render     : {t_bare:7.1f} s  {n_views / t_bare:6.2f} views/s  (RGB + depth + segmentation calls)")
+        print(f"overhead        : {t_gen / t_bare:.2f}×   (target ≤ 1.3×)")
+        print(f"split estimate  : {7 * t_gen / 60:.1f} min for S1–S7 at this scene's size (target < 15 min)")
+        print(f"walks           : " + ", ".join(f"{a}: {v['walk_time_s']:.0f} s, max tracking error "
+                                                 f"{v['tracking_error_max_m']:.3f} m" for a, v in summary['agents'].items()))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""`coquad show`: look at queries. One query: its view with the text, the target's amodal outline
+(yellow), its visible part filled, and the landmark outlined (cyan). A whole scene: an HTML
+gallery of every query, standalone (images inlined), to open in any browser without a network."""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+import numpy as np
+
+from coquad.dataset import Dataset, DatasetError
+from coquad.errors import CoquadError
+from coquad.io import atomic_write_text, rle_decode, write_png
+
+TARGET_RGB = (255, 210, 0)
+LANDMARK_RGB = (0, 220, 255)
+
+
+class ShowError(CoquadError):
+    """A query or scene that cannot be drawn."""
+
+
+def _outline(img: np.ndarray, mask: np.ndarray, rgb: tuple, thickness: int = 2) -> None:
+    import cv2
+
+    cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(img, cs, -1, rgb, thickness)
+
+
+def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray, dict]:
+    """The annotated query view (uint8 RGB) and the query's record (text and truth)."""
+    import cv2
+
+    sc, ann = ds.scene(scene_key), ds.annotations(scene_key)
+    q = next((q for q in sc.queries() if q.query_id == query_id), None)
+    if q is None:
+        raise ShowError(f"{scene_key}: no query {query_id!r}")
+    t = ann.truth.queries[query_id]
+    img = sc.query_view_rgb(q.agent, q.view).copy()
+    m = ann.query_masks_rle(query_id)
+    amodal, visible = rle_decode(m["amodal"]), rle_decode(m["visible"])
+    overlay = img.copy()
+    overlay[visible] = (0.45 * overlay[visible] + 0.55 * np.array(TARGET_RGB)).astype(np.uint8)
+    img = overlay
+    _outline(img, amodal, TARGET_RGB)
+    if t.landmark_id is not None:
+        try:
+            inst = ann.query_view_instance_map(q.agent, q.view)
+            _outline(img, inst == t.landmark_id, LANDMARK_RGB)
+        except Exception:  # older datasets have no query-view instance maps: no landmark drawn
+            pass
+    H, W = img.shape[:2]
+    bar = np.full((34, W, 3), 20, np.uint8)
+    cv2.putText(bar, q.text[:90], (6, 23), cv2.FONT_HERSHEY_SIMPLEX, 0.6 * W / 640, (255, 255, 255), 1, cv2.LINE_AA)
+    rec = {"query_id": q.query_id, "agent": q.agent, "view": q.view, "text": q.text, "kind": t.kind,
+           "relation": t.relation, "relation_type": t.relation_type, "target_id": t.target_id,
+           "landmark_id": t.landmark_id, "num_distractors": t.num_distractors,
+           "visible_fraction": t.visible_fraction}
+    return np.concatenate([bar, img], axis=0), rec
+
+
+def show(data: str | Path, scene_key: str, out: str | Path, query_id: str | None = None) -> Path:
+    ds = Dataset(data)
+    if scene_key not in ds.scene_keys:
+        raise ShowError(f"{data}: no scene {scene_key!r} (scenes: {', '.join(ds.scene_keys)})")
+    out = Path(out)
+    if query_id is not None:
+        if out.suffix.lower() != ".png":
+            out = out / f"{scene_key.replace('/', '_')}_{query_id}.png"
+        img, _ = render_query(ds, scene_key, query_id)
+        write_png(out, img)
+        return out
+    return gallery(ds, scene_key, out)
+
+
+def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) -> Path:
+    """index.html with every query of the scene, images inlined as PNG data URLs."""
+    import cv2
+
+    sc = ds.scene(scene_key)
+    qs = sc.queries()
+    if not qs:
+        raise ShowError(f"{scene_key}: no queries to show")
+    cards = []
+    for q in qs:
+        try:
+            img, rec = render_query(ds, scene_key, q.query_id)
+        except DatasetError as e:
+            raise ShowError(str(e)) from None
+        s = max_width / img.shape[1]
+        small = cv2.resize(img, (max_width, int(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
+        ok, buf = cv2.imencode(".png", small[..., ::-1])
+        uri = "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode()
+        tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rec['relation']}" if rec["relation"] else "")
+        cards.append(
+            f'<figure class="{rec["kind"]} {rec["relation_type"]}"><img src="{uri}" alt="{html.escape(q.text)}">'
+            f"<figcaption><b>{html.escape(q.text)}</b><br><small>{html.escape(q.query_id)} · {tags} · "
+            f"{rec['num_distractors']} distractor(s) · visible {rec['visible_fraction']:.0%}</small>"
+            f"</figcaption></figure>")
+    st = sc.info.query_stats
+    head = (f"<h1>{html.escape(scene_key)}: {len(qs)} queries</h1><p>{html.escape(str(st))}</p>"
+            "<p>Yellow outline: the target's amodal mask (official truth); yellow fill: its visible part; "
+            "cyan: the landmark.</p>"
+            "<p>Show: <button onclick=\"f('')\">all</button> <button onclick=\"f('local')\">local</button> "
+            "<button onclick=\"f('cooperative')\">cooperative</button> <button onclick=\"f('view-dependent')\">"
+            "view-dependent</button> <button onclick=\"f('none')\">attribute-only</button></p>")
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>coquad queries " + html.escape(scene_key)
+            + "</title><style>body{font-family:sans-serif;margin:1em;background:#fafafa}figure{display:inline-block;"
+            "width:" + str(max_width) + "px;margin:6px;vertical-align:top;background:#fff;padding:4px;"
+            "box-shadow:0 1px 3px #aaa}img{width:100%}figcaption{font-size:13px}</style>"
+            "<script>function f(c){for(const e of document.querySelectorAll('figure'))"
+            "e.style.display=(!c||e.classList.contains(c))?'inline-block':'none'}</script></head><body>"
+            + head + "\n".join(cards) + "</body></html>\n")
+    out_dir = Path(out_dir)
+    if out_dir.suffix.lower() == ".html":
+        target = out_dir
+    else:
+        target = out_dir / "index.html"
+    atomic_write_text(target, page)
+    return target

@@ -1,0 +1,403 @@
+"""`coquad generate`: the simulated split, scene by scene, into dataset format 1.
+
+Per scene (one `SeedSequence`, a named child stream per stage):
+layout → MuJoCo build → paired paths → each robot walks its path (physics trot by default) →
+mapping frames and held-out query views sampled from the walk → RGB, z-depth, instance ids,
+class-agnostic masks2d → poses in each robot's own local frame → queries (when the query
+generator exists) → an atomic scene folder. `--shard i/n`, `--workers N` and `--resume` let a
+split be made in pieces; the manifest is rewritten over every finished scene at the end.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import math
+import platform
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coquad import __version__
+from coquad.dataset import (AgentInfo, Camera, Instance, SceneInfo, SceneTruth, SceneWriter, write_manifest)
+from coquad.errors import CoquadError
+from coquad.geometry import SE3, Sim3, axis_angle_rotation
+from coquad.io import Trajectory
+from sim_scenes.splits import SceneDef, scenes_of
+
+STAGES = ("layout", "materials", "paths", "gait", "frames", "queries")
+#: An object is in a robot's map (decides local vs cooperative queries) when it is visible with at
+#: least this many pixels (at 640×480; scaled with the image area) ...
+SEEN_MIN_PX = 400
+#: ... in at least this fraction of its mapping frames (5 %: 10 of 200).
+SEEN_MIN_FRAME_FRACTION = 0.05
+GENERATOR_NAME = "coquad.sim_scenes"
+
+
+class GenerateError(CoquadError):
+    """A scene that could not be generated."""
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    frames: int = 200  # mapping frames per agent
+    query_views: int = 10  # held-out query views per agent
+    width: int = 640
+    height: int = 480
+    fovy_deg: float = 58.0  # vertical field of view (a D435i colour camera is ~42°–58°)
+    motion: str = "physics"  # physics | kinematic
+    seed: int = 0
+    shadows: bool = True
+    camera_pitch_deg: float = 5.0
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def stage_rngs(scene: SceneDef, seed: int) -> dict[str, np.random.Generator]:
+    """One generator per named stage, from `SeedSequence([seed, scene seed])` (DESIGN §2)."""
+    ss = np.random.SeedSequence([int(seed), int(scene.seed)])
+    return {name: np.random.default_rng(child) for name, child in zip(STAGES, ss.spawn(len(STAGES)))}
+
+
+def random_local_frame(rng: np.random.Generator) -> Sim3:
+    """`S_W_L`: a robot's odometry frame, a rigid transform of the world far from identity."""
+    R = axis_angle_rotation([0, 0, 1], float(rng.uniform(30, 330))) @ axis_angle_rotation(
+        rng.normal(size=3), float(rng.uniform(0.5, 3.0)))
+    t = np.r_[rng.uniform(2.0, 6.0, 2) * rng.choice([-1, 1], 2), rng.uniform(-0.5, 0.5)]
+    return Sim3(1.0, R, t)
+
+
+def _turn_about_z(T_W_C: np.ndarray, angle_rad: float) -> np.ndarray:
+    T = T_W_C.copy()
+    T[:3, :3] = axis_angle_rotation([0, 0, 1], math.degrees(angle_rad)) @ T[:3, :3]
+    return T
+
+
+def _turn_towards(T_W_C: np.ndarray, layout, targets: list[int], rng: np.random.Generator) -> np.ndarray:
+    """Turn a camera on the spot (about world z) to face one of `targets`, or by 60–150° at random."""
+    if targets:
+        c = layout.by_id(int(rng.choice(targets))).obb()[0]
+        f = T_W_C[:3, 2]
+        want = math.atan2(c[1] - T_W_C[1, 3], c[0] - T_W_C[0, 3])
+        have = math.atan2(f[1], f[0])
+        return _turn_about_z(T_W_C, want - have + float(rng.normal(0, 0.1)))
+    return _turn_about_z(T_W_C, float(rng.choice([-1, 1]) * rng.uniform(1.05, 2.6)))
+
+
+def _masks2d(ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Class-agnostic segments as SAM would give them: same regions, ids shuffled per frame."""
+    present = np.unique(ids)
+    present = present[present > 0]
+    lut = np.zeros(int(ids.max()) + 1 if ids.size else 1, dtype=np.uint16)
+    lut[present] = rng.permutation(len(present)) + 1
+    return lut[ids]
+
+
+def _view_dirs(T_W_C: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    v = centre[None, :2] - T_W_C[:, :2, 3]
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: bool = True) -> dict:
+    """Generate one scene into `root` (atomically); returns its summary."""
+    from sim_scenes.build import build_scene
+    from sim_scenes.layout import make_layout
+    from sim_scenes.paths import path_length, plan_paired_paths
+    from sim_scenes.quadruped import WalkConfig, walk_path
+    from sim_scenes.render import SceneRenderer, select_gl_backend
+
+    t0 = time.time()
+    backend = select_gl_backend()
+    rngs = stage_rngs(scene, cfg.seed)
+    layout = make_layout(rngs["layout"], scene.room_type)
+    built = build_scene(layout, rngs["materials"], cfg.width, cfg.height)
+    plan = plan_paired_paths(layout, rngs["paths"])
+    agents = sorted(plan.waypoints)
+    walks = {}
+    for a in agents:
+        wc = WalkConfig(mode=cfg.motion, fps=30.0, camera_pitch_deg=cfg.camera_pitch_deg)
+        w = walk_path(plan.waypoints[a], rngs["gait"], wc)
+        if w.fell:
+            raise GenerateError(f"{scene.key}: robot {a} fell while walking its path")
+        walks[a] = w
+    S_W_L = {a: random_local_frame(rngs["frames"]) for a in agents}
+    W, H = cfg.width, cfg.height
+    cam = Camera(np.eye(3), W, H)  # K filled from the renderer below
+    summary: dict = {"scene": scene.key, "agents": {}}
+    px_scale = (W * H) / (640 * 480)
+    with SceneRenderer(built.model, W, H, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
+        cam = Camera(rend.K, W, H)
+        with SceneWriter(root, scene.split, scene.name, overwrite=True) as wr, \
+                ThreadPoolExecutor(max_workers=1) as writer:
+            seen_px: dict[str, dict[int, list]] = {}
+            mapping_idx: dict[str, np.ndarray] = {}
+            for a in agents:
+                w = walks[a]
+                n = len(w.times)
+                if n < cfg.frames + cfg.query_views + 2:
+                    raise GenerateError(f"{scene.key}: walk of {a} too short ({n} samples)")
+                idx = np.round(np.linspace(0, n - 1, cfg.frames)).astype(int)
+                wr.write_camera(a, cam)
+                L_from_W = S_W_L[a].inverse()
+                T_W = [SE3.from_matrix(w.T_W_C[i]) for i in idx]
+                stamps = w.times[idx]
+                wr.write_poses(a, Trajectory.from_poses(stamps, [L_from_W.apply_to_pose(p) for p in T_W]),
+                               Trajectory.from_poses(stamps, T_W))
+                seen_px[a] = {}
+                it = range(len(idx))
+                if progress:
+                    from tqdm import tqdm
+
+                    it = tqdm(it, desc=f"{scene.key} {a} frames", unit="frame", leave=False)
+                pending: list = []
+                for k in it:
+                    rend.set_pose(w.T_W_C[idx[k]])
+                    rgb, depth, ids = rend.rgb(), rend.depth_m(), rend.instances()
+                    # PNG encoding releases the GIL: it overlaps with the next frame's rendering
+                    pending.append(writer.submit(wr.write_frame, a, k, rgb, depth, _masks2d(ids, rngs["frames"]), ids))
+                    for i, c in zip(*np.unique(ids[ids > 0], return_counts=True)):
+                        seen_px[a].setdefault(int(i), []).append((int(idx[k]), int(c)))
+                    if len(pending) > 8:
+                        pending.pop(0).result()
+                for f in pending:
+                    f.result()
+                mapping_idx[a] = idx
+                summary["agents"][a] = {
+                    "path_length_m": path_length(plan.waypoints[a]),
+                    "walk_time_s": float(w.times[-1]),
+                    "tracking_error_max_m": float(np.max(w.tracking_error_m)),
+                    "tracking_error_mean_m": float(np.mean(w.tracking_error_m)),
+                    "camera_height_mean_m": float(np.mean(w.T_W_C[:, 2, 3])),
+                    "fell": bool(w.fell),
+                }
+            # in a robot's map: seen clearly in several of its frames, not glimpsed through a doorway
+            min_frames = max(1, math.ceil(SEEN_MIN_FRAME_FRACTION * cfg.frames))
+            seen = {a: {i for i, v in seen_px[a].items() if sum(c >= SEEN_MIN_PX * px_scale for _, c in v) >= min_frames}
+                    for a in agents}
+            # held-out query views, between mapping frames: half as walked, half turned on the spot
+            # towards an object only the other robot mapped (what cooperative queries are about)
+            query_views: dict[str, list[np.ndarray]] = {}
+            for a in agents:
+                w, idx = walks[a], mapping_idx[a]
+                others = sorted(set().union(*(seen[b] for b in agents if b != a)) - seen[a])
+                mids = (idx[:-1] + idx[1:]) // 2
+                mids = mids[(mids != idx[:-1]) & (mids != idx[1:])]
+                pick = np.sort(rngs["frames"].choice(mids, size=cfg.query_views, replace=False))
+                qT = []
+                for j, i in enumerate(pick):
+                    T = w.T_W_C[i]
+                    if j % 2 == 1:
+                        T = _turn_towards(T, layout, others, rngs["frames"])
+                    qT.append(T)
+                query_views[a] = qT
+                L_from_W = S_W_L[a].inverse()
+                qstamps = w.times[pick] + 1e-3  # distinct from every mapping frame's stamp
+                q_W = [SE3.from_matrix(T) for T in qT]
+                wr.write_query_view_poses(a, Trajectory.from_poses(qstamps, [L_from_W.apply_to_pose(p) for p in q_W]),
+                                          Trajectory.from_poses(qstamps, q_W))
+                for v, T in enumerate(qT):
+                    rend.set_pose(T)
+                    wr.write_query_view(a, v, rend.rgb())
+                    wr.write_query_view_instance(a, v, rend.instances())
+            # shared objects and the view-angle rule
+            shared = sorted(seen[agents[0]] & seen[agents[1]])
+            angles, max_angles = [], []
+            for i in shared:
+                c = layout.by_id(i).obb()[0]
+                d = [_view_dirs(walks[a].T_W_C[[f for f, _ in seen_px[a][i]]], c) for a in agents]
+                mean = [np.mean(x, axis=0) for x in d]
+                cosang = float(np.dot(mean[0], mean[1]) / (np.linalg.norm(mean[0]) * np.linalg.norm(mean[1]) + 1e-12))
+                angles.append(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))))
+                # the widest pair of views of the object, one from each robot
+                max_angles.append(math.degrees(math.acos(float(np.clip((d[0] @ d[1].T).min(), -1, 1)))))
+            instances = []
+            for o in layout.objects:
+                c, s, yaw = o.obb()
+                instances.append(Instance(o.id, o.category, dict(o.asset.attributes), tuple(map(float, c)),
+                                          tuple(map(float, s)), float(yaw), o.parent))
+            qstats = _write_queries(wr, layout, agents, query_views, seen, rend, rngs["queries"], W * H, progress,
+                                    scene.key)
+            wr.write_truth(SceneTruth(S_W_L, instances, qstats.pop("_truths")))
+            summary["queries"] = qstats
+            summary.update({
+                "room_type": scene.room_type, "room": layout.room.to_json(),
+                "num_objects": len(layout.objects), "category_counts": layout.category_counts(),
+                "overlap_fraction": plan.overlap_fraction,
+                "seen_objects": {a: len(seen[a]) for a in agents},
+                "shared_objects": len(shared),
+                "shared_view_angle_deg": {
+                    "mean_directions_median": float(np.median(angles)) if angles else None,
+                    "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
+                    "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90)) if max_angles else None},
+                "gl_backend": backend,
+            })
+            info = SceneInfo(
+                scene.split, scene.name, "sim", W, H,
+                {a: AgentInfo(cfg.frames, cfg.query_views) for a in agents},
+                fps=float(30.0 * cfg.frames / max(1, len(walks[agents[0]].times))),
+                query_stats=summary["queries"],
+                extra={"generator": GENERATOR_NAME, "coquad_version": __version__, "config": cfg.to_json(),
+                       "scene_seed": scene.seed, "summary": summary,
+                       "layout": [o.to_json() for o in layout.objects], "paths": plan.to_json()},
+            )
+            wr.close(info)
+    summary["seconds"] = time.time() - t0
+    return summary
+
+
+def _write_queries(wr, layout, agents, query_views, seen, rend, rng, image_px, progress, key) -> dict:
+    """Generate, balance and write the scene's queries (sim_scenes.queries); returns the counts."""
+    from coquad.dataset import Query, QueryTruth, view_name
+    from coquad.relations import Box
+    from sim_scenes.queries import QueryView, balance_report, generate_candidates, select
+
+    boxes = []
+    for o in layout.objects:
+        c, s, yaw = o.obb()
+        boxes.append(Box(o.id, o.category, c, s, yaw, o.parent))
+    attrs = {o.id: dict(o.asset.attributes) for o in layout.objects}
+    views = []
+    for a in agents:
+        for v, T in enumerate(query_views[a]):
+            rend.set_pose(T)
+            views.append(QueryView(a, v, T, rend.instances()))
+    cache: dict = {}
+
+    def amodal(qv, iid):
+        k = (qv.agent, qv.view)
+        if k not in cache:
+            cache[k] = {}
+            rend.set_pose(qv.T_W_C)
+            visible_ids = set(np.unique(qv.instance_map).tolist())
+            for b in boxes:
+                if b.id in visible_ids or _box_in_frustum(b, qv.T_W_C, rend.K, rend.width, rend.height):
+                    cache[k][b.id] = rend.amodal(b.id)
+        m = cache[k].get(iid)
+        return m if m is not None else np.zeros((rend.height, rend.width), bool)
+
+    cands = generate_candidates(boxes, attrs, views, seen, amodal, rng, image_px)
+    chosen = select(cands, rng)
+    queries, truths = [], {}
+    counter: dict = {}
+    for c in sorted(chosen, key=lambda c: (c.agent, c.view, c.target, c.relation or "")):
+        n = counter.get((c.agent, c.view), 0)
+        counter[(c.agent, c.view)] = n + 1
+        qid = f"{c.agent}-{view_name(c.view)}-q{n:02d}"
+        c.qid = qid  # type: ignore[attr-defined]
+    by_key = {c.key: c for c in chosen}
+    for c in chosen:
+        qv = next(v for v in views if v.agent == c.agent and v.view == c.view)
+        am = amodal(qv, c.target)
+        vis = qv.instance_map == c.target
+        wr.write_query_masks(c.qid, am, vis)
+        queries.append(Query(c.qid, c.agent, view_name(c.view), c.text))
+        parse = dict(c.parse)
+        parse["template"] = c.template
+        if c.paired_with is not None and c.paired_with in by_key:
+            parse["paired_with"] = by_key[c.paired_with].qid
+        truths[c.qid] = QueryTruth(c.qid, c.target, c.kind, c.relation_type, c.relation, c.landmark,
+                                   c.num_distractors, float(vis.sum() / max(1, am.sum())), parse)
+    queries.sort(key=lambda q: q.query_id)
+    wr.write_queries(queries)
+    rep = balance_report(chosen)
+    rep["candidates"] = len(cands)
+    rep["_truths"] = truths
+    return rep
+
+
+def _box_in_frustum(b, T_W_C: np.ndarray, K: np.ndarray, W: int, H: int) -> bool:
+    """Whether any part of an oriented box can project into the image (a cheap pre-filter)."""
+    c, s = np.asarray(b.center), np.asarray(b.size) / 2
+    cy, sy = math.cos(b.yaw), math.sin(b.yaw)
+    R = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * s @ R.T + c
+    p = (corners - T_W_C[:3, 3]) @ T_W_C[:3, :3]
+    front = p[:, 2] > 0.05
+    if not front.any():
+        return False
+    if not front.all():
+        return True  # straddles the image plane: let the renderer decide
+    uv = p @ K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    return bool(uv[:, 0].max() >= 0 and uv[:, 0].min() < W and uv[:, 1].max() >= 0 and uv[:, 1].min() < H)
+
+
+def _versions() -> dict:
+    import mujoco
+
+    return {"coquad": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def _worker(args):
+    root, scene, cfg = args
+    return generate_scene(Path(root), scene, cfg, progress=False)
+
+
+def parse_shard(s: str | None) -> tuple[int, int]:
+    if not s:
+        return 0, 1
+    try:
+        i, n = (int(x) for x in s.split("/"))
+    except ValueError:
+        raise GenerateError(f"--shard must be i/n with 0 ≤ i < n, got {s!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise GenerateError(f"--shard must be i/n with 0 ≤ i < n, got {s!r}")
+    return i, n
+
+
+def main(split: str, out: str, scenes: list[str] | None = None, cfg: GenerateConfig = GenerateConfig(),
+         workers: int = 1, shard: str | None = None, resume: bool = False, progress: bool = True) -> int:
+    from sim_scenes.render import select_gl_backend
+
+    root = Path(out)
+    defs = scenes_of(split, scenes)
+    i, n = parse_shard(shard)
+    defs = defs[i::n]
+    backend = select_gl_backend()  # fail early and clearly, before any work
+    root.mkdir(parents=True, exist_ok=True)
+    todo = [d for d in defs if not (resume and (root / d.split / d.name / "scene.json").is_file())]
+    skipped = len(defs) - len(todo)
+    print(f"generating {len(todo)} scene(s) of split {split} into {root} "
+          f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
+          f"{cfg.motion} motion, GL {backend})" + (f"; {skipped} already done (--resume)" if skipped else ""))
+    results = []
+    t0 = time.time()
+    if workers > 1 and len(todo) > 1:
+        import multiprocessing as mp
+
+        from tqdm import tqdm
+
+        with mp.get_context("spawn").Pool(min(workers, len(todo)), maxtasksperchild=1) as pool:
+            for r in tqdm(pool.imap_unordered(_worker, [(str(root), d, cfg) for d in todo]), total=len(todo),
+                          desc="scenes", unit="scene", disable=not progress):
+                results.append(r)
+    else:
+        from tqdm import tqdm
+
+        for d in tqdm(todo, desc="scenes", unit="scene", disable=not progress):
+            results.append(generate_scene(root, d, cfg, progress=progress))
+    # the manifest over every finished scene in the root (other shards' too), under a lock
+    with open(root / ".manifest.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        write_manifest(root, generator={"name": GENERATOR_NAME, "versions": _versions(), "config": cfg.to_json(),
+                                        "split_seeds": {d.key: d.seed for d in scenes_of(split)}})
+    for r in sorted(results, key=lambda r: r["scene"]):
+        a = r["agents"]
+        print(f"  {r['scene']}: {r['room_type']}, {r['num_objects']} objects, overlap {r['overlap_fraction']:.2f}, "
+              f"shared {r['shared_objects']} ({(r['shared_view_angle_deg']['fraction_widest_pair_ge_90'] or 0):.0%} seen ≥ 90° apart), "
+              + ", ".join(f"{k} walked {v['path_length_m']:.1f} m (max tracking err {v['tracking_error_max_m']:.2f} m)"
+                          for k, v in a.items())
+              + f", {r['seconds']:.0f} s")
+        q = r.get("queries", {})
+        if q.get("num_queries"):
+            print(f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
+                  f"{q['fraction_view_dependent']:.0%} view-dependent, {q['fraction_attribute_only']:.0%} attribute-only, "
+                  f"{q['paired']} in A/B pairs)")
+        else:
+            print("      queries: none")
+    print(f"done in {time.time() - t0:.0f} s; manifest {root / 'coquad.json'}")
+    return 0

@@ -1,0 +1,80 @@
+"""A contact sheet of one scene: each robot's frames, depth and instance maps, plus a top view of
+the room with both paths. For docs and for a first look at generated data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from coquad.dataset import Dataset
+
+
+def _colour_ids(ids: np.ndarray) -> np.ndarray:
+    rng = np.random.default_rng(7)
+    lut = rng.integers(40, 255, (int(ids.max()) + 1 if ids.size else 1, 3)).astype(np.uint8)
+    lut[0] = 0
+    return lut[ids]
+
+
+def _colour_depth(d: np.ndarray, far: float = 8.0) -> np.ndarray:
+    import matplotlib
+
+    x = np.clip(np.nan_to_num(d, nan=far) / far, 0, 1)
+    rgb = (matplotlib.colormaps["turbo"](1 - x)[..., :3] * 255).astype(np.uint8)
+    rgb[~np.isfinite(d)] = 0
+    return rgb
+
+
+def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: int = 4) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ds = Dataset(data)
+    sc, ann = ds.scene(scene_key), ds.annotations(scene_key)
+    agents = sc.agents
+    fig = plt.figure(figsize=(3.2 * per_agent + 4.5, 2.5 * 3 * len(agents)))
+    gs = fig.add_gridspec(3 * len(agents), per_agent + 2)
+    for ai, a in enumerate(agents):
+        n = sc.info.agents[a].num_frames
+        for k, i in enumerate(np.linspace(0, n - 1, per_agent).astype(int)):
+            for row, img in enumerate((sc.rgb(a, i), _colour_depth(sc.depth_m(a, i)), _colour_ids(ann.instance_map(a, i)))):
+                ax = fig.add_subplot(gs[3 * ai + row, k])
+                ax.imshow(img)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                if k == 0:
+                    ax.set_ylabel(f"{a}: " + ("RGB", "depth", "instances")[row])
+                if row == 0:
+                    ax.set_title(f"robot {a}, frame {i}", fontsize=9)
+    ax = fig.add_subplot(gs[:, per_agent:])
+    extra = sc.info.extra
+    room = np.array(extra["summary"]["room"]["outline"])
+    ax.plot(*np.r_[room, room[:1]].T, "k-")
+    for x0, x1, y0, y1, _h in extra["summary"]["room"].get("partitions", []):
+        ax.fill([x0, x1, x1, x0], [y0, y0, y1, y1], color="k")
+    for o in extra["layout"]:
+        c, s, yaw = np.array(o["obb_center"]), np.array(o["obb_size"]), o["yaw_rad"]
+        R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        corners = (R @ (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * s[:2] / 2).T).T + c[:2]
+        ax.fill(*corners.T, alpha=0.25 if o["anchor"] != "support" else 0.6,
+                color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(o["anchor"], "grey"))
+        if o["anchor"] not in ("support",):
+            ax.text(c[0], c[1], o["category"], fontsize=6, ha="center", va="center")
+    for a, col in zip(agents, ("tab:red", "tab:blue", "tab:green")):
+        P = ann.world_poses(a).positions
+        ax.plot(P[:, 0], P[:, 1], "-", color=col, lw=1.5, label=f"robot {a}")
+        ax.plot(P[0, 0], P[0, 1], "o", color=col)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{scene_key}: {extra['summary']['room_type']} room, "
+                 f"{extra['summary']['num_objects']} objects, overlap {extra['summary']['overlap_fraction']:.0%}",
+                 fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=70)
+    plt.close(fig)
+    return out

@@ -1,0 +1,167 @@
+"""Referring queries: uniqueness, kinds, masks, text ↔ truth, and the evaluator's end points."""
+
+import re
+
+import numpy as np
+import pytest
+
+from coquad.dataset import Dataset
+from coquad.evaluate import evaluate
+from coquad.io import rle_decode
+from coquad.relations import RELATIONS, Box, ViewFrame, unique_referent
+from coquad.sanity import reference_submission
+from sim_scenes.queries import QueryView, category_word, generate_candidates
+
+from conftest import run_cli
+
+
+def _world_view_pose(ds, key, agent, view):
+    ann = ds.annotations(key)
+    return ann.query_view_world_poses(agent).matrices()[int(view[1:])]
+
+
+def _seen(ds, key, min_px, min_frame_fraction=0.05):
+    """Objects in each robot's map, recomputed from its mapping frames' instance maps."""
+    sc, ann = ds.scene(key), ds.annotations(key)
+    seen = {}
+    for a in sc.agents:
+        n_frames = sc.info.agents[a].num_frames
+        good = {}
+        for i in range(n_frames):
+            ids, c = np.unique(ann.instance_map(a, i), return_counts=True)
+            for k, n in zip(ids.tolist(), c.tolist()):
+                if k and n >= min_px:
+                    good[k] = good.get(k, 0) + 1
+        need = max(1, int(np.ceil(min_frame_fraction * n_frames)))
+        seen[a] = {k for k, n in good.items() if n >= need}
+    return seen
+
+
+def test_generated_queries_are_unique_kinds_right_and_masks_sound(sim_root):
+    ds = Dataset(sim_root)
+    key = "sim/S1"
+    sc, ann = ds.scene(key), ds.annotations(key)
+    qs = sc.queries()
+    assert len(qs) >= 5
+    boxes = {i.id: Box.from_instance(i) for i in ann.truth.instances}
+    attrs = {i.id: i.attributes for i in ann.truth.instances}
+    W, H = sc.info.width, sc.info.height
+    seen = _seen(ds, key, 400 * W * H / (640 * 480))
+    kinds = set()
+    for q in qs:
+        t = ann.truth.queries[q.query_id]
+        target = boxes[t.target_id]
+        same = [b for b in boxes.values() if b.category == target.category]
+        assert 1 <= len(same) - 1 <= 5 and t.num_distractors == len(same) - 1
+        if t.relation is None:
+            col = attrs[t.target_id]["colour"]
+            assert col in q.text and sum(attrs[b.id].get("colour") == col for b in same) == 1
+        else:
+            view = ViewFrame.from_pose(_world_view_pose(ds, key, q.agent, q.view))
+            # re-checked against every instance of the class in the scene
+            assert unique_referent(t.relation, same, boxes[t.landmark_id], view) is target
+            assert t.view_dependent == RELATIONS[t.relation].view_dependent
+        ids = {t.target_id} | ({t.landmark_id} if t.landmark_id else set())
+        other = set().union(*(seen[b] for b in sc.agents if b != q.agent))
+        if t.kind == "local":
+            assert ids <= seen[q.agent]
+        else:
+            assert not ids <= seen[q.agent] and ids <= seen[q.agent] | other
+        kinds.add(t.kind)
+        m = ann.query_masks_rle(q.query_id)
+        am, vis = rle_decode(m["amodal"]), rle_decode(m["visible"])
+        assert am.any() and not (vis & ~am).any()
+        assert t.visible_fraction == pytest.approx(vis.sum() / am.sum())
+        inst = ann.query_view_instance_map(q.agent, q.view)
+        assert np.array_equal(vis, inst == t.target_id)
+
+
+# the reference parser: an independent reading of the surface forms (not the generator's code)
+_REL_PHRASES = sorted({p for r in RELATIONS.values() for p in r.phrases}, key=len, reverse=True)
+_REL_RE = "|".join(re.escape(p) for p in _REL_PHRASES)
+PATTERNS = [
+    re.compile(rf"^(?:from here, |looking from this view, |find )?the (?P<t>.+?) (?:that is |located )?(?P<r>{_REL_RE}) the (?P<a>.+)$"),
+    re.compile(r"^the (?P<c>\w+) one among the (?P<t>.+)s$"),
+    re.compile(r"^the (?P<t>.+) that is (?P<c>\w+)$"),
+    re.compile(r"^the (?P<c>\w+) (?P<t>.+)$"),
+]
+
+
+def reference_parse(text: str) -> dict:
+    for p in PATTERNS:
+        m = p.match(text)
+        if m:
+            d = m.groupdict()
+            return {"target": d.get("t"), "relation": d.get("r"), "landmark": d.get("a"), "attribute": d.get("c")}
+    raise AssertionError(f"unparsable: {text!r}")
+
+
+def test_text_parses_back_to_the_stored_truth(sim_root):
+    ds = Dataset(sim_root)
+    for key in ds.scene_keys:
+        sc, ann = ds.scene(key), ds.annotations(key)
+        cats = {i.id: i.category for i in ann.truth.instances}
+        for q in sc.queries():
+            t = ann.truth.queries[q.query_id]
+            p = reference_parse(q.text)
+            assert p["target"] == t.parse["target"] == category_word(cats[t.target_id])
+            if t.relation is None:
+                assert p["relation"] is None and p["attribute"] == t.parse["attribute"]
+            else:
+                assert p["relation"] == t.parse["relation"] and p["relation"] in RELATIONS[t.relation].phrases
+                assert p["landmark"] == t.parse["landmark"]
+                assert p["landmark"].split()[-1] == category_word(cats[t.landmark_id]).split()[-1]
+
+
+def test_uniqueness_rejects_a_borderline_distractor():
+    """Two chairs left of the table: one by a lot, one by a hair; the query must be dropped, and
+    accepted once the second chair is clearly on the right."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0, 0, 1.0], [-1, 0, 0], [0, -1, 0]])  # OpenCV camera looking along +x
+    T[:3, 3] = [-4, 0, 0.3]
+    table = Box(1, "sofa", np.array([0, 0, 0.4]), np.array([1.0, 1.0, 0.8]), 0.0)
+    far_left = Box(2, "chair", np.array([0, 2.0, 0.4]), np.array([0.5, 0.5, 0.8]), 0.0)
+
+    def run(y_second: float):
+        second = Box(3, "chair", np.array([0, y_second, 0.4]), np.array([0.5, 0.5, 0.8]), 0.0)
+        boxes = [table, far_left, second]
+        attrs = {1: {"colour": "red"}, 2: {"colour": "blue"}, 3: {"colour": "blue"}}
+        qv = QueryView("A", 0, T, np.ones((48, 64), np.uint16))
+        full = np.ones((48, 64), bool)
+        cands = generate_candidates(boxes, attrs, [qv], {"A": {1, 2, 3}, "B": set()}, lambda v, i: full,
+                                    np.random.default_rng(0), image_px=64 * 48)
+        return [c for c in cands if c.relation == "left_of" and c.landmark == 1]
+
+    view = ViewFrame.from_pose(T)
+    # camera right is −y: "left of the sofa" means larger y. The second chair holds by only 2 cm
+    border = table.size[1] / 2 + 0.25 + max(0.05, 0.1 * 0.75) + 0.02
+    assert RELATIONS["left_of"].test(Box(3, "chair", np.array([0, border, 0.4]), np.array([0.5, 0.5, 0.8])), table, view)
+    assert run(border) == []
+    accepted = run(-2.0)
+    assert [c.target for c in accepted] == [2]
+
+
+def test_evaluator_end_points_on_generated_queries(sim_root, tmp_path):
+    res = evaluate(sim_root, reference_submission(sim_root, tmp_path / "o", "oracle"), tmp_path / "ro")
+    f = res["splits"]["sim"]["referring"]["fused"]["amodal"]
+    assert f["mIoU"] == 1.0 and f["mAcc"] == 1.0
+    res = evaluate(sim_root, reference_submission(sim_root, tmp_path / "e", "empty"), tmp_path / "re")
+    f = res["splits"]["sim"]["referring"]["fused"]["amodal"]
+    assert f["mIoU"] == 0.0 and f["mAcc"] == 0.0
+
+
+def test_show_writes_a_query_image_and_a_gallery(sim_root, tmp_path):
+    ds = Dataset(sim_root)
+    q = ds.scene("sim/S1").queries()[0]
+    r = run_cli("show", sim_root, "--scene", "sim/S1", "--query", q.query_id, "--out", tmp_path / "q.png")
+    assert r.returncode == 0, r.stderr
+    from coquad.io import read_png
+
+    img = read_png(tmp_path / "q.png")
+    assert img.shape[0] > ds.scene("sim/S1").info.height  # the view plus the text bar
+    r = run_cli("show", sim_root, "--scene", "sim/S1", "--out", tmp_path / "gallery")
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "gallery" / "index.html").read_text()
+    assert page.count("<figure") == len(ds.scene("sim/S1").queries()) and "data:image/png;base64" in page
+    r = run_cli("show", sim_root, "--scene", "sim/S1", "--query", "nope", "--out", tmp_path / "x.png")
+    assert r.returncode == 2 and "no query" in r.stderr
