@@ -1,9 +1,10 @@
 """Generation speed: frames per second with all modalities, against the bare MuJoCo render calls.
 
-Generates one scene of the sim split at the default settings (or the ones given), then renders
-the very same camera poses again with nothing but `mujoco.Renderer` calls (RGB, depth,
-segmentation, read back), and prints both rates and their ratio. The overhead of everything else
-(layout, build, walking, PNG encoding, masks2d, manifests) is the ratio minus one.
+Generates one scene of the sim split at the default settings (or the ones given), then replays
+the generator's render calls (the same number of RGB, depth, segmentation and amodal renders,
+with read-back) over the scene's camera poses with nothing but `mujoco.Renderer`, and prints both
+rates and their ratio. The overhead of everything else (layout, build, walking, PNG encoding,
+masks2d, query generation, manifests) is the ratio minus one.
 
 Run:  python bench/generate.py [--scene S1] [--frames 200] [--resolution 640x480] [--motion physics]
 Target (simulated-split issue): overhead ≤ 1.3×; the whole split in < 15 minutes.
@@ -60,26 +61,30 @@ def main() -> int:
             poses += list(ann.world_poses(a).matrices()) + list(ann.query_view_world_poses(a).matrices())
         rngs = stage_rngs(scene, cfg.seed)
         built = build_scene(make_layout(rngs["layout"], scene.room_type), rngs["materials"], w, h)
+        calls = summary["render_calls"]
         with SceneRenderer(built.model, w, h, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
-            r = rend.r
+            r, mujoco_ = rend.r, rend.mujoco
+            # replay the generator's render calls, kind for kind, over the scene's camera poses
             t0 = time.perf_counter()
-            for T in poses:
-                rend.set_pose(T)
-                rend._update()
-                r.render()
-                r.enable_depth_rendering()
-                rend._update()
-                r.render()
-                r.disable_depth_rendering()
-                r.enable_segmentation_rendering()
-                rend._update()
-                r.render()
-                r.disable_segmentation_rendering()
+            k = 0
+            for kind, n in calls.items():
+                for _ in range(n):
+                    rend.set_pose(poses[k % len(poses)])
+                    k += 1
+                    if kind == "depth":
+                        r.enable_depth_rendering()
+                    elif kind in ("segmentation", "amodal"):
+                        r.enable_segmentation_rendering()
+                    rend._update(rend._amodal_opt if kind == "amodal" else None)
+                    r.render()
+                    r.disable_depth_rendering()
+                    r.disable_segmentation_rendering()
             t_bare = time.perf_counter() - t0
         print(f"scene {scene.key} ({scene.room_type}), {w}×{h}, {args.motion} motion, "
               f"{n_views} views (mapping frames + query views, both robots)")
         print(f"coquad generate : {t_gen:7.1f} s  {n_views / t_gen:6.2f} views/s  (all modalities, PNGs, walk, layout)")
-        print(f"bare render     : {t_bare:7.1f} s  {n_views / t_bare:6.2f} views/s  (RGB + depth + segmentation calls)")
+        print(f"bare render     : {t_bare:7.1f} s  {n_views / t_bare:6.2f} views/s  (the same {sum(calls.values())} "
+              f"render calls: {calls})")
         print(f"overhead        : {t_gen / t_bare:.2f}×   (target ≤ 1.3×)")
         print(f"split estimate  : {7 * t_gen / 60:.1f} min for S1–S7 at this scene's size (target < 15 min)")
         print(f"walks           : " + ", ".join(f"{a}: {v['walk_time_s']:.0f} s, max tracking error "

@@ -1,6 +1,7 @@
 """`coquad show`: look at queries. One query: its view with the text, the target's amodal outline
 (yellow), its visible part filled, and the landmark outlined (cyan). A whole scene: an HTML
-gallery of every query, standalone (images inlined), to open in any browser without a network."""
+gallery of every query, standalone (thumbnails inlined as JPEG), to open in any browser without a
+network."""
 
 from __future__ import annotations
 
@@ -91,8 +92,9 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
             raise ShowError(str(e)) from None
         s = max_width / img.shape[1]
         small = cv2.resize(img, (max_width, int(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
-        ok, buf = cv2.imencode(".png", small[..., ::-1])
-        uri = "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode()
+        # thumbnails only (the masks themselves are never JPEG): keeps a 100-query page ~2 MB
+        ok, buf = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 82])
+        uri = "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
         tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rec['relation']}" if rec["relation"] else "")
         cards.append(
             f'<figure class="{rec["kind"]} {rec["relation_type"]}"><img src="{uri}" alt="{html.escape(q.text)}">'

@@ -180,6 +180,7 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
             # held-out query views, between mapping frames: half as walked, half turned on the spot
             # towards an object only the other robot mapped (what cooperative queries are about)
             query_views: dict[str, list[np.ndarray]] = {}
+            query_instance_maps: dict[tuple, np.ndarray] = {}
             for a in agents:
                 w, idx = walks[a], mapping_idx[a]
                 others = sorted(set().union(*(seen[b] for b in agents if b != a)) - seen[a])
@@ -201,7 +202,9 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
                 for v, T in enumerate(qT):
                     rend.set_pose(T)
                     wr.write_query_view(a, v, rend.rgb())
-                    wr.write_query_view_instance(a, v, rend.instances())
+                    ids = rend.instances()
+                    query_instance_maps[(a, v)] = ids
+                    wr.write_query_view_instance(a, v, ids)
             # shared objects and the view-angle rule
             shared = sorted(seen[agents[0]] & seen[agents[1]])
             angles, max_angles = [], []
@@ -218,8 +221,8 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
                 c, s, yaw = o.obb()
                 instances.append(Instance(o.id, o.category, dict(o.asset.attributes), tuple(map(float, c)),
                                           tuple(map(float, s)), float(yaw), o.parent))
-            qstats = _write_queries(wr, layout, agents, query_views, seen, rend, rngs["queries"], W * H, progress,
-                                    scene.key)
+            qstats = _write_queries(wr, layout, agents, query_views, query_instance_maps, seen, rend,
+                                    rngs["queries"], W * H)
             wr.write_truth(SceneTruth(S_W_L, instances, qstats.pop("_truths")))
             summary["queries"] = qstats
             summary.update({
@@ -244,11 +247,12 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
                        "layout": [o.to_json() for o in layout.objects], "paths": plan.to_json()},
             )
             wr.close(info)
+        summary["render_calls"] = dict(rend.calls)
     summary["seconds"] = time.time() - t0
     return summary
 
 
-def _write_queries(wr, layout, agents, query_views, seen, rend, rng, image_px, progress, key) -> dict:
+def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, rng, image_px) -> dict:
     """Generate, balance and write the scene's queries (sim_scenes.queries); returns the counts."""
     from coquad.dataset import Query, QueryTruth, view_name
     from coquad.relations import Box
@@ -262,8 +266,7 @@ def _write_queries(wr, layout, agents, query_views, seen, rend, rng, image_px, p
     views = []
     for a in agents:
         for v, T in enumerate(query_views[a]):
-            rend.set_pose(T)
-            views.append(QueryView(a, v, T, rend.instances()))
+            views.append(QueryView(a, v, T, instance_maps[(a, v)]))
     cache: dict = {}
 
     def amodal(qv, iid):

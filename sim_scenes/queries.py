@@ -37,6 +37,8 @@ MIN_DISTRACTORS, MAX_DISTRACTORS = 1, 5
 QUERY_RELATIONS = ("left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath", "next_to",
                    "far_from")
 QUOTAS = {"cooperative": 0.30, "view-dependent": 0.40, "none": 0.15}
+#: The balancing never trims a scene below this many queries.
+MIN_QUERIES = 60
 
 TEMPLATES_REL = (
     "the {t} {r} the {a}",
@@ -225,7 +227,42 @@ def select(cands: list[Candidate], rng: np.random.Generator, max_per_view: int =
                 partner = keys.get(c.paired_with)
                 if partner is not None and partner not in chosen and can(partner):
                     take(partner)
-    return chosen
+    return _trim_to_quotas(chosen)
+
+
+def _trim_to_quotas(chosen: list[Candidate], min_queries: int = MIN_QUERIES) -> list[Candidate]:
+    """Drop local queries (unpaired; view-independent first, then attribute-only, then
+    view-dependent) while the cooperative share is under its quota, as long as the scene keeps
+    `min_queries` and the other two quotas still hold."""
+    out = list(chosen)
+
+    def frac(lst, f):
+        return sum(f(c) for c in lst) / max(1, len(lst))
+
+    order = [lambda c: c.relation_type == "view-independent", lambda c: c.relation_type == "none",
+             lambda c: c.relation_type == "view-dependent"]
+    while frac(out, lambda c: c.kind == "cooperative") < QUOTAS["cooperative"] and len(out) > min_queries:
+        removed = False
+        for pref in order:
+            for c in reversed(out):
+                if c.kind != "local" or c.paired_with is not None or not pref(c):
+                    continue
+                rest = [x for x in out if x is not c]
+                ok = True
+                for g in ("view-dependent", "none"):
+                    before = frac(out, lambda x: x.relation_type == g)
+                    # never push another quota below its floor (or lower, if it is already below)
+                    if frac(rest, lambda x: x.relation_type == g) < min(QUOTAS[g], before):
+                        ok = False
+                if ok:
+                    out = rest
+                    removed = True
+                    break
+            if removed:
+                break
+        if not removed:
+            break
+    return out
 
 
 def balance_report(chosen: list[Candidate]) -> dict:

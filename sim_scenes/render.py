@@ -117,6 +117,8 @@ class SceneRenderer:
         self._amodal_opt.geomgroup[:] = 0
         self._amodal_opt.geomgroup[AMODAL_GROUP] = 1
         self._far = model.vis.map.zfar * model.stat.extent
+        #: render calls made, by kind (for bench/generate.py: overhead = everything but these)
+        self.calls = {"rgb": 0, "depth": 0, "segmentation": 0, "amodal": 0}
         self._geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
 
     def close(self) -> None:
@@ -144,11 +146,13 @@ class SceneRenderer:
             self.r.scene.flags[self.mujoco.mjtRndFlag.mjRND_SHADOW] = False
 
     def rgb(self) -> np.ndarray:
+        self.calls["rgb"] += 1
         self._update()
         return self.r.render().copy()
 
     def depth_m(self) -> np.ndarray:
         """Planar z-depth in metres, NaN where nothing was hit (the far plane)."""
+        self.calls["depth"] += 1
         self.r.enable_depth_rendering()
         try:
             self._update()
@@ -160,6 +164,7 @@ class SceneRenderer:
 
     def instances(self) -> np.ndarray:
         """Global instance id per pixel (uint16, 0 = room structure, robots or nothing)."""
+        self.calls["segmentation"] += 1
         self.r.enable_segmentation_rendering()
         try:
             self._update()
@@ -175,6 +180,7 @@ class SceneRenderer:
         geoms = self.geoms_of_instance.get(int(instance_id))
         if geoms is None or len(geoms) == 0:
             return np.zeros((self.height, self.width), bool)
+        self.calls["amodal"] += 1
         self.model.geom_group[geoms] = AMODAL_GROUP
         self.r.enable_segmentation_rendering()
         try:

@@ -162,6 +162,28 @@ def test_show_writes_a_query_image_and_a_gallery(sim_root, tmp_path):
     r = run_cli("show", sim_root, "--scene", "sim/S1", "--out", tmp_path / "gallery")
     assert r.returncode == 0, r.stderr
     page = (tmp_path / "gallery" / "index.html").read_text()
-    assert page.count("<figure") == len(ds.scene("sim/S1").queries()) and "data:image/png;base64" in page
+    assert page.count("<figure") == len(ds.scene("sim/S1").queries()) and "data:image/jpeg;base64" in page
     r = run_cli("show", sim_root, "--scene", "sim/S1", "--query", "nope", "--out", tmp_path / "x.png")
     assert r.returncode == 2 and "no query" in r.stderr
+
+
+def test_selection_meets_the_balance_quotas_when_candidates_allow():
+    from sim_scenes.queries import MIN_QUERIES, QUOTAS, Candidate, balance_report, select
+
+    rng = np.random.default_rng(0)
+    cands = []
+    for v in range(20):
+        for k in range(10):
+            kind = "cooperative" if rng.random() < 0.15 else "local"  # scarce, as in open rooms
+            rt = ["view-dependent", "view-independent", "none"][int(rng.integers(3))]
+            a = "AB"[v % 2]
+            cands.append(Candidate(a, v, k, None, None, rt, kind, "t", "", {}, 1, 100, 50, key=(a, v, k)))
+    rep = balance_report(select(cands, rng))
+    assert rep["num_queries"] >= MIN_QUERIES
+    assert rep["fraction_cooperative"] >= QUOTAS["cooperative"] - 1e-9
+    assert rep["fraction_view_dependent"] >= QUOTAS["view-dependent"]
+    assert rep["fraction_attribute_only"] >= QUOTAS["none"]
+    # one query per (view, target) and at most 8 per view
+    chosen = select(cands, np.random.default_rng(1))
+    assert len({(c.agent, c.view, c.target) for c in chosen}) == len(chosen)
+    assert max(sum(c.view == v for c in chosen) for v in range(20)) <= 8
