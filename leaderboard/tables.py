@@ -1,0 +1,357 @@
+"""Leaderboard tables like the paper's, built from results.json files and the published numbers.
+
+A `Table` is format-free: columns (with group, unit and direction), rows of cells, and sections
+("reported in the CoRef-GS paper" vs "reproduced with coquad") that are never mixed: the best
+value of each column is marked within each section. Percent cells are 100 x the fractions in
+results.json; registration cells are degrees and ATE (metres for coquad, scene units in the paper).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .reported_data import LeaderboardError, load_reported
+
+REPRODUCED = "reproduced with coquad"
+SETTING, MASK = "fused", "amodal"     # the official headline numbers (results.json `official`)
+REG_METRICS = [("rot_deg", "Rot."), ("tdir_deg", "T-dir"), ("ate_rmse", "ATE")]
+SPLIT_NAMES = {"sim": "Simulation", "real": "Real-world"}
+BREAKDOWN = [("kind", "local", "Local"), ("kind", "cooperative", "Cooperative"),
+             ("relation_type", "view-dependent", "View-dep."),
+             ("relation_type", "view-independent", "View-indep."),
+             ("relation_type", "none", "Attribute-only")]
+
+
+@dataclass
+class Column:
+    name: str
+    group: str = ""
+    lower_better: bool | None = False   # None: not ranked (no bold)
+
+
+@dataclass
+class Cell:
+    value: float | None
+    decimals: int = 1
+    bold: bool = False
+
+    def text(self) -> str:
+        if self.value is None or (isinstance(self.value, float) and math.isnan(self.value)):
+            return "–"
+        return f"{self.value:.{self.decimals}f}"
+
+
+@dataclass
+class Row:
+    labels: list[str]          # the label columns' texts (e.g. method, source)
+    cells: list[Cell]
+
+
+@dataclass
+class Section:
+    source: str                # "reported in the CoRef-GS paper, Table N" or REPRODUCED
+    rows: list[Row] = field(default_factory=list)
+
+
+@dataclass
+class Table:
+    key: str
+    title: str
+    caption: str
+    label_names: list[str]
+    columns: list[Column]
+    sections: list[Section]
+
+    def mark_best(self) -> "Table":
+        """Bold the best value of every ranked column, separately within each section."""
+        for sec in self.sections:
+            for j, col in enumerate(self.columns):
+                if col.lower_better is None:
+                    continue
+                vals = [r.cells[j].value for r in sec.rows if r.cells[j].value is not None]
+                if len(vals) < 2:
+                    continue
+                best = min(vals) if col.lower_better else max(vals)
+                for r in sec.rows:
+                    c = r.cells[j]
+                    c.bold = c.value is not None and round(c.value, c.decimals) == round(best, c.decimals)
+        return self
+
+    def nonempty(self) -> bool:
+        return any(sec.rows for sec in self.sections)
+
+
+# ------------------------------------------------------------------ inputs
+
+@dataclass
+class Result:
+    """One results.json: `name` is the row label (method.name, made unique)."""
+    name: str
+    path: str
+    data: dict
+
+    def split(self, split: str) -> dict:
+        return self.data.get("splits", {}).get(split, {})
+
+    def scenes_of(self, split: str) -> list[str]:
+        return [k for k in self.data.get("scenes", {}) if _split_of(k) == split]
+
+    def splits(self) -> list[str]:
+        return list(self.data.get("splits", {}))
+
+    def headline(self) -> float:
+        vals = [_get(self.split(s), "referring", SETTING, MASK, "mIoU") for s in self.splits()]
+        vals = [v for v in vals if v is not None]
+        return sum(vals) / len(vals) if vals else -math.inf
+
+
+def _split_of(scene_key: str) -> str:
+    return scene_key.split("/", 1)[0] if "/" in scene_key else ""
+
+
+def _scene_label(scene_key: str) -> str:
+    return scene_key.split("/", 1)[1] if "/" in scene_key else scene_key
+
+
+def _get(d, *keys):
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d if isinstance(d, (int, float)) and not isinstance(d, bool) else None
+
+
+def _pct(v):
+    return None if v is None else 100.0 * v
+
+
+def load_results(paths: list[str]) -> list[Result]:
+    """Read results.json files (a directory means DIR/results.json), ranked by the headline
+    (fused amodal mIoU averaged over the splits, best first; ties keep the given order)."""
+    out: list[Result] = []
+    for p in paths:
+        path = Path(p)
+        if path.is_dir():
+            path = path / "results.json"
+        if not path.is_file():
+            raise LeaderboardError(f"results file not found: {p}")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise LeaderboardError(f"{path}: not valid JSON ({e})") from None
+        if not isinstance(data, dict) or data.get("format") != "coquad-results/1":
+            raise LeaderboardError(f"{path}: not a coquad results file (format must be 'coquad-results/1')")
+        if not isinstance(data.get("scenes"), dict) or not isinstance(data.get("splits"), dict):
+            raise LeaderboardError(f"{path}: results file has no 'scenes'/'splits' objects")
+        name = str((data.get("method") or {}).get("name") or path.parent.name or path.stem)
+        out.append(Result(name, str(path), data))
+    seen: dict[str, int] = {}
+    for r in out:
+        seen[r.name] = seen.get(r.name, 0) + 1
+    for r in out:                      # same method name twice: tell them apart by their folder
+        if seen[r.name] > 1:
+            r.name = f"{r.name} [{Path(r.path).parent.name}]"
+    return sorted(out, key=lambda r: -r.headline())
+
+
+def _reported_index(rows):
+    idx = {}
+    order: dict[str, list[str]] = {}
+    for r in rows:
+        idx[(r["table"], r["split"], r["method"], r["scene"], r["metric"])] = r
+        lst = order.setdefault(r["table"], [])
+        if r["method"] not in lst:
+            lst.append(r["method"])
+    return idx, order
+
+
+def _rcell(idx, key):
+    r = idx.get(key)
+    return Cell(None) if r is None else Cell(r["value"], r["decimals"])
+
+
+# ------------------------------------------------------------------ builders
+
+def registration_table(results: list[Result], reported: list[dict] | None) -> Table:
+    splits = []
+    if reported:
+        splits += [r["split"] for r in reported if r["table"] == "1"]
+    for res in results:
+        splits += res.splits()
+    splits = list(dict.fromkeys(splits))
+    cols = [Column(f"{lab}", SPLIT_NAMES.get(s, s), True) for s in splits for _, lab in REG_METRICS]
+    sections = []
+    if reported:
+        idx, order = _reported_index(reported)
+        sec = Section("reported in the CoRef-GS paper, Table 1")
+        for m in order.get("1", []):
+            sec.rows.append(Row([m, sec.source], [_rcell(idx, ("1", s, m, "mean", k))
+                                                  for s in splits for k, _ in REG_METRICS]))
+        sections.append(sec)
+    if results:
+        sec = Section(REPRODUCED)
+        for res in results:
+            sec.rows.append(Row([res.name, REPRODUCED],
+                                [Cell(_get(res.split(s), "registration", k, "mean"), 3)
+                                 for s in splits for k, _ in REG_METRICS]))
+        sections.append(sec)
+    return Table("registration", "Gaussian map registration",
+                 "Rot. and T-dir in degrees, ATE RMSE (paper: scene units; coquad: metres); "
+                 "mean over the split's scenes; lower is better. Best per column in bold, "
+                 "within published and within reproduced rows separately.",
+                 ["Method", "Source"], cols, sections).mark_best()
+
+
+def referring_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
+    """Per split: mIoU and mAcc per scene with the Mean column (Table 2 layout). Published and
+    reproduced rows share one table only when their scene columns are the same."""
+    tables = []
+    splits = []
+    if reported:
+        splits += [r["split"] for r in reported if r["table"] == "2"]
+    for res in results:
+        splits += res.splits()
+    for split in dict.fromkeys(splits):
+        pub = None
+        if reported:
+            idx, order = _reported_index(reported)
+            scenes = list(dict.fromkeys(r["scene"] for r in reported
+                                        if r["table"] == "2" and r["split"] == split and r["scene"] != "mean"))
+            if scenes:
+                sec = Section("reported in the CoRef-GS paper, Table 2")
+                for metric in ("mIoU", "mAcc"):
+                    for m in order.get("2", []):
+                        if ("2", split, m, "mean", metric) in idx:
+                            sec.rows.append(Row([m, metric, sec.source],
+                                                [_rcell(idx, ("2", split, m, s, metric)) for s in scenes + ["mean"]]))
+                pub = (scenes, sec)
+        rep = None
+        scenes_r = list(dict.fromkeys(s for res in results for s in res.scenes_of(split)))
+        if scenes_r:
+            sec = Section(REPRODUCED)
+            for metric in ("mIoU", "mAcc"):
+                for res in results:
+                    if not res.scenes_of(split):
+                        continue
+                    sc = res.data["scenes"]
+                    cells = [Cell(_pct(_get(sc.get(s, {}), "referring", SETTING, MASK, metric))) for s in scenes_r]
+                    cells.append(Cell(_pct(_get(res.split(split), "referring", SETTING, MASK, metric))))
+                    sec.rows.append(Row([res.name, metric, REPRODUCED], cells))
+            rep = ([_scene_label(s) for s in scenes_r], sec)
+        name = SPLIT_NAMES.get(split, split)
+        cap = (f"Referring segmentation per scene, {name.lower()} split: mIoU and mAcc (IoU > 0.25) in %, "
+               f"higher is better; Mean = unweighted mean over scenes. coquad rows: {SETTING} setting, "
+               f"{MASK} masks. Best per column in bold within each block.")
+        # bold within each metric block: split sections by metric
+        parts = [p for p in (pub, rep) if p]
+        if len(parts) == 2 and parts[0][0] == parts[1][0]:
+            groups = [(parts[0][0], [parts[0][1], parts[1][1]])]
+        else:
+            groups = [(sc_, [sec_]) for sc_, sec_ in parts]
+        for scenes, secs in groups:
+            cols = [Column(s, "", False) for s in scenes] + [Column("Mean", "", False)]
+            split_secs = []
+            for sec in secs:
+                for metric in ("mIoU", "mAcc"):
+                    rows = [r for r in sec.rows if r.labels[1] == metric]
+                    if rows:
+                        split_secs.append(Section(sec.source, rows))
+            suffix = "" if len(groups) == 1 else (" (published)" if secs[0].source != REPRODUCED else " (reproduced)")
+            tables.append(Table(f"referring_{split}" + ("" if len(groups) == 1 else
+                                                         ("_reported" if secs[0].source != REPRODUCED else "_reproduced")),
+                                f"Referring segmentation, {name}{suffix}", cap,
+                                ["Method", "Metric", "Source"], cols, split_secs).mark_best())
+    return tables
+
+
+def cooperation_table(results: list[Result], reported: list[dict] | None) -> Table:
+    """Local map A, local map B and the fused (cooperative) map, with the gain
+    fused - max(A, B) in points (Table 3b layout)."""
+    cols = []
+    for g in ("Local A", "Local B", "Fused"):
+        cols += [Column("mIoU", g, False), Column("mAcc", g, False)]
+    cols += [Column("mIoU", "Gain", False), Column("mAcc", "Gain", False)]
+    sections = []
+
+    def row(labels, a, b, f, dec):
+        gains = []
+        for k in range(2):
+            gains.append(None if None in (a[k], b[k], f[k]) else f[k] - max(a[k], b[k]))
+        vals = [a[0], a[1], b[0], b[1], f[0], f[1]] + gains
+        return Row(labels, [Cell(v, dec) for v in vals])
+
+    if reported:
+        idx, _ = _reported_index(reported)
+        g = lambda m, k: (idx.get(("3b", "", m, "mean", k)) or {}).get("value")
+        if g("Cooperative aligned map", "mIoU") is not None:
+            src = "reported in the CoRef-GS paper, Table 3"
+            sections.append(Section(src, [row(["CoRef-GS", "–", src],
+                                              [g("Agent A local map", "mIoU"), g("Agent A local map", "mAcc")],
+                                              [g("Agent B local map", "mIoU"), g("Agent B local map", "mAcc")],
+                                              [g("Cooperative aligned map", "mIoU"), g("Cooperative aligned map", "mAcc")],
+                                              2)]))
+    if results:
+        sec = Section(REPRODUCED)
+        for res in results:
+            for split in res.splits():
+                ref = lambda st, k: _pct(_get(res.split(split), "referring", st, MASK, k))
+                sec.rows.append(row([res.name, split, REPRODUCED], [ref("A", "mIoU"), ref("A", "mAcc")],
+                                    [ref("B", "mIoU"), ref("B", "mAcc")],
+                                    [ref(SETTING, "mIoU"), ref(SETTING, "mAcc")], 1))
+        sections.append(sec)
+    return Table("cooperation", "Local maps vs cooperative (fused) map",
+                 "mIoU / mAcc in %, higher is better; Gain = Fused - max(Local A, Local B), in points. "
+                 f"coquad rows: {MASK} masks, split mean over scenes.",
+                 ["Method", "Split", "Source"], cols, sections).mark_best()
+
+
+def breakdown_table(results: list[Result]) -> Table:
+    """coquad's breakdowns: local vs cooperative queries; view-dependent vs view-independent
+    relations vs attribute-only (no relation). Split means, fused setting, amodal masks."""
+    cols = [Column(lab, metric, False) for metric in ("mIoU", "mAcc") for _, _, lab in BREAKDOWN]
+    sec = Section(REPRODUCED)
+    for res in results:
+        for split in res.splits():
+            bd = (res.split(split).get("referring", {}).get(SETTING, {}).get(MASK, {}) or {}).get("breakdown", {})
+            sec.rows.append(Row([res.name, split, REPRODUCED],
+                                [Cell(_pct(_get(bd, grp, val, metric)))
+                                 for metric in ("mIoU", "mAcc") for grp, val, _ in BREAKDOWN]))
+    return Table("breakdown", "Breakdown by query kind and relation type",
+                 "mIoU / mAcc in %, higher is better; mean over the scenes that have such queries "
+                 f"({SETTING} setting, {MASK} masks). Attribute-only = no spatial relation. "
+                 "'–': no such query in the split.",
+                 ["Method", "Split", "Source"], cols, [sec] if results else []).mark_best()
+
+
+def ablation_tables(reported: list[dict]) -> list[Table]:
+    """The published ablations (Tables 4a and 4b), for completeness."""
+    idx, order = _reported_index(reported)
+    out = []
+    src = "reported in the CoRef-GS paper, Table 4"
+    rows = [Row([m, src], [_rcell(idx, ("4a", "sim", m, "mean", k)) for k, _ in REG_METRICS])
+            for m in order.get("4a", [])]
+    if rows:
+        out.append(Table("ablation_po", "Ablation: photometric optimisation (simulation)",
+                         "Rot./T-dir in degrees, ATE in scene units; lower is better.", ["Setting", "Source"],
+                         [Column(lab, "", True) for _, lab in REG_METRICS], [Section(src, rows)]).mark_best())
+    rows = [Row([m, src], [_rcell(idx, ("4b", "", m, "mean", k)) for k in ("mIoU", "mAcc")])
+            for m in order.get("4b", [])]
+    if rows:
+        out.append(Table("ablation_fusion", "Ablation: instance fusion",
+                         "mIoU / mAcc in %, higher is better.", ["Setting", "Source"],
+                         [Column("mIoU"), Column("mAcc")], [Section(src, rows)]).mark_best())
+    return out
+
+
+def build_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
+    """All tables for the given inputs, in the paper's order; empty tables are left out."""
+    tables = [registration_table(results, reported), *referring_tables(results, reported),
+              cooperation_table(results, reported)]
+    if results:
+        tables.append(breakdown_table(results))
+    if reported:
+        tables += ablation_tables(reported)
+    return [t for t in tables if t.nonempty()]
