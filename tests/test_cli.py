@@ -46,3 +46,17 @@ def test_demo_runs_end_to_end_and_names_what_is_to_come(tmp_path):
     (other / "precious.txt").write_text("x")
     r = run_cli("demo", "--fast", "--out", other)
     assert r.returncode == 2 and (other / "precious.txt").exists()
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--shard", "3/2"], "--shard must be i/n"),
+    (["--resolution", "10x10"], "16–4096"),
+    (["--resolution", "big"], "WIDTHxHEIGHT"),
+    (["--scenes", "S9"], "unknown scene"),
+    (["--frames", "1"], "--frames must be"),
+])
+def test_generate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, msg):
+    out = tmp_path / "data"
+    r = run_cli("generate", "--split", "sim", "--out", out, *args)
+    assert r.returncode == 2 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
