@@ -148,6 +148,12 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from leaderboard.cli import main as leaderboard_main
+
+    return leaderboard_main(args.results, args.reported, args.format, args.out, args.plots)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from coquad.demo import run_demo
 
@@ -196,6 +202,17 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--format", required=True, choices=["colmap", "nerfstudio"])
     x.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
     x.set_defaults(func=cmd_export)
+
+    lb = sub.add_parser("leaderboard", help="the paper's tables from results.json files and the published numbers",
+                        description="Tables like the CoRef-GS paper's (registration, referring per scene, local vs "
+                                    "fused, breakdowns) from results.json files, beside the published numbers "
+                                    "(--reported), in Markdown, LaTeX (booktabs), tidy CSV or a standalone HTML page.")
+    lb.add_argument("results", nargs="*", help="results.json files (or folders holding one) from coquad evaluate")
+    lb.add_argument("--reported", action="store_true", help="include the numbers published in the CoRef-GS paper")
+    lb.add_argument("--format", required=True, choices=["md", "latex", "csv", "html"])
+    lb.add_argument("--out", help="output file (default: standard output)")
+    lb.add_argument("--plots", help="also write matplotlib plots (per-scene bars, cooperative gain) into this folder")
+    lb.set_defaults(func=cmd_leaderboard)
 
     sh = sub.add_parser("show", help="draw a query (or a scene's gallery of queries) with its truth",
                         description="Draw a query view with the text, the target's amodal outline, its visible "

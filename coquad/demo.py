@@ -19,7 +19,7 @@ PLANNED = [
     ("sim_scenes.generate", "MuJoCo scene generation with two quadrupeds (simulated-split issue)"),
     ("methods.corefgs.run", "CoRef-GS reference method (CoRef-GS issues 1/2 and 2/2)"),
     ("baselines.run", "runnable CPU baselines (baselines issue)"),
-    ("leaderboard.tables", "paper-style leaderboard tables (leaderboard issue)"),
+    ("leaderboard.cli", "paper-style leaderboard tables (leaderboard issue)"),
     ("coquad.report", "HTML report with images and trajectories (first-run issue)"),
 ]
 
@@ -90,6 +90,16 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
         print(format_results_table(res))
         print()
     print(_comparison(results))
+    if _available("leaderboard.cli"):
+        from leaderboard.cli import main as leaderboard_main
+
+        paths = [str(out / "results" / k / "results.json") for k in results]
+        leaderboard_main(paths, True, "html", str(out / "leaderboard.html"))
+        leaderboard_main(paths, False, "md", str(out / "leaderboard.md"))
+        print()
+        print((out / "leaderboard.md").read_text())
+        done.append(f"leaderboard  {out / 'leaderboard.html'} (with the paper's published numbers), "
+                    f"{out / 'leaderboard.md'}")
     print()
     print(f"demo finished in {time.time() - t0:.1f} s. Written:")
     for d in done:

@@ -1,1 +1,16 @@
-"""Tables and plots from results.json files and the paper's published numbers (to come)."""
+"""Tables and plots from results.json files and the CoRef-GS paper's published numbers.
+
+API: `main(results, reported, fmt, out)` (the `coquad leaderboard` command), `render(...)`,
+`load_results`, `load_reported`, `check_reported`, `build_tables`, `to_markdown`, `to_latex`,
+`to_csv`, `to_html`, `write_plots`; errors are `LeaderboardError` (a `CoquadError`).
+"""
+from .reported_data import (REPORTED_CSV, LeaderboardError, build_reported, check_reported,
+                            load_reported)
+from .tables import build_tables, load_results
+from .render import to_csv, to_html, to_latex, to_markdown, tidy_rows
+from .cli import main, render
+from .plots import write_plots
+
+__all__ = ["main", "render", "LeaderboardError", "REPORTED_CSV", "build_reported", "check_reported",
+           "load_reported", "load_results", "build_tables", "to_markdown", "to_latex", "to_csv",
+           "to_html", "tidy_rows", "write_plots"]

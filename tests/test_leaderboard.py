@@ -1,0 +1,276 @@
+"""Leaderboard: published numbers, tables from results.json, the four formats."""
+import copy
+import io
+import json
+import re
+import shutil
+import subprocess
+from html.parser import HTMLParser
+
+import pandas as pd
+import pytest
+
+import leaderboard as L
+from leaderboard.render import CSV_COLUMNS
+from leaderboard.tables import REPRODUCED
+
+
+# ------------------------------------------------------------------ fixtures
+
+def _entry(miou, macc, bd=None):
+    e = {"mIoU": miou, "mAcc": macc, "acc50": 0.0, "num_queries": 4, "num_missing": 0}
+    if bd:
+        e["breakdown"] = bd
+    return e
+
+
+def _results(name, scenes, reg, fused_mean, a_mean, b_mean, bd=None):
+    """A minimal coquad-results/1 dict with known numbers (fractions)."""
+    sc = {k: {"registration": {"rot_deg": r, "tdir_deg": r, "scale_err": 0.0, "ate_rmse": r / 10},
+              "referring": {"fused": {"amodal": _entry(*v)}}}
+          for k, (v, r) in scenes.items()}
+    return {"format": "coquad-results/1", "method": {"name": name}, "scenes": sc,
+            "splits": {"sim": {"num_scenes": len(scenes),
+                               "registration": {m: {"mean": reg} for m in ("rot_deg", "tdir_deg")}
+                               | {"ate_rmse": {"mean": reg / 10}},
+                               "referring": {"fused": {"amodal": _entry(*fused_mean, bd)},
+                                             "A": {"amodal": _entry(*a_mean)},
+                                             "B": {"amodal": _entry(*b_mean)}}}}}
+
+
+@pytest.fixture
+def two_results(tmp_path):
+    bd = {"kind": {"local": {"mIoU": 0.4, "mAcc": 0.5}, "cooperative": {"mIoU": 0.8, "mAcc": 0.9}},
+          "relation_type": {"none": {"mIoU": 0.3, "mAcc": 0.4}}}
+    good = _results("good", {"sim/X1": ((0.60, 0.80), 1.0), "sim/X2": ((0.40, 0.70), 3.0)}, 2.0,
+                    (0.50, 0.75), (0.30, 0.40), (0.35, 0.45), bd)
+    weak = _results("weak", {"sim/X1": ((0.20, 0.90), 0.5), "sim/X2": ((0.50, 0.30), 9.0)}, 4.75,
+                    (0.35, 0.60), (0.10, 0.20), (0.40, 0.50))
+    paths = []
+    for d in (weak, good):          # given weak first: ranking must put good first
+        p = tmp_path / d["method"]["name"] / "results.json"
+        p.parent.mkdir()
+        p.write_text(json.dumps(d))
+        paths.append(str(p))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def toy_results(tmp_path_factory):
+    """A real results.json from the toy dataset and the perturbed reference submission."""
+    from coquad.evaluate import evaluate
+    from coquad.sanity import reference_submission
+    from coquad.toyscene import ToyConfig, make_toy_dataset
+    base = tmp_path_factory.mktemp("lb")
+    make_toy_dataset(base / "data", ("T0", "T1"), seed=3, config=ToyConfig(frames=6, query_views=3))
+    reference_submission(base / "data", base / "sub", kind="perturbed")
+    evaluate(base / "data", base / "sub", base / "res")
+    return str(base / "res" / "results.json")
+
+
+def _table(tables, key):
+    return next(t for t in tables if t.key == key)
+
+
+# ------------------------------------------------------------------ published numbers
+
+def test_reported_csv_is_tidy_and_shipped():
+    rows = L.load_reported()
+    assert set(L.reported_data.COLUMNS) <= set(rows[0])
+    assert {r["table"] for r in rows} == {"1", "2", "3a", "3b", "4a", "4b"}
+    assert all(r["provenance"].startswith("reported in the CoRef-GS paper, Table ") for r in rows)
+    t1 = {(r["split"], r["method"], r["metric"]): r["value"] for r in rows if r["table"] == "1"}
+    assert t1[("sim", "CoRef-GS", "ate_rmse")] == 0.029
+    assert t1[("real", "PhotoReg", "rot_deg")] == 85.734
+
+
+def test_table2_means_agree_with_per_scene_values_to_rounding():
+    rows = L.load_reported()
+    groups = {}
+    for r in rows:
+        if r["table"] == "2":
+            groups.setdefault((r["split"], r["method"], r["metric"]), {})[r["scene"]] = r
+    assert len(groups) == 32                      # 2 splits x 8 methods x 2 metrics
+    for key, cells in groups.items():
+        per = [c for s, c in cells.items() if s != "mean"]
+        assert len(per) == (7 if key[0] == "sim" else 8)
+        mean = cells["mean"]
+        calc = sum(c["value"] for c in per) / len(per)
+        tol = 0.5 * 10 ** -mean["decimals"] + 0.5 * 10 ** -min(c["decimals"] for c in per) + 1e-9
+        assert abs(calc - mean["value"]) <= tol, key
+
+
+def test_check_reported_finds_table1_vs_4a_ate():
+    bad = L.check_reported()
+    assert len(bad) == 1
+    assert "Table 1" in bad[0].what and "4a" in bad[0].what and "ate_rmse" in bad[0].what
+    assert (bad[0].expected, bad[0].published) == (0.029, 0.050)
+
+
+def test_check_reported_flags_a_wrong_mean():
+    rows = copy.deepcopy(L.load_reported())
+    for r in rows:
+        if (r["table"], r["split"], r["method"], r["scene"], r["metric"]) == ("2", "sim", "LangSplat", "mean", "mIoU"):
+            r["value"] = 26.4
+    assert any("LangSplat mIoU" in d.what for d in L.check_reported(rows))
+
+
+# ------------------------------------------------------------------ tables
+
+def test_tables_cells_bold_and_order(two_results):
+    res = L.load_results(two_results)
+    assert [r.name for r in res] == ["good", "weak"]          # ranked by fused mIoU
+    tables = L.build_tables(res, None)
+    reg = _table(tables, "registration")
+    assert [c.name for c in reg.columns] == ["Rot.", "T-dir", "ATE"]
+    assert all(c.lower_better for c in reg.columns)
+    rows = reg.sections[0].rows
+    assert [r.labels for r in rows] == [["good", REPRODUCED], ["weak", REPRODUCED]]
+    assert [c.text() for c in rows[0].cells] == ["2.000", "2.000", "0.200"]
+    assert [c.bold for c in rows[0].cells] == [True] * 3 and not any(c.bold for c in rows[1].cells)
+
+    ref = _table(tables, "referring_sim")
+    assert [c.name for c in ref.columns] == ["X1", "X2", "Mean"]   # arbitrary scene names
+    miou, macc = ref.sections
+    assert [r.labels[:2] for r in miou.rows] == [["good", "mIoU"], ["weak", "mIoU"]]
+    assert [c.text() for c in miou.rows[0].cells] == ["60.0", "40.0", "50.0"]   # percent
+    assert [c.text() for c in miou.rows[1].cells] == ["20.0", "50.0", "35.0"]
+    assert [c.bold for c in miou.rows[0].cells] == [True, False, True]
+    assert [c.bold for c in miou.rows[1].cells] == [False, True, False]
+    assert [c.bold for c in macc.rows[1].cells] == [True, False, False]       # mAcc bolded on its own
+
+    coop = _table(tables, "cooperation")
+    g = coop.sections[0].rows[0]
+    assert [c.text() for c in g.cells] == ["30.0", "40.0", "35.0", "45.0", "50.0", "75.0", "15.0", "30.0"]
+    w = coop.sections[0].rows[1]
+    assert [round(c.value, 6) for c in w.cells[6:]] == [-5.0, 10.0]
+
+    bd = _table(tables, "breakdown")
+    assert [c.text() for c in bd.sections[0].rows[0].cells[:5]] == ["40.0", "80.0", "–", "–", "30.0"]
+
+
+def test_reported_and_reproduced_rows_are_kept_apart(two_results):
+    tables = L.build_tables(L.load_results(two_results), L.load_reported())
+    reg = _table(tables, "registration")
+    assert [s.source for s in reg.sections] == ["reported in the CoRef-GS paper, Table 1", REPRODUCED]
+    assert reg.sections[0].rows[-1].labels[0] == "CoRef-GS" and reg.sections[0].rows[-1].cells[0].bold
+    assert reg.sections[1].rows[0].cells[0].bold          # best of the reproduced block, separately
+    keys = [t.key for t in tables]
+    assert "referring_sim_reported" in keys and "referring_sim_reproduced" in keys and "referring_real" in keys
+
+
+def test_toy_results_render_all_formats(toy_results, tmp_path):
+    for fmt in ("md", "latex", "csv", "html"):
+        out = tmp_path / f"lb.{fmt}"
+        assert L.main([toy_results], True, fmt, str(out)) == 0
+        assert out.stat().st_size > 1000
+    md = (tmp_path / "lb.md").read_text()
+    assert "reproduced with coquad" in md and "T0" in md and "↓" in md and "**" in md
+    assert "Table 4a" in md                                  # the disagreement note
+
+
+def test_main_stdout_and_errors(two_results, capsys, tmp_path):
+    assert L.main(two_results, False, "md", None) == 0
+    assert "| good | reproduced with coquad |" in capsys.readouterr().out
+    with pytest.raises(L.LeaderboardError, match="unknown format"):
+        L.main(two_results, False, "pdf", None)
+    with pytest.raises(L.LeaderboardError, match="not found"):
+        L.main([str(tmp_path / "nope.json")], False, "md", None)
+    with pytest.raises(L.LeaderboardError, match="nothing to show"):
+        L.main([], False, "md", None)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "other"}')
+    with pytest.raises(L.LeaderboardError, match="coquad-results/1"):
+        L.main([str(bad)], False, "md", None)
+    from coquad.errors import CoquadError
+    assert issubclass(L.LeaderboardError, CoquadError)
+
+
+# ------------------------------------------------------------------ formats
+
+def _latex_tabulars(tex):
+    return re.findall(r"\\begin\{tabular\}\{([^}]*)\}(.*?)\\end\{tabular\}", tex, re.S)
+
+
+def test_latex_booktabs_structure(two_results, tmp_path):
+    tex = L.render(two_results, True, "latex")
+    tabs = _latex_tabulars(tex)
+    assert len(tabs) == tex.count(r"\begin{table}") >= 5
+    for spec, body in tabs:
+        ncol = len(re.findall(r"[lcr]", spec))
+        assert body.strip().startswith(r"\toprule") and body.strip().endswith(r"\bottomrule")
+        assert body.count(r"\toprule") == 1 and body.count(r"\bottomrule") == 1
+        for line in body.splitlines():
+            line = line.strip()
+            if not line.endswith(r"\\"):
+                continue
+            n = 0
+            for cell in re.split(r"(?<!\\)&", line[:-2]):
+                m = re.match(r"\s*\\multicolumn\{(\d+)\}", cell)
+                n += int(m.group(1)) if m else 1
+            assert n == ncol, line
+    assert tex.count("{") - tex.count(r"\{") == tex.count("}") - tex.count(r"\}")
+    if shutil.which("pdflatex") is None:
+        pytest.skip("pdflatex not installed: structure checked, not compiled")
+    (tmp_path / "lb.tex").write_text(tex)
+    (tmp_path / "doc.tex").write_text("\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}"
+                                      "\\usepackage[utf8]{inputenc}\\begin{document}\\input{lb.tex}\\end{document}\n")
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout[-2000:]
+
+
+class _Checker(HTMLParser):
+    VOID = {"meta", "br", "hr", "img", "input", "link"}
+
+    def __init__(self):
+        super().__init__()
+        self.stack, self.tables, self.svgs, self.errors = [], 0, 0, []
+
+    def handle_starttag(self, tag, attrs):
+        self.tables += tag == "table"
+        self.svgs += tag == "svg"
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_startendtag(self, tag, attrs):
+        pass
+
+    def handle_endtag(self, tag):
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"unexpected </{tag}> (open: {self.stack[-3:]})")
+        else:
+            self.stack.pop()
+
+
+def test_html_well_formed_with_tables_and_charts(two_results):
+    text = L.render(two_results, True, "html")
+    p = _Checker()
+    p.feed(text)
+    p.close()
+    assert not p.errors and not p.stack
+    tables = L.build_tables(L.load_results(two_results), L.load_reported())
+    assert p.tables == len(tables) and p.svgs >= 3
+    assert "lbSort" in text and "http://" not in text.replace('xmlns="http://www.w3.org/2000/svg"', "")
+    assert "reproduced with coquad" in text and "<b>" in text
+
+
+def test_csv_round_trips_via_pandas(two_results):
+    text = L.render(two_results, True, "csv")
+    df = pd.read_csv(io.StringIO(text), keep_default_na=False)
+    assert list(df.columns) == CSV_COLUMNS
+    rows = L.tidy_rows(L.load_results(two_results), L.load_reported())
+    assert len(df) == len(rows)
+    assert df["value"].tolist() == pytest.approx([float(r["value"]) for r in rows])
+    g = df[(df.method == "good") & (df.scene == "sim/X1") & (df.setting == "fused") & (df.metric == "mIoU")
+           & (df.group == "")]
+    assert g["value"].tolist() == [60.0] and g["unit"].tolist() == ["%"]
+    m = df[(df.source == "reported") & (df.table == "2") & (df.split == "real") & (df.method == "CoRef-GS")
+           & (df.scene == "mean") & (df.metric == "mAcc")]
+    assert m["value"].tolist() == [89.0]
+
+
+def test_plots(two_results, tmp_path):
+    paths = L.write_plots(L.build_tables(L.load_results(two_results), L.load_reported()), tmp_path)
+    assert any(p.name == "cooperative_gain.png" for p in paths)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
