@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
@@ -41,7 +40,7 @@ from coquad import __version__
 from coquad.dataset import Camera, Dataset, DatasetError, Scene, frame_name
 from coquad.errors import CoquadError
 from coquad.geometry import quats_xyzw_to_matrices
-from coquad.io import IOFormatError, dumps_json, sha256_file, write_depth_mm
+from coquad.io import IOFormatError, atomic_directory, dumps_json, sha256_file, write_depth_mm
 
 FORMATS = ("colmap", "nerfstudio")
 #: The OpenCV → OpenGL camera-axis flip (y and z negated), applied on the right of `T_L_C`.
@@ -141,11 +140,14 @@ def _export(fmt: str, scene: Scene, agent: str, out: Path, points_per_frame: int
     try:
         cam = _check_inputs(scene, agent)
         _check_out(out)
-        with _atomic_dir(out) as tmp:
+        # built in a hidden sibling and renamed into place only on success (an empty `out` is replaced)
+        with atomic_directory(out, overwrite=True) as tmp:
             n_frames, n_points = _write(fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed,
                                         hardlink, command)
     except (DatasetError, IOFormatError) as e:
         raise ExportError(str(e)) from None
+    except OSError as e:
+        raise ExportError(f"{out}: cannot write the export ({e.strerror or e})") from None
     return _Result(out, n_frames, n_points)
 
 
@@ -172,35 +174,6 @@ def _check_out(out: Path) -> None:
         raise ExportError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
         raise ExportError(f"{out}: exists and is not empty; choose a new output folder")
-
-
-class _atomic_dir:
-    """Build `out` in a hidden sibling folder and rename it into place only on success."""
-
-    def __init__(self, out: Path):
-        self.out = out
-
-    def __enter__(self) -> Path:
-        parent = self.out.parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".partial", dir=parent))
-        except OSError as e:
-            raise ExportError(f"{self.out}: cannot create the output folder ({e.strerror or e})") from None
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is None:
-            try:
-                if self.out.is_dir():
-                    self.out.rmdir()  # empty (checked before); fails, and stops us, if it no longer is
-                os.replace(self.tmp, self.out)
-                return False
-            except OSError as e:
-                shutil.rmtree(self.tmp, ignore_errors=True)
-                raise ExportError(f"{self.out}: cannot move the export into place ({e.strerror or e})") from None
-        shutil.rmtree(self.tmp, ignore_errors=True)
-        return False
 
 
 def _progress(it: Iterable, total: int, desc: str) -> Iterable:
