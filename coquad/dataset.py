@@ -28,7 +28,7 @@ import numpy as np
 
 from coquad import DATASET_FORMAT, __version__
 from coquad.errors import CoquadError
-from coquad.geometry import GeometryError, Sim3
+from coquad.geometry import GeometryError, Sim3, axis_angle_rotation
 from coquad.io import (
     IOFormatError,
     Trajectory,
@@ -567,6 +567,23 @@ class Dataset:
 
 
 # --------------------------------------------------------------------------- writing
+
+
+def random_local_frame(rng: np.random.Generator) -> Sim3:
+    """`S_W_L`: a robot's odometry frame, a rigid transform of the world far from identity."""
+    R = axis_angle_rotation([0, 0, 1], float(rng.uniform(30, 330))) @ axis_angle_rotation(
+        rng.normal(size=3), float(rng.uniform(0.5, 3.0)))
+    t = np.r_[rng.uniform(2.0, 6.0, 2) * rng.choice([-1, 1], 2), rng.uniform(-0.5, 0.5)]
+    return Sim3(1.0, R, t)
+
+
+def shuffled_segments(ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Class-agnostic segments as SAM would give them: same regions, ids shuffled per frame."""
+    present = np.unique(ids)
+    present = present[present > 0]
+    lut = np.zeros(int(ids.max()) + 1 if ids.size else 1, dtype=np.uint16)
+    lut[present] = rng.permutation(len(present)) + 1
+    return lut[ids]
 
 
 class SceneWriter:

@@ -24,10 +24,12 @@ from coquad.dataset import (
     SceneInfo,
     SceneTruth,
     SceneWriter,
+    random_local_frame,
+    shuffled_segments,
     view_name,
     write_manifest,
 )
-from coquad.geometry import SE3, Sim3, axis_angle_rotation
+from coquad.geometry import SE3
 from coquad.io import Trajectory
 
 COLOURS = {"red": (200, 40, 40), "green": (40, 170, 60), "blue": (40, 70, 200), "yellow": (220, 200, 40)}
@@ -141,16 +143,6 @@ def _arc_poses(n: int, a0: float, a1: float, radius: float, height: float, rng: 
     return out
 
 
-def _random_local_frame(rng: np.random.Generator) -> Sim3:
-    """`S_W_L`: a rigid transform far from identity (yaw-dominated, as an odometry frame)."""
-    R = axis_angle_rotation([0, 0, 1], float(rng.uniform(40, 320))) @ axis_angle_rotation(
-        rng.normal(size=3), float(rng.uniform(1, 5))
-    )
-    t = rng.uniform(-3, 3, 3)
-    t[:2] += np.sign(t[:2]) * 2.0  # keep ‖t‖ well away from 0 so the direction is defined
-    return Sim3(1.0, R, t)
-
-
 def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed: int = 0,
                    config: ToyConfig = ToyConfig()) -> None:
     """Write one toy scene (public part and annotations) under `root`."""
@@ -161,7 +153,7 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
     cam = Camera(np.array([[f, 0, W / 2 - 0.5], [0, f, H / 2 - 0.5], [0, 0, 1]]), W, H)
     instances = toy_instances()
     arcs = {"A": (math.radians(-100), math.radians(0)), "B": (math.radians(80), math.radians(200))}
-    S_W_L = {a: _random_local_frame(rng_paths) for a in arcs}
+    S_W_L = {a: random_local_frame(rng_paths) for a in arcs}
     queries: list[Query] = []
     truths: dict[str, QueryTruth] = {}
     seen: dict[str, set[int]] = {}
@@ -180,10 +172,7 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
                 rgb, depth, ids = cast(cam, T_W_C, instances)
                 present = [int(x) for x in np.unique(ids) if x]
                 seen[a].update(present)
-                perm = rng_frames.permutation(len(present)) + 1  # segment ids shuffled per frame
-                masks2d = np.zeros_like(ids)
-                for j, iid in enumerate(present):
-                    masks2d[ids == iid] = perm[j]
+                masks2d = shuffled_segments(ids, rng_frames)
                 w.write_frame(a, i, rgb, depth, masks2d, ids)
             # held-out query views: between the mapping frames, a little higher
             qv_W = _arc_poses(config.query_views, a0 + 0.15, a1 - 0.15, 2.3, config.camera_height_m + 0.1, rng_paths)

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from coquad import __version__
-from coquad.dataset import (AgentInfo, Camera, Instance, SceneInfo, SceneTruth, SceneWriter, write_manifest)
+from coquad.dataset import (AgentInfo, Camera, Instance, SceneInfo, SceneTruth, SceneWriter, random_local_frame,
+                            shuffled_segments, write_manifest)
 from coquad.errors import CoquadError
 from coquad.geometry import SE3, Sim3, axis_angle_rotation
 from coquad.io import Trajectory
@@ -62,14 +63,6 @@ def stage_rngs(scene: SceneDef, seed: int) -> dict[str, np.random.Generator]:
     return {name: np.random.default_rng(child) for name, child in zip(STAGES, ss.spawn(len(STAGES)))}
 
 
-def random_local_frame(rng: np.random.Generator) -> Sim3:
-    """`S_W_L`: a robot's odometry frame, a rigid transform of the world far from identity."""
-    R = axis_angle_rotation([0, 0, 1], float(rng.uniform(30, 330))) @ axis_angle_rotation(
-        rng.normal(size=3), float(rng.uniform(0.5, 3.0)))
-    t = np.r_[rng.uniform(2.0, 6.0, 2) * rng.choice([-1, 1], 2), rng.uniform(-0.5, 0.5)]
-    return Sim3(1.0, R, t)
-
-
 def _turn_about_z(T_W_C: np.ndarray, angle_rad: float) -> np.ndarray:
     T = T_W_C.copy()
     T[:3, :3] = axis_angle_rotation([0, 0, 1], math.degrees(angle_rad)) @ T[:3, :3]
@@ -85,15 +78,6 @@ def _turn_towards(T_W_C: np.ndarray, layout, targets: list[int], rng: np.random.
         have = math.atan2(f[1], f[0])
         return _turn_about_z(T_W_C, want - have + float(rng.normal(0, 0.1)))
     return _turn_about_z(T_W_C, float(rng.choice([-1, 1]) * rng.uniform(1.05, 2.6)))
-
-
-def _masks2d(ids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Class-agnostic segments as SAM would give them: same regions, ids shuffled per frame."""
-    present = np.unique(ids)
-    present = present[present > 0]
-    lut = np.zeros(int(ids.max()) + 1 if ids.size else 1, dtype=np.uint16)
-    lut[present] = rng.permutation(len(present)) + 1
-    return lut[ids]
 
 
 def _view_dirs(T_W_C: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -157,7 +141,7 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
                     rend.set_pose(w.T_W_C[idx[k]])
                     rgb, depth, ids = rend.rgb(), rend.depth_m(), rend.instances()
                     # PNG encoding releases the GIL: it overlaps with the next frame's rendering
-                    pending.append(writer.submit(wr.write_frame, a, k, rgb, depth, _masks2d(ids, rngs["frames"]), ids))
+                    pending.append(writer.submit(wr.write_frame, a, k, rgb, depth, shuffled_segments(ids, rngs["frames"]), ids))
                     for i, c in zip(*np.unique(ids[ids > 0], return_counts=True)):
                         seen_px[a].setdefault(int(i), []).append((int(idx[k]), int(c)))
                     if len(pending) > 8:
