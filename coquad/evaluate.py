@@ -33,8 +33,9 @@ from coquad.geometry import GeometryError, Sim3, umeyama_alignment
 from coquad.io import atomic_directory, atomic_write_json, atomic_write_text, dumps_json, rle_to_coco
 from coquad.metrics import (
     ACC50_IOU_THRESHOLD,
-    ACC_IOU_THRESHOLD,
     joint_ate,
+    macc,
+    miou,
     registration_errors,
     registration_induced_rmse,
     rle_iou,
@@ -117,9 +118,9 @@ def _seg_stats(records: list[QueryRecord]) -> dict:
     inter = sum(r.intersection for r in records)
     union = sum(r.union for r in records)
     return {
-        "mIoU": float(ious.mean()) if n else None,
-        "mAcc": float(np.mean(ious > ACC_IOU_THRESHOLD)) if n else None,
-        "acc50": float(np.mean(ious > ACC50_IOU_THRESHOLD)) if n else None,
+        "mIoU": miou(ious) if n else None,
+        "mAcc": macc(ious) if n else None,
+        "acc50": macc(ious, ACC50_IOU_THRESHOLD) if n else None,
         "oIoU": (inter / union) if union else None,
         "num_queries": n,
         "num_missing": sum(r.missing for r in records),
