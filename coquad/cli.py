@@ -160,6 +160,55 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.out, fast=args.fast)
 
 
+# Commands owned by a stage package: `coquad NAME ARGS...` hands ARGS to that package's own argparse
+# (imported only when the command runs, so the core never imports a stage to start). Each entry:
+# name -> (help, {first word or None: (module, function)}).
+FORWARDED: dict[str, tuple[str, dict[str | None, tuple[str, str]]]] = {
+    "calibrate": ("calibrate a real capture: extrinsic | sync | poses | simulate",
+                  {None: ("calibration.cli", "calibrate_main")}),
+    "import": ("turn a recorded capture or drawn query masks into dataset format 1: capture | annotations",
+               {None: ("calibration.cli", "import_main")}),
+    "run": ("run a method on a dataset and write a submission: corefgs | baseline NAME",
+            {"corefgs": ("methods.corefgs.cli", "run_main"), "baseline": ("baselines.cli", "run_main")}),
+    "train": ("train a method's learned parts on the train split: corefgs",
+              {"corefgs": ("methods.corefgs.cli", "train_main")}),
+    "adapt": ("turn a published method's native output into a submission",
+              {None: ("baselines.cli", "adapt_main")}),
+}
+
+
+def _forward(command: str, rest: list[str]) -> int:
+    import importlib
+
+    help_text, table = FORWARDED[command]
+    if None in table:
+        module, func, argv = *table[None], rest
+    elif rest and rest[0] in table:
+        module, func, argv = *table[rest[0]], rest[1:]
+    else:
+        choices = " | ".join(k for k in table if k)
+        if rest and rest[0] in ("-h", "--help"):
+            print(f"usage: coquad {command} {{{choices}}} ...\n\n{help_text}")
+            return 0
+        got = f"'{rest[0]}'" if rest else "nothing"
+        print(f"coquad {command}: error: expected one of {choices}, got {got} (see coquad {command} --help)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        entry = getattr(importlib.import_module(module), func)
+    except (ImportError, AttributeError) as e:
+        print(f"coquad {command}: error: this stage is not installed ({module}.{func}: {e})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return int(entry(argv) or 0)
+    except CoquadError as e:
+        print(f"coquad {command}: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"coquad {command}: interrupted", file=sys.stderr)
+        return 130
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -266,10 +315,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="submission folder to write")
     r.add_argument("--seed", type=int, default=0)
     r.set_defaults(func=cmd_reference_submission)
+
+    for name, (help_text, _) in FORWARDED.items():
+        f = sub.add_parser(name, help=help_text, add_help=False)
+        f.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in FORWARDED:
+        return _forward(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
