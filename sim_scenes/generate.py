@@ -35,6 +35,15 @@ SEEN_MIN_PX = 400
 #: ... in at least this fraction of its mapping frames (5 %: 10 of 200).
 SEEN_MIN_FRAME_FRACTION = 0.05
 GENERATOR_NAME = "coquad.sim_scenes"
+#: The view-angle rule (notes/generation.md §5.1): at least this many shared objects must be seen by
+#: the two robots from view directions ≥ WIDE_VIEW_DEG apart: these are where left and right flip
+#: between the robots, which view-conditioned cooperative queries are about. Not every shared object:
+#: one against a side wall is seen by both robots from the same side whatever the paths do.
+MIN_WIDE_SHARED = 3
+WIDE_VIEW_DEG = 90.0
+#: A scene whose paths miss the rule is re-planned (a new paths stream, everything after it redrawn)
+#: up to this many times; attempt 0 is the plain seed, so scenes that pass at once are unchanged.
+MAX_PATH_ATTEMPTS = 4
 
 
 class GenerateError(CoquadError):
@@ -57,10 +66,36 @@ class GenerateConfig:
         return asdict(self)
 
 
-def stage_rngs(scene: SceneDef, seed: int) -> dict[str, np.random.Generator]:
-    """One generator per named stage, from `SeedSequence([seed, scene seed])` (DESIGN §2)."""
+def stage_rngs(scene: SceneDef, seed: int, attempt: int = 0) -> dict[str, np.random.Generator]:
+    """One generator per named stage, from `SeedSequence([seed, scene seed])` (DESIGN §2).
+
+    A re-planning `attempt` > 0 keeps the layout and materials streams and redraws the stages from
+    the paths on, from `SeedSequence([seed, scene seed, attempt])`."""
     ss = np.random.SeedSequence([int(seed), int(scene.seed)])
-    return {name: np.random.default_rng(child) for name, child in zip(STAGES, ss.spawn(len(STAGES)))}
+    rngs = {name: np.random.default_rng(child) for name, child in zip(STAGES, ss.spawn(len(STAGES)))}
+    if attempt:
+        later = STAGES[STAGES.index("paths"):]
+        ss2 = np.random.SeedSequence([int(seed), int(scene.seed), int(attempt)])
+        rngs.update({name: np.random.default_rng(child) for name, child in zip(later, ss2.spawn(len(later)))})
+    return rngs
+
+
+class _ViewRuleMissed(GenerateError):
+    """The paths of one attempt gave too few shared objects seen from directions ≥ 90° apart."""
+
+
+def widest_view_angle_deg(cam_xy_A: np.ndarray, cam_xy_B: np.ndarray, centre_xy: np.ndarray) -> float:
+    """The widest angle (deg, 0–180) between a view direction of A and one of B onto an object.
+
+    A view direction is the unit vector, on the floor plane, from a camera centre (one row of
+    `cam_xy_X`, from the frames where X sees the object) to the object's centre."""
+    d = [_view_dirs_xy(np.asarray(c, float), np.asarray(centre_xy, float)) for c in (cam_xy_A, cam_xy_B)]
+    return math.degrees(math.acos(float(np.clip((d[0] @ d[1].T).min(), -1, 1))))
+
+
+def _view_dirs_xy(cam_xy: np.ndarray, centre_xy: np.ndarray) -> np.ndarray:
+    v = centre_xy[None, :2] - cam_xy[:, :2]
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
 
 
 def _turn_about_z(T_W_C: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -80,13 +115,24 @@ def _turn_towards(T_W_C: np.ndarray, layout, targets: list[int], rng: np.random.
     return _turn_about_z(T_W_C, float(rng.choice([-1, 1]) * rng.uniform(1.05, 2.6)))
 
 
-def _view_dirs(T_W_C: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    v = centre[None, :2] - T_W_C[:, :2, 3]
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
-
-
 def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: bool = True) -> dict:
-    """Generate one scene into `root` (atomically); returns its summary."""
+    """Generate one scene into `root` (atomically); returns its summary.
+
+    Re-plans the paths (up to MAX_PATH_ATTEMPTS) when the view-angle rule is missed; raises
+    GenerateError if no attempt meets it."""
+    missed = []
+    for attempt in range(MAX_PATH_ATTEMPTS):
+        try:
+            summary = _generate_attempt(root, scene, cfg, progress, attempt)
+        except _ViewRuleMissed as e:
+            missed.append(str(e))
+            continue
+        summary["path_attempts"] = attempt + 1
+        return summary
+    raise GenerateError(f"{scene.key}: the view-angle rule failed on every path plan ({'; '.join(missed)})")
+
+
+def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: bool, attempt: int) -> dict:
     from sim_scenes.build import build_scene
     from sim_scenes.layout import make_layout
     from sim_scenes.paths import path_length, plan_paired_paths
@@ -95,7 +141,7 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
 
     t0 = time.time()
     backend = select_gl_backend()
-    rngs = stage_rngs(scene, cfg.seed)
+    rngs = stage_rngs(scene, cfg.seed, attempt)
     layout = make_layout(rngs["layout"], scene.room_type)
     built = build_scene(layout, rngs["materials"], cfg.width, cfg.height)
     plan = plan_paired_paths(layout, rngs["paths"])
@@ -193,13 +239,17 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
             shared = sorted(seen[agents[0]] & seen[agents[1]])
             angles, max_angles = [], []
             for i in shared:
-                c = layout.by_id(i).obb()[0]
-                d = [_view_dirs(walks[a].T_W_C[[f for f, _ in seen_px[a][i]]], c) for a in agents]
-                mean = [np.mean(x, axis=0) for x in d]
+                c = np.asarray(layout.by_id(i).obb()[0], float)
+                xy = [walks[a].T_W_C[[f for f, _ in seen_px[a][i]]][:, :2, 3] for a in agents]
+                mean = [np.mean(_view_dirs_xy(x, c), axis=0) for x in xy]
                 cosang = float(np.dot(mean[0], mean[1]) / (np.linalg.norm(mean[0]) * np.linalg.norm(mean[1]) + 1e-12))
                 angles.append(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))))
                 # the widest pair of views of the object, one from each robot
-                max_angles.append(math.degrees(math.acos(float(np.clip((d[0] @ d[1].T).min(), -1, 1)))))
+                max_angles.append(widest_view_angle_deg(xy[0], xy[1], c))
+            n_wide = int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG))
+            if n_wide < MIN_WIDE_SHARED:
+                raise _ViewRuleMissed(f"attempt {attempt}: {n_wide} of {len(shared)} shared objects seen "
+                                      f"≥ {WIDE_VIEW_DEG:.0f}° apart, {MIN_WIDE_SHARED} needed")
             instances = []
             for o in layout.objects:
                 c, s, yaw = o.obb()
@@ -218,7 +268,9 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
                 "shared_view_angle_deg": {
                     "mean_directions_median": float(np.median(angles)) if angles else None,
                     "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
-                    "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90)) if max_angles else None},
+                    "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90)) if max_angles else None,
+                    "count_widest_pair_ge_90": n_wide,
+                    "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)}},
                 "gl_backend": backend,
             })
             info = SceneInfo(

@@ -150,6 +150,55 @@ def test_generated_scene_is_valid_and_frames_are_consistent(sim_root):
     assert 0.2 <= summ["overlap_fraction"] <= 0.4
 
 
+def test_view_angle_rule_recomputed_from_the_files(sim_root):
+    """Shared objects (in both robots' maps) and their widest A/B view angle, re-derived from the
+    written instance maps, world poses and instance boxes; the rule's count must hold."""
+    from sim_scenes.generate import MIN_WIDE_SHARED, SEEN_MIN_FRAME_FRACTION, SEEN_MIN_PX
+
+    ds = Dataset(sim_root)
+    sc, ann = ds.scene("sim/S1"), ds.annotations("sim/S1")
+    summ = json.loads((sim_root / "sim/S1/scene.json").read_text())["extra"]["summary"]
+    W, H = sc.info.width, sc.info.height
+    n = sc.info.agents["A"].num_frames
+    min_px, min_frames = SEEN_MIN_PX * W * H / (640 * 480), math.ceil(SEEN_MIN_FRAME_FRACTION * n)
+    frames_with, seen = {}, {}
+    for a in ("A", "B"):
+        counts = [dict(zip(*np.unique(ann.instance_map(a, k), return_counts=True))) for k in range(n)]
+        ids = {int(i) for c in counts for i in c if i > 0}
+        frames_with[a] = {i: [k for k in range(n) if counts[k].get(i, 0) > 0] for i in ids}
+        seen[a] = {i for i in ids if sum(counts[k].get(i, 0) >= min_px for k in range(n)) >= min_frames}
+    shared = sorted(seen["A"] & seen["B"])
+    stored = {int(k): v for k, v in summ["shared_view_angle_deg"]["widest_pair_by_instance"].items()}
+    assert sorted(stored) == shared
+    centres = {i.id: np.asarray(i.center) for i in ann.truth.instances}
+    wide = 0
+    for i in shared:
+        best = 0.0
+        for ka in frames_with["A"][i]:
+            for kb in frames_with["B"][i]:
+                va = centres[i][:2] - ann.world_poses("A").pose(ka).t[:2]
+                vb = centres[i][:2] - ann.world_poses("B").pose(kb).t[:2]
+                best = max(best, math.degrees(math.atan2(abs(va[0] * vb[1] - va[1] * vb[0]), float(va @ vb))))
+        assert abs(best - stored[i]) < 1e-6, (i, best, stored[i])
+        wide += best >= 90
+    assert wide == summ["shared_view_angle_deg"]["count_widest_pair_ge_90"]
+    assert wide >= MIN_WIDE_SHARED
+
+
+def test_a_scene_missing_the_view_angle_rule_is_replanned_then_refused(tmp_path, monkeypatch):
+    import sim_scenes.generate as gen
+
+    monkeypatch.setattr(gen, "MIN_WIDE_SHARED", 10_000)
+    monkeypatch.setattr(gen, "MAX_PATH_ATTEMPTS", 2)
+    cfg = GenerateConfig(frames=4, query_views=2, width=64, height=48, motion="kinematic", shadows=False)
+    with pytest.raises(gen.GenerateError, match="view-angle rule failed on every path plan.*attempt 1"):
+        gen.generate_scene(tmp_path, SceneDef("sim", "S1", "living", 1000), cfg, progress=False)
+    assert not any(tmp_path.rglob("scene.json"))
+    # a re-planning attempt keeps the layout stream and redraws the paths
+    r0, r1 = stage_rngs(SceneDef("sim", "S1", "living", 1000), 0), stage_rngs(SceneDef("sim", "S1", "living", 1000), 0, 1)
+    assert r0["layout"].random() == r1["layout"].random() and r0["paths"].random() != r1["paths"].random()
+
+
 @pytest.mark.parametrize("room_type", sorted(ROOM_TYPES))
 def test_layout_rules(room_type):
     for seed in range(2):
