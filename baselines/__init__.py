@@ -1,1 +1,3 @@
-"""Runnable CPU baselines and adapters from other methods' native outputs (to come)."""
+"""Runnable CPU baselines (`coquad run baseline`), adapters from other methods' native outputs
+(`coquad adapt`), the exporters those methods are run through (`export`) and the report
+(`report.leaderboard`). docs/BASELINES.md describes each."""

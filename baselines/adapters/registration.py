@@ -1,0 +1,162 @@
+"""Registration adapters: a `T_<X>_to_A` from what RegGS and PhotoReg write (method.md §6).
+
+Neither method saves the map-to-map transform, so both recover it from point sets the method
+moved: camera centres (RegGS) or Gaussian means (PhotoReg), fitted with Umeyama's Sim(3)
+(`coquad.geometry.umeyama_alignment`).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from coquad.dataset import Scene
+from coquad.errors import CoquadError
+from coquad.geometry import GeometryError, Sim3, umeyama_alignment
+
+
+class AdapterError(CoquadError):
+    """A native output that cannot be read or does not fit the dataset."""
+
+
+def torch_load(path: Path, what: str):
+    """`torch.load(path, map_location="cpu", weights_only=True)` with one-line errors.
+
+    weights_only=True accepts tensors, nn.Parameter, dicts, lists, tuples, ints, floats, strings
+    and None; that covers RegGS's [N,4,4] tensor and an Inria-3DGS checkpoint
+    `(capture_tuple, iteration)` including its Adam `state_dict()` (verified with torch 2.13 in
+    tests/test_adapters.py), so no `add_safe_globals` is needed. A file holding other pickled
+    objects is refused rather than executed.
+    """
+    import pickle
+
+    try:
+        import torch
+    except ImportError:
+        raise AdapterError(f"reading {what} needs torch: pip install 'coquad[method]'") from None
+
+    path = Path(path)
+    if not path.is_file():
+        raise AdapterError(f"{path}: {what} not found")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError, AttributeError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise AdapterError(f"{path}: not a readable torch file for {what} ({first})") from None
+
+
+# --------------------------------------------------------------------------- RegGS
+
+
+def read_frame_list(path: Path, scene: Scene) -> list[tuple[str, int]]:
+    """RegGS row → (agent, frame index): one line per row of `estimated_c2w.ckpt`, `A 000012`
+    (agent letter and our frame name, or `A/000012`); `#` comments and blank lines skipped."""
+    path = Path(path)
+    if not path.is_file():
+        raise AdapterError(f"{path}: frame list not found (one line 'AGENT FRAME' per RegGS frame)")
+    out = []
+    for ln, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        s = line.split("#", 1)[0].strip()
+        if not s:
+            continue
+        m = re.fullmatch(r"([A-Z])[\s/,]+(\d+)(?:\.png)?", s)
+        if not m:
+            raise AdapterError(f"{path}:{ln}: expected 'AGENT FRAME' (e.g. 'A 000012'), got {s!r}")
+        a, i = m.group(1), int(m.group(2))
+        if a not in scene.info.agents:
+            raise AdapterError(f"{path}:{ln}: scene {scene.key} has no agent {a}")
+        if i >= scene.info.agents[a].num_frames:
+            raise AdapterError(f"{path}:{ln}: agent {a} has {scene.info.agents[a].num_frames} frames, no frame {i}")
+        out.append((a, i))
+    return out
+
+
+def reggs_transforms(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scene) -> dict[str, Sim3]:
+    """`T_<X>_to_A = S_A ∘ S_X⁻¹`, S_X the Umeyama Sim(3) from RegGS's camera centres of X's
+    frames onto X's local centres (poses.txt) of the same frames (maps RegGS's frame into L_X)."""
+    S = {}
+    for a in scene.agents:
+        rows = [k for k, (b, _) in enumerate(frames) if b == a]
+        if len(rows) < 3:
+            raise AdapterError(f"{scene.key}: the frame list has {len(rows)} frame(s) of agent {a}; "
+                               "at least 3 (not collinear) are needed to fit its Sim(3)")
+        local = scene.poses(a).positions[[frames[k][1] for k in rows]]
+        try:
+            S[a] = umeyama_alignment(c2w[rows, :3, 3], local, with_scale=True)
+        except GeometryError as e:
+            raise AdapterError(f"{scene.key}: agent {a}: {e}") from None
+    return {a: S["A"] @ S[a].inverse() for a in scene.agents if a != "A"}
+
+
+def load_reggs(native: Path, frames_path: Path | None, scene: Scene) -> tuple[dict[str, Sim3], dict]:
+    native = Path(native)
+    ckpt = native / "estimated_c2w.ckpt" if native.is_dir() else native
+    c2w = torch_load(ckpt, "RegGS estimated_c2w.ckpt")
+    import torch
+
+    if not isinstance(c2w, torch.Tensor) or c2w.ndim != 3 or tuple(c2w.shape[1:]) != (4, 4):
+        shape = tuple(c2w.shape) if isinstance(c2w, torch.Tensor) else type(c2w).__name__
+        raise AdapterError(f"{ckpt}: expected a [N, 4, 4] tensor of camera-to-world poses, got {shape}")
+    c2w = c2w.detach().double().numpy()
+    if not np.all(np.isfinite(c2w)):
+        raise AdapterError(f"{ckpt}: non-finite poses")
+    if frames_path is None:
+        frames_path = (native if native.is_dir() else native.parent) / "coquad_frames.txt"
+    frames = read_frame_list(frames_path, scene)
+    if len(frames) != len(c2w):
+        raise AdapterError(f"{frames_path}: {len(frames)} frames listed, {ckpt.name} has {len(c2w)} poses")
+    T = reggs_transforms(c2w, frames, scene)
+    return T, {"poses": len(c2w), "frames": frames_path.as_posix()}
+
+
+# --------------------------------------------------------------------------- PhotoReg
+
+
+def _capture_xyz(obj, path: Path) -> np.ndarray:
+    """The means of an Inria-3DGS checkpoint `(capture, iteration)`, capture[1] = _xyz [N, 3]."""
+    import torch
+
+    if not (isinstance(obj, (tuple, list)) and len(obj) == 2 and isinstance(obj[0], (tuple, list))
+            and len(obj[0]) >= 2 and isinstance(obj[0][1], torch.Tensor)):
+        raise AdapterError(f"{path}: expected torch.save((gaussians.capture(), iteration)) with the means "
+                           "as capture[1] (Inria 3DGS checkpoint layout)")
+    xyz = obj[0][1].detach().double().numpy()
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) < 3 or not np.all(np.isfinite(xyz)):
+        raise AdapterError(f"{path}: capture[1] must be a finite [N, 3] tensor of means, got {tuple(xyz.shape)}")
+    return xyz
+
+
+def photoreg_transform(xyz1: np.ndarray, xyz2: np.ndarray, xyz_new: np.ndarray) -> Sim3:
+    """`T_{1←2} = S1⁻¹ ∘ S2`: gnew's means are cat(S1(g1), S2(g2)) (PhotoReg gsMerge.py), so the
+    Umeyama fits of g1 → gnew[:N1] and g2 → gnew[N1:] are exact."""
+    n1, n2 = len(xyz1), len(xyz2)
+    if len(xyz_new) != n1 + n2:
+        raise AdapterError(f"gnew.pth has {len(xyz_new)} Gaussians, the two sources {n1} + {n2} = {n1 + n2}; "
+                           "give the checkpoints PhotoReg was run with (--start_checkpoint, --start_checkpoint2)")
+    try:
+        S1 = umeyama_alignment(xyz1, xyz_new[:n1], with_scale=True)
+        S2 = umeyama_alignment(xyz2, xyz_new[n1:], with_scale=True)
+    except GeometryError as e:
+        raise AdapterError(f"PhotoReg: {e}") from None
+    return S1.inverse() @ S2
+
+
+def load_photoreg(native: Path, source1: Path, source2: Path, scene: Scene, agent1: str, agent2: str
+                  ) -> tuple[dict[str, Sim3], dict]:
+    native = Path(native)
+    gnew = native / "gnew.pth" if native.is_dir() else native
+    if agent1 not in scene.info.agents or agent2 not in scene.info.agents or agent1 == agent2:
+        raise AdapterError(f"--agent1/--agent2 must be two different agents of {scene.key} ({', '.join(scene.agents)})")
+    x_new = _capture_xyz(torch_load(gnew, "PhotoReg gnew.pth"), gnew)
+    x1 = _capture_xyz(torch_load(source1, "PhotoReg first source checkpoint"), Path(source1))
+    x2 = _capture_xyz(torch_load(source2, "PhotoReg second source checkpoint"), Path(source2))
+    T_1_2 = photoreg_transform(x1, x2, x_new)  # maps L_agent2 into L_agent1
+    if agent1 == "A":
+        T = {agent2: T_1_2}
+    elif agent2 == "A":
+        T = {agent1: T_1_2.inverse()}
+    else:
+        raise AdapterError("one of --agent1/--agent2 must be A (the reference frame)")
+    return T, {"gaussians": [len(x1), len(x2)]}

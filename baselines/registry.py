@@ -1,0 +1,205 @@
+"""The runnable baselines, by name, each with named configurations (as hloc's `confs`).
+
+    BASELINES["icp"].run(scene, conf, init) -> SceneOutput
+
+A baseline reads only the public part of a scene (`coquad.dataset.Scene`) and returns the JSON
+body of that scene in a submission (registration and/or referring). Adding one = one function
+and one `Baseline(...)` entry: the CLI (`coquad run baseline NAME`), `--conf` and `--set` pick it
+up. The referring baselines (semantic-only, nearest-landmark, random-candidate) need CoRef-GS's
+candidate machinery and will be registered here with the method (docs/BASELINES.md).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from coquad.dataset import Scene
+from coquad.errors import CoquadError
+from coquad.geometry import Sim3
+
+
+class BaselineError(CoquadError):
+    """A baseline that cannot run: unknown name or configuration, unusable input."""
+
+
+@dataclass
+class SceneOutput:
+    """What a baseline produced for one scene: `T_<X>_to_A` per agent X ≠ A (and later masks)."""
+
+    transforms: dict[str, Sim3] = field(default_factory=dict)
+    referring: dict[str, dict[str, Any]] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)  # per-agent diagnostics (fitness, time …)
+
+    def to_json(self) -> dict:
+        body: dict[str, Any] = {"registration": {f"T_{a}_to_A": T.to_json() for a, T in sorted(self.transforms.items())}}
+        if self.referring:
+            body["referring"] = self.referring
+        return body
+
+
+Runner = Callable[[Scene, dict, dict[str, Sim3]], SceneOutput]
+
+
+@dataclass
+class Baseline:
+    name: str
+    run: Runner
+    confs: dict[str, dict]
+    description: str
+    inputs: list[str]
+    default_conf: str = "default"
+
+    def conf(self, name: str | None, overrides: dict[str, Any] | None = None) -> dict:
+        name = name or self.default_conf
+        if name not in self.confs:
+            raise BaselineError(f"baseline {self.name!r} has no configuration {name!r} "
+                                f"(configurations: {', '.join(self.confs)})")
+        c = dict(self.confs[name])
+        for k, v in (overrides or {}).items():
+            if k not in c:
+                raise BaselineError(f"baseline {self.name!r}: unknown setting {k!r} "
+                                    f"(settings: {', '.join(sorted(c))})")
+            if isinstance(c[k], (list, tuple, bool)):
+                c[k] = _parse_like(c[k], v)
+            else:
+                try:
+                    c[k] = type(c[k])(v)
+                except ValueError:
+                    raise BaselineError(f"baseline {self.name!r}: {k} must be a {type(c[k]).__name__}, got {v!r}") from None
+        return c
+
+
+def _parse_like(ref: Any, v: Any) -> Any:
+    if isinstance(ref, bool):
+        if isinstance(v, bool):
+            return v
+        s = str(v).lower()
+        if s in ("1", "true", "yes", "on"):
+            return True
+        if s in ("0", "false", "no", "off"):
+            return False
+        raise BaselineError(f"expected a boolean, got {v!r}")
+    if isinstance(ref, (list, tuple)):
+        try:
+            return tuple(float(x) for x in str(v).split(",") if x.strip())
+        except ValueError:
+            raise BaselineError(f"expected comma-separated numbers, got {v!r}") from None
+    raise BaselineError(f"setting of type {type(ref).__name__} cannot be set from the command line")
+
+
+# --------------------------------------------------------------------------- registration baselines
+
+RGBD_INPUTS = ["depth", "poses.txt (local poses T_L_C)", "camera.json (intrinsics)"]
+
+
+def _others(scene: Scene) -> list[str]:
+    return [a for a in scene.agents if a != "A"]
+
+
+def run_identity(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+    """`T_<X>_to_A = I` for every agent: the paper's RegGS (ID) starting point, no alignment."""
+    return SceneOutput({a: Sim3.identity() for a in _others(scene)})
+
+
+def _clouds(scene: Scene, conf: dict) -> dict:
+    from baselines.clouds import backproject_agent
+
+    return {a: backproject_agent(scene, a, conf["pixel_stride"], conf["frame_stride"], conf["max_depth_m"]).points
+            for a in scene.agents}
+
+
+def _schedule(conf: dict) -> list[tuple[float, float, int]]:
+    return [(float(v), float(v) * conf["corr_factor"], int(conf["iterations"])) for v in conf["voxels_m"]]
+
+
+def run_icp(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+    """Multi-scale point-to-plane ICP of each agent's depth cloud onto A's, from `init` (identity
+    when none is given). See `baselines.icp` for what is estimated (SE(3) unless with_scale)."""
+    from baselines.icp import multiscale_icp
+
+    clouds = _clouds(scene, conf)
+    out = SceneOutput()
+    for a in _others(scene):
+        t0 = time.perf_counter()
+        T0 = init.get(a, Sim3.identity())
+        if len(clouds[a]) < 6 or len(clouds["A"]) < 6:
+            raise BaselineError(f"{scene.key}: too few valid depth points for ICP (agent {a} or A)")
+        res = multiscale_icp(clouds[a], clouds["A"], T0, _schedule(conf), conf["with_scale"], conf["tukey_factor"])
+        out.transforms[a] = res.T_dst_src
+        out.info[a] = {"fitness": res.fitness, "inlier_rmse_m": res.inlier_rmse, "iterations": res.iterations,
+                       "init": "given" if a in init else "identity", "seconds": time.perf_counter() - t0}
+    return out
+
+
+def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+    """FPFH + RANSAC global registration on the depth clouds, refined by point-to-plane ICP."""
+    from baselines.clouds import estimate_normals, voxel_downsample
+    from baselines.fpfh import compute_fpfh, mutual_matches, ransac_registration
+    from baselines.icp import multiscale_icp
+
+    clouds = _clouds(scene, conf)
+    v = float(conf["voxel_m"])
+    prep = {}
+    for a, pts in clouds.items():
+        p = voxel_downsample(pts, v)
+        if len(p) < 10:
+            raise BaselineError(f"{scene.key}: agent {a} has too few depth points for FPFH ({len(p)})")
+        n = estimate_normals(p, conf["normal_radius_factor"] * v)
+        prep[a] = (p, compute_fpfh(p, n, conf["feature_radius_factor"] * v, conf["feature_max_nn"]))
+    out = SceneOutput()
+    pA, fA = prep["A"]
+    for a in _others(scene):
+        t0 = time.perf_counter()
+        p, f = prep[a]
+        m = mutual_matches(f, fA)
+        rr = ransac_registration(p, pA, m, conf["ransac_corr_factor"] * v, conf["ransac_hypotheses"],
+                                 seed=conf["seed"])
+        T = rr.T_dst_src
+        info = {"matches": rr.num_matches, "ransac_inliers": rr.num_inliers, "hypotheses": rr.hypotheses}
+        if conf["refine_icp"]:
+            res = multiscale_icp(clouds[a], clouds["A"], T, _schedule(conf), False, conf["tukey_factor"])
+            T = res.T_dst_src
+            info.update(fitness=res.fitness, inlier_rmse_m=res.inlier_rmse)
+        out.transforms[a] = T
+        info["seconds"] = time.perf_counter() - t0
+        out.info[a] = info
+    return out
+
+
+_CLOUD = {"pixel_stride": 4, "frame_stride": 1, "max_depth_m": 8.0}
+
+BASELINES: dict[str, Baseline] = {
+    "identity": Baseline(
+        "identity", run_identity, {"default": {}},
+        "T_B_to_A = identity (no alignment; the RegGS (ID) starting point)", []),
+    "icp": Baseline(
+        "icp", run_icp,
+        {"default": {**_CLOUD, "voxels_m": (0.2, 0.1, 0.05), "corr_factor": 4.0, "iterations": 30,
+                     "with_scale": False, "tukey_factor": 1.0},
+         "fine": {**_CLOUD, "pixel_stride": 2, "voxels_m": (0.1, 0.05, 0.025), "corr_factor": 3.0,
+                  "iterations": 40, "with_scale": False, "tukey_factor": 1.0},
+         "sim3": {**_CLOUD, "voxels_m": (0.2, 0.1, 0.05), "corr_factor": 4.0, "iterations": 30,
+                  "with_scale": True, "tukey_factor": 1.0}},
+        "point-to-plane ICP on the depth clouds (from identity, or from --init)", RGBD_INPUTS),
+    "fpfh-ransac": Baseline(
+        "fpfh-ransac", run_fpfh_ransac,
+        {"default": {**_CLOUD, "voxel_m": 0.1, "normal_radius_factor": 2.5, "feature_radius_factor": 5.0,
+                     "feature_max_nn": 100, "ransac_corr_factor": 1.5, "ransac_hypotheses": 20000,
+                     "seed": 0, "refine_icp": True, "voxels_m": (0.1, 0.05), "corr_factor": 3.0,
+                     "iterations": 30, "tukey_factor": 1.0}},
+        "FPFH features + RANSAC global registration, refined by point-to-plane ICP", RGBD_INPUTS),
+}
+
+
+def get(name: str) -> Baseline:
+    if name not in BASELINES:
+        raise BaselineError(f"unknown baseline {name!r} (baselines: {', '.join(BASELINES)})")
+    return BASELINES[name]
+
+
+def _json_safe(info: dict) -> dict:
+    return {k: (float(v) if isinstance(v, (np.floating,)) else v) for k, v in info.items()}
