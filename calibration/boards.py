@@ -1,0 +1,325 @@
+"""Calibration boards: chessboard and ChArUco detection, PnP, per-frame gates, and rendering.
+
+Pattern frame P (the PnP object frame), ../shared/notes/calibration.md §5:
+- chessboard: origin at the first inner corner, x along a corner row (index fastest), y along
+  the columns, z = x × y into the board (a camera squarely facing the printed face gets R ≈ I);
+- ChArUco: origin at the outer board corner, OpenCV's `getChessboardCorners()` (first corner at
+  (s, s, 0)), same axis directions.
+
+The chessboard's 180° corner-order ambiguity (the detectors return either order; SB and the
+classic detector disagreed in 17/17 views, opencv#22083) is resolved from the image: with an
+even × odd square count the board is not 180°-symmetric in colour, so the square diagonally
+outside corner 0 must be dark; a mirrored order (wrong handedness) is repaired first. ChArUco ids
+make the order unique.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coquad.errors import CoquadError
+
+
+class BoardError(CoquadError):
+    """A board specification that is invalid, or a detection that cannot be used."""
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """A printed board: `squares_x` × `squares_y` squares of `square_m` metres."""
+
+    kind: str = "chessboard"  # chessboard | charuco
+    squares_x: int = 10
+    squares_y: int = 7
+    square_m: float = 0.03
+    marker_m: float = 0.0  # ChArUco marker side
+    dictionary: str = "DICT_4X4_250"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("chessboard", "charuco"):
+            raise BoardError(f"board kind must be 'chessboard' or 'charuco', got {self.kind!r}")
+        if self.squares_x < 3 or self.squares_y < 3:
+            raise BoardError("a board needs at least 3 × 3 squares")
+        if not (self.square_m > 0 and math.isfinite(self.square_m)):
+            raise BoardError("square_m must be > 0")
+        if self.kind == "charuco" and not (0 < self.marker_m < self.square_m):
+            raise BoardError("a ChArUco board needs 0 < marker_m < square_m")
+
+    @property
+    def inner(self) -> tuple[int, int]:
+        return self.squares_x - 1, self.squares_y - 1
+
+    @property
+    def asymmetric(self) -> bool:
+        """True when the chessboard colouring is not 180°-symmetric (one side even, one odd)."""
+        return (self.squares_x + self.squares_y) % 2 == 1
+
+    def object_points(self) -> np.ndarray:
+        """All corner positions in P (m), in the detector's id order, `(n, 3)`."""
+        if self.kind == "charuco":
+            return np.asarray(self.cv_board().getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
+        nx, ny = self.inner
+        g = np.mgrid[0:nx, 0:ny].T.reshape(-1, 2).astype(np.float64) * self.square_m
+        return np.c_[g, np.zeros(len(g))]
+
+    def cv_board(self):
+        import cv2
+
+        if self.kind != "charuco":
+            raise BoardError("only a ChArUco board has an OpenCV board object")
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_m, self.marker_m, d)
+
+    def outline_m(self) -> tuple[float, float, float, float]:
+        """Printed area in P: (x0, y0, x1, y1), metres."""
+        s = self.square_m
+        if self.kind == "charuco":
+            return 0.0, 0.0, self.squares_x * s, self.squares_y * s
+        return -s, -s, (self.squares_x - 1) * s, (self.squares_y - 1) * s
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_json(obj: dict, where: str = "board") -> "BoardSpec":
+        try:
+            return BoardSpec(**obj)
+        except TypeError as e:
+            raise BoardError(f"{where}: {e}") from None
+
+    @staticmethod
+    def parse(text: str) -> "BoardSpec":
+        """`chessboard:10x7:0.03`, `charuco:7x5:0.04:0.03[:DICT_4X4_250]`, or a JSON file path."""
+        p = Path(text)
+        if p.suffix == ".json" or p.is_file():
+            try:
+                return BoardSpec.from_json(json.loads(p.read_text()), str(p))
+            except (OSError, json.JSONDecodeError) as e:
+                raise BoardError(f"{p}: cannot read board file ({e})") from None
+        parts = text.split(":")
+        try:
+            sx, sy = (int(v) for v in parts[1].lower().split("x"))
+            if parts[0] == "chessboard" and len(parts) == 3:
+                return BoardSpec("chessboard", sx, sy, float(parts[2]))
+            if parts[0] == "charuco" and len(parts) in (4, 5):
+                return BoardSpec("charuco", sx, sy, float(parts[2]), float(parts[3]),
+                                 parts[4] if len(parts) == 5 else "DICT_4X4_250")
+        except (IndexError, ValueError):
+            pass
+        raise BoardError(f"board {text!r}: expected chessboard:SXxSY:SQUARE_M or "
+                         "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT], or a board JSON file")
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def render_board(spec: BoardSpec, px_per_square: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """The printed board as a grey image and `S`, the 3×3 map from image pixels to P (x, y, 1).
+
+    Pixel-centre convention: square edges lie on pixel boundaries (k·pps − 0.5), so a corner
+    is at a half-integer pixel coordinate and warping with `H = K [r1 r2 t] S` is unbiased.
+    """
+    import cv2
+
+    pps = int(px_per_square)
+    m = pps  # white margin of one square
+    sx, sy = spec.squares_x, spec.squares_y
+    W, H = sx * pps + 2 * m, sy * pps + 2 * m
+    if spec.kind == "charuco":
+        img = spec.cv_board().generateImage((W, H), marginSize=m, borderBits=1)
+    else:
+        img = np.full((H, W), 255, np.uint8)
+        for j in range(sy):
+            for i in range(sx):
+                if (i + j) % 2 == 0:  # square (0, 0), outside inner corner 0, is black
+                    img[m + j * pps: m + (j + 1) * pps, m + i * pps: m + (i + 1) * pps] = 0
+    # pixel (u, v) ↔ P: x = (u − u0) / ppm with the P origin at pixel u0
+    ppm = pps / spec.square_m
+    x0, y0 = (0.0, 0.0) if spec.kind == "charuco" else (-spec.square_m, -spec.square_m)
+    u0 = m - 0.5 - x0 * ppm
+    v0 = m - 0.5 - y0 * ppm
+    S = np.array([[1 / ppm, 0, -u0 / ppm], [0, 1 / ppm, -v0 / ppm], [0, 0, 1.0]])
+    return img, S
+
+
+def render_view(board_img: np.ndarray, S: np.ndarray, K: np.ndarray, T_O_P: np.ndarray,
+                width: int, height: int, rng: np.random.Generator | None = None,
+                noise_grey: float = 2.0, background: int = 110, supersample: int = 2) -> np.ndarray:
+    """RGB image of the board seen from pose `T_O_P` (pinhole K, no distortion).
+
+    Warps at `supersample`× and area-averages down (anti-aliasing), adds Gaussian grey noise.
+    """
+    import cv2
+
+    ss = int(supersample)
+    # supersampled pixel centre (U, V) ↔ original (u, v) = ((U + 0.5) / ss − 0.5, …)
+    A = np.array([[ss, 0, (ss - 1) / 2], [0, ss, (ss - 1) / 2], [0, 0, 1.0]])
+    Rt = np.c_[T_O_P[:3, 0], T_O_P[:3, 1], T_O_P[:3, 3]]
+    Hm = A @ K @ Rt @ S
+    big = cv2.warpPerspective(board_img, Hm, (width * ss, height * ss), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=background)
+    img = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32)
+    if rng is not None and noise_grey > 0:
+        img += rng.normal(0.0, noise_grey, img.shape).astype(np.float32)
+    g = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return np.repeat(g[..., None], 3, axis=2)
+
+
+# --------------------------------------------------------------------------- detection
+
+
+@dataclass
+class Detection:
+    """Board corners found in one image: pixel positions and their P coordinates."""
+
+    image_points: np.ndarray  # (n, 2) px
+    object_points: np.ndarray  # (n, 3) m, in P
+    ids: np.ndarray  # (n,) corner ids (index into spec.object_points())
+    reordered: str = ""  # "", "rotated-180", "mirrored", "mirrored+rotated-180"
+
+
+def _gray(img: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+
+
+def _fix_chessboard_order(gray: np.ndarray, corners: np.ndarray, spec: BoardSpec) -> tuple[np.ndarray, str]:
+    """Put detected inner corners in the pattern's order (see the module docstring)."""
+    import cv2
+
+    nx, ny = spec.inner
+    grid = corners.reshape(ny, nx, 2)
+    how = []
+    # handedness: x (along a row) × y (down the columns) must point into the image (+z, y down)
+    dx = grid[0, -1] - grid[0, 0]
+    dy = grid[-1, 0] - grid[0, 0]
+    if dx[0] * dy[1] - dx[1] * dy[0] < 0:
+        grid = grid[:, ::-1]
+        how.append("mirrored")
+    if spec.asymmetric:
+        obj = spec.object_points()[:, :2] / spec.square_m
+        H, _ = cv2.findHomography(obj, grid.reshape(-1, 2))
+        if H is not None:
+            probe = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]], np.float64)
+            uv = cv2.perspectiveTransform(probe[None], H)[0]
+            vals = []
+            for u, v in uv:
+                x, y = int(round(u)), int(round(v))
+                if not (2 <= x < gray.shape[1] - 2 and 2 <= y < gray.shape[0] - 2):
+                    vals = []
+                    break
+                vals.append(float(gray[y - 1:y + 2, x - 1:x + 2].mean()))
+            # square (−½, −½) is black, its neighbours (½, −½) and (−½, ½) white
+            if vals and vals[0] > 0.5 * (vals[1] + vals[2]):
+                grid = grid[::-1, ::-1]
+                how.append("rotated-180")
+    return grid.reshape(-1, 2), "+".join(how)
+
+
+def detect_board(img: np.ndarray, spec: BoardSpec, detector: str = "sb") -> Detection | None:
+    """Corners of `spec` in an image (RGB or grey), sub-pixel; None if the board is not found.
+
+    Chessboard: `findChessboardCornersSB` (sub-pixel built in, Duda & Frese BMVC 2018) or the
+    classic detector + `cornerSubPix` (`detector="classic"`); one detector per run (the two
+    return opposite orders). ChArUco: `CharucoDetector.detectBoard` + `matchImagePoints`.
+    """
+    import cv2
+
+    gray = _gray(img)
+    if spec.kind == "charuco":
+        det = cv2.aruco.CharucoDetector(spec.cv_board())
+        cc, cid, _, _ = det.detectBoard(gray)
+        if cid is None or len(cid) < 6:
+            return None
+        ids = cid.reshape(-1).astype(int)
+        obj = spec.object_points()[ids]
+        return Detection(cc.reshape(-1, 2).astype(np.float64), obj, ids)
+    size = spec.inner
+    if detector == "sb":
+        ok, corners = cv2.findChessboardCornersSB(
+            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+    elif detector == "classic":
+        ok, corners = cv2.findChessboardCorners(
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+        if ok:
+            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
+                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3))
+    else:
+        raise BoardError(f"detector must be 'sb' or 'classic', got {detector!r}")
+    if not ok:
+        return None
+    pts, how = _fix_chessboard_order(gray, corners.reshape(-1, 2).astype(np.float64), spec)
+    n = len(pts)
+    return Detection(pts, spec.object_points(), np.arange(n), how)
+
+
+# --------------------------------------------------------------------------- PnP
+
+
+@dataclass
+class PnPResult:
+    T_O_P: np.ndarray  # board pattern in the optical frame (4×4)
+    rms_px: float
+    ambiguity_ratio: float  # RMS of IPPE's second solution / first (planar flip); large = unambiguous
+    n_points: int
+    ok: bool
+    reason: str = ""
+
+
+def project(K: np.ndarray, dist: np.ndarray | None, T_O_P: np.ndarray, pts_P: np.ndarray) -> np.ndarray:
+    """Pixel projections of P points under one or many poses, OpenCV distortion k1 k2 p1 p2 k3.
+
+    Vectorised over a leading pose axis: `T_O_P (…, 4, 4)`, `pts_P (…, n, 3)` → `(…, n, 2)`.
+    """
+    p = np.einsum("...ij,...nj->...ni", T_O_P[..., :3, :3], pts_P) + T_O_P[..., None, :3, 3]
+    x, y = p[..., 0] / p[..., 2], p[..., 1] / p[..., 2]
+    d = np.zeros(5) if dist is None else np.r_[np.asarray(dist, dtype=np.float64).ravel(), np.zeros(5)][:5]
+    if np.any(d):
+        k1, k2, p1, p2, k3 = d
+        r2 = x * x + y * y
+        rad = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
+        x, y = (x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], -1)
+
+
+def solve_pnp(det: Detection, K: np.ndarray, dist: np.ndarray | None = None,
+              max_rms_px: float = 1.0, min_ambiguity: float = 1.5) -> PnPResult:
+    """Planar PnP: IPPE (both solutions, Collins & Bartoli IJCV 2014) + Levenberg–Marquardt.
+
+    Gates: reprojection RMS ≤ `max_rms_px`; IPPE ratio ≥ `min_ambiguity` (otherwise the board
+    may be flipped, notes §1.4); at least 6 points; board in front of the camera.
+    """
+    import cv2
+
+    from calibration.transforms import T_from_rvec_t
+
+    obj = det.object_points.astype(np.float64)
+    img = det.image_points.astype(np.float64).reshape(-1, 1, 2)
+    dist_cv = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
+    n = len(obj)
+    if n < 6:
+        return PnPResult(np.eye(4), math.inf, 0.0, n, False, "fewer than 6 corners")
+    nsol, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist_cv, flags=cv2.SOLVEPNP_IPPE)
+    if not nsol:
+        return PnPResult(np.eye(4), math.inf, 0.0, n, False, "PnP failed")
+    errs = np.asarray(errs).ravel()
+    rv, tv = cv2.solvePnPRefineLM(obj, img, K, dist_cv, rvecs[0].copy(), tvecs[0].copy())
+    T = T_from_rvec_t(rv.ravel(), tv.ravel())
+    r = project(K, dist_cv, T, obj) - det.image_points
+    rms = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+    ratio = float(errs[1] / max(errs[0], 1e-12)) if len(errs) > 1 else math.inf
+    reason = ""
+    if T[2, 3] <= 0:
+        reason = "board behind the camera"
+    elif rms > max_rms_px:
+        reason = f"reprojection RMS {rms:.2f} px > {max_rms_px} px"
+    elif ratio < min_ambiguity:
+        reason = f"planar flip ambiguity (IPPE ratio {ratio:.2f} < {min_ambiguity})"
+    return PnPResult(T, rms, ratio, n, not reason, reason)

@@ -1,0 +1,322 @@
+"""`coquad import capture` and `coquad import annotations`: recordings → dataset format 1.
+
+Capture → scene (source "real"): world W = the MoCap frame. Each camera becomes an agent; its
+frames get `T_W_C = T_M_C(t + δ) · X` (calibration.poses), frames without a reference pose are
+left out (and counted); every `query_every`-th kept frame is held out as a query view (views are
+not mapping frames, docs/FORMAT.md §8.5), so masks can be drawn on them later. The local frame
+L_X is the agent's first mapping pose (an odometry frame starting at identity), or the MoCap frame.
+
+Depth: a capture without depth still needs `depth/NNNNNN.png` for every frame (the format and
+`coquad check` require them); they are written all-zero (0 = invalid, FORMAT §8.4) and the scene
+declares only the `rgb` track. masks2d and instance maps are all-zero (no segments) likewise.
+
+Annotations (COCO JSON from CVAT / LabelMe): one annotation per query target mask, on a query
+view image; `attributes.text` (or `query`, `description`, `caption`) holds the referring text;
+`attributes.mask` = "visible" marks the visible part of a query whose amodal mask is another
+annotation with the same `attributes.query_id`; a single mask serves as both.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from coquad.errors import CoquadError
+
+
+class CaptureImportError(CoquadError):
+    """A capture or annotation file that cannot be turned into a scene."""
+
+
+def _agent_inputs(root: Path, a: dict, agent: str):
+    from calibration.readers import read_image_folder
+
+    def rp(k):
+        v = a.get(k)
+        return None if v is None else (Path(v) if Path(v).is_absolute() else root / v)
+
+    if a.get("bag"):
+        return "bag", rp("bag"), a.get("image_topic", "image")
+    if not a.get("images"):
+        raise CaptureImportError(f"capture agent {agent}: needs 'images' (folder) or 'bag'")
+    return "folder", read_image_folder(rp("images"), rp("timestamps")), None
+
+
+def _calibration(d: Path, agent: str) -> tuple[np.ndarray, float]:
+    from calibration.transforms import T_from_json
+    from coquad.io import IOFormatError, read_json
+
+    try:
+        e = read_json(d / "extrinsic.json")
+    except IOFormatError as err:
+        raise CaptureImportError(f"agent {agent}: {err}") from None
+    if not isinstance(e, dict) or e.get("format") != "coquad-extrinsic/1":
+        raise CaptureImportError(f"{d / 'extrinsic.json'}: not an extrinsic result")
+    X = T_from_json(e["X_T_C_O"], str(d / "extrinsic.json"))
+    delta = float(e["delta_s"])
+    if (d / "sync.json").is_file():
+        try:
+            delta = float(read_json(d / "sync.json")["delta_s"])
+        except (IOFormatError, KeyError, TypeError, ValueError) as err:
+            raise CaptureImportError(f"{d / 'sync.json'}: no usable delta_s ({err})") from None
+    return X, delta
+
+
+def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path, split: str, scene: str,
+                   stride: int = 1, query_every: int = 10, local_frame: str = "first", max_gap_s: float = 0.025,
+                   overwrite: bool = False, progress: bool = False) -> str:
+    """Write one real scene from a capture; returns a one-paragraph summary."""
+    from calibration.cli import _capture_json
+    from calibration.pipeline import load_camera
+    from calibration.poses import reference_poses
+    from calibration.readers import iter_bag_images, read_poses
+    from coquad.dataset import AgentInfo, SceneInfo, SceneTruth, SceneWriter, write_manifest
+    from coquad.geometry import SE3, Sim3
+    from coquad.io import Trajectory, read_depth_m
+
+    root, cap = _capture_json(capture)
+    agents = cap["agents"]
+    missing = sorted(set(agents) - set(calib))
+    if missing:
+        raise CaptureImportError(f"no --calib for agent(s) {', '.join(missing)} (give AGENT=DIR for each)")
+    extra = sorted(set(calib) - set(agents))
+    if extra:
+        raise CaptureImportError(f"--calib for agent(s) {', '.join(extra)} that the capture lacks")
+    if "A" not in agents:
+        raise CaptureImportError("the capture must have an agent A (the reference)")
+    if stride < 1 or query_every < 0:
+        raise CaptureImportError("--stride must be ≥ 1 and --query-every ≥ 0")
+    mocap = cap.get("mocap") or {}
+    mpath = Path(mocap.get("path", ""))
+    mpath = mpath if mpath.is_absolute() else root / mpath
+    plan, size, fps = {}, None, []
+    for ag in sorted(agents):
+        a = agents[ag]
+        cam = load_camera(Path(a["intrinsics"]) if Path(a["intrinsics"]).is_absolute() else root / a["intrinsics"])
+        if size is None:
+            size = (cam.width, cam.height)
+        elif size != (cam.width, cam.height):
+            raise CaptureImportError(f"agent {ag}: image size {cam.width}×{cam.height} differs from agent A's "
+                                     f"{size[0]}×{size[1]} (a scene has one image size)")
+        kind, src, topic = _agent_inputs(root, a, ag)
+        if kind == "bag":
+            frames = list(iter_bag_images(src, topic))
+            stamps = np.array([t for t, _ in frames])
+            order = np.argsort(stamps, kind="stable")
+            frames = [frames[i] for i in order]
+            stamps = stamps[order]
+            get = (lambda fr: (lambda i: fr[i][1]))(frames)
+        else:
+            stamps = src.stamps
+            get = src.read
+        body = read_poses(mpath, mocap.get("format", "auto"), a["camera_body"], max_gap_s)
+        X, delta = _calibration(calib[ag], ag)
+        ref = reference_poses(body, stamps, X, delta, max_gap_s)
+        keep = np.nonzero(ref.valid)[0][::stride]
+        if len(keep) < 2:
+            raise CaptureImportError(f"agent {ag}: only {len(keep)} frames have a reference pose")
+        is_q = np.zeros(len(keep), bool)
+        if query_every:
+            is_q[query_every - 1::query_every] = True
+        depth_dir = None
+        if a.get("depth"):
+            depth_dir = Path(a["depth"]) if Path(a["depth"]).is_absolute() else root / a["depth"]
+        names = src.names if kind == "folder" else None
+        plan[ag] = dict(cam=cam, get=get, ref=ref, keep=keep, is_q=is_q, depth=depth_dir, names=names,
+                        n_invalid=int((~ref.valid).sum()), reasons=ref.summary()["invalid"])
+        if len(stamps) > 1:
+            fps.append(1.0 / float(np.median(np.diff(stamps))))
+    W, H = size
+    has_depth = all(p["depth"] is not None for p in plan.values())
+    infos, S_W_L = {}, {}
+    with SceneWriter(out, split, scene, overwrite=overwrite) as w:
+        for ag, p in plan.items():
+            ref, keep, is_q = p["ref"], p["keep"], p["is_q"]
+            w.write_camera(ag, p["cam"])
+            mf, qv = keep[~is_q], keep[is_q]
+            T_W_C = ref.T_M_O
+            if local_frame == "first":
+                T0 = T_W_C[mf[0]]
+                S = Sim3(1.0, T0[:3, :3], T0[:3, 3])
+            else:
+                S = Sim3.identity()
+            S_W_L[ag] = S
+            Linv = S.inverse()
+
+            def traj(idx, world):
+                poses = [SE3(T_W_C[i][:3, :3], T_W_C[i][:3, 3]) for i in idx]
+                if not world:
+                    poses = [Linv.apply_to_pose(q) for q in poses]
+                return Trajectory.from_poses(ref.stamps[idx], poses)
+
+            w.write_poses(ag, traj(mf, False), traj(mf, True))
+            it = enumerate(mf)
+            if progress:
+                from tqdm import tqdm
+
+                it = tqdm(list(it), desc=f"import {ag}", unit="frame", leave=False)
+            zeros16 = np.zeros((H, W), np.uint16)
+            for k, i in it:
+                rgb = p["get"](int(i))
+                if rgb.shape[:2] != (H, W):
+                    raise CaptureImportError(f"agent {ag}: frame {i} is {rgb.shape[1]}×{rgb.shape[0]}, camera.json says {W}×{H}")
+                if p["depth"] is not None:
+                    stem = Path(p["names"][i]).stem if p["names"] else f"{i:06d}"
+                    dp = p["depth"] / f"{stem}.png"
+                    if not dp.is_file():
+                        raise CaptureImportError(f"agent {ag}: depth image {dp} missing")
+                    depth = read_depth_m(dp, p["cam"].depth_scale)
+                else:
+                    depth = np.full((H, W), np.nan, np.float32)  # written as 0 = invalid
+                w.write_frame(ag, k, rgb, depth, zeros16, zeros16)
+            if len(qv):
+                w.write_query_view_poses(ag, traj(qv, False), traj(qv, True))
+                for v, i in enumerate(qv):
+                    w.write_query_view(ag, v, p["get"](int(i)))
+            infos[ag] = AgentInfo(len(mf), len(qv))
+        w.write_queries([])
+        w.write_truth(SceneTruth(S_W_L, [], {}))
+        extra = {"generator": "calibration.importer", "world": "MoCap frame",
+                 "local_frame": local_frame, "depth": "present" if has_depth else "absent (all-zero = invalid PNGs)",
+                 "frames_without_reference_pose": {ag: p["reasons"] for ag, p in plan.items()}}
+        info = SceneInfo(split, scene, "real", W, H, infos, tracks=["rgbd-posed", "rgb"] if has_depth else ["rgb"],
+                         fps=float(np.median(fps)) if fps else 30.0, extra=extra)
+        w.close(info)
+    write_manifest(out)
+    parts = [f"{ag}: {i.num_frames} mapping frames, {i.num_query_views} query views, "
+             f"{plan[ag]['n_invalid']} frames without a reference pose" for ag, i in infos.items()]
+    return f"scene {split}/{scene} → {out} ({'; '.join(parts)}; depth {'present' if has_depth else 'absent'})"
+
+
+# --------------------------------------------------------------------------- annotations
+
+
+_VIEW_RE = re.compile(r"(?:agent_([A-Z])/(?:.*/)?|(?:^|/)([A-Z])[_-])?(v\d{3})\.[A-Za-z]+$")
+
+
+def _mask_from_segmentation(seg, H: int, W: int, where: str) -> np.ndarray:
+    from pycocotools import mask as mask_utils
+
+    if isinstance(seg, list):
+        if not seg or not all(isinstance(p, list) and len(p) >= 6 for p in seg):
+            raise CaptureImportError(f"{where}: polygon segmentation needs lists of ≥ 3 points")
+        rles = mask_utils.frPyObjects(seg, H, W)
+        rle = mask_utils.merge(rles)
+    elif isinstance(seg, dict) and "counts" in seg:
+        if list(seg.get("size", [])) != [H, W]:
+            raise CaptureImportError(f"{where}: RLE size {seg.get('size')} ≠ image [{H}, {W}]")
+        rle = mask_utils.frPyObjects(seg, H, W) if isinstance(seg["counts"], list) else seg
+    else:
+        raise CaptureImportError(f"{where}: segmentation must be polygons or an RLE")
+    return mask_utils.decode(rle).astype(bool)
+
+
+def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Path, replace: bool = False) -> str:
+    from coquad.dataset import (
+        QUERY_ID_RE,
+        Dataset,
+        DatasetError,
+        Instance,
+        Query,
+        QueryTruth,
+        SceneTruth,
+        write_manifest,
+    )
+    from coquad.io import IOFormatError, atomic_write_json, read_json, rle_encode
+
+    try:
+        ds = Dataset(dataset)
+        sc = ds.scene(scene_key)
+        ann = ds.annotations(scene_key)
+        truth = ann.truth
+        coco = read_json(coco_path)
+    except (DatasetError, IOFormatError) as e:
+        raise CaptureImportError(str(e)) from None
+    if not isinstance(coco, dict) or not all(isinstance(coco.get(k), list) for k in ("images", "annotations")):
+        raise CaptureImportError(f"{coco_path}: not a COCO JSON (needs 'images' and 'annotations' lists)")
+    H, W = sc.info.height, sc.info.width
+    cats = {c.get("id"): c.get("name", "object") for c in coco.get("categories", []) if isinstance(c, dict)}
+    images = {}
+    single = sc.agents[0] if len(sc.agents) == 1 else None
+    for im in coco["images"]:
+        fn = str(im.get("file_name", "")).replace("\\", "/")
+        m = _VIEW_RE.search(fn)
+        if not m:
+            raise CaptureImportError(f"{coco_path}: image {fn!r} is not a query view (name it vNNN.png, "
+                                     "X_vNNN.png or agent_X/query_views/rgb/vNNN.png)")
+        agent = m.group(1) or m.group(2) or single
+        if agent is None or agent not in sc.agents:
+            raise CaptureImportError(f"{coco_path}: image {fn!r}: cannot tell which agent (scene has {', '.join(sc.agents)})")
+        view = m.group(3)
+        if int(view[1:]) >= sc.info.agents[agent].num_query_views:
+            raise CaptureImportError(f"{coco_path}: image {fn!r}: agent {agent} has no query view {view}")
+        if (im.get("width"), im.get("height")) not in ((W, H), (None, None)):
+            raise CaptureImportError(f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, scene is {W}×{H}")
+        images[im.get("id")] = (agent, view)
+    groups: dict[str, dict] = {}
+    for a in coco["annotations"]:
+        where = f"{coco_path}: annotation {a.get('id')}"
+        if a.get("image_id") not in images:
+            raise CaptureImportError(f"{where}: unknown image_id {a.get('image_id')!r}")
+        agent, view = images[a["image_id"]]
+        attr = a.get("attributes") or {}
+        text = attr.get("text") or attr.get("query") or attr.get("description") or a.get("caption")
+        qid = str(attr.get("query_id") or f"{agent}-{view}-{int(a.get('id', 0)):03d}")
+        if not QUERY_ID_RE.match(qid):
+            raise CaptureImportError(f"{where}: query id {qid!r} must match {QUERY_ID_RE.pattern}")
+        mask = _mask_from_segmentation(a.get("segmentation"), H, W, where)
+        g = groups.setdefault(qid, {"agent": agent, "view": view, "text": None, "amodal": None, "visible": None,
+                                    "instance": attr.get("instance_id", a.get("track_id", a.get("id"))),
+                                    "category": cats.get(a.get("category_id"), "object"), "attr": attr})
+        if (g["agent"], g["view"]) != (agent, view):
+            raise CaptureImportError(f"{where}: query {qid} spans two images")
+        kind = str(attr.get("mask", "amodal")).lower()
+        if kind not in ("amodal", "visible"):
+            raise CaptureImportError(f"{where}: attributes.mask must be 'amodal' or 'visible', got {kind!r}")
+        if g[kind] is not None:
+            raise CaptureImportError(f"{where}: query {qid} has two {kind} masks")
+        g[kind] = mask
+        if text:
+            g["text"] = str(text)
+    queries = [] if replace else list(sc.queries())
+    qtruth = {} if replace else dict(truth.queries)
+    instances = {i.id: i for i in ([] if replace else truth.instances)}
+    taken = {q.query_id for q in queries}
+    for qid, g in groups.items():
+        if qid in taken:
+            raise CaptureImportError(f"{coco_path}: query {qid} already exists in {scene_key} (use --replace)")
+        if not g["text"]:
+            raise CaptureImportError(f"{coco_path}: query {qid} has no referring text (attributes.text)")
+        amodal = g["amodal"] if g["amodal"] is not None else g["visible"]
+        visible = g["visible"] if g["visible"] is not None else amodal
+        if not amodal.any():
+            raise CaptureImportError(f"{coco_path}: query {qid}: empty mask")
+        if (visible & ~amodal).any():
+            raise CaptureImportError(f"{coco_path}: query {qid}: the visible mask is not inside the amodal mask")
+        try:
+            iid = int(g["instance"])
+        except (TypeError, ValueError):
+            raise CaptureImportError(f"{coco_path}: query {qid}: instance_id must be an integer") from None
+        instances.setdefault(iid, Instance(iid, g["category"]))
+        at = g["attr"]
+        kind = str(at.get("kind", "local"))
+        rtype = str(at.get("relation_type", "none"))
+        if kind not in ("local", "cooperative") or rtype not in ("view-dependent", "view-independent", "none"):
+            raise CaptureImportError(f"{coco_path}: query {qid}: kind must be local|cooperative and relation_type "
+                                     "view-dependent|view-independent|none")
+        queries.append(Query(qid, g["agent"], g["view"], g["text"]))
+        qtruth[qid] = QueryTruth(qid, iid, kind, rtype, at.get("relation"), at.get("landmark_id"),
+                                 int(at.get("num_distractors", 0)), float(visible.sum() / amodal.sum()),
+                                 {"target": g["category"]})
+        atomic_write_json(ann.dir / "masks" / f"{qid}.json", {"amodal": rle_encode(amodal), "visible": rle_encode(visible)},
+                          indent=None)
+    if replace:
+        for p in (ann.dir / "masks").glob("*.json") if (ann.dir / "masks").is_dir() else []:
+            if p.stem not in qtruth:
+                p.unlink()
+    atomic_write_json(sc.dir / "queries.json", [q.to_json() for q in queries])
+    atomic_write_json(ann.dir / "gt.json", SceneTruth(truth.S_W_L, list(instances.values()), qtruth).to_json())
+    write_manifest(dataset)
+    return f"{len(groups)} queries imported into {scene_key} ({len(queries)} in all) → {dataset}"
