@@ -1,0 +1,251 @@
+"""Local semantic Gaussian mapping of one agent, in its own local frame (CoRef-GS §III-B).
+
+Stages (each a function; `main` composes them):
+
+1. `seed_gaussians` — SplaTAM-style seeding (../shared/notes/method.md §2): one Gaussian per
+   back-projected pixel of a strided keyframe, isotropic scale σ = z·stride/f, colour = pixel,
+   de-duplicated on a voxel grid keeping the nearest observation (finest footprint).
+2. `refine_map` — a short Adam refinement of colour, opacity and scale on L1 RGB + λ_d·L1 depth
+   over random keyframes at low resolution, jointly with the 6-D instance feature of each Gaussian
+   trained as OpenGaussian does (intra-mask cohesion, eq. 1, and inter-mask separation, eq. 2) on
+   the agent's class-agnostic `masks2d` (our stand-in for SAM masks); prune opacity < 0.005.
+3. `cluster_leaves` — OpenGaussian's two-level codebook: coarse k-means on [feature, w·xyz]
+   (k1), fine k-means on the feature within each coarse cluster (k2); a *leaf instance* is one
+   fine cluster (`leaf_id = root·k2 + j`).
+
+A map is built from one agent's public data only (its frames, depth, masks2d, local poses).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coquad.errors import CoquadError
+from methods.corefgs.gaussians import GaussianMap
+
+confs = {
+    "default": {
+        "keyframe_stride": 4,      # every 4th mapping frame seeds and supervises the map
+        "pixel_stride": 4,         # 640×480 → one Gaussian per 4×4 pixel block
+        "voxel_m": 0.02,           # de-duplication grid
+        "max_depth_m": 8.0,
+        "opacity_init": 0.8,
+        "render_width": 160,       # refinement renders at 160 px wide (160×120 for 640×480 input)
+        "iters": 150,
+        "lambda_depth": 0.5,
+        "lr": {"colors": 2.5e-3 * 4, "opacity_logits": 0.05, "log_scales": 1e-3 * 4, "instance_feats": 1e-2},
+        "instance_weight": 0.2,    # weight of the instance-feature losses beside the photometric ones
+        "cohesion_weight": 0.1,    # OpenGaussian: L = L_sep + 0.1·L_coh
+        "prune_opacity": 0.005,
+        "k1": 32,                  # coarse (root) clusters
+        "k2": 5,                   # fine clusters per root (OpenGaussian ScanNet setting)
+        "pos_weight": 0.5,         # weight of xyz beside the feature in the coarse k-means
+        "min_leaf_gaussians": 20,
+        "seed": 0,
+    },
+}
+confs["fast"] = {**confs["default"], "keyframe_stride": 8, "pixel_stride": 8, "iters": 40, "k1": 16,
+                 "render_width": 120}
+DEFAULT_CONF = "default"
+
+
+class MappingError(CoquadError):
+    """A local map could not be built (no valid depth, empty map)."""
+
+
+@dataclass
+class LocalMap:
+    agent: str
+    gmap: GaussianMap
+    keyframes: list[int]
+    stats: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- seeding
+
+
+def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: int, max_depth: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (M, 3) in the local frame, their depth z and pixel indices (v, u) at `stride`."""
+    H, W = depth_m.shape
+    v, u = np.mgrid[stride // 2:H:stride, stride // 2:W:stride]
+    z = depth_m[v, u]
+    ok = np.isfinite(z) & (z > 0.05) & (z < max_depth)
+    v, u, z = v[ok], u[ok], z[ok]
+    x = (u - K[0, 2]) / K[0, 0] * z
+    y = (v - K[1, 2]) / K[1, 1] * z
+    p_C = np.stack([x, y, z], axis=1)
+    return p_C @ T_L_C[:3, :3].T + T_L_C[:3, 3], z, np.stack([v, u], axis=1)
+
+
+def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> GaussianMap:
+    """One Gaussian per strided valid-depth pixel, voxel-deduplicated (nearest observation kept)."""
+    K = np.asarray(scene.camera(agent).K, float)
+    f = 0.5 * (K[0, 0] + K[1, 1])
+    traj = scene.poses(agent)
+    P, Z, RGB = [], [], []
+    for i in keyframes:
+        pts, z, vu = backproject(scene.depth_m(agent, i), K, traj.pose(i).matrix(), conf["pixel_stride"],
+                                 conf["max_depth_m"])
+        rgb = scene.rgb(agent, i)
+        P.append(pts)
+        Z.append(z)
+        RGB.append(rgb[vu[:, 0], vu[:, 1]].astype(np.float32) / 255.0)
+    if not P or sum(len(p) for p in P) == 0:
+        raise MappingError(f"agent {agent}: no valid depth in its keyframes")
+    P, Z, RGB = np.concatenate(P), np.concatenate(Z), np.concatenate(RGB)
+    # nearest observation per voxel: sort by depth, keep the first of each voxel
+    order = np.argsort(Z, kind="stable")
+    vox = np.floor(P[order] / conf["voxel_m"]).astype(np.int64)
+    _, first = np.unique(vox, axis=0, return_index=True)
+    keep = order[np.sort(first)]
+    P, Z, RGB = P[keep], Z[keep], RGB[keep]
+    sigma = np.maximum(Z * conf["pixel_stride"] / f, conf["voxel_m"] * 0.5)
+    o = conf["opacity_init"]
+    return GaussianMap.from_arrays(
+        P, log_scales=np.repeat(np.log(sigma)[:, None], 3, axis=1),
+        opacity_logits=np.full(len(P), math.log(o / (1 - o)), np.float32), colors=RGB, frame=f"local_{agent}")
+
+
+# --------------------------------------------------------------------------- refinement
+
+
+def _instance_losses(feat: "torch.Tensor", seg: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor"]:
+    """OpenGaussian eq. 1 (intra-mask cohesion) and eq. 2 (inter-mask separation) on one view.
+
+    feat: (H, W, 6) rendered instance features; seg: (H, W) segment ids, 0 = no segment."""
+    import torch
+
+    m = seg.reshape(-1)
+    fl = feat.reshape(-1, feat.shape[-1])
+    ids, inv = torch.unique(m[m > 0], return_inverse=True)
+    if len(ids) < 2:
+        z = feat.sum() * 0
+        return z, z
+    f = fl[m > 0]
+    cnt = torch.bincount(inv, minlength=len(ids)).to(f.dtype)
+    mean = torch.zeros(len(ids), f.shape[1], dtype=f.dtype).index_add_(0, inv, f) / cnt[:, None]
+    d = torch.linalg.norm(f - mean[inv], dim=1)
+    coh = (torch.zeros(len(ids), dtype=f.dtype).index_add_(0, inv, d) / cnt).mean()
+    dist2 = ((mean[:, None, :] - mean[None, :, :]) ** 2).sum(-1)
+    off = ~torch.eye(len(ids), dtype=torch.bool)
+    sep = (1.0 / (dist2[off] + 1.0)).mean()
+    return coh, sep
+
+
+def _downsample_nearest(img: np.ndarray, w: int, h: int) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_NEAREST)
+
+
+def refine_map(gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf: dict,
+               progress: bool = False) -> tuple[GaussianMap, dict]:
+    """Adam over colours, opacities, scales and instance features (means and rotations fixed)."""
+    import cv2
+    import torch
+
+    from methods.corefgs.rasterizer import Camera, render
+
+    rng = np.random.default_rng(conf["seed"])
+    torch.manual_seed(conf["seed"])
+    cam = scene.camera(agent)
+    traj = scene.poses(agent)
+    views = []
+    for i in keyframes:
+        T_C_L = np.linalg.inv(traj.pose(i).matrix())
+        c = Camera.from_opencv(cam.K, cam.width, cam.height, T_C_L).scaled(conf["render_width"] / cam.width)
+        rgb = cv2.resize(scene.rgb(agent, i), (c.width, c.height), interpolation=cv2.INTER_AREA)
+        d = scene.depth_m(agent, i)
+        d = _downsample_nearest(np.where(np.isfinite(d), d, 0).astype(np.float32), c.width, c.height)
+        seg = _downsample_nearest(scene.masks2d(agent, i).astype(np.int32), c.width, c.height)
+        views.append((c, torch.from_numpy(rgb.astype(np.float32) / 255), torch.from_numpy(d),
+                      torch.from_numpy(seg.astype(np.int64))))
+    means = torch.from_numpy(gmap.means)
+    quats = torch.from_numpy(gmap.quats_wxyz)
+    gen = np.random.default_rng(conf["seed"] + 1)
+    params = {
+        "colors": torch.from_numpy(gmap.colors.copy()).requires_grad_(),
+        "opacity_logits": torch.from_numpy(gmap.opacity_logits.copy()).requires_grad_(),
+        "log_scales": torch.from_numpy(gmap.log_scales.copy()).requires_grad_(),
+        "instance_feats": torch.from_numpy(gen.normal(size=(len(gmap), 6)).astype(np.float32) * 0.1).requires_grad_(),
+    }
+    opt = torch.optim.Adam([{"params": [v], "lr": conf["lr"][k]} for k, v in params.items()])
+    from tqdm import tqdm
+
+    losses = []
+    for it in tqdm(range(conf["iters"]), desc=f"map {agent}: refine", leave=False, disable=not progress):
+        c, rgb, d, seg = views[int(rng.integers(len(views)))]
+        feats = torch.cat([params["colors"], params["instance_feats"]], dim=1)
+        out = render(means, quats, params["log_scales"], params["opacity_logits"], feats, c)
+        valid = d > 0
+        l_rgb = (out.features[..., :3] - rgb).abs().mean()
+        l_d = ((out.depth - d).abs() * valid).sum() / valid.sum().clamp(min=1)
+        coh, sep = _instance_losses(out.features[..., 3:], seg)
+        loss = l_rgb + conf["lambda_depth"] * l_d + conf["instance_weight"] * (sep + conf["cohesion_weight"] * coh)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            params["colors"].clamp_(0, 1)
+        losses.append(float(loss.detach()))
+    out_map = GaussianMap(gmap.means, gmap.quats_wxyz, params["log_scales"].detach().numpy(),
+                          params["opacity_logits"].detach().numpy(), params["colors"].detach().numpy(),
+                          params["instance_feats"].detach().numpy(), gmap.leaf_ids, gmap.frame)
+    keep = np.nonzero(out_map.opacities >= conf["prune_opacity"])[0]
+    out_map = out_map.subset(keep)
+    return out_map, {"loss_first": losses[0] if losses else None, "loss_last": float(np.mean(losses[-10:])) if losses else None,
+                     "pruned": int(len(gmap) - len(keep))}
+
+
+# --------------------------------------------------------------------------- leaves
+
+
+def cluster_leaves(gmap: GaussianMap, conf: dict) -> np.ndarray:
+    """OpenGaussian's two-level codebook: leaf ids (N,), -1 for Gaussians in tiny leaves."""
+    from scipy.cluster.vq import kmeans2
+
+    n = len(gmap)
+    feat = gmap.instance_feats / np.maximum(np.linalg.norm(gmap.instance_feats, axis=1, keepdims=True), 1e-9)
+    xyz = gmap.means - gmap.means.mean(axis=0)
+    X = np.c_[feat, conf["pos_weight"] * xyz].astype(np.float64)
+    k1 = min(conf["k1"], max(1, n // 50))
+    _, root = kmeans2(X, k1, minit="++", seed=conf["seed"], iter=20)
+    leaf = np.full(n, -1, np.int32)
+    for r in range(k1):
+        idx = np.nonzero(root == r)[0]
+        if len(idx) == 0:
+            continue
+        k2 = min(conf["k2"], max(1, len(idx) // conf["min_leaf_gaussians"]))
+        if k2 == 1:
+            sub = np.zeros(len(idx), int)
+        else:
+            _, sub = kmeans2(feat[idx].astype(np.float64), k2, minit="++", seed=conf["seed"] + r + 1, iter=20)
+        leaf[idx] = r * conf["k2"] + sub
+    ids, counts = np.unique(leaf, return_counts=True)
+    leaf[np.isin(leaf, ids[counts < conf["min_leaf_gaussians"]])] = -1
+    return leaf
+
+
+# --------------------------------------------------------------------------- stage
+
+
+def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = False) -> LocalMap:
+    """The local semantic Gaussian map of `agent` of a coquad.dataset.Scene, in its local frame."""
+    conf = confs[conf] if isinstance(conf, str) else conf
+    t0 = time.time()
+    n = len(scene.timestamps(agent))
+    keyframes = list(range(0, n, conf["keyframe_stride"]))
+    seeded = seed_gaussians(scene, agent, keyframes, conf)
+    t1 = time.time()
+    gmap, rstats = refine_map(seeded, scene, agent, keyframes, conf, progress)
+    t2 = time.time()
+    gmap.leaf_ids = cluster_leaves(gmap, conf)
+    stats = {"seeded": len(seeded), "gaussians": len(gmap), "keyframes": len(keyframes),
+             "leaves": int(len(np.unique(gmap.leaf_ids[gmap.leaf_ids >= 0]))),
+             "seconds": {"seed": t1 - t0, "refine": t2 - t1, "leaves": time.time() - t2}, **rstats}
+    return LocalMap(agent, gmap, keyframes, stats)

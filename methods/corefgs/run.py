@@ -1,0 +1,111 @@
+"""`coquad run corefgs`: the CoRef-GS pipeline over a dataset's scenes, into a submission.
+
+Per scene: a local map per agent (`mapping`) → coarse S_B_to_A (`coarse`) → rendering refinement
+(`refine`, stage "full") → `T_B_to_A` in the submission, the maps saved beside it for reuse
+(`maps/<split>/<scene>/<agent>.npz` and `.ply`, in each agent's local frame) with a stats file.
+Reads only the scenes' public data (never `annotations/`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coquad.errors import CoquadError
+
+STAGES = ("coarse", "full")
+
+
+class RunError(CoquadError):
+    """Bad input to `coquad run corefgs`."""
+
+
+@dataclass
+class RunConfig:
+    stage: str = "full"
+    mapping: str = "default"
+    coarse: str = "sift"
+    refine: str = "default"
+    save_maps: bool = True
+
+
+def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
+    """Maps, coarse and (stage full) refined S_B_to_A for one scene; returns stats and transforms."""
+    from methods.corefgs import coarse, mapping, refine
+
+    agents = scene.agents
+    if len(agents) != 2 or agents[0] != "A":
+        raise RunError(f"{scene.key}: CoRef-GS registers two agents A and B, this scene has {agents}")
+    a, b = agents
+    times, out = {}, {"scene": scene.key}
+    t0 = time.time()
+    co = coarse.main(scene, cfg.coarse, (a, b), progress)
+    times["coarse"] = time.time() - t0
+    out["S_coarse"] = co.S_B_to_A
+    out["coarse"] = co.stats
+    S = co.S_B_to_A
+    need_maps = cfg.stage == "full" or cfg.save_maps
+    maps = {}
+    if need_maps:
+        for ag in agents:
+            t = time.time()
+            maps[ag] = mapping.main(scene, ag, cfg.mapping, progress)
+            times[f"map_{ag}"] = time.time() - t
+            out[f"map_{ag}"] = maps[ag].stats
+            if maps_dir is not None and cfg.save_maps:
+                maps_dir.mkdir(parents=True, exist_ok=True)
+                maps[ag].gmap.save_npz(maps_dir / f"{ag}.npz")
+                maps[ag].gmap.save_ply(maps_dir / f"{ag}.ply")
+    if cfg.stage == "full":
+        t = time.time()
+        # target views: the cameras of the verified cross-agent pairs, from both agents (B's moved
+        # into A by the coarse transform): the views both maps see
+        TA, TB = scene.poses(a), scene.poses(b)
+        views = [TA.pose(p.frame_a).matrix() for p in co.pairs]
+        views += [S.apply_to_pose(TB.pose(p.frame_b)).matrix() for p in co.pairs]
+        est_scale = not coarse.scene_has_metric_depth(scene, agents)
+        rr = refine.main(maps[a].gmap, maps[b].gmap, S, views, scene.camera(a), cfg.refine, est_scale, progress)
+        S = rr.S_B_to_A
+        times["refine"] = time.time() - t
+        out["refine"] = rr.stats
+    out["S_B_to_A"] = S
+    out["seconds"] = {**times, "total": time.time() - t0}
+    return out
+
+
+def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig = RunConfig(),
+         progress: bool = True) -> int:
+    from tqdm import tqdm
+
+    from coquad.dataset import Dataset
+    from coquad.io import atomic_write_json
+    from coquad.submission import MethodInfo, write_submission
+
+    if cfg.stage not in STAGES:
+        raise RunError(f"--stage must be one of {', '.join(STAGES)}, got {cfg.stage!r}")
+    ds = Dataset(dataset)
+    keys = ds.scene_keys if not scenes else scenes
+    unknown = [k for k in keys if k not in ds.scene_keys]
+    if unknown:
+        raise RunError(f"scene(s) not in {dataset}: {', '.join(unknown)} (have {', '.join(ds.scene_keys)})")
+    outp = Path(out)
+    if (outp / "submission.json").exists():
+        raise RunError(f"{outp}/submission.json exists; choose a new folder")
+    body, stats = {}, {}
+    for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
+        sc = ds.scene(key)
+        r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
+        body[key] = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
+        stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
+        if progress:
+            tqdm.write(f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
+                       f"{r['seconds']['total']:.0f} s")
+    track = "rgbd-posed"
+    write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track,
+                                      ["rgb", "depth", "poses", "masks2d"]), body)
+    atomic_write_json(outp / "corefgs_stats.json", stats)
+    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage})")
+    return 0
