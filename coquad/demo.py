@@ -17,8 +17,9 @@ from coquad.errors import CoquadError
 #: module exists; the demo then runs it instead of announcing it.
 PLANNED = [
     ("sim_scenes.generate", "MuJoCo scene generation with two quadrupeds (simulated-split issue)"),
-    ("methods.corefgs.run", "CoRef-GS reference method (CoRef-GS issues 1/2 and 2/2)"),
-    ("baselines.run", "runnable CPU baselines (baselines issue)"),
+    ("methods.corefgs.run", "CoRef-GS registration: local maps, coarse Sim(3), refinement (CoRef-GS issue 1/2)"),
+    ("methods.corefgs.referring", "CoRef-GS referring: semantics, fusion, relation graph (CoRef-GS issue 2/2)"),
+    ("baselines.cli", "runnable CPU baselines: identity, ICP from CoRef-GS's coarse estimate (baselines issue)"),
     ("leaderboard.cli", "paper-style leaderboard tables (leaderboard issue)"),
     ("coquad.report", "HTML report with images and trajectories (first-run issue)"),
 ]
@@ -77,6 +78,24 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
     subs = {}
     for kind in ("oracle", "perturbed", "empty"):
         subs[kind] = reference_submission(data, out / "submissions" / kind, kind)
+    on_sim = _available("sim_scenes.generate")
+    if on_sim and _available("methods.corefgs.run"):
+        from methods.corefgs.run import RunConfig, main as corefgs_main
+
+        print("      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement")
+        sub = out / "submissions" / "CoRef-GS"
+        corefgs_main(str(data), str(sub), None, RunConfig(stage="full", mapping="fast" if fast else "default",
+                                                           refine="fast"), progress=True)
+        subs["CoRef-GS"] = sub
+    if on_sim and _available("baselines.cli"):
+        from baselines.cli import run_main as baseline_main
+
+        print("      baselines: identity; point-to-plane ICP from CoRef-GS's coarse estimate")
+        for name, extra in (("identity", []), ("icp", ["--init", str(subs["CoRef-GS"])] if "CoRef-GS" in subs else [])):
+            label = name if not extra else f"{name} (CoRef-GS init)"
+            sub = out / "submissions" / label.replace(" ", "_").replace("(", "").replace(")", "")
+            if baseline_main([name, str(data), "--out", str(sub), "--quiet", *extra]) == 0:
+                subs[label] = sub
     done.append(f"submissions  {out / 'submissions'}")
 
     print("[4/4] evaluate")
