@@ -33,7 +33,7 @@ def _available(module: str) -> bool:
 
 
 def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
-    from coquad.dataset import check_dataset
+    from coquad.dataset import Dataset, check_dataset
     from coquad.evaluate import evaluate, format_results_table
     from coquad.sanity import reference_submission
     from coquad.toyscene import ToyConfig, make_toy_dataset
@@ -84,8 +84,9 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
 
         print("      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement")
         sub = out / "submissions" / "CoRef-GS"
-        corefgs_main(str(data), str(sub), None, RunConfig(stage="full", mapping="fast" if fast else "default",
-                                                           refine="fast"), progress=True)
+        # default maps even with --fast: the refinement needs dense maps (sparse ones bias L_CAA)
+        corefgs_main(str(data), str(sub), None, RunConfig(stage="full", mapping="default", refine="fast"),
+                     progress=True)
         subs["CoRef-GS"] = sub
     if on_sim and _available("baselines.cli"):
         from baselines.cli import run_main as baseline_main
@@ -119,6 +120,15 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
         print((out / "leaderboard.md").read_text())
         done.append(f"leaderboard  {out / 'leaderboard.html'} (with the paper's published numbers), "
                     f"{out / 'leaderboard.md'}")
+    if _available("coquad.report"):
+        from coquad.report import write_report
+
+        scene_key = Dataset(data).scene_keys[0]
+        lb = out / "leaderboard.html"
+        report = write_report(out / "report.html", data, scene_key, {k: subs[k] for k in results},
+                              {k: out / "results" / k / "results.json" for k in results},
+                              lb if lb.is_file() else None)
+        done.insert(0, f"REPORT       {report}  (open in a browser)")
     print()
     print(f"demo finished in {time.time() - t0:.1f} s. Written:")
     for d in done:

@@ -40,6 +40,16 @@ def test_demo_runs_end_to_end_and_names_what_is_to_come(tmp_path):
     assert "TO COME" in r.stdout
     for kind in ("oracle", "perturbed", "empty"):
         assert (tmp_path / "demo" / "results" / kind / "results.json").is_file()
+    # CoRef-GS and the baselines ran and were scored; the report shows every stage
+    import json
+
+    for name in ("CoRef-GS", "identity", "icp (CoRef-GS init)"):
+        res = json.loads((tmp_path / "demo" / "results" / name / "results.json").read_text())
+        assert res["scenes"]["sim/S1"]["registration"]["rot_deg"] is not None
+    reg = json.loads((tmp_path / "demo" / "results" / "CoRef-GS" / "results.json").read_text())["scenes"]["sim/S1"]
+    assert reg["registration"]["rot_deg"] < 5.0
+    page = (tmp_path / "demo" / "report.html").read_text()
+    assert all(f'id="{s}"' in page for s in ("scene", "trajectories", "queries", "leaderboard"))
     # it refuses to delete a folder that is not its own
     other = tmp_path / "mine"
     other.mkdir()

@@ -24,7 +24,10 @@ confs = {
     # since 1e-2 rad is 0.57° — Adam's steps are ~lr in size, which would jitter far above the
     # 0.1°-level accuracy the coarse stage already reaches. Cosine decay to 0 over the iterations.
     "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 0.2, "render_width": 160,
-                "max_views": 12, "estimate_scale": "auto", "seed": 0},
+                "max_views": 12, "estimate_scale": "auto", "seed": 0,
+                # L_CAA is a local correction: a refined transform that turned more than this away
+                # from the coarse one fitted something other than the overlap (seen with sparse maps)
+                "max_correction_deg": 1.0},
 }
 confs["fast"] = {**confs["default"], "iters": 120, "max_views": 6}
 DEFAULT_CONF = "default"
@@ -145,9 +148,10 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     p = pivot.double().numpy()
     delta = Sim3(s, R, p + t - s * R @ p)
     # the refinement only replaces the coarse transform when it lowered L_CAA over all target views
-    accepted = loss_after < loss_before
+    correction_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+    accepted = loss_after < loss_before and correction_deg <= conf["max_correction_deg"]
     S = delta @ S_init if accepted else S_init
     return RefineResult(S, {"iters": len(losses), "views": len(cams), "gaussians_B": len(gmap_B), "loss_all_views_before": loss_before,
-                            "loss_all_views_after": loss_after, "accepted": bool(accepted),
+                            "loss_all_views_after": loss_after, "accepted": bool(accepted), "correction_deg": correction_deg,
                             "loss_first": float(np.mean(losses[:10])) if losses else None,
                             "loss_last": float(np.mean(losses[-10:])) if losses else None})

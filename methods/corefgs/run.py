@@ -8,6 +8,7 @@ Reads only the scenes' public data (never `annotations/`).
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,10 +95,20 @@ def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig
     outp = Path(out)
     if (outp / "submission.json").exists():
         raise RunError(f"{outp}/submission.json exists; choose a new folder")
-    body, stats = {}, {}
+    from methods.corefgs.coarse import CoarseAlignmentError
+
+    body, stats, failed = {}, {}, []
     for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
         sc = ds.scene(key)
-        r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
+        try:
+            r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
+        except CoarseAlignmentError as e:
+            # one scene the method cannot register is a result (scored as missing), not a crash
+            tqdm.write(f"  {key}: no transform submitted: {e}", file=sys.stderr)
+            body[key] = {"registration": {}}
+            stats[key] = {"failed": str(e)}
+            failed.append(key)
+            continue
         body[key] = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
         stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
         if progress:
@@ -107,5 +118,6 @@ def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig
     write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track,
                                       ["rgb", "depth", "poses", "masks2d"]), body)
     atomic_write_json(outp / "corefgs_stats.json", stats)
-    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage})")
+    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage}"
+          + (f"; no transform for {', '.join(failed)}" if failed else "") + ")")
     return 0
