@@ -88,14 +88,17 @@ def test_refinement_reduces_a_perturbed_transform_error():
         views.append(T)
     dR = axis_angle_rotation(rng.normal(size=3), 1.5)
     S0 = Sim3(1.0, dR @ gt.R, gt.t + np.array([0.06, -0.04, 0.03]))
-    r = refine.main(mA, mB, S0, views, cam, {**refine.confs["fast"], "iters": 150, "render_width": 80},
-                    estimate_scale=False)
+    conf = {**refine.confs["fast"], "iters": 150, "render_width": 80, "max_correction_deg": 3.0}
+    r = refine.main(mA, mB, S0, views, cam, conf, estimate_scale=False)
     before, after = _errors(S0, gt)[0], _errors(r.S_B_to_A, gt)[0]
     t_before, t_after = np.linalg.norm(S0.t - gt.t), np.linalg.norm(r.S_B_to_A.t - gt.t)
     print(f"rotation {before:.3f}° → {after:.3f}°, translation {t_before:.3f} → {t_after:.3f} m", r.stats)
     assert r.stats["accepted"] and r.stats["loss_all_views_after"] < r.stats["loss_all_views_before"]
     assert after < 0.3 * before
     assert t_after < 0.5 * t_before
+    # a correction beyond max_correction_deg is not a local fix: the coarse transform is kept
+    r2 = refine.main(mA, mB, S0, views, cam, {**conf, "max_correction_deg": 1.0}, estimate_scale=False)
+    assert not r2.stats["accepted"] and np.allclose(r2.S_B_to_A.matrix(), S0.matrix())
 
 
 def test_local_map_renders_the_depth_it_was_built_from(tiny_root):
