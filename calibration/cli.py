@@ -418,16 +418,17 @@ def build_calibrate_parser() -> argparse.ArgumentParser:
     return p
 
 
-def calibrate_main(argv: list[str]) -> int:
-    p = build_calibrate_parser()
-    if not argv:
-        p.print_help()
-        return 2
-    args = p.parse_args(argv)
-    if not getattr(args, "cmd", None):
+def _dispatch(p: argparse.ArgumentParser, argv: list[str]) -> int:
+    """Run the chosen sub-command; no sub-command prints the help and exits 2."""
+    args = p.parse_args(argv) if argv else None
+    if args is None or not getattr(args, "cmd", None):
         p.print_help()
         return 2
     return int(args.func(args) or 0)
+
+
+def calibrate_main(argv: list[str]) -> int:
+    return _dispatch(build_calibrate_parser(), argv)
 
 
 def build_import_parser() -> argparse.ArgumentParser:
@@ -490,12 +491,4 @@ def cmd_import_annotations(args) -> int:
 
 
 def import_main(argv: list[str]) -> int:
-    p = build_import_parser()
-    if not argv:
-        p.print_help()
-        return 2
-    args = p.parse_args(argv)
-    if not getattr(args, "cmd", None):
-        p.print_help()
-        return 2
-    return int(args.func(args) or 0)
+    return _dispatch(build_import_parser(), argv)

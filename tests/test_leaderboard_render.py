@@ -6,9 +6,10 @@ import subprocess
 import numpy as np
 import pytest
 
+from conftest import CHROMIUM, chromium_screenshot
+
 from leaderboard.cli import main as leaderboard_main
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 PDFLATEX = shutil.which("pdflatex")
 
 
@@ -39,10 +40,7 @@ def test_html_page_renders_in_headless_chromium(results_file, tmp_path):
     page = tmp_path / "leaderboard.html"
     leaderboard_main([results_file], True, "html", str(page))
     shot = tmp_path / "shot.png"
-    r = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,2000",
-                        f"--screenshot={shot}", page.as_uri()], capture_output=True, text=True, timeout=120)
+    r = chromium_screenshot(page, shot, tmp_path / "profile", "1280,2000")
     assert shot.is_file(), r.stderr[-2000:]
     from coquad.io import read_png
 

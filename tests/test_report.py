@@ -3,19 +3,18 @@
 import base64
 import csv
 import re
-import shutil
-import subprocess
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+
+from conftest import CHROMIUM, chromium_screenshot
 
 from coquad.errors import CoquadError
 from coquad.report import ReportError, pick_queries, write_report
 
 from conftest import run_cli
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 SCENE = "sim/T0"
 
 
@@ -229,10 +228,7 @@ def test_bad_input_is_one_line_and_writes_nothing(toy_root, runs, tmp_path, case
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (Debian: chromium)")
 def test_report_renders_in_headless_chromium(report, tmp_path):
     shot = tmp_path / "shot.png"
-    r = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1200,3000",
-                        f"--screenshot={shot}", report.as_uri()], capture_output=True, text=True, timeout=120)
+    r = chromium_screenshot(report, shot, tmp_path / "profile", "1200,3000")
     assert shot.is_file(), r.stderr[-2000:]
     from coquad.io import read_png
 
