@@ -199,8 +199,13 @@ def _forward(command: str, rest: list[str]) -> int:
     except (ImportError, AttributeError) as e:
         print(f"coquad {command}: error: this stage is not installed ({module}.{func}: {e})", file=sys.stderr)
         return EXIT_BAD_INPUT
+    return _guarded(command, lambda: entry(argv))
+
+
+def _guarded(command: str, call) -> int:
+    """Run a command: bad input (CoquadError) is one line and exit 2, Ctrl-C exit 130."""
     try:
-        return int(entry(argv) or 0)
+        return int(call() or 0)
     except CoquadError as e:
         print(f"coquad {command}: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -331,14 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return EXIT_BAD_INPUT
-    try:
-        return int(args.func(args) or 0)
-    except CoquadError as e:
-        print(f"coquad {args.command}: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"coquad {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return _guarded(args.command, lambda: args.func(args))
 
 
 if __name__ == "__main__":
