@@ -15,7 +15,8 @@ from calibration.pipeline import calibrate, observations_from_poses
 from calibration.poses import RelativeMoCap
 from calibration.readers import read_pose_csv
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "eth_handeye"
+# a copy ships with the tests (BSD-3-Clause, LICENSE and README beside it), so CI runs these anywhere
+DATA = Path(__file__).resolve().parent / "data" / "eth_handeye"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} not present")
 
 
