@@ -127,7 +127,6 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
         except _ViewRuleMissed as e:
             missed.append(str(e))
             continue
-        summary["path_attempts"] = attempt + 1
         return summary
     raise GenerateError(f"{scene.key}: the view-angle rule failed on every path plan ({'; '.join(missed)})")
 
@@ -156,7 +155,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     S_W_L = {a: random_local_frame(rngs["frames"]) for a in agents}
     W, H = cfg.width, cfg.height
     cam = Camera(np.eye(3), W, H)  # K filled from the renderer below
-    summary: dict = {"scene": scene.key, "agents": {}}
+    summary: dict = {"scene": scene.key, "agents": {}, "path_attempts": attempt + 1}
     px_scale = (W * H) / (640 * 480)
     with SceneRenderer(built.model, W, H, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
         cam = Camera(rend.K, W, H)

@@ -183,6 +183,7 @@ def test_view_angle_rule_recomputed_from_the_files(sim_root):
         wide += best >= 90
     assert wide == summ["shared_view_angle_deg"]["count_widest_pair_ge_90"]
     assert wide >= MIN_WIDE_SHARED
+    assert 1 <= summ["path_attempts"] <= 4
 
 
 def test_a_scene_missing_the_view_angle_rule_is_replanned_then_refused(tmp_path, monkeypatch):
