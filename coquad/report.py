@@ -29,7 +29,7 @@ from coquad.dataset import Dataset, DatasetError, Scene, SceneAnnotations
 from coquad.errors import CoquadError
 from coquad.io import IOFormatError, atomic_write_text, read_json, rle_decode
 from coquad.metrics import mask_iou
-from coquad.show import TARGET_RGB, ShowError, _outline, render_query
+from coquad.show import TARGET_RGB, ShowError, draw_outline, jpeg_data_uri, render_query
 from coquad.submission import FUSED, Submission, SubmissionError, decode_mask, load_submission, transform
 
 PRED_RGB = (255, 0, 200)  # predicted mask fill (magenta: apart from the yellow truth outline)
@@ -56,27 +56,6 @@ class _Method:
 
 def _e(x: Any) -> str:
     return html.escape(str(x), quote=True)
-
-
-def _resize(img: np.ndarray, width: int) -> np.ndarray:
-    """To `width` pixels wide: area averaging down, nearest neighbour up (keeps toy pixels sharp)."""
-    import cv2
-
-    h, w = img.shape[:2]
-    height = max(1, round(h * width / w))
-    interp = cv2.INTER_AREA if width < w else cv2.INTER_NEAREST
-    return cv2.resize(img, (width, height), interpolation=interp)
-
-
-def _jpeg_uri(img_rgb: np.ndarray, width: int, quality: int = 85) -> str:
-    """A data URL of an RGB thumbnail (as `coquad.show.gallery` inlines its thumbnails)."""
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(_resize(img_rgb, width)[..., ::-1]),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise ReportError("could not encode a JPEG thumbnail")
-    return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
 
 
 def _img(uri: str, alt: str, **attrs: str) -> str:
@@ -190,7 +169,7 @@ def scene_section(sc: Scene, ann: SceneAnnotations, per_agent: int = 4, width: i
                            ("depth", lambda i: colour_depth(depths[(a, i)], far_m)),
                            ("instances", lambda i: colour_ids(ann.instance_map(a, i)))):
             cells = "".join(
-                f"<td>{_img(_jpeg_uri(get(i), width, 90), f'robot {a} frame {i} {label}', width=str(width))}</td>"
+                f"<td>{_img(jpeg_data_uri(get(i), width, 90), f'robot {a} frame {i} {label}', width=str(width))}</td>"
                 for i in frames)
             rows.append(f'<tr><th class="lab">{label}</th>{cells}</tr>')
         head = "".join(f"<th>frame {i}</th>" for i in frames)
@@ -305,7 +284,7 @@ def pick_queries(sc: Scene, ann: SceneAnnotations, n: int) -> list:
 def _prediction_overlay(view: np.ndarray, pred: np.ndarray, amodal: np.ndarray) -> np.ndarray:
     img = view.copy()
     img[pred] = (0.45 * img[pred] + 0.55 * np.array(PRED_RGB)).astype(np.uint8)
-    _outline(img, amodal, TARGET_RGB, 1)
+    draw_outline(img, amodal, TARGET_RGB, 1)
     return img
 
 
@@ -325,9 +304,9 @@ def queries_section(ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list
         view = sc.query_view_rgb(q.agent, q.view)
         truth_img = truth_img[truth_img.shape[0] - view.shape[0]:]  # drop show's text bar: the caption has it
         amodal = rle_decode(ann.query_masks_rle(q.query_id)["amodal"])
-        figs = [f"<figure{fw}>{_img(_jpeg_uri(view, width), 'query view', width=str(width))}"
+        figs = [f"<figure{fw}>{_img(jpeg_data_uri(view, width, 85), 'query view', width=str(width))}"
                 f"<figcaption>query view {_e(q.agent)}/{_e(q.view)}</figcaption></figure>",
-                f"<figure class='truth'{fw}>{_img(_jpeg_uri(truth_img, width), 'ground truth', width=str(width))}"
+                f"<figure class='truth'{fw}>{_img(jpeg_data_uri(truth_img, width, 85), 'ground truth', width=str(width))}"
                 "<figcaption>truth: amodal outline, visible part filled"
                 + (", landmark cyan" if rec["landmark_id"] is not None else "") + "</figcaption></figure>"]
         for m in methods:
@@ -345,7 +324,7 @@ def queries_section(ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list
             except (SubmissionError, IOFormatError) as e:
                 raise ReportError(f"submission of {m.name!r}: {e}") from None
             iou = mask_iou(pred, amodal).iou
-            uri = _jpeg_uri(_prediction_overlay(view, pred, amodal), width)
+            uri = jpeg_data_uri(_prediction_overlay(view, pred, amodal), width, 85)
             figs.append(f"<figure class='pred' data-method='{_e(m.name)}' data-iou='{iou:.6f}'{fw}>"
                         f"{_img(uri, m.name + ' prediction', width=str(width))}"
                         f"<figcaption><b>{_e(m.name)}</b>: IoU {iou:.3f}</figcaption></figure>")

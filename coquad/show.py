@@ -23,12 +23,25 @@ class ShowError(CoquadError):
     """A query or scene that cannot be drawn."""
 
 
-def _outline(img: np.ndarray, mask: np.ndarray, rgb: tuple, thickness: int = 2) -> None:
+def draw_outline(img: np.ndarray, mask: np.ndarray, rgb: tuple, thickness: int = 2) -> None:
     import cv2
 
     cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(img, cs, -1, rgb, thickness)
 
+
+
+def jpeg_data_uri(img_rgb: np.ndarray, width: int, quality: int = 82) -> str:
+    """A `data:` URL of an RGB image as a JPEG `width` pixels wide (for pages that need no files)."""
+    import cv2
+
+    h, w = img_rgb.shape[:2]
+    interp = cv2.INTER_AREA if width < w else cv2.INTER_NEAREST
+    small = cv2.resize(np.ascontiguousarray(img_rgb), (width, max(1, round(h * width / w))), interpolation=interp)
+    ok, buf = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ShowError("could not encode a JPEG thumbnail")
+    return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
 
 def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray, dict]:
     """The annotated query view (uint8 RGB) and the query's record (text and truth)."""
@@ -45,11 +58,11 @@ def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray
     overlay = img.copy()
     overlay[visible] = (0.45 * overlay[visible] + 0.55 * np.array(TARGET_RGB)).astype(np.uint8)
     img = overlay
-    _outline(img, amodal, TARGET_RGB)
+    draw_outline(img, amodal, TARGET_RGB)
     if t.landmark_id is not None:
         try:
             inst = ann.query_view_instance_map(q.agent, q.view)
-            _outline(img, inst == t.landmark_id, LANDMARK_RGB)
+            draw_outline(img, inst == t.landmark_id, LANDMARK_RGB)
         except Exception:  # older datasets have no query-view instance maps: no landmark drawn
             pass
     H, W = img.shape[:2]
@@ -90,11 +103,8 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
             img, rec = render_query(ds, scene_key, q.query_id)
         except DatasetError as e:
             raise ShowError(str(e)) from None
-        s = max_width / img.shape[1]
-        small = cv2.resize(img, (max_width, int(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
         # thumbnails only (the masks themselves are never JPEG): keeps a 100-query page ~2 MB
-        ok, buf = cv2.imencode(".jpg", small[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 82])
-        uri = "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
+        uri = jpeg_data_uri(img, max_width, 82)
         tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rec['relation']}" if rec["relation"] else "")
         cards.append(
             f'<figure class="{rec["kind"]} {rec["relation_type"]}"><img src="{uri}" alt="{html.escape(q.text)}">'
