@@ -6,19 +6,14 @@ Both parse their own arguments (argparse, usage errors: one line, exit code 2) a
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 from coquad import __version__
+from coquad.cli import Parser
 from coquad.errors import CoquadError
 
 EXIT_BAD_INPUT = 2
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _resolve_scenes(ds, names: str | None) -> list[str]:
@@ -73,7 +68,7 @@ def _init_transforms(path: str | None, keys: list[str]) -> dict[str, dict]:
 def build_run_parser():
     from baselines.registry import BASELINES
 
-    p = _Parser(prog="coquad run baseline",
+    p = Parser(prog="coquad run baseline",
                 description="Run a CPU baseline on a dataset's public data and write a submission. "
                             "Baselines: " + "; ".join(f"{n}: {b.description}" for n, b in BASELINES.items()))
     p.add_argument("name", choices=list(BASELINES), metavar="NAME", help=f"one of: {', '.join(BASELINES)}")
@@ -127,9 +122,9 @@ def adapt_main(argv: list[str]) -> int:
     """`coquad adapt METHOD NATIVE_OUTPUT --data DATASET --out SUB [...]`."""
     from baselines.adapters import build_adapt_parser, run_adapter
 
-    args = build_adapt_parser(_Parser).parse_args(argv)
+    args = build_adapt_parser(Parser).parse_args(argv)
     if not getattr(args, "method", None):
-        build_adapt_parser(_Parser).print_help()
+        build_adapt_parser(Parser).print_help()
         return EXIT_BAD_INPUT
     return run_adapter(args)
 

@@ -14,8 +14,10 @@ EXIT_BAD_INPUT = 2
 EXIT_CHECK_FAILED = 1
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (plus the hint to --help) and exit code 2."""
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (plus the hint to --help) and exit code 2.
+
+    Used by every `coquad` command, the stage packages' forwarded ones included."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -218,9 +220,9 @@ def _guarded(command: str, call) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="coquad", description="CoQuad-Ref: cooperative referring scene understanding benchmark toolkit.")
+    p = Parser(prog="coquad", description="CoQuad-Ref: cooperative referring scene understanding benchmark toolkit.")
     p.add_argument("--version", action="version", version=f"coquad {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     d = sub.add_parser("demo", help="run the whole benchmark on a small built-in scene and print the tables",
                        description="Generate a small scene, run the methods that exist, evaluate them and print "

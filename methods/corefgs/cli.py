@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 
+from coquad.cli import Parser
 from coquad.errors import CoquadError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def run_main(argv: list[str]) -> int:
     from methods.corefgs import coarse, mapping, refine
     from methods.corefgs.run import STAGES, RunConfig, main
 
-    p = _Parser(prog="coquad run corefgs",
+    p = Parser(prog="coquad run corefgs",
                 description="CoRef-GS on a dataset: local Gaussian maps per agent, coarse Sim(3) from cross-agent "
                             "two-view geometry, rendering refinement (L_CAA); writes a submission with T_B_to_A "
                             "per scene and the maps (maps/<scene>/<agent>.npz|.ply) for reuse.")
@@ -39,7 +34,7 @@ def run_main(argv: list[str]) -> int:
 
 
 def train_main(argv: list[str]) -> int:
-    p = _Parser(prog="coquad train corefgs",
+    p = Parser(prog="coquad train corefgs",
                 description="Train CoRef-GS's learned parts (visual head, relation GNN) on the train split.")
     p.add_argument("--data", required=True, help="dataset root holding the train split (T01–T13)")
     p.parse_args(argv)
