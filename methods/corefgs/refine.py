@@ -46,15 +46,12 @@ class RefineResult:
 def _seen_by_any(means_B: np.ndarray, S: Sim3, views_T_A_cam: list[np.ndarray], camera, margin: float = 0.2) -> np.ndarray:
     """Indices of B's Gaussians (moved into A by S) inside at least one view's frustum (with a margin)."""
     p = S.apply(means_B.astype(np.float64))
-    K = np.asarray(camera.K, float)
     keep = np.zeros(len(p), bool)
     for T in views_T_A_cam:
         T_C_A = np.linalg.inv(T)
         pc = p @ T_C_A[:3, :3].T + T_C_A[:3, 3]
-        z = pc[:, 2]
-        ok = z > 0.05
-        u = K[0, 0] * pc[ok, 0] / z[ok] + K[0, 2]
-        v = K[1, 1] * pc[ok, 1] / z[ok] + K[1, 2]
+        ok = pc[:, 2] > 0.05
+        u, v = camera.project(pc[ok]).T
         mw, mh = margin * camera.width, margin * camera.height
         inside = (u > -mw) & (u < camera.width + mw) & (v > -mh) & (v < camera.height + mh)
         keep[np.nonzero(ok)[0][inside]] = True
