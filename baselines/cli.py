@@ -79,7 +79,8 @@ def build_run_parser():
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one setting of the configuration (repeatable)")
     p.add_argument("--init", metavar="SUBMISSION",
-                   help="start from this submission's T_<X>_to_A (icp; e.g. CoRef-GS's coarse stage)")
+                   help="start from this submission's T_<X>_to_A (icp: e.g. CoRef-GS's coarse stage; the "
+                        "referring baselines: a CoRef-GS run, whose saved maps they reuse)")
     p.add_argument("--merge", action="store_true", help="add to an existing submission in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-scene lines")
     return p
@@ -100,6 +101,11 @@ def run_main(argv: list[str]) -> int:
     ds = Dataset(args.dataset)
     keys = _resolve_scenes(ds, args.scenes)
     inits = _init_transforms(args.init, keys)
+    if "maps_from" in conf and not conf["maps_from"] and args.init:
+        from pathlib import Path
+
+        init = Path(args.init)
+        conf["maps_from"] = str(init if init.is_dir() else init.parent)  # the run's saved maps, if any
     scenes, info = {}, {}
     for key in tqdm(keys, desc=f"baseline {b.name}", unit="scene", disable=args.quiet or None):
         t0 = time.perf_counter()

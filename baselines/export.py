@@ -22,8 +22,29 @@ with empty tracks: COLMAP's text reader and pycolmap accept a point with no trac
 loader (`scene/dataset_readers.py`, `read_points3D_text`) reads only x y z r g b error. Each image
 line of `images.txt` is followed by an empty POINTS2D line, as the format requires.
 
+**Query views as evaluation cameras** (`query_views=True`, `--query-views`). The referring
+methods render their masks at the scene's held-out query views. Every view answered with the
+exported agent X's map gets a camera in X's frame `L<X>`: X's own views (`query_views/poses.txt`
+as is) and, given the other agents' transforms `T_<Y>_to_A` (`T_to_A`, `--transform SUBMISSION`),
+every other agent's views moved into `L<X>` by `S_Y→X = T_X_to_A⁻¹ ∘ T_Y_to_A` (B's view into A's
+frame: `T_A_C = S·T_B_C`; A's into B's: `S⁻¹`). A transform with scale s ≠ 1 is applied as a
+similarity to the camera *centre* (`c_X = s R c_Y + t`) and as a rotation to its orientation
+(`R_X = R R_Y`), `Sim3.apply_to_pose`: a camera has no size, so this is the pose of the same view
+in a map that is s times larger. The cameras are numbered j = 0, 1, … in the order of
+`baselines.adapters.masks.query_view_index` (A's v000, v001, …, then B's; agents without a
+camera skipped) and named `frame_{j+1:05d}` (the LERF naming the mask adapters parse). Written:
+`query_views/images/frame_NNNNN.png` (copies of `query_views/rgb/vNNN.png`),
+`query_views/query_views.json` (camera name → agent, view, pose, queries asked there) and
+`query_views/view_order.txt` (one `AGENT VIEW` per camera, for `coquad adapt --view-order`);
+COLMAP: a second text model `query_views/sparse/0` (its `points3D.txt` is the map's) to render a
+trained model at with `-s EXPORT/query_views`; nerfstudio: the cameras are added to
+`transforms.json` as the `val`/`test` split (`train_filenames`, `val_filenames`,
+`test_filenames`), with all-zero (invalid) depth files, since nerfstudio needs depth for every
+frame or none.
+
 Use `main()` for the command line (`coquad export DATASET --scene sim/S1 --agent A --format
-colmap|nerfstudio --out DIR`); the export functions take a `Scene`.
+colmap|nerfstudio --out DIR [--query-views [--transform SUB]]`); the export functions take a
+`Scene`.
 """
 
 from __future__ import annotations
@@ -37,16 +58,21 @@ from typing import Iterable
 import numpy as np
 
 from coquad import __version__
-from coquad.dataset import Camera, Dataset, DatasetError, Scene, frame_name
+from coquad.dataset import Camera, Dataset, DatasetError, Query, Scene, frame_name
 from coquad.errors import CoquadError
-from coquad.geometry import quats_xyzw_to_matrices
-from coquad.io import IOFormatError, atomic_directory, dumps_json, sha256_file, write_depth_mm
+from coquad.geometry import SE3, Sim3, matrix_to_quat_xyzw, quats_xyzw_to_matrices
+from coquad.io import IOFormatError, atomic_directory, dumps_json, read_png, sha256_file, write_depth_mm
 
 FORMATS = ("colmap", "nerfstudio")
 #: The OpenCV → OpenGL camera-axis flip (y and z negated), applied on the right of `T_L_C`.
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 #: COLMAP and nerfstudio put the centre of the top-left pixel at (0.5, 0.5); coquad/OpenCV at (0, 0).
 PIXEL_CENTRE_SHIFT = 0.5
+#: Folder (inside the export) of the query views' evaluation cameras, and its manifest.
+QUERY_VIEWS_DIR = "query_views"
+QUERY_VIEWS_MANIFEST = "query_views.json"
+QUERY_VIEWS_FORMAT = "coquad-query-views/1"
+VIEW_ORDER_FILE = "view_order.txt"
 
 
 class ExportError(CoquadError):
@@ -65,6 +91,9 @@ def export_colmap(
     *,
     hardlink: bool = False,
     command: str | None = None,
+    query_views: bool = False,
+    T_to_A: dict[str, Sim3] | None = None,
+    transform_source: str | None = None,
 ) -> Path:
     """Write a COLMAP text model of `agent`'s frames of `scene` to `out`; returns `out`.
 
@@ -75,8 +104,14 @@ def export_colmap(
     `README.txt`. `out` must not exist or be an empty folder; it is built in a temporary sibling
     folder and renamed into place, so nothing half-written is left on error. With `hardlink=True`
     the images are hard links to the dataset's files where possible (do not edit them then).
+
+    With `query_views=True` it also writes the evaluation cameras of the query views answered
+    with this map (module docstring): `query_views/{images,sparse/0}`, `query_views.json`,
+    `view_order.txt`. `T_to_A` (agent → `T_<Y>_to_A`, e.g. from `load_transforms`) brings in the
+    other agents' views; `transform_source` names where it came from, for the manifest.
     """
-    return _export("colmap", scene, agent, out, points_per_frame, rng_seed, hardlink, command).path
+    return _export("colmap", scene, agent, out, points_per_frame, rng_seed, hardlink, command,
+                   query_views, T_to_A, transform_source).path
 
 
 def export_nerfstudio(
@@ -88,6 +123,9 @@ def export_nerfstudio(
     rng_seed: int = 0,
     hardlink: bool = False,
     command: str | None = None,
+    query_views: bool = False,
+    T_to_A: dict[str, Sim3] | None = None,
+    transform_source: str | None = None,
 ) -> Path:
     """Write a nerfstudio dataset (`transforms.json`) of `agent`'s frames of `scene`; returns `out`.
 
@@ -96,27 +134,130 @@ def export_nerfstudio(
     OpenGL camera-to-L `transform_matrix`), `sparse_pc.ply` (the back-projected depth points, named
     by `ply_file_path`, which splatfacto uses to initialise), `poses_T_L_C.txt`, `timestamps.txt`,
     `README.txt`. Same rules for `out` as `export_colmap`.
+
+    With `query_views=True` the query views' cameras are added to `transforms.json` as the
+    `val`/`test` split (the mapping frames are `train_filenames`), their images in
+    `query_views/images/`, all-zero depth in `query_views/depth/`, and `query_views.json`,
+    `view_order.txt` beside them; `T_to_A` as for `export_colmap`.
     """
-    return _export("nerfstudio", scene, agent, out, points_per_frame, rng_seed, hardlink, command).path
+    return _export("nerfstudio", scene, agent, out, points_per_frame, rng_seed, hardlink, command,
+                   query_views, T_to_A, transform_source).path
 
 
-def main(dataset: str, scene_key: str, agent: str, fmt: str, out: str) -> int:
-    """`coquad export DATASET --scene KEY --agent X --format colmap|nerfstudio --out DIR`.
+@dataclass(frozen=True)
+class QueryViewCamera:
+    """One evaluation camera: a query view of `agent`, posed in the exported map's frame."""
+
+    index: int  # j, the position in the export (0-based); the name carries j + 1
+    agent: str  # the agent that asks from this view
+    view: str  # "v003" ↔ agent_<agent>/query_views/rgb/v003.png
+    T_L_C: SE3  # camera-to-map, in the exported agent's local frame, metres, OpenCV axes
+    camera: Camera  # the asking agent's intrinsics
+    queries: tuple[Query, ...]  # the queries asked from this view (queries.json order)
+    moved: bool  # True when the pose went through a submission's transform
+
+    @property
+    def name(self) -> str:
+        return f"frame_{self.index + 1:05d}"
+
+
+def query_view_cameras(scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None = None
+                       ) -> tuple[list[QueryViewCamera], list[Query]]:
+    """The evaluation cameras of the query views answered with `agent`'s map, and the queries
+    left without one.
+
+    Without `T_to_A` only `agent`'s own views (their `T_L_C` unchanged); with it (agent →
+    `T_<Y>_to_A`, A's may be left out) every agent's, a view of Y moved into `L<agent>` by
+    `S = T_<agent>_to_A⁻¹ ∘ T_<Y>_to_A` (`Sim3.apply_to_pose`: centre `s R c + t`, rotation
+    `R R_C`). Views are in `query_view_index` order (agents A, B, …; views v000, v001, …).
+    """
+    if agent not in scene.info.agents:
+        raise ExportError(f"{scene.key}: no agent {agent!r} (agents: {', '.join(scene.agents)})")
+    agents = scene.agents if T_to_A is not None else [agent]
+    S_to_X = {} if T_to_A is None else {a: _transform_between(scene, T_to_A, a, agent) for a in agents}
+    by_view: dict[tuple[str, str], list[Query]] = {}
+    for q in scene.queries():
+        by_view.setdefault((q.agent, q.view), []).append(q)
+    cams: list[QueryViewCamera] = []
+    for a in agents:
+        n_views = scene.info.agents[a].num_query_views
+        traj = scene.query_view_poses(a) if n_views else None
+        for v in range(n_views):
+            view = f"v{v:03d}"
+            T = traj.pose(v)
+            S = S_to_X.get(a)
+            cams.append(QueryViewCamera(len(cams), a, view, T if S is None else S.apply_to_pose(T),
+                                        scene.camera(a), tuple(by_view.pop((a, view), ())), S is not None))
+    left = [q for q in scene.queries() if (q.agent, q.view) in by_view]
+    for q in left:
+        if q.agent in agents:  # a view the scene does not have: a broken queries.json
+            n = scene.info.agents[q.agent].num_query_views
+            raise ExportError(f"{scene.dir / 'queries.json'}: query {q.query_id!r} asks from view "
+                              f"{q.view!r} of agent {q.agent}, which has {n} query view(s)")
+    return cams, left
+
+
+def load_transforms(submission: str | os.PathLike, scene: Scene) -> dict[str, Sim3]:
+    """`T_<Y>_to_A` of every agent Y of `scene` from a coquad submission (A: identity).
+
+    Only an rgbd-posed submission is accepted: in the rgb track a method's transforms relate its
+    own, arbitrarily scaled map frames, not the local frames of `poses.txt`.
+    """
+    from coquad.submission import SubmissionError, load_submission, transform
+
+    try:
+        with load_submission(submission) as sub:
+            where = f"{submission}: scenes.{scene.key}"
+            if sub.method.track != "rgbd-posed":
+                raise ExportError(
+                    f"{submission}: track {sub.method.track!r}; only an rgbd-posed submission's transforms "
+                    "relate the local frames of poses.txt")
+            ss = sub.scenes.get(scene.key)
+            if ss is None:
+                have = ", ".join(sub.scenes) or "none"
+                raise ExportError(f"{submission}: no scene {scene.key} (it has: {have})")
+            out = {"A": Sim3.identity()}
+            for a in scene.agents:
+                if a == "A":
+                    continue
+                S = transform(ss, a, where)
+                if S is None:
+                    raise ExportError(f"{where}.registration: no T_{a}_to_A, needed to place agent "
+                                      f"{a}'s query views")
+                out[a] = S
+            return out
+    except SubmissionError as e:
+        raise ExportError(str(e)) from None
+
+
+def main(dataset: str, scene_key: str, agent: str, fmt: str, out: str, query_views: bool = False,
+         transform: str | None = None) -> int:
+    """`coquad export DATASET --scene KEY --agent X --format colmap|nerfstudio --out DIR
+    [--query-views [--transform SUBMISSION]]`.
 
     Prints one line on success and returns 0. Bad input raises `ExportError` (a `CoquadError`,
-    which the CLI prints as one line with exit code 2).
+    which the CLI prints as one line with exit code 2); nothing is written then.
     """
     if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r} (use one of: {', '.join(FORMATS)})")
+    if transform is not None and not query_views:
+        raise ExportError("--transform places the other agents' query views: it needs --query-views")
     try:
         scene = Dataset(dataset).scene(scene_key)
     except DatasetError as e:
         raise ExportError(str(e)) from None
+    T_to_A = load_transforms(transform, scene) if transform is not None else None
     command = f"coquad export {dataset} --scene {scene_key} --agent {agent} --format {fmt} --out {out}"
-    res = _export(fmt, scene, agent, Path(out), 2000, 0, False, command)
+    if query_views:
+        command += " --query-views" + (f" --transform {transform}" if transform is not None else "")
+    res = _export(fmt, scene, agent, Path(out), 2000, 0, False, command, query_views, T_to_A, transform)
+    qv = ""
+    if query_views:
+        qv = (f", {res.num_query_views} query-view camera(s) for {res.num_queries_covered}/"
+              f"{len(scene.queries())} queries in {res.path / QUERY_VIEWS_DIR}")
     print(
         f"wrote {fmt} export of {scene_key} agent {agent} to {res.path} "
-        f"({res.num_frames} frames, {res.num_points} points, frame L{agent}, metres)"
+        f"({res.num_frames} frames, {res.num_points} points, frame L{agent}, metres{qv})"
     )
     return 0
 
@@ -129,26 +270,79 @@ class _Result:
     path: Path
     num_frames: int
     num_points: int
+    num_query_views: int = 0
+    num_queries_covered: int = 0
 
 
 def _export(fmt: str, scene: Scene, agent: str, out: Path, points_per_frame: int, rng_seed: int,
-            hardlink: bool, command: str | None) -> _Result:
+            hardlink: bool, command: str | None, query_views: bool = False,
+            T_to_A: dict[str, Sim3] | None = None, transform_source: str | None = None) -> _Result:
     out = Path(out)
     if isinstance(points_per_frame, bool) or not isinstance(points_per_frame, (int, np.integer)) \
             or points_per_frame < 1:
         raise ExportError(f"points_per_frame must be a positive integer, got {points_per_frame!r}")
+    if T_to_A is not None and not query_views:
+        raise ExportError("a transform places the other agents' query views: it needs query_views=True")
     try:
         cam = _check_inputs(scene, agent)
+        qv = _QueryViews(*query_view_cameras(scene, agent, T_to_A), T_to_A, transform_source) \
+            if query_views else None
+        if qv is not None:
+            _check_query_views(scene, agent, qv)
         _check_out(out)
         # built in a hidden sibling and renamed into place only on success (an empty `out` is replaced)
         with atomic_directory(out, overwrite=True) as tmp:
             n_frames, n_points = _write(fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed,
-                                        hardlink, command)
+                                        hardlink, command, qv)
     except (DatasetError, IOFormatError) as e:
         raise ExportError(str(e)) from None
     except OSError as e:
         raise ExportError(f"{out}: cannot write the export ({e.strerror or e})") from None
-    return _Result(out, n_frames, n_points)
+    if qv is None:
+        return _Result(out, n_frames, n_points)
+    return _Result(out, n_frames, n_points, len(qv.cameras), sum(len(c.queries) for c in qv.cameras))
+
+
+@dataclass
+class _QueryViews:
+    cameras: list[QueryViewCamera]
+    left_out: list[Query]  # queries whose view has no camera here (other agents', no transform)
+    T_to_A: dict[str, Sim3] | None
+    source: str | None  # where T_to_A came from (the submission path), for the manifest
+
+
+def _transform_between(scene: Scene, T_to_A: dict[str, Sim3], src: str, dst: str) -> Sim3 | None:
+    """`S_dst←src = T_dst_to_A⁻¹ ∘ T_src_to_A` (None when src is dst: the pose is used as is)."""
+    if src == dst:
+        return None
+    for a in (src, dst):
+        if a != "A" and a not in T_to_A:
+            raise ExportError(f"{scene.key}: no transform T_{a}_to_A given for agent {a}'s query views")
+    if dst == "A":
+        return T_to_A[src]
+    if src == "A":
+        return T_to_A[dst].inverse()
+    return T_to_A[dst].inverse() @ T_to_A[src]
+
+
+def _check_query_views(scene: Scene, agent: str, qv: _QueryViews) -> None:
+    """Before anything is written: there are cameras, each camera is usable, each image is there."""
+    if not qv.cameras:
+        others = "" if qv.T_to_A is not None else " (and no transform to bring in the other agents')"
+        raise ExportError(f"{scene.key}: agent {agent} has no query views{others}")
+    for a in sorted({c.agent for c in qv.cameras}):
+        if a != agent:
+            _check_camera(scene, a, scene.camera(a))
+    for c in qv.cameras:
+        src = _query_view_source(scene, c)
+        img = read_png(src)  # decoded once to check that it is an image of the camera's size
+        if img.shape[:2] != (c.camera.height, c.camera.width):
+            raise ExportError(f"{src}: is {img.shape[1]}×{img.shape[0]}, the camera is "
+                              f"{c.camera.width}×{c.camera.height}")
+
+
+def _query_view_source(scene: Scene, c: QueryViewCamera) -> Path:
+    return scene.agent_dir(c.agent) / "query_views" / "rgb" / f"{c.view}.png"
 
 
 def _check_inputs(scene: Scene, agent: str) -> Camera:
@@ -158,7 +352,10 @@ def _check_inputs(scene: Scene, agent: str) -> Camera:
         raise ExportError(f"{scene.key}: the scene has no rgbd-posed track, so its poses may not be used")
     if scene.info.agents[agent].num_frames < 1:
         raise ExportError(f"{scene.key}: agent {agent} has no mapping frames")
-    cam = scene.camera(agent)
+    return _check_camera(scene, agent, scene.camera(agent))
+
+
+def _check_camera(scene: Scene, agent: str, cam: Camera) -> Camera:
     if any(float(d) != 0.0 for d in cam.distortion):
         raise ExportError(
             f"{scene.key}: agent {agent}'s camera has distortion {list(cam.distortion)}; "
@@ -241,7 +438,8 @@ def _backproject(scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_pe
 
 
 def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_per_frame: int,
-           rng_seed: int, hardlink: bool, command: str | None) -> tuple[int, int]:
+           rng_seed: int, hardlink: bool, command: str | None, qv: _QueryViews | None = None
+           ) -> tuple[int, int]:
     traj = scene.poses(agent)
     stamps = scene.timestamps(agent)
     T = traj.matrices()
@@ -270,6 +468,9 @@ def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_pe
         sp = tmp / "sparse" / "0"
         sp.mkdir(parents=True)
         _write_colmap_text(sp, cam, fx, fy, cx, cy, T, traj.quats_xyzw, names, xyz, rgb)
+        if qv is not None:
+            _write_query_views(tmp, scene, agent, qv, hardlink)
+            _write_query_views_colmap(tmp, qv)
     else:
         _write_ply(tmp / "sparse_pc.ply", xyz, rgb)
         frames = []
@@ -300,13 +501,206 @@ def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_pe
                 "coquad_version": __version__,
             },
         }
+        if qv is not None:
+            _write_query_views(tmp, scene, agent, qv, hardlink)
+            _add_query_views_nerfstudio(tmp, meta, qv)
         (tmp / "transforms.json").write_text(dumps_json(meta), encoding="utf-8")
 
-    (tmp / "README.txt").write_text(
-        _readme(fmt, scene, agent, cam, fx, fy, cx, cy, n, len(xyz), points_per_frame, rng_seed, command),
+    readme = _readme(fmt, scene, agent, cam, fx, fy, cx, cy, n, len(xyz), points_per_frame, rng_seed, command)
+    if qv is not None:
+        readme += _readme_query_views(fmt, scene, agent, qv)
+    (tmp / "README.txt").write_text(readme, encoding="utf-8")
+    return n, len(xyz)
+
+
+# --------------------------------------------------------------------------- query views
+
+
+def _pinhole(cam: Camera) -> tuple[float, float, float, float]:
+    """fx, fy, cx, cy with the centre of the top-left pixel at (0.5, 0.5) (COLMAP, nerfstudio)."""
+    K = np.asarray(cam.K, dtype=np.float64)
+    return (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]) + PIXEL_CENTRE_SHIFT,
+            float(K[1, 2]) + PIXEL_CENTRE_SHIFT)
+
+
+def _same_camera(a: Camera, b: Camera) -> bool:
+    return (a.width, a.height) == (b.width, b.height) and np.array_equal(np.asarray(a.K), np.asarray(b.K))
+
+
+def _settings_served(scene: Scene, agent: str, qv: _QueryViews) -> list[str]:
+    """The `coquad adapt --setting` values these cameras serve: the agent's map and, for A with
+    every agent's views in A's frame, the fused map (which lives in A's frame)."""
+    every = {c.agent for c in qv.cameras} == set(scene.agents)
+    return [agent, "fused"] if agent == "A" and every and len(scene.agents) > 1 else [agent]
+
+
+def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, hardlink: bool) -> None:
+    """The images (exact copies), `query_views.json` and `view_order.txt` of both formats."""
+    d = tmp / QUERY_VIEWS_DIR
+    (d / "images").mkdir(parents=True)
+    for c in qv.cameras:
+        _place(_query_view_source(scene, c), d / "images" / f"{c.name}.png", hardlink)
+    transform = None
+    if qv.T_to_A is not None:
+        transform = {
+            "submission": qv.source,
+            "note": "S_<Y>_to_<X> = T_<X>_to_A^-1 o T_<Y>_to_A; a camera of Y: centre s R c + t, rotation R R_C",
+            **{f"T_{a}_to_A": qv.T_to_A[a].to_json() for a in scene.agents if a != "A" and a in qv.T_to_A},
+            **{f"S_{a}_to_{agent}": _transform_between(scene, qv.T_to_A, a, agent).to_json()
+               for a in scene.agents if a != agent},
+        }
+    cameras = []
+    for c in qv.cameras:
+        cameras.append({
+            "name": c.name,
+            "image": f"images/{c.name}.png",
+            "index": c.index,
+            "agent": c.agent,
+            "view": c.view,
+            "source": _query_view_source(scene, c).relative_to(scene.root).as_posix(),
+            "T_L_C": c.T_L_C.matrix().tolist(),
+            "moved_by_transform": c.moved,
+            "K_opencv": np.asarray(c.camera.K, dtype=float).tolist(),
+            "width": int(c.camera.width), "height": int(c.camera.height),
+            "queries": [{"query_id": q.query_id, "text": q.text} for q in c.queries],
+        })
+    manifest = {
+        "format": QUERY_VIEWS_FORMAT,
+        "scene": scene.key,
+        "map_agent": agent,
+        "frame": f"L{agent}",
+        "units": "metres",
+        "camera_convention": "T_L_C camera-to-map, OpenCV axes (x right, y down, z forward)",
+        "settings": _settings_served(scene, agent, qv),
+        "complete": not qv.left_out,
+        "naming": "frame_<j+1:05d>, j = index (query_view_index order: A's v000, v001, ..., then B's)",
+        "view_order": VIEW_ORDER_FILE,
+        "transform": transform,
+        "cameras": cameras,
+        "queries_without_camera": [
+            {"query_id": q.query_id, "agent": q.agent, "view": q.view, "text": q.text,
+             "reason": f"agent {q.agent}'s views need a transform into L{agent} (--transform)"}
+            for q in qv.left_out
+        ],
+        "coquad_version": __version__,
+    }
+    (d / QUERY_VIEWS_MANIFEST).write_text(dumps_json(manifest), encoding="utf-8")
+    (d / VIEW_ORDER_FILE).write_text(
+        f"# query views of {scene.key} in the order of the cameras frame_00001, frame_00002, ... of this export\n"
+        "# (coquad adapt ... --view-order this file)\n"
+        + "".join(f"{c.agent} {c.view}\n" for c in qv.cameras),
         encoding="utf-8",
     )
-    return n, len(xyz)
+
+
+def _write_query_views_colmap(tmp: Path, qv: _QueryViews) -> None:
+    """`query_views/sparse/0`: a COLMAP text model of the evaluation cameras in the map's frame.
+
+    Its `points3D.txt` is the map's (hard link or copy), since the 3DGS loaders read one from
+    every model they open; one PINHOLE camera per distinct set of intrinsics.
+    """
+    sp = tmp / QUERY_VIEWS_DIR / "sparse" / "0"
+    sp.mkdir(parents=True)
+    cams: list[Camera] = []
+    ids = []
+    for c in qv.cameras:
+        k = next((i for i, o in enumerate(cams) if _same_camera(o, c.camera)), None)
+        if k is None:
+            cams.append(c.camera)
+            k = len(cams) - 1
+        ids.append(k + 1)
+    r = repr
+    cam_lines = [
+        "# Camera list with one line of data per camera:",
+        "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]",
+        f"# Number of cameras: {len(cams)}",
+    ]
+    for i, cm in enumerate(cams):
+        params = " ".join(r(v) for v in _pinhole(cm))
+        cam_lines.append(f"{i + 1} PINHOLE {int(cm.width)} {int(cm.height)} {params}")
+    (sp / "cameras.txt").write_text("\n".join(cam_lines) + "\n", encoding="utf-8")
+    lines = [
+        "# Image list with two lines of data per image:",
+        "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
+        "#   POINTS2D[] as (X, Y, POINT3D_ID)",
+        f"# Number of images: {len(qv.cameras)}, mean observations per image: 0",
+    ]
+    for c, cid in zip(qv.cameras, ids):
+        q, t = _w2c(c.T_L_C.matrix(), matrix_to_quat_xyzw(c.T_L_C.R))
+        lines.append(" ".join([str(c.index + 1), *(r(float(v)) for v in q), *(r(float(v)) for v in t),
+                               str(cid), f"{c.name}.png"]))
+        lines.append("")
+    (sp / "images.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    _place(tmp / "sparse" / "0" / "points3D.txt", sp / "points3D.txt", hardlink=True)
+
+
+def _add_query_views_nerfstudio(tmp: Path, meta: dict, qv: _QueryViews) -> None:
+    """Add the evaluation cameras to `transforms.json` as its val/test split.
+
+    nerfstudio's dataparser takes `train_filenames`/`val_filenames`/`test_filenames` over its
+    `eval_mode`, computes its orientation and scale over all frames before splitting (so the
+    query views stay consistent with the map), and needs `depth_file_path` on every frame or
+    none: the query views get all-zero depth (0 = invalid), unused for training. Intrinsics move
+    into the frames when the cameras differ (top-level values would override the frames').
+    """
+    d = tmp / QUERY_VIEWS_DIR
+    (d / "depth").mkdir()
+    train = [fr["file_path"] for fr in meta["frames"]]
+    evals = []
+    for c in qv.cameras:
+        zero = np.zeros((c.camera.height, c.camera.width), dtype=np.float64)
+        write_depth_mm(d / "depth" / f"{c.name}.png", zero)
+        fr = {
+            "file_path": f"{QUERY_VIEWS_DIR}/images/{c.name}.png",
+            "transform_matrix": (c.T_L_C.matrix() @ CV_TO_GL).tolist(),
+            "depth_file_path": f"{QUERY_VIEWS_DIR}/depth/{c.name}.png",
+            "coquad_query_view": {"name": c.name, "agent": c.agent, "view": c.view},
+        }
+        meta["frames"].append(fr)
+        evals.append(fr["file_path"])
+    K_map = meta["coquad"]["K_opencv"]
+    if any(not np.array_equal(np.asarray(c.camera.K, dtype=float), np.asarray(K_map))
+           or (c.camera.width, c.camera.height) != (meta["w"], meta["h"]) for c in qv.cameras):
+        shared = {k: meta.pop(k) for k in ("fl_x", "fl_y", "cx", "cy", "w", "h")}
+        per_view = {fr["file_path"]: c.camera for fr, c in zip(meta["frames"][len(train):], qv.cameras)}
+        for fr in meta["frames"]:
+            cm = per_view.get(fr["file_path"])
+            if cm is None:
+                fr.update(shared)
+            else:
+                fx, fy, cx, cy = _pinhole(cm)
+                fr.update({"fl_x": fx, "fl_y": fy, "cx": cx, "cy": cy,
+                           "w": int(cm.width), "h": int(cm.height)})
+    meta["train_filenames"] = train
+    meta["val_filenames"] = evals
+    meta["test_filenames"] = list(evals)
+    meta["coquad"]["query_views"] = f"{QUERY_VIEWS_DIR}/{QUERY_VIEWS_MANIFEST}"
+
+
+def _readme_query_views(fmt: str, scene: Scene, agent: str, qv: _QueryViews) -> str:
+    served = _settings_served(scene, agent, qv)
+    agents = sorted({c.agent for c in qv.cameras})
+    how = (f"the other agents' views moved with the T_<Y>_to_A of\n{qv.source}: S_Y->{agent} = "
+           f"T_{agent}_to_A^-1 o T_Y_to_A, camera centre s R c + t, orientation R R_C"
+           if qv.T_to_A is not None else "no transform given: only its own views")
+    where = ("query_views/sparse/0 (COLMAP text, same conventions as sparse/0, points3D.txt = the map's);\n"
+             "render a model trained on this export at them with `render.py -m MODEL -s <this folder>/query_views`"
+             if fmt == "colmap" else
+             "transforms.json as the val and test split (train_filenames = the mapping frames), images\n"
+             "query_views/images/, depth query_views/depth/ all 0 (invalid: query views have no public depth)")
+    left = (f"\n{len(qv.left_out)} queries have no camera here (views of agents not placed in L{agent}; "
+            "give --transform).\n" if qv.left_out else "")
+    return f"""
+Query views (--query-views): {len(qv.cameras)} evaluation cameras, the query views of agent(s)
+{', '.join(agents)} answered with agent {agent}'s map, posed in L{agent} ({how}).
+Names frame_00001, frame_00002, ... (j + 1, in the order A's v000, v001, ..., then B's), images
+query_views/images/frame_NNNNN.png (copies of agent_<Y>/query_views/rgb/vNNN.png). Cameras in
+{where}.
+query_views/query_views.json: each camera's name, agent, view, pose T_L_C and the queries asked
+there (ids and texts); query_views/view_order.txt: its 'AGENT VIEW' per camera, for
+`coquad adapt METHOD OUT --data DATA --scene {scene.key} --setting {'|'.join(served)} --view-order
+query_views/view_order.txt`. Map settings served: {', '.join(served)}.{left}
+"""
 
 
 def _write_colmap_text(sp: Path, cam: Camera, fx: float, fy: float, cx: float, cy: float,

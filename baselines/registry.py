@@ -5,8 +5,11 @@
 A baseline reads only the public part of a scene (`coquad.dataset.Scene`) and returns the JSON
 body of that scene in a submission (registration and/or referring). Adding one = one function
 and one `Baseline(...)` entry: the CLI (`coquad run baseline NAME`), `--conf` and `--set` pick it
-up. The referring baselines (semantic-only, nearest-landmark, random-candidate) need CoRef-GS's
-candidate machinery and will be registered here with the method (docs/BASELINES.md).
+up. The referring baselines (semantic-only, nearest-landmark, random-candidate) run on CoRef-GS's
+maps, leaf semantics and candidates (methods/corefgs/referring.py) and differ from it only in
+the rule that picks the answer, so a table row isolates what relation reasoning adds
+(docs/BASELINES.md). They take T_B_to_A from `--init SUB` (a CoRef-GS output) and its saved maps
+when SUB has them.
 """
 
 from __future__ import annotations
@@ -170,6 +173,47 @@ def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOut
     return out
 
 
+# --------------------------------------------------------------------------- referring baselines
+
+
+def _referring_runner(policy: str) -> Runner:
+    def run(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+        from pathlib import Path
+
+        from coquad.io import rle_encode
+        from methods.corefgs import lifting, mapping, referring
+        from methods.corefgs.gaussians import GaussianMap
+
+        if "B" not in init:
+            raise BaselineError(f"{scene.key}: the referring baselines need T_B_to_A: pass --init SUB, a CoRef-GS "
+                                "output (coquad run corefgs) that registered this scene")
+        t0 = time.perf_counter()
+        maps = {}
+        saved = Path(conf["maps_from"]) / "maps" / scene.key if conf["maps_from"] else None
+        for ag in ("A", "B"):
+            if saved is not None and (saved / f"{ag}.npz").is_file():
+                gm = GaussianMap.load_npz(saved / f"{ag}.npz")
+                gm.leaf_ids = lifting.main(gm, scene, ag)  # the current leaf lifting, whatever the run used
+            else:
+                gm = mapping.main(scene, ag, conf["mapping"]).gmap
+            maps[ag] = gm
+        models = referring.load_models()
+        rconf = {**referring.confs[conf["referring"]], "policy": policy}
+        r = referring.answer_scene(scene, maps, init["B"], models, rconf)
+        out = SceneOutput({"B": init["B"]})
+        out.referring = {s: {q: rle_encode(m) for q, m in ms.items()} for s, ms in r["masks"].items()}
+        out.info["B"] = {"seconds": time.perf_counter() - t0, "maps": "saved" if saved is not None else "built",
+                         "instances_A": r["stats"]["instances"]["A"], "instances_B": r["stats"]["instances"]["B"]}
+        return out
+
+    return run
+
+
+_REFERRING_CONF = {"default": {"maps_from": "", "mapping": "default", "referring": "default"},
+                   "fast": {"maps_from": "", "mapping": "fast", "referring": "fast"}}
+REFERRING_INPUTS = ["rgb", "depth", "poses.txt", "masks2d", "camera.json", "query views",
+                    "T_B_to_A and maps of the --init CoRef-GS run"]
+
 _CLOUD = {"pixel_stride": 4, "frame_stride": 1, "max_depth_m": 8.0}
 
 BASELINES: dict[str, Baseline] = {
@@ -192,6 +236,18 @@ BASELINES: dict[str, Baseline] = {
                      "seed": 0, "refine_icp": True, "voxels_m": (0.1, 0.05), "corr_factor": 3.0,
                      "iterations": 30, "tukey_factor": 1.0}},
         "FPFH features + RANSAC global registration, refined by point-to-plane ICP", RGBD_INPUTS),
+    "semantic-only": Baseline(
+        "semantic-only", _referring_runner("semantic-only"), _REFERRING_CONF,
+        "referring: the most relevant in-view candidate of the target phrase, no relation reasoning "
+        "(CoRef-GS maps and semantics; --init a CoRef-GS run)", REFERRING_INPUTS),
+    "nearest-landmark": Baseline(
+        "nearest-landmark", _referring_runner("nearest-landmark"), _REFERRING_CONF,
+        "referring: the target-phrase candidate nearest (3D) to the landmark-phrase candidate "
+        "(CoRef-GS maps and semantics; --init a CoRef-GS run)", REFERRING_INPUTS),
+    "random-candidate": Baseline(
+        "random-candidate", _referring_runner("random-candidate"), _REFERRING_CONF,
+        "referring: a random in-view candidate of the target phrase (CoRef-GS maps and semantics; "
+        "--init a CoRef-GS run)", REFERRING_INPUTS),
 }
 
 

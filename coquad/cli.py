@@ -139,7 +139,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from baselines.export import main as export_main
 
-    return export_main(args.dataset, args.scene, args.agent, args.format, args.out)
+    return export_main(args.dataset, args.scene, args.agent, args.format, args.out,
+                       query_views=args.query_views, transform=args.transform)
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -257,6 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--agent", required=True, help="agent letter, e.g. A")
     x.add_argument("--format", required=True, choices=["colmap", "nerfstudio"])
     x.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
+    x.add_argument("--query-views", action="store_true",
+                   help="also write the evaluation cameras of the query views answered with this agent's map "
+                        "(query_views/: frame_<n:05d> images, query_views.json, view_order.txt; COLMAP: "
+                        "query_views/sparse/0, nerfstudio: the val/test split of transforms.json)")
+    x.add_argument("--transform", metavar="SUBMISSION",
+                   help="with --query-views: a coquad submission (rgbd-posed) whose T_<X>_to_A place the other "
+                        "agents' query views in this agent's frame (export A with it for the fused setting too)")
     x.set_defaults(func=cmd_export)
 
     lb = sub.add_parser("leaderboard", help="the paper's tables from results.json files and the published numbers",

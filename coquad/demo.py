@@ -82,18 +82,25 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> int:
     if on_sim and _available("methods.corefgs.run"):
         from methods.corefgs.run import RunConfig, main as corefgs_main
 
-        print("      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement")
+        print("      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement, referring "
+              "(leaf semantics, instance fusion, relation graph) for the settings A, B and fused")
         sub = out / "submissions" / "CoRef-GS"
         # default maps even with --fast: the refinement needs dense maps (sparse ones bias L_CAA)
-        corefgs_main(str(data), str(sub), None, RunConfig(stage="full", mapping="default", refine="fast"),
+        corefgs_main(str(data), str(sub), None, RunConfig(stage="full", mapping="default", refine="fast",
+                                                               referring="fast" if fast else "default"),
                      progress=True)
         subs["CoRef-GS"] = sub
     if on_sim and _available("baselines.cli"):
         from baselines.cli import run_main as baseline_main
 
-        print("      baselines: identity; point-to-plane ICP from CoRef-GS's coarse estimate")
-        for name, extra in (("identity", []), ("icp", ["--init", str(subs["CoRef-GS"])] if "CoRef-GS" in subs else [])):
-            label = name if not extra else f"{name} (CoRef-GS init)"
+        print("      baselines: identity; point-to-plane ICP from CoRef-GS's estimate; semantic-only referring "
+              "(CoRef-GS's maps and candidates, no relation reasoning)")
+        runs = [("identity", [])]
+        if "CoRef-GS" in subs:
+            init = ["--init", str(subs["CoRef-GS"])]
+            runs += [("icp", init), ("semantic-only", init + (["--conf", "fast"] if fast else []))]
+        for name, extra in runs:
+            label = f"{name} (CoRef-GS init)" if name == "icp" else name
             sub = out / "submissions" / label.replace(" ", "_").replace("(", "").replace(")", "")
             if baseline_main([name, str(data), "--out", str(sub), "--quiet", *extra]) == 0:
                 subs[label] = sub

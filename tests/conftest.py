@@ -1,4 +1,9 @@
 import os
+
+# before anything imports torch: its OpenMP threads otherwise spin-wait and, on two shared cores,
+# slow small ops ~1000× (methods/corefgs/__init__.py sets the same for the method itself)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import shutil
 import subprocess
 import sys

@@ -134,9 +134,11 @@ def test_registry_is_extensible_and_confs_override():
     b = get("icp")
     c = b.conf("fine", {"voxels_m": "0.3,0.1", "with_scale": "true", "iterations": "5"})
     assert c["voxels_m"] == (0.3, 0.1) and c["with_scale"] is True and c["iterations"] == 5
-    assert {"identity", "icp", "fpfh-ransac"} <= set(BASELINES)
+    assert {"identity", "icp", "fpfh-ransac", "semantic-only", "nearest-landmark", "random-candidate"} <= set(BASELINES)
     with pytest.raises(BaselineError):
-        get("semantic-only")  # comes with the CoRef-GS candidate machinery
+        get("nosuch")
+    with pytest.raises(BaselineError):
+        get("semantic-only").conf("default", {"policy": "x"})  # not a setting of the referring baselines
 
 
 def test_report_writes_a_markdown_leaderboard(toy_root, tmp_path):

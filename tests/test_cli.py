@@ -33,11 +33,11 @@ def test_evaluate_on_a_missing_submission_writes_nothing(toy_root, tmp_path):
     assert not (tmp_path / "res").exists()
 
 
-def test_demo_runs_end_to_end_and_names_what_is_to_come(tmp_path):
+def test_demo_runs_every_stage_end_to_end(tmp_path):
     r = run_cli("demo", "--fast", "--out", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
     assert "oracle" in r.stdout and "100.0" in r.stdout
-    assert "TO COME" in r.stdout
+    assert "TO COME" not in r.stdout  # every stage exists now
     for kind in ("oracle", "perturbed", "empty"):
         assert (tmp_path / "demo" / "results" / kind / "results.json").is_file()
     # CoRef-GS and the baselines ran and were scored; the report shows every stage
@@ -48,6 +48,11 @@ def test_demo_runs_end_to_end_and_names_what_is_to_come(tmp_path):
         assert res["scenes"]["sim/S1"]["registration"]["rot_deg"] is not None
     reg = json.loads((tmp_path / "demo" / "results" / "CoRef-GS" / "results.json").read_text())["scenes"]["sim/S1"]
     assert reg["registration"]["rot_deg"] < 5.0
+    # CoRef-GS answered every query in the three settings, and so did the semantic-only baseline
+    for name in ("CoRef-GS", "semantic-only"):
+        res = json.loads((tmp_path / "demo" / "results" / name / "results.json").read_text())
+        assert res["missing"]["predictions"] == {}, (name, res["missing"])
+        assert set(res["scenes"]["sim/S1"]["referring"]) == {"A", "B", "fused"}
     page = (tmp_path / "demo" / "report.html").read_text()
     assert all(f'id="{s}"' in page for s in ("scene", "trajectories", "queries", "leaderboard"))
     # it refuses to delete a folder that is not its own
@@ -70,3 +75,9 @@ def test_generate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, msg):
     r = run_cli("generate", "--split", "sim", "--out", out, *args)
     assert r.returncode == 2 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_train_corefgs_without_a_train_split_is_one_line(toy_root, tmp_path):
+    r = run_cli("train", "corefgs", "--data", toy_root, "--out", tmp_path / "w")
+    assert r.returncode == 2 and "no train split" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "w").exists()

@@ -103,7 +103,7 @@ def test_refinement_reduces_a_perturbed_transform_error():
 
 def test_local_map_renders_the_depth_it_was_built_from(tiny_root):
     """A map in the agent's local frame: rendered from a keyframe's local pose it gives that frame's
-    depth back (frames, intrinsics and seeding agree), and leaves cover most Gaussians."""
+    depth back (frames, intrinsics and seeding agree), and its lifted leaves are pure objects."""
     import cv2
 
     from coquad.dataset import Dataset
@@ -113,7 +113,7 @@ def test_local_map_renders_the_depth_it_was_built_from(tiny_root):
     sc = Dataset(tiny_root).scene("sim/S1")
     lm = mapping.main(sc, "B", {**mapping.confs["fast"], "iters": 10})
     assert lm.gmap.frame == "local_B" and len(lm.gmap) > 1000
-    assert (lm.gmap.leaf_ids >= 0).mean() > 0.5 and lm.stats["leaves"] >= 5
+    _assert_leaves_are_objects(lm, sc, Dataset(tiny_root).annotations("sim/S1"))
     k = lm.keyframes[2]
     cam = sc.camera("B")
     c = Camera.from_opencv(cam.K, cam.width, cam.height, np.linalg.inv(sc.poses("B").pose(k).matrix())).scaled(0.25)
@@ -124,11 +124,45 @@ def test_local_map_renders_the_depth_it_was_built_from(tiny_root):
     assert ok.mean() > 0.5 and np.median(err) < 0.05, (ok.mean(), np.median(err))
 
 
+def _assert_leaves_are_objects(lm, sc, ann):
+    """Checked against the evaluator's instance images (never seen by the method): in every lifted
+    frame, the Gaussians of a leaf that land on an object land on one object (purity ≥ 0.9 for
+    leaves with ≥ 20 such Gaussians), and most leaves are distinct objects."""
+    from methods.corefgs import lifting
+
+    assert lm.stats["leaves"] >= 5
+    conf = lifting.confs["default"]
+    K = np.asarray(sc.camera("B").K, float)
+    purities, owner = [], {}
+    for i in range(0, len(sc.timestamps("B")), 5):
+        p = lifting.project_visible(lm.gmap.means, sc.poses("B").pose(i).matrix(), K, sc.depth_m("B", i),
+                                    sc.masks2d("B", i), conf["depth_tol_m"], conf["depth_tol_rel"], i)
+        inst = ann.instance_map("B", i)
+        T_C_L = np.linalg.inv(sc.poses("B").pose(i).matrix())
+        X = lm.gmap.means[p.index] @ T_C_L[:3, :3].T + T_C_L[:3, 3]
+        u = np.rint(K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2]).astype(int)
+        v = np.rint(K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]).astype(int)
+        gt = inst[v, u]
+        leaf = lm.gmap.leaf_ids[p.index]
+        for L in np.unique(leaf[leaf >= 0]):
+            ids = gt[(leaf == L) & (gt > 0)]
+            if len(ids) >= 20:
+                vals, counts = np.unique(ids, return_counts=True)
+                purities.append(counts.max() / len(ids))
+                owner.setdefault(int(L), set()).add(int(vals[counts.argmax()]))
+    assert purities and np.median(purities) > 0.97 and np.mean(np.asarray(purities) >= 0.9) > 0.9, purities
+    objects = {min(s) for s in owner.values()}
+    assert len(objects) >= 0.8 * len(owner), owner
+
+
 def test_run_corefgs_writes_a_submission_the_evaluator_scores(tiny_root, tmp_path):
+    """Registration and referring through the CLI; the referring baselines then reuse its maps.
+    CoRef-GS's fused answers must beat a random in-view candidate on the same maps."""
     out = tmp_path / "sub"
-    p = run_cli("run", "corefgs", tiny_root, "--scenes", "sim/S1", "--stage", "coarse", "--no-maps", "--quiet",
+    p = run_cli("run", "corefgs", tiny_root, "--scenes", "sim/S1", "--stage", "coarse", "--fast", "--quiet",
                 "--out", out)
     assert p.returncode == 0, p.stderr
+    assert (out / "maps" / "sim" / "S1" / "A.npz").is_file()
     assert run_cli("validate-submission", out, "--data", tiny_root, "--scenes", "sim/S1").returncode == 0
     ev = run_cli("evaluate", "--data", tiny_root, "--submission", out, "--out", tmp_path / "res", "--scenes", "sim/S1", "--quiet")
     assert ev.returncode == 0, ev.stderr
@@ -138,6 +172,25 @@ def test_run_corefgs_writes_a_submission_the_evaluator_scores(tiny_root, tmp_pat
     gt = __import__("coquad.dataset", fromlist=["Dataset"]).Dataset(tiny_root).annotations("sim/S1").truth.T_to_A("B")
     rot, _ = _errors(Sim3.from_json(stats["S_B_to_A"]), gt)
     assert math.isclose(reg["rot_deg"], rot, rel_tol=1e-6, abs_tol=1e-9) and rot < 3.0
+    # every query answered in the three settings
+    assert res["missing"]["predictions"] == {}
+    assert set(res["scenes"]["sim/S1"]["referring"]) == {"A", "B", "fused"}
+    fused = res["scenes"]["sim/S1"]["referring"]["fused"]["amodal"]["mIoU"]
+    for name in ("random-candidate", "semantic-only"):
+        bs = tmp_path / name
+        p = run_cli("run", "baseline", name, tiny_root, "--init", out, "--conf", "fast", "--quiet", "--out", bs)
+        assert p.returncode == 0, p.stderr
+        ev = run_cli("evaluate", "--data", tiny_root, "--submission", bs, "--out", tmp_path / f"res_{name}", "--quiet")
+        assert ev.returncode == 0, ev.stderr
+        r = json.loads((tmp_path / f"res_{name}" / "results.json").read_text())
+        assert r["missing"]["predictions"] == {}
+        if name == "random-candidate":
+            rand = r["scenes"]["sim/S1"]["referring"]["fused"]["amodal"]["mIoU"]
+    print(f"fused mIoU: CoRef-GS {fused:.3f}, random candidate {rand:.3f}")
+    assert fused > rand + 0.05
+    # without --init the referring baselines say what they need, in one line
+    p = run_cli("run", "baseline", "semantic-only", tiny_root, "--quiet", "--out", tmp_path / "x")
+    assert p.returncode == 2 and "--init" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
 def test_run_corefgs_bad_input_is_one_line_and_writes_nothing(tiny_root, tmp_path):

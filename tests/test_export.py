@@ -1,6 +1,7 @@
 """baselines/export.py: COLMAP and nerfstudio exports of one agent, read back independently."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -292,3 +293,335 @@ def test_main_prints_one_line(toy, tmp_path, capsys):
     assert len(out) == 1 and "colmap" in out[0] and "LA" in out[0]
     readme = (tmp_path / "c" / "README.txt").read_text()
     assert "coquad export" in readme and "--format colmap" in readme
+
+
+# --------------------------------------------------------------------------- query views as evaluation cameras
+
+
+def _sim3(scale: float, seed: int):
+    """A known Sim(3), independent of the scene (for the scale ≠ 1 and S⁻¹ checks)."""
+    from coquad.geometry import Sim3, random_rotation
+
+    rng = np.random.default_rng(seed)
+    return Sim3(scale, random_rotation(rng), rng.normal(size=3) * 3)
+
+
+def _write_sub(path: Path, scenes: dict, track: str = "rgbd-posed") -> Path:
+    from coquad.submission import MethodInfo, write_submission
+
+    return write_submission(path, MethodInfo("test", track=track), scenes)
+
+
+@pytest.fixture(scope="module")
+def truth_sub(toy, tmp_path_factory) -> Path:
+    """A submission holding the true T_B_to_A of the toy scene (from the annotations)."""
+    S = Dataset(toy).annotations("sim/T0").truth.T_to_A("B")
+    return _write_sub(tmp_path_factory.mktemp("sub") / "truth", {"sim/T0": {"registration": {"T_B_to_A": S}}})
+
+
+@pytest.fixture(scope="module")
+def qv_A(toy, truth_sub, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("qv") / "A"
+    assert main(str(toy), "sim/T0", "A", "colmap", str(out), query_views=True, transform=str(truth_sub)) == 0
+    return out
+
+
+def _c2w(q, t) -> np.ndarray:
+    """Camera-to-frame 4×4 from a COLMAP world-to-camera line."""
+    R = _quat_wxyz_to_R(q)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R.T, -R.T @ t
+    return T
+
+
+def _views(scene) -> list[tuple[str, str]]:
+    """(agent, view) in the documented camera order, computed here: A's v000, v001, …, then B's."""
+    return [(a, f"v{v:03d}") for a in sorted(scene.info.agents) for v in range(scene.info.agents[a].num_query_views)]
+
+
+def _manifest(out: Path) -> dict:
+    return json.loads((out / "query_views" / "query_views.json").read_text())
+
+
+def _order(out: Path) -> list[tuple[str, str]]:
+    return [tuple(ln.split()) for ln in _data_lines(out / "query_views" / "view_order.txt")]
+
+
+def test_query_views_colmap_poses_in_A(qv_A, scene, toy):
+    """A's views as in poses.txt; B's = S·T_B_C (S the submission's T_B_to_A) = the truth's S_W_LA⁻¹·T_W_C."""
+    (w, h, K), images, _ = _read_colmap(qv_A / "query_views" / "sparse" / "0")
+    assert (w, h) == (scene.info.width, scene.info.height)
+    assert np.allclose(K, scene.camera("B").K, atol=1e-12)
+    views = _views(scene)
+    assert sorted(images) == list(range(1, len(views) + 1))
+    assert _order(qv_A) == views
+    ann = Dataset(toy).annotations("sim/T0")
+    S = _T_B_to_A_from_manifest(qv_A)
+    S_W_LA = ann.truth.S_W_L["A"].matrix()
+    local = {a: _tum(scene.agent_dir(a) / "query_views" / "poses.txt") for a in "AB"}
+    world = {a: ann.query_view_world_poses(a).matrices() for a in "AB"}
+    for iid, (q, t, cid, name) in images.items():
+        a, v = views[iid - 1]
+        assert name == f"frame_{iid:05d}.png" and cid == 1
+        T = _c2w(q, t)
+        T_local = local[a][int(v[1:])]
+        expected = T_local if a == "A" else S @ T_local
+        np.testing.assert_allclose(T, expected, atol=1e-9, rtol=0)
+        # and the truth, independently: the view's world pose brought into L_A
+        np.testing.assert_allclose(T, np.linalg.solve(S_W_LA, world[a][int(v[1:])]), atol=1e-9, rtol=0)
+    assert (qv_A / "query_views/sparse/0/points3D.txt").read_bytes() == (qv_A / "sparse/0/points3D.txt").read_bytes()
+
+
+def _T_B_to_A_from_manifest(out: Path) -> np.ndarray:
+    """The 4×4 of T_B_to_A as the truth gives it (the fixture's submission holds exactly that)."""
+    from coquad.geometry import Sim3
+
+    return Sim3.from_json(_manifest(out)["transform"]["T_B_to_A"]).matrix()
+
+
+def test_query_views_images_and_manifest(qv_A, scene, toy):
+    m = _manifest(qv_A)
+    views = _views(scene)
+    assert m["scene"] == "sim/T0" and m["map_agent"] == "A" and m["frame"] == "LA"
+    assert m["settings"] == ["A", "fused"] and m["complete"] is True and m["queries_without_camera"] == []
+    names = sorted(p.name for p in (qv_A / "query_views" / "images").iterdir())
+    assert names == [f"frame_{j + 1:05d}.png" for j in range(len(views))]
+    for j, (cam, (a, v)) in enumerate(zip(m["cameras"], views)):
+        assert (cam["name"], cam["agent"], cam["view"], cam["index"]) == (f"frame_{j + 1:05d}", a, v, j)
+        assert cam["moved_by_transform"] == (a == "B")
+        src = toy / "sim" / "T0" / f"agent_{a}" / "query_views" / "rgb" / f"{v}.png"
+        assert (qv_A / "query_views" / cam["image"]).read_bytes() == src.read_bytes()
+    # every query of the scene exactly once, at the camera of its own view, with its text
+    listed = [(qq["query_id"], qq["text"], c["agent"], c["view"]) for c in m["cameras"] for qq in c["queries"]]
+    truth = [(q.query_id, q.text, q.agent, q.view) for q in scene.queries()]
+    assert len(listed) == len(truth) and sorted(listed) == sorted(truth)
+    readme = (qv_A / "README.txt").read_text()
+    assert "--query-views --transform" in readme and "query_views/view_order.txt" in readme
+
+
+def test_query_views_pycolmap_reads_it(qv_A, scene):
+    pycolmap = pytest.importorskip("pycolmap")
+    rec = pycolmap.Reconstruction(str(qv_A / "query_views" / "sparse" / "0"))
+    assert len(rec.images) == len(_views(scene))
+    m = _manifest(qv_A)
+    for iid, im in rec.images.items():
+        T = np.array(m["cameras"][iid - 1]["T_L_C"])
+        np.testing.assert_allclose(im.projection_center(), T[:3, 3], atol=1e-9, rtol=0)
+
+
+def test_query_views_scaled_transform_both_directions(toy, scene, tmp_path):
+    """A known Sim(3) with scale 2: into A, centre s R c + t and rotation R R_C; into B, S⁻¹."""
+    S = _sim3(2.0, seed=11)
+    sub = _write_sub(tmp_path / "sub", {"sim/T0": {"registration": {"T_B_to_A": S}}})
+    views = _views(scene)
+    local = {a: _tum(scene.agent_dir(a) / "query_views" / "poses.txt") for a in "AB"}
+    S_inv_R, S_inv_t = S.R.T, -S.R.T @ S.t / S.scale
+    for agent in "AB":
+        out = tmp_path / agent
+        main(str(toy), "sim/T0", agent, "colmap", str(out), query_views=True, transform=str(sub))
+        _, images, _ = _read_colmap(out / "query_views" / "sparse" / "0")
+        for iid, (q, t, _, _) in images.items():
+            a, v = views[iid - 1]
+            T, T_Y = _c2w(q, t), local[a][int(v[1:])]
+            if a == agent:
+                np.testing.assert_allclose(T, T_Y, atol=1e-9, rtol=0)
+            elif agent == "A":  # B's view into A
+                np.testing.assert_allclose(T[:3, :3], S.R @ T_Y[:3, :3], atol=1e-9, rtol=0)
+                np.testing.assert_allclose(T[:3, 3], S.scale * S.R @ T_Y[:3, 3] + S.t, atol=1e-9, rtol=0)
+            else:  # A's view into B: the inverse similarity
+                np.testing.assert_allclose(T[:3, :3], S_inv_R @ T_Y[:3, :3], atol=1e-9, rtol=0)
+                np.testing.assert_allclose(T[:3, 3], S_inv_R @ T_Y[:3, 3] / S.scale + S_inv_t, atol=1e-9, rtol=0)
+        m = _manifest(out)
+        assert m["settings"] == (["A", "fused"] if agent == "A" else ["B"])
+        ids = sorted(qq["query_id"] for c in m["cameras"] for qq in c["queries"])
+        assert ids == sorted(q.query_id for q in scene.queries())  # once per map
+
+
+def test_query_views_without_transform_own_views_only(toy, scene, tmp_path):
+    out = tmp_path / "B"
+    export_colmap(scene, "B", out, points_per_frame=50, query_views=True)
+    m = _manifest(out)
+    nB = scene.info.agents["B"].num_query_views
+    assert _order(out) == [("B", f"v{v:03d}") for v in range(nB)]
+    assert [c["name"] for c in m["cameras"]] == [f"frame_{j + 1:05d}" for j in range(nB)]
+    assert m["complete"] is False and m["settings"] == ["B"] and m["transform"] is None
+    assert sorted(x["query_id"] for x in m["queries_without_camera"]) == sorted(
+        q.query_id for q in scene.queries() if q.agent == "A")
+    assert sorted(qq["query_id"] for c in m["cameras"] for qq in c["queries"]) == sorted(
+        q.query_id for q in scene.queries() if q.agent == "B")
+    _, images, _ = _read_colmap(out / "query_views" / "sparse" / "0")
+    T = _tum(scene.agent_dir("B") / "query_views" / "poses.txt")
+    for iid, (q, t, _, _) in images.items():
+        np.testing.assert_allclose(_c2w(q, t), T[iid - 1], atol=1e-9, rtol=0)
+
+
+def _fake_masks(out: Path, root: Path, layout: str, scene) -> dict[str, np.ndarray]:
+    """Write masks as a method would at the exported cameras (prompt = the query text), one
+    distinct mask per query; returns query id → mask."""
+    from coquad.io import write_mask_png, write_png
+
+    H, W = scene.info.height, scene.info.width
+    truth, k = {}, 0
+    for j, cam in enumerate(_manifest(out)["cameras"]):
+        for qq in cam["queries"]:
+            mask = np.zeros((H, W), bool)
+            mask.flat[k * 7:(k * 7) + 5] = True  # a different mask per query
+            k += 1
+            truth[qq["query_id"]] = mask
+            if layout == "opengaussian":  # <image_name>_<text>.png, image_name = the camera name
+                p = root / f"{cam['name']}_{qq['text']}.png"
+            elif layout == "langsplat":  # <n:05d>/chosen_<text>.png, n = position + 1 in its frame list
+                p = root / f"{j + 1:05d}" / f"chosen_{qq['text']}.png"
+            elif layout == "refersplat":  # '{:05d}'.format(first number of the image name) + category
+                p = root / f"{int(cam['name'].split('_')[1]):05d}{qq['text']}.npy"
+            else:  # reasongrounder: <prompt>/<j:05d>.png, j = position in its frame list, colour-mapped
+                p = root / qq["text"] / f"{j:05d}.png"
+            p.parent.mkdir(parents=True, exist_ok=True)
+            if layout == "refersplat":
+                np.save(p, mask[..., None].astype(np.float32))
+            elif layout == "reasongrounder":
+                rgb = np.empty(mask.shape + (3,), np.uint8)
+                rgb[:] = (48, 18, 59)  # the colour of similarity 0
+                rgb[mask] = (250, 230, 30)
+                write_png(p, rgb)
+            else:
+                write_mask_png(p, mask)
+    return truth
+
+
+@pytest.mark.parametrize("agent,transform,layout", [
+    ("A", True, "opengaussian"), ("B", False, "langsplat"), ("B", True, "opengaussian"),
+    ("A", True, "refersplat"), ("B", False, "reasongrounder"), ("B", True, "langsplat"),
+])
+def test_query_views_names_map_back_through_adapters(toy, scene, truth_sub, tmp_path, agent, transform, layout):
+    """Masks named after the exported cameras come back to their query ids in `coquad adapt`'s
+    matcher (by view number and text), given the export's view_order.txt."""
+    from baselines.adapters.masks import match_masks, read_view_order
+    from coquad.io import rle_decode
+
+    out = tmp_path / "exp"
+    main(str(toy), "sim/T0", agent, "colmap", str(out), query_views=True,
+         transform=str(truth_sub) if transform else None)
+    native = tmp_path / "native"
+    truth = _fake_masks(out, native, layout, scene)
+    vidx = read_view_order(out / "query_views" / "view_order.txt", scene)
+    preds, rep = match_masks(layout, native, scene, agent, vidx)
+    assert not rep.unmatched and not rep.ambiguous and not rep.duplicates
+    assert sorted(preds) == sorted(truth)
+    for qid, mask in truth.items():
+        assert np.array_equal(rle_decode(preds[qid]), mask), qid
+    if transform:  # every view exported, in query_view_index order: the adapters' default order fits
+        preds_default, _ = match_masks(layout, native, scene, agent)
+        assert preds_default == preds
+
+
+def test_query_views_nerfstudio_split(toy, scene, truth_sub, tmp_path):
+    out = tmp_path / "ns"
+    main(str(toy), "sim/T0", "B", "nerfstudio", str(out), query_views=True, transform=str(truth_sub))
+    meta = json.loads((out / "transforms.json").read_text())
+    views = _views(scene)
+    mapping, qframes = meta["frames"][:FRAMES], meta["frames"][FRAMES:]
+    assert len(qframes) == len(views)
+    assert meta["train_filenames"] == [fr["file_path"] for fr in mapping]
+    assert meta["val_filenames"] == meta["test_filenames"] == [fr["file_path"] for fr in qframes]
+    # nerfstudio needs depth on every frame or none, and sorts frames by file name
+    assert all("depth_file_path" in fr for fr in meta["frames"])
+    assert sorted(meta["val_filenames"]) == meta["val_filenames"]
+    S_inv = np.linalg.inv(_true_T_B_to_A(toy))
+    local = {a: _tum(scene.agent_dir(a) / "query_views" / "poses.txt") for a in "AB"}
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    for j, (fr, (a, v)) in enumerate(zip(qframes, views)):
+        assert fr["file_path"] == f"query_views/images/frame_{j + 1:05d}.png"
+        assert fr["coquad_query_view"] == {"name": f"frame_{j + 1:05d}", "agent": a, "view": v}
+        T_Y = local[a][int(v[1:])]
+        expected = T_Y if a == "B" else S_inv @ T_Y
+        np.testing.assert_allclose(np.array(fr["transform_matrix"]) @ flip, expected, atol=1e-9, rtol=0)
+        src = toy / "sim" / "T0" / f"agent_{a}" / "query_views" / "rgb" / f"{v}.png"
+        assert (out / fr["file_path"]).read_bytes() == src.read_bytes()
+        d = read_png(out / fr["depth_file_path"])
+        assert d.dtype == np.uint16 and d.shape == (scene.info.height, scene.info.width) and not d.any()
+    assert "fl_x" in meta and not any("fl_x" in fr for fr in meta["frames"])  # one shared camera
+    assert _order(out) == views
+
+
+def _true_T_B_to_A(toy: Path) -> np.ndarray:
+    return Dataset(toy).annotations("sim/T0").truth.T_to_A("B").matrix()
+
+
+def test_query_views_other_agent_intrinsics(toy, tmp_path):
+    """B's views keep B's camera when it differs from A's: a second COLMAP camera, per-frame
+    intrinsics in transforms.json."""
+    data = tmp_path / "data"
+    shutil.copytree(toy, data)
+    cj = data / "sim" / "T0" / "agent_B" / "camera.json"
+    c = json.loads(cj.read_text())
+    c["K"][0][0] *= 1.25
+    c["K"][1][2] += 1.0
+    cj.write_text(json.dumps(c))
+    scene = Dataset(data).scene("sim/T0")
+    sub = _write_sub(tmp_path / "sub", {"sim/T0": {"registration": {"T_B_to_A": _sim3(1.0, 3)}}})
+    main(str(data), "sim/T0", "A", "colmap", str(tmp_path / "c"), query_views=True, transform=str(sub))
+    sp = tmp_path / "c" / "query_views" / "sparse" / "0"
+    cams = {int(e[0]): [float(x) for x in e[4:]] for e in (ln.split() for ln in _data_lines(sp / "cameras.txt"))}
+    KA, KB = scene.camera("A").K, scene.camera("B").K
+    assert cams == {1: [KA[0, 0], KA[1, 1], KA[0, 2] + 0.5, KA[1, 2] + 0.5],
+                    2: [KB[0, 0], KB[1, 1], KB[0, 2] + 0.5, KB[1, 2] + 0.5]}
+    ids = [int(ln.split()[8]) for ln in _data_lines(sp / "images.txt")]
+    assert ids == [1 if a == "A" else 2 for a, _ in _views(scene)]
+    main(str(data), "sim/T0", "A", "nerfstudio", str(tmp_path / "n"), query_views=True, transform=str(sub))
+    meta = json.loads((tmp_path / "n" / "transforms.json").read_text())
+    assert "fl_x" not in meta
+    for fr in meta["frames"]:
+        K = KB if fr.get("coquad_query_view", {}).get("agent") == "B" else KA
+        assert [fr["fl_x"], fr["fl_y"], fr["cx"] - 0.5, fr["cy"] - 0.5] == [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]
+
+
+def test_query_views_bad_input(toy, scene, truth_sub, tmp_path):
+    """Each: one line, nothing written."""
+    out = tmp_path / "x"
+    S = {"T_B_to_A": _sim3(1.0, 1)}
+    other_scene = _write_sub(tmp_path / "s1", {"sim/T9": {"registration": S}})
+    no_T = _write_sub(tmp_path / "s2", {"sim/T0": {"registration": {}}})
+    rgb_track = _write_sub(tmp_path / "s3", {"sim/T0": {"registration": S}}, track="rgb")
+    cases = [
+        (("sim/NOPE", "A", str(truth_sub), True), "sim/NOPE"),
+        (("sim/T0", "A", str(other_scene), True), "sim/T0"),
+        (("sim/T0", "B", str(no_T), True), "T_B_to_A"),
+        (("sim/T0", "A", str(rgb_track), True), "rgbd-posed"),
+        (("sim/T0", "A", str(tmp_path / "missing_sub"), True), "missing_sub"),
+        (("sim/T0", "A", str(truth_sub), False), "--query-views"),
+        (("sim/T0", "Z", None, True), "'Z'"),
+    ]
+    for (key, agent, sub, qv), needle in cases:
+        with pytest.raises(ExportError) as e:
+            main(str(toy), key, agent, "colmap", str(out), query_views=qv, transform=sub)
+        assert needle in _one_line(e), (key, agent, sub)
+        assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s1", "s2", "s3"]
+
+
+def test_query_views_cli(toy, truth_sub, tmp_path, capsys):
+    from coquad.cli import main as cli_main
+
+    out = tmp_path / "e"
+    assert cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap",
+                     "--out", str(out), "--query-views", "--transform", str(truth_sub)]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert len(printed) == 1 and "query-view camera(s)" in printed[0]
+    assert (out / "query_views" / "query_views.json").is_file()
+    rc = cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap",
+                   "--out", str(tmp_path / "f"), "--transform", str(truth_sub)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and not (tmp_path / "f").exists()
+
+
+def test_query_views_failure_leaves_nothing(scene, tmp_path, monkeypatch):
+    import baselines.export as ex
+
+    def boom(*a, **k):
+        raise ExportError("simulated failure")
+
+    monkeypatch.setattr(ex, "_write_query_views_colmap", boom)
+    with pytest.raises(ExportError):
+        export_colmap(scene, "A", tmp_path / "out", points_per_frame=50, query_views=True)
+    assert list(tmp_path.iterdir()) == []

@@ -9,9 +9,12 @@ Stages (each a function; `main` composes them):
    over random keyframes at low resolution, jointly with the 6-D instance feature of each Gaussian
    trained as OpenGaussian does (intra-mask cohesion, eq. 1, and inter-mask separation, eq. 2) on
    the agent's class-agnostic `masks2d` (our stand-in for SAM masks); prune opacity < 0.005.
-3. `cluster_leaves` — OpenGaussian's two-level codebook: coarse k-means on [feature, w·xyz]
-   (k1), fine k-means on the feature within each coarse cluster (k2); a *leaf instance* is one
-   fine cluster (`leaf_id = root·k2 + j`).
+3. leaf instances — by default (`leaves: "lifted"`) the multi-view lifting of the 2D segments of
+   `lifting.py` (one leaf per lifted object segment cluster); with `leaves: "codebook"`
+   OpenGaussian's two-level codebook `cluster_leaves`: coarse k-means on [feature, w·xyz] (k1),
+   fine k-means on the feature within each coarse cluster (k2), `leaf_id = root·k2 + j`. The
+   codebook is the paper's; on the CPU budget its features do not separate objects from their
+   surroundings (see lifting.py for the measurement), so the lifting is the default.
 
 A map is built from one agent's public data only (its frames, depth, masks2d, local poses).
 """
@@ -45,11 +48,13 @@ confs = {
         "k2": 5,                   # fine clusters per root (OpenGaussian ScanNet setting)
         "pos_weight": 0.5,         # weight of xyz beside the feature in the coarse k-means
         "min_leaf_gaussians": 20,
+        "leaves": "lifted",        # "lifted": multi-view lifting of masks2d (lifting.py); "codebook": OpenGaussian's
+        "lifting": "default",      # a lifting.confs name
         "seed": 0,
     },
 }
 confs["fast"] = {**confs["default"], "keyframe_stride": 8, "pixel_stride": 8, "iters": 40, "k1": 16,
-                 "render_width": 120}
+                 "render_width": 120, "lifting": "fast"}
 DEFAULT_CONF = "default"
 
 
@@ -244,7 +249,12 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
     t1 = time.time()
     gmap, rstats = refine_map(seeded, scene, agent, keyframes, conf, progress)
     t2 = time.time()
-    gmap.leaf_ids = cluster_leaves(gmap, conf)
+    if conf.get("leaves", "lifted") == "lifted":
+        from methods.corefgs import lifting
+
+        gmap.leaf_ids = lifting.main(gmap, scene, agent, conf.get("lifting", "default"))
+    else:
+        gmap.leaf_ids = cluster_leaves(gmap, conf)
     stats = {"seeded": len(seeded), "gaussians": len(gmap), "keyframes": len(keyframes),
              "leaves": int(len(np.unique(gmap.leaf_ids[gmap.leaf_ids >= 0]))),
              "seconds": {"seed": t1 - t0, "refine": t2 - t1, "leaves": time.time() - t2}, **rstats}

@@ -1,9 +1,10 @@
 """`coquad run corefgs`: the CoRef-GS pipeline over a dataset's scenes, into a submission.
 
 Per scene: a local map per agent (`mapping`) → coarse S_B_to_A (`coarse`) → rendering refinement
-(`refine`, stage "full") → `T_B_to_A` in the submission, the maps saved beside it for reuse
-(`maps/<split>/<scene>/<agent>.npz` and `.ply`, in each agent's local frame) with a stats file.
-Reads only the scenes' public data (never `annotations/`).
+(`refine`, stage "full") → `T_B_to_A` in the submission → referring (`referring`: leaf semantics,
+fusion, relation grounding) → a mask per query for the settings A, B and fused. The maps are saved
+beside it for reuse (`maps/<split>/<scene>/<agent>.npz` and `.ply`, in each agent's local frame)
+with a stats file. Reads only the scenes' public data (never `annotations/`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ class RunConfig:
     coarse: str = "sift"
     refine: str = "default"
     save_maps: bool = True
+    referring: str | None = "default"   # a referring.confs name; None: registration only
+    fusion: bool = True                 # False: the ablation without cross-map instance fusion
+    visual_weights: str | None = None   # default: the shipped methods/corefgs/weights/visual_head.pt
+    gnn_weights: str | None = None      # default: the shipped methods/corefgs/weights/relation_gnn.pt
 
 
 def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
@@ -48,7 +53,7 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
     out["S_coarse"] = co.S_B_to_A
     out["coarse"] = co.stats
     S = co.S_B_to_A
-    need_maps = cfg.stage == "full" or cfg.save_maps
+    need_maps = cfg.stage == "full" or cfg.save_maps or cfg.referring is not None
     maps = {}
     if need_maps:
         for ag in agents:
@@ -73,8 +78,19 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
         times["refine"] = time.time() - t
         out["refine"] = rr.stats
     out["S_B_to_A"] = S
+    out["maps"] = {ag: maps[ag].gmap for ag in maps}
     out["seconds"] = {**times, "total": time.time() - t0}
     return out
+
+
+def refer_scene(scene, maps: dict, S_B_to_A, cfg: RunConfig, models, progress: bool = False) -> tuple[dict, dict]:
+    """The referring body of a scene's submission ({setting: {query_id: RLE}}) and its stats."""
+    from coquad.io import rle_encode
+    from methods.corefgs import referring
+
+    r = referring.answer_scene(scene, maps, S_B_to_A, models, cfg.referring, fusion=cfg.fusion, progress=progress)
+    body = {s: {q: rle_encode(m) for q, m in masks.items()} for s, masks in r["masks"].items()}
+    return body, r["stats"]
 
 
 def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig = RunConfig(),
@@ -97,6 +113,13 @@ def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig
         raise RunError(f"{outp}/submission.json exists; choose a new folder")
     from methods.corefgs.coarse import CoarseAlignmentError
 
+    models = None
+    if cfg.referring is not None:
+        from methods.corefgs import referring
+
+        if cfg.referring not in referring.confs:
+            raise RunError(f"unknown referring conf {cfg.referring!r} (have {', '.join(referring.confs)})")
+        models = referring.load_models(cfg.visual_weights, cfg.gnn_weights)
     body, stats, failed = {}, {}, []
     for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
         sc = ds.scene(key)
@@ -110,14 +133,21 @@ def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig
             failed.append(key)
             continue
         body[key] = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
+        maps = r.pop("maps")
         stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
+        if models is not None:
+            t = time.time()
+            body[key]["referring"], stats[key]["referring"] = refer_scene(sc, maps, r["S_B_to_A"], cfg, models, progress)
+            stats[key]["seconds"]["referring"] = time.time() - t
+            stats[key]["seconds"]["total"] += time.time() - t
         if progress:
             tqdm.write(f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
-                       f"{r['seconds']['total']:.0f} s")
+                       f"{stats[key]['seconds']['total']:.0f} s")
     track = "rgbd-posed"
     write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track,
                                       ["rgb", "depth", "poses", "masks2d"]), body)
     atomic_write_json(outp / "corefgs_stats.json", stats)
-    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage}"
+    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage}, "
+          + ("referring A/B/fused" + ("" if cfg.fusion else " without instance fusion") if models else "no referring")
           + (f"; no transform for {', '.join(failed)}" if failed else "") + ")")
     return 0
