@@ -172,6 +172,34 @@ class MiniLMEncoder(TextEncoder):
 # --------------------------------------------------------------------------- open_clip
 
 
+def load_open_clip(model_name: str, checkpoint: str | os.PathLike, model_config: str | os.PathLike | None,
+                   device: str, error: type[CoquadError], who: str):
+    """(model, open_clip module): an open_clip architecture built with random weights and no
+    pretrained tag, then `checkpoint` loaded into it, so nothing is downloaded. Every failure is
+    raised as `error` (the caller's module exception) in one line. Shared by the text and the
+    image side (`visual.OpenClipCropEmbedder`)."""
+    try:
+        import open_clip
+    except Exception as e:  # ImportError, or torchvision's RuntimeError when its CUDA build meets a CPU torch
+        raise error(f"{who} needs a working open_clip_torch ({type(e).__name__}: {e})") from None
+    ckpt = Path(checkpoint)
+    if not ckpt.is_file():
+        raise error(f"open_clip checkpoint {ckpt} is not a file")
+    if model_config is not None:
+        if not Path(model_config).exists():
+            raise error(f"open_clip model config {model_config} does not exist")
+        open_clip.add_model_config(str(model_config))
+    if model_name not in open_clip.list_models():
+        raise error(f"unknown open_clip model {model_name!r} (pass model_config for a custom one)")
+    # pretrained_text=False: an HF text tower would otherwise fetch its weights
+    model = open_clip.create_model(model_name, pretrained=None, device=device, pretrained_text=False)
+    try:
+        open_clip.load_checkpoint(model, str(ckpt), device=device)
+    except Exception as e:
+        raise error(f"cannot load open_clip checkpoint {ckpt} into {model_name}: {e}") from None
+    return model, open_clip
+
+
 class OpenClipEncoder(TextEncoder):
     """The text tower of an open_clip model loaded from a local checkpoint file.
 
@@ -187,24 +215,9 @@ class OpenClipEncoder(TextEncoder):
     def __init__(self, model_name: str, checkpoint: str | os.PathLike, model_config: str | os.PathLike | None = None,
                  batch_size: int = 64, device: str = "cpu") -> None:
         super().__init__(batch_size)
-        try:
-            import open_clip
-        except Exception as e:  # ImportError, or torchvision's RuntimeError when its CUDA build meets a CPU torch
-            raise TextEncoderError(f"OpenClipEncoder needs a working open_clip_torch ({type(e).__name__}: {e})") from None
+        model, open_clip = load_open_clip(model_name, checkpoint, model_config, device, TextEncoderError,
+                                          "OpenClipEncoder")
         ckpt = Path(checkpoint)
-        if not ckpt.is_file():
-            raise TextEncoderError(f"open_clip checkpoint {ckpt} is not a file")
-        if model_config is not None:
-            if not Path(model_config).exists():
-                raise TextEncoderError(f"open_clip model config {model_config} does not exist")
-            open_clip.add_model_config(str(model_config))
-        if model_name not in open_clip.list_models():
-            raise TextEncoderError(f"unknown open_clip model {model_name!r} (pass model_config for a custom one)")
-        model = open_clip.create_model(model_name, pretrained=None, device=device, pretrained_text=False)
-        try:
-            open_clip.load_checkpoint(model, str(ckpt), device=device)
-        except Exception as e:
-            raise TextEncoderError(f"cannot load open_clip checkpoint {ckpt} into {model_name}: {e}") from None
         self.model = model.eval()
         self.tokenizer = open_clip.get_tokenizer(model_name)
         self.device = device
@@ -240,4 +253,4 @@ def cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["MiniLMEncoder", "OpenClipEncoder", "TextEncoder", "TextEncoderError", "cosine", "default_encoder",
-           "minilm_model_dir"]
+           "load_open_clip", "minilm_model_dir"]

@@ -337,24 +337,10 @@ class OpenClipCropEmbedder:
 
     def __init__(self, model_name: str, checkpoint: str | os.PathLike, model_config: str | os.PathLike | None = None,
                  batch_size: int = 64, device: str = "cpu") -> None:
-        try:
-            import open_clip
-        except Exception as e:  # ImportError, or torchvision's RuntimeError when its CUDA build meets a CPU torch
-            raise VisualError(f"OpenClipCropEmbedder needs a working open_clip_torch ({type(e).__name__}: {e})") from None
+        from methods.corefgs.text_encoder import load_open_clip
+
+        model, _ = load_open_clip(model_name, checkpoint, model_config, device, VisualError, "OpenClipCropEmbedder")
         ckpt = Path(checkpoint)
-        if not ckpt.is_file():
-            raise VisualError(f"open_clip checkpoint {ckpt} is not a file")
-        if model_config is not None:
-            if not Path(model_config).exists():
-                raise VisualError(f"open_clip model config {model_config} does not exist")
-            open_clip.add_model_config(str(model_config))
-        if model_name not in open_clip.list_models():
-            raise VisualError(f"unknown open_clip model {model_name!r} (pass model_config for a custom one)")
-        model = open_clip.create_model(model_name, pretrained=None, device=device)
-        try:
-            open_clip.load_checkpoint(model, str(ckpt), device=device)
-        except Exception as e:
-            raise VisualError(f"cannot load open_clip checkpoint {ckpt} into {model_name}: {e}") from None
         self.model = model.eval()
         size = getattr(model.visual, "image_size", 224)
         self.image_size = int(size[0] if isinstance(size, (tuple, list)) else size)
