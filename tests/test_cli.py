@@ -81,3 +81,40 @@ def test_train_corefgs_without_a_train_split_is_one_line(toy_root, tmp_path):
     r = run_cli("train", "corefgs", "--data", toy_root, "--out", tmp_path / "w")
     assert r.returncode == 2 and "no train split" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "w").exists()
+
+
+def test_train_corefgs_reproduces_both_learned_parts(tmp_path):
+    """`coquad train corefgs` on a tiny train split writes a visual head and a relation GNN that
+    load together (the GNN records the head it was trained with) and answer through
+    referring.load_models."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("torch")
+    import hashlib
+
+    from coquad.dataset import write_manifest
+    from sim_scenes.generate import GenerateConfig, generate_scene
+    from sim_scenes.splits import SPLITS
+
+    root = tmp_path / "data"
+    cfg = GenerateConfig(frames=24, query_views=2, width=320, height=240, motion="kinematic", shadows=False)
+    for sd in SPLITS["train"][:3]:
+        generate_scene(root, sd, cfg, progress=False)
+    write_manifest(root)
+    out = tmp_path / "w"
+    r = run_cli("train", "corefgs", "--data", root, "--out", out, "--visual-conf", "fast", "--gnn-conf", "fast",
+                "--quiet")
+    assert r.returncode == 0, r.stderr
+    from methods.corefgs import referring
+    from methods.corefgs.relation_graph import load_relation_gnn
+
+    _, meta = load_relation_gnn(out / "relation_gnn.pt")
+    assert meta["embedder_weights_sha256"] == hashlib.sha256((out / "visual_head.pt").read_bytes()).hexdigest()
+    assert sorted(meta["scenes"]) == ["T01", "T02", "T03"]  # the train split only
+    models = referring.load_models(out / "visual_head.pt", out / "relation_gnn.pt")
+    import numpy as np
+
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    m = np.zeros((1, 48, 64), bool)
+    m[0, 10:30, 20:40] = True
+    e = models.embed_fn(rgb, m, np.full((48, 64), 2.0), np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]))
+    assert e.shape == (1, 384) and abs(np.linalg.norm(e) - 1) < 1e-5

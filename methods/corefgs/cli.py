@@ -70,8 +70,12 @@ def train_main(argv: list[str]) -> int:
         s = visual.main(a.data, out / "visual_head.pt", a.visual_conf, progress=not a.quiet)
         print(f"wrote {out / 'visual_head.pt'}: {s}")
     if a.only in (None, "gnn"):
-        emb = visual.load_crop_embedder(out / "visual_head.pt")
-        s = relation_train.main(a.data, out / "relation_gnn.pt", a.gnn_conf, embed_fn=emb.embed, progress=not a.quiet)
+        from coquad.io import sha256_file
+
+        head = out / "visual_head.pt"
+        emb = visual.load_crop_embedder(head)
+        s = relation_train.main(a.data, out / "relation_gnn.pt", a.gnn_conf, embed_fn=emb.embed, progress=not a.quiet,
+                                extra_meta={"embedder_weights": head.name, "embedder_weights_sha256": sha256_file(head)})
         print(f"wrote {out / 'relation_gnn.pt'}: {s}")
     return 0
 
