@@ -399,11 +399,11 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
     t_views = views(targets)
     vis_t = [k for k, v in enumerate(t_views) if v.mask.sum() >= conf["min_visible_pixels"]]
     if not vis_t:
-        # nothing visible: the most relevant candidate's amodal mask (it may be occluded)
+        # no candidate in the view: the most relevant one's (empty or nearly) mask
         if not targets:
             return Answer(empty, None, "none")
         return answer(targets[0], "fallback")
-    best_rel = vis_t[0]  # candidates are sorted by relevancy
+    best_rel = vis_t[0]  # candidates are sorted by cosine to the phrase
     rel_name = _relation_name(parsed)
     policy = conf.get("policy", "corefgs")
     if policy not in POLICIES:
@@ -428,7 +428,7 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
         choice = _geometric_choice(smap, targets, vis_t, landmarks, vis_l, rel_name)
         k = best_rel if choice is None else choice
         return answer(targets[k], "geometric" if choice is not None else "fallback")
-    # nodes: visible targets ∪ visible landmarks (a candidate may be both)
+    # nodes: in-view targets ∪ in-view landmarks (a candidate may be both)
     nodes: dict[tuple, dict] = {}
     for k in vis_t:
         nodes.setdefault(tuple(targets[k].instances), {"view": t_views[k], "t": None, "l": None})["t"] = k

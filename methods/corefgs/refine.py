@@ -23,7 +23,10 @@ confs = {
     # lr: the paper's 1e-2 for the translation (metres); ω (radians) and log s take lr·rot_lr_factor,
     # since 1e-2 rad is 0.57° — Adam's steps are ~lr in size, which would jitter far above the
     # 0.1°-level accuracy the coarse stage already reaches. Cosine decay to 0 over the iterations.
-    "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 0.2, "render_width": 160,
+    # lambda_depth 1.0, not the paper's 0.2: with our briefly refined, isotropic-blob maps the
+    # photometric term's minimum is off the truth; the depth term pulls it back (train/T01 from its
+    # coarse 0.225°: λ_d 0.2 → 0.399°, 1.0 → 0.191°; sim S1–S7 mean 0.273° → 0.218°, coarse 0.239°).
+    "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 160,
                 "max_views": 12, "estimate_scale": "auto", "seed": 0,
                 # L_CAA is a local correction: a refined transform that turned more than this away
                 # from the coarse one fitted something other than the overlap (seen with sparse maps)
