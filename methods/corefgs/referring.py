@@ -360,10 +360,6 @@ def _cos(phi: np.ndarray, encoder, text: str) -> np.ndarray:
     return _unit(phi) @ _unit(encoder.encode([text])[0])
 
 
-def _relation_name(parsed) -> str | None:
-    return parsed.relation
-
-
 def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T_F_C: np.ndarray, models: Models,
                  conf: dict, cache: dict | None = None) -> Answer:
     """Stage 5 for one query seen from a view with camera-to-map pose T_F_C."""
@@ -404,7 +400,7 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
             return Answer(empty, None, "none")
         return answer(targets[0], "fallback")
     best_rel = vis_t[0]  # candidates are sorted by cosine to the phrase
-    rel_name = _relation_name(parsed)
+    rel_name = parsed.relation
     policy = conf.get("policy", "corefgs")
     if policy not in POLICIES:
         raise ReferringError(f"unknown policy {policy!r} (have {', '.join(POLICIES)})")
