@@ -7,7 +7,8 @@ without instance fusion, beside the paper's Table 2 / 3b / 4b figures, with the 
 Without --reuse the whole method runs per scene (maps, coarse, refinement, referring) and the
 time is the whole method's. With --reuse SUB (a `coquad run corefgs` output holding maps/ and
 its submission) the Gaussians and T_B_to_A are taken from there, leaf instances are lifted again
-with the current code, and only the referring time is measured. Run `coquad generate --split sim
+with the current code, and the referring time is measured; the whole-method time is then the
+one `coquad run corefgs` recorded in SUB/corefgs_stats.json, when that run included referring. Run `coquad generate --split sim
 --out data` first; the learned parts are the shipped weights (`coquad train corefgs`).
 """
 
@@ -89,6 +90,9 @@ def main() -> int:
                     save_maps=False)
     bodies = {"full": {}, "no_fusion": {}}
     times, stats = {}, {}
+    run_stats = {}
+    if a.reuse and (Path(a.reuse) / "corefgs_stats.json").exists():
+        run_stats = json.loads((Path(a.reuse) / "corefgs_stats.json").read_text())
     for key in keys:
         sc = ds.scene(key)
         t0 = time.time()
@@ -103,12 +107,16 @@ def main() -> int:
         ablation = referring.answer_scene(sc, maps, S, models, conf, settings=("fused",), fusion=False)
         times[key] = {"registration_and_maps": None if a.reuse else t1 - t0, "referring": t2 - t1,
                       "whole_method": None if a.reuse else t2 - t0}
+        if a.reuse and "referring" in run_stats.get(key, {}).get("seconds", {}):
+            # the reused run did the whole method (registration + referring): its time is the one to report
+            times[key]["whole_method"] = run_stats[key]["seconds"]["total"]
         stats[key] = full["stats"]
         for name, res in (("full", full), ("no_fusion", ablation)):
             bodies[name][key] = {"registration": {"T_B_to_A": S},
                                  "referring": {s: {q: rle_encode(m) for q, m in ms.items()}
                                                for s, ms in res["masks"].items()}}
-        print(f"  {key}: {t2 - t1:.0f} s referring" + ("" if a.reuse else f", {t2 - t0:.0f} s whole method")
+        whole = times[key]["whole_method"]
+        print(f"  {key}: {t2 - t1:.0f} s referring" + ("" if whole is None else f", {whole:.0f} s whole method")
               + f"; {full['stats']['fusion']}", flush=True)
     results = {}
     for name, body in bodies.items():

@@ -3,6 +3,10 @@ direction error and ATE for coarse-only and full, beside the paper's Table 1 / T
 with the run time per scene.
 
     python bench/corefgs_registration.py --data data [--scenes sim/S1,...] [--fast] [--out FILE.json]
+    python bench/corefgs_registration.py --data data --from-run SUB   # figures of a finished run
+
+With --from-run SUB (a `coquad run corefgs` output) nothing is recomputed: the coarse and full
+transforms and the per-stage times are read from SUB/corefgs_stats.json.
 
 Run `coquad generate --split sim --out data` first (default settings: 640×480, 200 frames).
 """
@@ -43,16 +47,34 @@ def main() -> int:
     p.add_argument("--scenes")
     p.add_argument("--fast", action="store_true")
     p.add_argument("--out", help="also write the figures as JSON")
+    p.add_argument("--from-run", help="a finished `coquad run corefgs` output: read its transforms and times")
     a = p.parse_args()
     ds = Dataset(a.data)
     keys = a.scenes.split(",") if a.scenes else [k for k in ds.scene_keys if k.startswith("sim/")]
+    run_stats = None
+    if a.from_run:
+        f = Path(a.from_run) / "corefgs_stats.json"
+        if not f.exists():
+            print(f"error: {f} not found (is {a.from_run} a coquad run corefgs output?)", file=sys.stderr)
+            return 2
+        run_stats = json.loads(f.read_text())
+        keys = [k for k in keys if k in run_stats] if a.scenes else [k for k in run_stats if k.startswith("sim/")]
     cfg = RunConfig(stage="full", mapping="fast" if a.fast else "default", refine="fast" if a.fast else "default",
                     save_maps=False)
     rows = []
     print(f"{'scene':8} {'stage':6} {'rot°':>7} {'tdir°':>7} {'ATE m':>7} {'s':>7}")
     for key in keys:
         t0 = time.time()
-        r = register_scene(ds.scene(key), cfg)
+        if run_stats is not None:
+            from coquad.geometry import Sim3
+
+            st = run_stats[key]
+            r = {"S_coarse": Sim3.from_json(st["S_coarse"]), "S_B_to_A": Sim3.from_json(st["S_B_to_A"]),
+                 "seconds": {k: v for k, v in st["seconds"].items() if k != "referring"}, "refine": st.get("refine")}
+            # registration only: the run's total may include the referring stage
+            r["seconds"]["total"] = sum(v for k, v in r["seconds"].items() if k != "total")
+        else:
+            r = register_scene(ds.scene(key), cfg)
         gt = ds.annotations(key).truth.T_to_A("B")
         row = {"scene": key, "seconds": r["seconds"], "refine": r.get("refine")}
         for stage, S in (("coarse", r["S_coarse"]), ("full", r["S_B_to_A"])):
@@ -60,7 +82,7 @@ def main() -> int:
                           "ate": ate(ds, key, S)}
             f = row[stage]
             print(f"{key:8} {stage:6} {f['rot_deg']:7.3f} {f['tdir_deg']:7.3f} {f['ate']:7.4f} {S.scale:7.4f}")
-        print(f"{key:8} time   {time.time() - t0:.0f} s " + json.dumps({k: round(v) for k, v in r["seconds"].items()}))
+        print(f"{key:8} time   {r['seconds']['total']:.0f} s " + json.dumps({k: round(v) for k, v in r["seconds"].items()}))
         rows.append(row)
         if a.out:
             atomic_write_json(a.out, {"rows": rows, "paper": PAPER})

@@ -117,11 +117,13 @@ def test_local_map_renders_the_depth_it_was_built_from(tiny_root):
     k = lm.keyframes[2]
     cam = sc.camera("B")
     c = Camera.from_opencv(cam.K, cam.width, cam.height, np.linalg.inv(sc.poses("B").pose(k).matrix())).scaled(0.25)
-    out = render_map(lm.gmap, c)
+    # the median depth (where transmittance crosses 0.5) is the surface; the expected depth blends
+    # the splats across depth edges, by centimetres at this map's 8-pixel footprint
+    out = render_map(lm.gmap, c, with_median_depth=True)
     d = cv2.resize(sc.depth_m("B", k), (c.width, c.height), interpolation=cv2.INTER_NEAREST)
     ok = (out.alpha.numpy() > 0.5) & np.isfinite(d) & (d > 0)
-    err = np.abs(out.depth.numpy()[ok] - d[ok])
-    assert ok.mean() > 0.5 and np.median(err) < 0.05, (ok.mean(), np.median(err))
+    err = np.abs(out.median_depth.numpy()[ok] - d[ok])
+    assert ok.mean() > 0.5 and np.median(err) < 0.01, (ok.mean(), np.median(err))
 
 
 def _assert_leaves_are_objects(lm, sc, ann):

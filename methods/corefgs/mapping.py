@@ -3,8 +3,9 @@
 Stages (each a function; `main` composes them):
 
 1. `seed_gaussians` — SplaTAM-style seeding (../shared/notes/method.md §2): one Gaussian per
-   back-projected pixel of a strided keyframe, isotropic scale σ = z·stride/f, colour = pixel,
-   de-duplicated on a voxel grid keeping the nearest observation (finest footprint).
+   back-projected pixel of a strided keyframe, scale σ = z·stride/f, colour = pixel,
+   de-duplicated on a voxel grid keeping the nearest observation (finest footprint); flattened
+   along the depth map's surface normal to a surfel (thickness 0.1·σ) where the normal is reliable.
 2. `refine_map` — a short Adam refinement of colour, opacity and scale on L1 RGB + λ_d·L1 depth
    over random keyframes at low resolution, jointly with the 6-D instance feature of each Gaussian
    trained as OpenGaussian does (intra-mask cohesion, eq. 1, and inter-mask separation, eq. 2) on
@@ -37,8 +38,14 @@ confs = {
         "voxel_m": 0.02,           # de-duplication grid
         "max_depth_m": 8.0,
         "opacity_init": 0.8,
-        "render_width": 160,       # refinement renders at 160 px wide (160×120 for 640×480 input)
-        "iters": 150,
+        # flatten each seed along its depth normal to 0.1·σ (None: isotropic blobs, SplaTAM's).
+        # Measured on train T01–T03 (registration from the same coarse transforms): rotation error
+        # after L_CAA 0.191/0.344/0.119° with blobs → 0.103/0.209/0.057° with surfels
+        "surfel_thickness": 0.1,
+        # 100 iterations at 128 px wide (150 at 160 before): on train T01–T03 the registration
+        # after L_CAA was the same (mean 0.124° / 0.057° against 0.123° / 0.051°) in 45 % of the time
+        "render_width": 128,       # refinement renders at 128 px wide (128×96 for 640×480 input)
+        "iters": 100,
         "lambda_depth": 0.5,
         "lr": {"colors": 2.5e-3 * 4, "opacity_logits": 0.05, "log_scales": 1e-3 * 4, "instance_feats": 1e-2},
         "instance_weight": 0.2,    # weight of the instance-feature losses beside the photometric ones
@@ -73,33 +80,75 @@ class LocalMap:
 # --------------------------------------------------------------------------- seeding
 
 
-def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: int, max_depth: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points (M, 3) in the local frame, their depth z and pixel indices (v, u) at `stride`."""
+def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: int, max_depth: float,
+                with_normals: bool = False):
+    """Points (M, 3) in the local frame, their depth z and pixel indices (v, u) at `stride`; with
+    `with_normals` also unit surface normals (M, 3) in the local frame, facing the camera, from the
+    cross product of the depth map's central differences ±stride (NaN rows where a neighbour is
+    missing or lies across a depth jump of more than 10 % of z: no reliable tangent plane there)."""
     H, W = depth_m.shape
     v, u = np.mgrid[stride // 2:H:stride, stride // 2:W:stride]
     z = depth_m[v, u]
     ok = np.isfinite(z) & (z > 0.05) & (z < max_depth)
+
+    def unproject(vv, uu, zz):
+        return np.stack([(uu - K[0, 2]) / K[0, 0] * zz, (vv - K[1, 2]) / K[1, 1] * zz, zz], axis=-1)
+
+    n_C = None
+    if with_normals:
+        d = np.where(np.isfinite(depth_m), depth_m, 0.0)
+        vp, vm = np.clip(v + stride, 0, H - 1), np.clip(v - stride, 0, H - 1)
+        up, um = np.clip(u + stride, 0, W - 1), np.clip(u - stride, 0, W - 1)
+        zs = [d[v, up], d[v, um], d[vp, u], d[vm, u]]
+        du = unproject(v, up, zs[0]) - unproject(v, um, zs[1])
+        dv = unproject(vp, u, zs[2]) - unproject(vm, u, zs[3])
+        n_C = np.cross(du, dv)
+        n_C /= np.maximum(np.linalg.norm(n_C, axis=-1, keepdims=True), 1e-12)
+        smooth = np.all([(zk > 0.05) & (np.abs(zk - z) < 0.1 * z) for zk in zs], axis=0)
+        n_C[~smooth] = np.nan
+        p = unproject(v, u, z)
+        flip = np.sum(n_C * p, axis=-1) > 0        # face the camera (at the origin of its frame)
+        n_C[flip] *= -1
+        n_C = n_C[ok]
     v, u, z = v[ok], u[ok], z[ok]
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
-    p_C = np.stack([x, y, z], axis=1)
-    return p_C @ T_L_C[:3, :3].T + T_L_C[:3, 3], z, np.stack([v, u], axis=1)
+    p_C = unproject(v, u, z)
+    pts = p_C @ T_L_C[:3, :3].T + T_L_C[:3, 3]
+    if with_normals:
+        return pts, z, np.stack([v, u], axis=1), n_C @ T_L_C[:3, :3].T
+    return pts, z, np.stack([v, u], axis=1)
+
+
+def _quat_z_to(n: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) rotating the z axis onto the unit vectors n (M, 3):
+    q ∝ (1 + z·n, z × n); the antipodal case n = −z takes a half-turn about x."""
+    q = np.stack([1.0 + n[:, 2], -n[:, 1], n[:, 0], np.zeros(len(n))], axis=1)
+    anti = q[:, 0] < 1e-6
+    q[anti] = [0.0, 1.0, 0.0, 0.0]
+    return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)
 
 
 def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> GaussianMap:
-    """One Gaussian per strided valid-depth pixel, voxel-deduplicated (nearest observation kept)."""
+    """One Gaussian per strided valid-depth pixel, voxel-deduplicated (nearest observation kept).
+
+    Scale σ = z·stride/f (the pixel footprint, SplaTAM). With `surfel_thickness` (a fraction of
+    σ) each Gaussian whose pixel has a reliable depth tangent plane is flattened along the surface
+    normal (method.md §2's option): a flat splat renders the surface's depth from any viewpoint,
+    where an isotropic blob's depth depends on where it is seen from."""
     K = np.asarray(scene.camera(agent).K, float)
     f = 0.5 * (K[0, 0] + K[1, 1])
     traj = scene.poses(agent)
-    P, Z, RGB = [], [], []
+    thin = conf.get("surfel_thickness")
+    P, Z, RGB, N = [], [], [], []
     for i in keyframes:
-        pts, z, vu = backproject(scene.depth_m(agent, i), K, traj.pose(i).matrix(), conf["pixel_stride"],
-                                 conf["max_depth_m"])
+        got = backproject(scene.depth_m(agent, i), K, traj.pose(i).matrix(), conf["pixel_stride"],
+                          conf["max_depth_m"], with_normals=bool(thin))
+        pts, z, vu = got[:3]
         rgb = scene.rgb(agent, i)
         P.append(pts)
         Z.append(z)
         RGB.append(rgb[vu[:, 0], vu[:, 1]].astype(np.float32) / 255.0)
+        if thin:
+            N.append(got[3])
     if not P or sum(len(p) for p in P) == 0:
         raise MappingError(f"agent {agent}: no valid depth in its keyframes")
     P, Z, RGB = np.concatenate(P), np.concatenate(Z), np.concatenate(RGB)
@@ -110,9 +159,17 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
     keep = order[np.sort(first)]
     P, Z, RGB = P[keep], Z[keep], RGB[keep]
     sigma = np.maximum(Z * conf["pixel_stride"] / f, conf["voxel_m"] * 0.5)
+    log_scales = np.repeat(np.log(sigma)[:, None], 3, axis=1).astype(np.float32)
+    quats = None
+    if thin:
+        normals = np.concatenate(N)[keep]
+        flat = np.all(np.isfinite(normals), axis=1)
+        quats = np.tile(np.float32([1, 0, 0, 0]), (len(P), 1))
+        quats[flat] = _quat_z_to(normals[flat])
+        log_scales[flat, 2] += math.log(thin)
     o = conf["opacity_init"]
     return GaussianMap.from_arrays(
-        P, log_scales=np.repeat(np.log(sigma)[:, None], 3, axis=1),
+        P, quats_wxyz=quats, log_scales=log_scales,
         opacity_logits=np.full(len(P), math.log(o / (1 - o)), np.float32), colors=RGB, frame=f"local_{agent}")
 
 

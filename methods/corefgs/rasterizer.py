@@ -12,8 +12,9 @@ Math (notes/method.md §1.3, Inria 3DGS / gsplat conventions):
 
 Design (notes/method.md §1.4, "packed pairs, exact compositing"): every (pixel, Gaussian) pair
 inside a Gaussian's footprint is enumerated (without grad) in bands of rows, pairs with α < 1/255
-are dropped, the rest sorted by (pixel, depth rank), α recomputed with grad on the kept pairs and
-composited with a float64 segmented cumulative sum of log(1 − α). Autograd gives the backward.
+are dropped, the rest sorted by (pixel, depth rank), pairs behind the early-termination point
+(T < 1e-4) dropped too, α recomputed with grad on the kept pairs and composited with a float64
+segmented cumulative sum of log(1 − α). Autograd gives the backward.
 
 The footprint is the exact box of the ellipse where α ≥ 1/255, i.e. dᵀΣ2⁻¹d ≤ 2 ln(255·o), so no
 pair above the threshold is lost (gsplat's 3σ box would drop some); `max_radius_px` clamps it.
@@ -122,7 +123,7 @@ class RenderOutput:
     depth: torch.Tensor               # (H, W) expected depth Σwz/Σw, 0 where nothing was hit
     alpha: torch.Tensor               # (H, W) accumulated opacity 1 − T_end
     median_depth: torch.Tensor | None  # (H, W) z where T first drops below 0.5 (0 if never); no grad
-    n_pairs: int                      # pixel–Gaussian pairs with α ≥ 1/255 that were composited
+    n_pairs: int                      # pixel–Gaussian pairs composited (α ≥ 1/255, in front of T < 1e-4)
 
 
 # ---------------------------------------------------------------------------- small math
@@ -373,8 +374,7 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
     dtype = means.dtype
     W, H, C = camera.width, camera.height, features.shape[1]
     idx, packed, boxes = _project(means, quats_wxyz, log_scales, opacity_logits, camera, near, max_radius_px)
-    # one gather per pair of everything compositing needs: [u, v, A, B, C, o, z, features…]
-    table = torch.cat([packed, _take(features, idx)], dim=1)
+    feats_idx = _take(features, idx)
     geo = packed[:, :6].detach().contiguous()
 
     bands: list[torch.Tensor] = []
@@ -394,12 +394,24 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
             dx = px.to(dtype) + 0.5 - t[:, 0]
             dy = py.to(dtype) + 0.5 - t[:, 1]
             power = -0.5 * (t[:, 2] * dx * dx + t[:, 4] * dy * dy) - t[:, 3] * dx * dy
-            ok = torch.nonzero(t[:, 5] * torch.exp(power) >= ALPHA_MIN).squeeze(1)
+            a_ng = t[:, 5] * torch.exp(power)
+            ok = torch.nonzero(a_ng >= ALPHA_MIN).squeeze(1)
             # int32 keys sort several times faster than int64; pairs come in depth order, so a
             # stable sort by pixel gives (pixel, depth) order
             pix = ((_take(py, ok) - r0) * W + _take(px, ok)).to(torch.int32)
             pix, order = torch.sort(pix, stable=True)
             ok = _take(ok, order)
+            # Early termination before the grad path: a pair behind T < T_MIN gets weight 0 and
+            # cannot change the transmittance of the pairs in front of it, so it is dropped here.
+            # In the sim rooms' maps more than half the pairs are such occluded ones (2.3 M → 1.0 M
+            # at 160×120 on sim/S1), and the backward pass shrinks with them (0.33 s → 0.06 s).
+            la = torch.log1p(-_take(a_ng, ok).clamp(max=ALPHA_MAX).double())
+            _, counts = torch.unique_consecutive(pix, return_counts=True)
+            cs = torch.cumsum(la, 0)
+            excl = cs - la
+            first = torch.repeat_interleave(torch.cumsum(counts, 0) - counts, counts)
+            live = torch.nonzero(excl - _take(excl, first) >= math.log(T_MIN)).squeeze(1)
+            ok, pix = _take(ok, live), _take(pix, live)
             g = _take(g, ok)
             pcx = _take(px, ok).to(dtype) + 0.5
             pcy = _take(py, ok).to(dtype) + 0.5
@@ -407,10 +419,13 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
             seg_start = torch.repeat_interleave(torch.cumsum(counts, 0) - counts, counts)
             pix = pix.long()
         n_pairs += int(g.numel())
-        t = _take(table, g)
-        dx, dy = pcx - t[:, 0], pcy - t[:, 1]
-        power = -0.5 * (t[:, 2] * dx * dx + t[:, 4] * dy * dy) - t[:, 3] * dx * dy
-        alpha = (t[:, 5] * torch.exp(power)).clamp(max=ALPHA_MAX)
+        # one gather per pair for the geometry and one for the features, split by unbind: a
+        # column slice's backward would allocate (and fill) a zero tensor of the whole gather each
+        gu, gv, gA, gB, gC, go, gz = _take(packed, g).unbind(1)
+        tf = _take(feats_idx, g)
+        dx, dy = pcx - gu, pcy - gv
+        power = -0.5 * (gA * dx * dx + gC * dy * dy) - gB * dx * dy
+        alpha = (go * torch.exp(power)).clamp(max=ALPHA_MAX)
         # T_k = exp(Σ_{j<k} log(1 − α_j)) within the pixel's segment, float64 (a float32 cumsum
         # over millions of pairs loses the small terms)
         la = torch.log1p(-alpha.double())
@@ -419,14 +434,14 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
         T = torch.exp(excl - _take(excl, seg_start))
         live = (T.detach() >= T_MIN).to(dtype)
         w = alpha * T.to(dtype) * live
-        vals = torch.cat([w[:, None] * t[:, 7:], (w * t[:, 6])[:, None], w[:, None]], dim=1)
+        vals = torch.cat([w[:, None] * tf, (w * gz)[:, None], w[:, None]], dim=1)
         bands.append(torch.zeros((r1 - r0) * W, C + 2, dtype=dtype).index_add(0, pix, vals))
         if with_median_depth:
             with torch.no_grad():
                 T_after = torch.exp(cs - _take(excl, seg_start))
                 hit = torch.nonzero((T.detach() >= 0.5) & (T_after < 0.5)).squeeze(1)
                 med = torch.zeros((r1 - r0) * W, dtype=dtype)
-                med[_take(pix, hit)] = _take(t.detach()[:, 6], hit)
+                med[_take(pix, hit)] = _take(gz.detach(), hit)
                 medians.append(med)
     acc = torch.cat(bands, 0).reshape(H, W, C + 2)
     alpha_img = acc[..., C + 1]

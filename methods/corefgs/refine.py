@@ -26,7 +26,9 @@ confs = {
     # lambda_depth 1.0, not the paper's 0.2: with our briefly refined, isotropic-blob maps the
     # photometric term's minimum is off the truth; the depth term pulls it back (train/T01 from its
     # coarse 0.225°: λ_d 0.2 → 0.399°, 1.0 → 0.191°; sim S1–S7 mean 0.273° → 0.218°, coarse 0.239°).
-    "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 160,
+    # render_width 128 (160×120 before): train T01–T03 with surfel maps gave the same mean errors
+    # (0.123° / 0.051° at both) in 75 % of the time.
+    "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 128,
                 "max_views": 12, "estimate_scale": "auto", "seed": 0,
                 # L_CAA is a local correction: a refined transform that turned more than this away
                 # from the coarse one fitted something other than the overlap (seen with sparse maps)
@@ -46,29 +48,33 @@ class RefineResult:
     stats: dict = field(default_factory=dict)
 
 
-def _seen_by_any(means_B: np.ndarray, S: Sim3, views_T_A_cam: list[np.ndarray], camera, margin: float = 0.2) -> np.ndarray:
-    """Indices of B's Gaussians (moved into A by S) inside at least one view's frustum (with a margin)."""
-    p = S.apply(means_B.astype(np.float64))
-    keep = np.zeros(len(p), bool)
-    for T in views_T_A_cam:
-        T_C_A = np.linalg.inv(T)
-        pc = p @ T_C_A[:3, :3].T + T_C_A[:3, 3]
-        ok = pc[:, 2] > 0.05
-        u, v = camera.project(pc[ok]).T
-        mw, mh = margin * camera.width, margin * camera.height
-        inside = (u > -mw) & (u < camera.width + mw) & (v > -mh) & (v < camera.height + mh)
-        keep[np.nonzero(ok)[0][inside]] = True
-    return np.nonzero(keep)[0]
+def _in_view(means_A: np.ndarray, T_A_cam: np.ndarray, camera, margin: float = 0.2) -> np.ndarray:
+    """Indices of points (already in A's frame) inside one view's frustum, with a margin."""
+    T_C_A = np.linalg.inv(T_A_cam)
+    pc = means_A @ T_C_A[:3, :3].T + T_C_A[:3, 3]
+    ok = pc[:, 2] > 0.05
+    u, v = camera.project(pc[ok]).T
+    mw, mh = margin * camera.width, margin * camera.height
+    inside = (u > -mw) & (u < camera.width + mw) & (v > -mh) & (v < camera.height + mh)
+    return np.nonzero(ok)[0][inside]
 
 
 def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, conf: dict | str = DEFAULT_CONF,
          estimate_scale: bool = True, progress: bool = False) -> RefineResult:
     """Refine S_B_to_A. `views_T_A_cam`: camera-to-A poses (4×4) of the target views; `camera`: a
-    coquad.dataset.Camera giving the intrinsics (rendered `render_width` pixels wide)."""
+    coquad.dataset.Camera giving the intrinsics (rendered `render_width` pixels wide).
+
+    B is rendered in its own frame from the view's camera composed with the transform,
+    T_cam_B = T_cam_A·S, instead of moving every Gaussian by S: the image is the same (projection
+    and EWA are invariant to a common scale of points and covariances; only the depth scales by
+    s, applied after), and the gradient reaches the 7 parameters through one 4×4 matrix rather
+    than through every Gaussian. Each view renders only B's Gaussians inside its frustum under
+    S_init (with a 20 % margin; the correction is a fraction of a degree).
+    """
     import torch
     from tqdm import tqdm
 
-    from methods.corefgs.rasterizer import Camera, render, sim3_exp, transform_gaussians
+    from methods.corefgs.rasterizer import Camera, render, sim3_exp
 
     conf = confs[conf] if isinstance(conf, str) else conf
     if not views_T_A_cam:
@@ -78,24 +84,26 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     rng = np.random.default_rng(conf["seed"])
     views = [views_T_A_cam[i] for i in sorted(rng.choice(len(views_T_A_cam), min(conf["max_views"], len(views_T_A_cam)),
                                                          replace=False))]
-    cams = [Camera.from_opencv(camera.K, camera.width, camera.height, np.linalg.inv(T)).scaled(conf["render_width"] / camera.width)
-            for T in views]
+    factor = conf["render_width"] / camera.width
+    cams_A = [Camera.from_opencv(camera.K, camera.width, camera.height, np.linalg.inv(T)).scaled(factor) for T in views]
 
-    def tens(gm):
+    def tens(gm, idx=None):
+        gm = gm if idx is None else gm.subset(idx)
         return (torch.from_numpy(gm.means), torch.from_numpy(gm.quats_wxyz), torch.from_numpy(gm.log_scales),
                 torch.from_numpy(gm.opacity_logits), torch.from_numpy(gm.colors))
 
-    # only Gaussians of B that some target view can see take part (the rest cost time, add nothing)
-    gmap_B = gmap_B.subset(_seen_by_any(gmap_B.means, S_init, views, camera))
-    A, B = tens(gmap_A), tens(gmap_B)
-    # B's Gaussians in A's frame by the initial transform; the refinement is a correction ΔS on top
-    s0, R0, t0 = (torch.tensor(S_init.scale, dtype=torch.float32), torch.from_numpy(S_init.R.astype(np.float32)),
-                  torch.from_numpy(S_init.t.astype(np.float32)))
-    mB0, qB0, lB0 = transform_gaussians(B[0], B[1], B[2], s0, R0, t0)
+    A = tens(gmap_A)
     with torch.no_grad():
-        targets = [render(*A[:4], A[4], c) for c in cams]
-    # pivot the correction's rotation about B's centroid (in A) so ω and t are decoupled
-    pivot = mB0.mean(dim=0).detach()
+        targets = [render(*A[:4], A[4], c) for c in cams_A]
+    mB_in_A = S_init.apply(gmap_B.means.astype(np.float64))
+    subsets = [_in_view(mB_in_A, T, camera) for T in views]
+    B_views = [tens(gmap_B, idx) for idx in subsets]
+    # the correction ΔS (x ↦ s R (x − p) + p + t) pivots about B's centroid in A, so ω and t are
+    # decoupled; S = ΔS·S_init, composed in float64
+    seen = np.unique(np.concatenate(subsets)) if subsets else np.arange(0)
+    p = torch.from_numpy(mB_in_A[seen].mean(axis=0) if len(seen) else mB_in_A.mean(axis=0))
+    M_init = torch.from_numpy(S_init.matrix())
+    T_C_A = [torch.from_numpy(np.linalg.inv(T)) for T in views]
     omega = torch.zeros(3, requires_grad=True)
     dt = torch.zeros(3, requires_grad=True)
     log_s = torch.zeros((), requires_grad=estimate_scale)
@@ -104,33 +112,41 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     opt = torch.optim.Adam(groups)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, conf["iters"]))
 
-    def view_loss(k, m, q, ls):
-        out = render(m, q, ls, B[3], B[4], cams[k])
+    def delta_matrix():
+        s, R, t = sim3_exp(omega.double(), dt.double(), log_s.double())
+        top = torch.cat([s * R, (p + t - s * (R @ p))[:, None]], dim=1)
+        return torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=torch.float64)], dim=0), s
+
+    def view_loss(k, D, s):
+        # T_cam_B = T_cam_A · ΔS · S_init, its 3×4 block divided by s: a rigid camera on B's own frame
+        M = T_C_A[k] @ D @ M_init
+        sc = s * float(S_init.scale)
+        T_cam_B = torch.cat([M[:3] / sc, M[3:]], dim=0).float()
+        c = cams_A[k]
+        out = render(*B_views[k][:4], B_views[k][4], Camera(c.fx, c.fy, c.cx, c.cy, c.width, c.height, T_cam_B))
         tgt = targets[k]
+        depth = out.depth * sc.float()
         w = (tgt.alpha * out.alpha).detach()
         if conf.get("depth_gate_m"):
             # a pixel where the two maps show different surfaces (one sees an object the other's map
             # lacks) is not common visibility: it would pull the transform towards a wrong fit
-            w = w * ((out.depth - tgt.depth).abs() < conf["depth_gate_m"]).detach()
+            w = w * ((depth - tgt.depth).abs() < conf["depth_gate_m"]).detach()
         l_rgb = (out.features - tgt.features).abs().sum(-1)
-        l_d = (out.depth - tgt.depth).abs()
+        l_d = (depth - tgt.depth).abs()
         return (w * (conf["lambda_rgb"] * l_rgb + conf["lambda_depth"] * l_d)).sum() / w.sum().clamp(min=1e-6), w.sum()
 
     def total_loss():
         with torch.no_grad():
-            s, R, t = sim3_exp(omega, dt, log_s)
-            m, q, ls = transform_gaussians(mB0 - pivot, qB0, lB0, s, R, pivot + t)
-            return float(np.mean([float(view_loss(k, m, q, ls)[0]) for k in range(len(cams))]))
+            D, s = delta_matrix()
+            return float(np.mean([float(view_loss(k, D, s)[0]) for k in range(len(cams_A))]))
 
     loss_before = total_loss()
     losses = []
-    order = rng.integers(len(cams), size=conf["iters"])
+    order = rng.integers(len(cams_A), size=conf["iters"])
     for it in tqdm(range(conf["iters"]), desc="refine: L_CAA", leave=False, disable=not progress):
         k = int(order[it])
-        s, R, t = sim3_exp(omega, dt, log_s)
-        # x' = s R (x − p) + p + t
-        m, q, ls = transform_gaussians(mB0 - pivot, qB0, lB0, s, R, pivot + t)
-        loss, wsum = view_loss(k, m, q, ls)
+        D, s = delta_matrix()
+        loss, wsum = view_loss(k, D, s)
         if float(wsum) < 1.0:
             sched.step()
             continue
@@ -141,17 +157,19 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
         losses.append(float(loss.detach()))
     loss_after = total_loss()
     with torch.no_grad():
-        s, R, t = sim3_exp(omega, dt, log_s)
+        s, R, t = sim3_exp(omega.double(), dt.double(), log_s.double())
     from coquad.geometry import project_to_so3
 
-    s, R, t = float(s), project_to_so3(R.detach().double().numpy()), t.detach().double().numpy()
-    p = pivot.double().numpy()
-    delta = Sim3(s, R, p + t - s * R @ p)
+    s, R, t = float(s), project_to_so3(R.numpy()), t.numpy()
+    pv = p.numpy()
+    delta = Sim3(s, R, pv + t - s * R @ pv)
     # the refinement only replaces the coarse transform when it lowered L_CAA over all target views
     correction_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
     accepted = loss_after < loss_before and correction_deg <= conf["max_correction_deg"]
     S = delta @ S_init if accepted else S_init
-    return RefineResult(S, {"iters": len(losses), "views": len(cams), "gaussians_B": len(gmap_B), "loss_all_views_before": loss_before,
+    return RefineResult(S, {"iters": len(losses), "views": len(cams_A), "gaussians_B": int(len(seen)),
+                            "gaussians_B_per_view": float(np.mean([len(i) for i in subsets])),
+                            "loss_all_views_before": loss_before,
                             "loss_all_views_after": loss_after, "accepted": bool(accepted), "correction_deg": correction_deg,
                             "loss_first": float(np.mean(losses[:10])) if losses else None,
                             "loss_last": float(np.mean(losses[-10:])) if losses else None})
