@@ -284,13 +284,15 @@ def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near
     Returns (idx into the inputs, packed (n, 7) differentiable [u, v, A, B, C, opacity, z] with
     the conic Q = [[A, B], [B, C]], integer boxes (n, 4) [x0, x1, y0, y1] inclusive)."""
     W, H = camera.width, camera.height
-    mc_all, R_cw = _world_to_cam(means, camera)
-    opac_all = torch.sigmoid(opacity_logits)
     with torch.no_grad():
         # Conservative pre-cull before the covariance algebra, on a bound of the footprint:
         # ‖J‖² ≤ (f/z)²(1 + tx² + ty²) and λmax(Σ) = max scale², so the α ≥ 1/255 box half-width
-        # is at most √(τ(‖J‖² s_max² + ε)) with τ = 2 ln(255 o) (see below).
-        md, od = mc_all.detach(), opac_all.detach()
+        # is at most √(τ(‖J‖² s_max² + ε)) with τ = 2 ln(255 o) (see below). Done without grad
+        # on every Gaussian; only the survivors enter the grad graph (the camera transform
+        # included, which matters when the camera carries the gradient, as in L_CAA).
+        T_ng = camera.T_tensor(means.dtype).detach()
+        md = means.detach() @ T_ng[:3, :3].T + T_ng[:3, 3]
+        od = torch.sigmoid(opacity_logits.detach())
         z = md[:, 2]
         front = (z > near) & (od >= ALPHA_MIN)
         zc = torch.where(front, z, torch.ones_like(z))
@@ -302,7 +304,8 @@ def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near
         v0 = camera.fy * md[:, 1] / zc + camera.cy
         front &= (u0 + bound > 0) & (u0 - bound < W) & (v0 + bound > 0) & (v0 - bound < H)
         idx = torch.nonzero(front).squeeze(1)
-    mc, opac = _take(mc_all, idx), _take(opac_all, idx)
+    mc, R_cw = _world_to_cam(_take(means, idx), camera)
+    opac = torch.sigmoid(_take(opacity_logits, idx))
     x, y, z = mc.unbind(-1)
     # Σ_cam = (R_cw R_q S)(R_cw R_q S)ᵀ, Kerbl et al. eq. 6, then EWA Σ2 = J Σ_cam Jᵀ + ε I
     M = (R_cw @ quat_wxyz_to_rotmat(_take(quats_wxyz, idx))) * torch.exp(_take(log_scales, idx))[:, None, :]
