@@ -7,7 +7,8 @@ renders A's map (no grad, cached per view) and B's map moved by S (with grad) an
 
     L_CAA = Σ_p w_p (λ_rgb·|I_A − I_B|₁ + λ_d·|D_A − D_B|) / Σ_p w_p,   w_p = α_A(p)·α_B(p)
 
-with λ_rgb = 1, λ_d = 0.2 and the common-visibility weight w detached (method.md §7).
+with λ_rgb = 1 and the common-visibility weight w detached (method.md §7); the paper's λ_d = 0.2,
+ours 1.0 by default (see `confs`).
 """
 
 from __future__ import annotations
