@@ -92,9 +92,11 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: i
     ok = np.isfinite(z) & (z > 0.05) & (z < max_depth)
 
     def unproject(vv, uu, zz):
-        return np.stack([(uu - K[0, 2]) / K[0, 0] * zz, (vv - K[1, 2]) / K[1, 1] * zz, zz], axis=-1)
+        # invalid depths (inf, NaN) give non-finite points, masked out by `ok` afterwards
+        with np.errstate(invalid="ignore"):
+            return np.stack([(uu - K[0, 2]) / K[0, 0] * zz, (vv - K[1, 2]) / K[1, 1] * zz, zz], axis=-1)
 
-    n_C = None
+    p_grid = unproject(v, u, z)
     if with_normals:
         d = np.where(np.isfinite(depth_m), depth_m, 0.0)
         vp, vm = np.clip(v + stride, 0, H - 1), np.clip(v - stride, 0, H - 1)
@@ -106,12 +108,10 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: i
         n_C /= np.maximum(np.linalg.norm(n_C, axis=-1, keepdims=True), 1e-12)
         smooth = np.all([(zk > 0.05) & (np.abs(zk - z) < 0.1 * z) for zk in zs], axis=0)
         n_C[~smooth] = np.nan
-        p = unproject(v, u, z)
-        flip = np.sum(n_C * p, axis=-1) > 0        # face the camera (at the origin of its frame)
+        flip = np.sum(n_C * p_grid, axis=-1) > 0   # face the camera (at the origin of its frame)
         n_C[flip] *= -1
         n_C = n_C[ok]
-    v, u, z = v[ok], u[ok], z[ok]
-    p_C = unproject(v, u, z)
+    v, u, z, p_C = v[ok], u[ok], z[ok], p_grid[ok]
     pts = p_C @ T_L_C[:3, :3].T + T_L_C[:3, 3]
     if with_normals:
         return pts, z, np.stack([v, u], axis=1), n_C @ T_L_C[:3, :3].T
