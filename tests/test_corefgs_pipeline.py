@@ -96,6 +96,9 @@ def test_refinement_reduces_a_perturbed_transform_error():
     assert r.stats["accepted"] and r.stats["loss_all_views_after"] < r.stats["loss_all_views_before"]
     assert after < 0.3 * before
     assert t_after < 0.5 * t_before
+    # pairs were reused between iterations, and enumerated afresh as the 1.5° correction moved B's
+    # camera by more than pair_refresh_px
+    assert len(views) < r.stats["pair_enumerations"] < r.stats["iters"]
     # a correction beyond max_correction_deg is not a local fix: the coarse transform is kept
     r2 = refine.main(mA, mB, S0, views, cam, {**conf, "max_correction_deg": 1.0}, estimate_scale=False)
     assert not r2.stats["accepted"] and np.allclose(r2.S_B_to_A.matrix(), S0.matrix())

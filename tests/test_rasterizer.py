@@ -89,6 +89,73 @@ def test_gradients_match_dense_reference():
         assert rel < 1e-4, f"gradient of {name}: relative error {rel:.3g} against the dense reference"
 
 
+def _moved_camera(cam, rotvec, dt):
+    """`cam` with its pose composed with a small rotation and translation (a tensor pose)."""
+    from scipy.spatial.transform import Rotation
+    D = np.eye(4)
+    D[:3, :3], D[:3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), dt
+    return Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, D @ np.asarray(cam.T_cam_world))
+
+
+def test_reused_pairs_at_the_same_camera_are_the_fresh_render():
+    params = [p.requires_grad_() for p in random_gaussians(300, seed=11)]
+    cam = pose_camera(seed=4)
+    pl = rz.enumerate_pairs(*[p.detach() for p in params[:4]], cam)
+    fresh = render(*params, cam, with_median_depth=True)
+    reused = render(*params, cam, pairs=pl, with_median_depth=True)
+    assert pl.n_pairs == fresh.n_pairs > 5_000
+    # only the Gaussians some pair uses are kept in the list
+    assert 0 < pl.gaussians.numel() < 300
+    for a, b in ((fresh.features, reused.features), (fresh.depth, reused.depth), (fresh.alpha, reused.alpha),
+                 (fresh.median_depth, reused.median_depth)):
+        assert torch.equal(a, b)
+    ga = torch.autograd.grad(fresh.features.sum() + fresh.depth.sum(), params)
+    gb = torch.autograd.grad(reused.features.sum() + reused.depth.sum(), params)
+    for a, b in zip(ga, gb):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_reused_pairs_follow_a_small_camera_motion():
+    """Pairs enumerated at one camera, composited at a camera moved by ~0.2 px: the image, and the
+    gradient of an alignment loss (L_CAA's use) with respect to the camera's rotation, are those
+    of a fresh render there, up to pairs at the α = 1/255 boundary."""
+    params = random_gaussians(400, seed=12, scale=(0.03, 0.12))
+    cam_true = pose_camera(64, 48, seed=5)
+    target = render(*params, cam_true)
+    cam0 = _moved_camera(cam_true, [2e-3, -1.5e-3, 1e-3], [0.0, 0.0, 0.0])   # a few px off the target
+    cam1 = _moved_camera(cam0, [3e-4, -2e-4, 1e-4], [0.012, -0.008, 0.0])   # ~0.2 px from cam0 at 3 m
+    pl = rz.enumerate_pairs(*params[:4], cam0)
+    fresh, reused = render(*params, cam1), render(*params, cam1, pairs=pl)
+    moved = (render(*params, cam0).features - fresh.features).abs().max().item()
+    err = (reused.features - fresh.features).abs().max().item()
+    assert moved > 0.02, "the motion should change the image"
+    assert err < 0.1 * moved, f"reused pairs off by {err:.3g} (the motion itself changes {moved:.3g})"
+    assert abs(reused.n_pairs - fresh.n_pairs) < 0.01 * fresh.n_pairs
+
+    def grad_of_rotation(pairs):
+        omega = torch.zeros(3, requires_grad=True)
+        _, R, _ = sim3_exp(omega, torch.zeros(3), torch.zeros(()))
+        D = torch.cat([torch.cat([R, torch.zeros(3, 1)], 1), torch.tensor([[0.0, 0.0, 0.0, 1.0]])], 0)
+        T1 = torch.as_tensor(np.asarray(cam1.T_cam_world), dtype=torch.float32)
+        out = render(*params, Camera(cam1.fx, cam1.fy, cam1.cx, cam1.cy, cam1.width, cam1.height, D @ T1),
+                     pairs=pairs)
+        loss = (out.features - target.features).abs().sum() + (out.depth - target.depth).abs().sum()
+        return torch.autograd.grad(loss, omega)[0]
+
+    g_fresh, g_reused = grad_of_rotation(None), grad_of_rotation(pl)
+    rel = ((g_fresh - g_reused).norm() / g_fresh.norm()).item()
+    assert rel < 0.02, f"gradient with reused pairs off by {rel:.3g} (relative)"
+
+
+def test_reused_pairs_must_fit_the_camera():
+    params = random_gaussians(50, seed=13)
+    pl = rz.enumerate_pairs(*params[:4], pose_camera(48, 40))
+    with pytest.raises(RasterizerError, match="enumerated for 48×40"):
+        render(*params, pose_camera(32, 24), pairs=pl)
+    with pytest.raises(RasterizerError, match="more Gaussians"):
+        render(*random_gaussians(5, seed=13), pose_camera(48, 40), pairs=pl)
+
+
 # ---------------------------------------------------------------------------- gradients vs finite differences
 
 

@@ -276,39 +276,14 @@ def _take(x: torch.Tensor, i: torch.Tensor) -> torch.Tensor:
     return torch.index_select(x, 0, i)
 
 
-def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near: float,
-             max_radius_px: int | None):
-    """Project every Gaussian; keep those in front of `near` whose α ≥ 1/255 footprint meets the
-    image, sorted by depth (stable), so that position in the result is the depth rank.
-
-    Returns (idx into the inputs, packed (n, 7) differentiable [u, v, A, B, C, opacity, z] with
-    the conic Q = [[A, B], [B, C]], integer boxes (n, 4) [x0, x1, y0, y1] inclusive)."""
-    W, H = camera.width, camera.height
-    with torch.no_grad():
-        # Conservative pre-cull before the covariance algebra, on a bound of the footprint:
-        # ‖J‖² ≤ (f/z)²(1 + tx² + ty²) and λmax(Σ) = max scale², so the α ≥ 1/255 box half-width
-        # is at most √(τ(‖J‖² s_max² + ε)) with τ = 2 ln(255 o) (see below). Done without grad
-        # on every Gaussian; only the survivors enter the grad graph (the camera transform
-        # included, which matters when the camera carries the gradient, as in L_CAA).
-        T_ng = camera.T_tensor(means.dtype).detach()
-        md = means.detach() @ T_ng[:3, :3].T + T_ng[:3, 3]
-        od = torch.sigmoid(opacity_logits.detach())
-        z = md[:, 2]
-        front = (z > near) & (od >= ALPHA_MIN)
-        zc = torch.where(front, z, torch.ones_like(z))
-        J = _jacobian(md, camera).masked_fill(~front[:, None, None], 0.0)
-        J2 = J.square().sum((1, 2))
-        tau = 2.0 * torch.log((od * 255.0).clamp_min(1.0))
-        bound = torch.sqrt(tau * (J2 * torch.exp(2.0 * log_scales.detach().amax(1)) + EPS2D)) + 1.0
-        u0 = camera.fx * md[:, 0] / zc + camera.cx
-        v0 = camera.fy * md[:, 1] / zc + camera.cy
-        front &= (u0 + bound > 0) & (u0 - bound < W) & (v0 + bound > 0) & (v0 - bound < H)
-        idx = torch.nonzero(front).squeeze(1)
-    mc, R_cw = _world_to_cam(_take(means, idx), camera)
-    opac = torch.sigmoid(_take(opacity_logits, idx))
+def _conics(means, quats_wxyz, log_scales, opacity_logits, camera: Camera):
+    """(n, 7) differentiable [u, v, A, B, C, opacity, z] of the given Gaussians with the conic
+    Q = [[A, B], [B, C]] = Σ2⁻¹ (EWA, Kerbl et al. eq. 5–6), and Σ2's a = Σ2_xx, c = Σ2_yy, det."""
+    mc, R_cw = _world_to_cam(means, camera)
+    opac = torch.sigmoid(opacity_logits)
     x, y, z = mc.unbind(-1)
     # Σ_cam = (R_cw R_q S)(R_cw R_q S)ᵀ, Kerbl et al. eq. 6, then EWA Σ2 = J Σ_cam Jᵀ + ε I
-    M = (R_cw @ quat_wxyz_to_rotmat(_take(quats_wxyz, idx))) * torch.exp(_take(log_scales, idx))[:, None, :]
+    M = (R_cw @ quat_wxyz_to_rotmat(quats_wxyz)) * torch.exp(log_scales)[:, None, :]
     JM = _jacobian(mc, camera) @ M
     cov2 = JM @ JM.transpose(1, 2)
     a = cov2[:, 0, 0] + EPS2D
@@ -317,25 +292,55 @@ def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near
     det = a * c - b * b
     u = camera.fx * x / z + camera.cx
     v = camera.fy * y / z + camera.cy
-    packed = torch.stack([u, v, c / det, -b / det, a / det, opac, z], dim=1)
+    return torch.stack([u, v, c / det, -b / det, a / det, opac, z], dim=1), a, c, det
 
-    with torch.no_grad():
-        # α ≥ 1/255  ⇔  dᵀQd ≤ τ = 2 ln(255 o); that ellipse's box is |dx| ≤ √(τ a), |dy| ≤ √(τ c)
-        tau = _take(tau, idx)
-        big = 4.0 * max(W, H)
-        ex = torch.sqrt(tau * a.detach()).clamp(max=big) + 1e-3  # margin against round-off; α filters
-        ey = torch.sqrt(tau * c.detach()).clamp(max=big) + 1e-3
-        if max_radius_px is not None:
-            ex, ey = ex.clamp(max=float(max_radius_px)), ey.clamp(max=float(max_radius_px))
-        ud, vd = u.detach().clamp(-big, W + big), v.detach().clamp(-big, H + big)
-        x0 = torch.ceil(ud - ex - 0.5).clamp(min=0).long()
-        x1 = torch.floor(ud + ex - 0.5).clamp(max=W - 1).long()
-        y0 = torch.ceil(vd - ey - 0.5).clamp(min=0).long()
-        y1 = torch.floor(vd + ey - 0.5).clamp(max=H - 1).long()
-        on = torch.nonzero((x0 <= x1) & (y0 <= y1) & (det.detach() > 0)).squeeze(1)
-        order = _take(on, torch.sort(_take(z.detach(), on), stable=True).indices)
-        boxes = _take(torch.stack([x0, x1, y0, y1], 1), order)
-    return _take(idx, order), _take(packed, order), boxes
+
+def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near: float,
+             max_radius_px: int | None):
+    """Project every Gaussian (no grad); keep those in front of `near` whose α ≥ 1/255 footprint
+    meets the image, sorted by depth (stable), so that position in the result is the depth rank.
+
+    Returns (idx into the inputs, (n, 6) [u, v, A, B, C, opacity] with the conic
+    Q = [[A, B], [B, C]], integer boxes (n, 4) [x0, x1, y0, y1] inclusive)."""
+    W, H = camera.width, camera.height
+    means, quats_wxyz, log_scales, opacity_logits = (x.detach() for x in (means, quats_wxyz, log_scales, opacity_logits))
+    # Conservative pre-cull before the covariance algebra, on a bound of the footprint:
+    # ‖J‖² ≤ (f/z)²(1 + tx² + ty²) and λmax(Σ) = max scale², so the α ≥ 1/255 box half-width
+    # is at most √(τ(‖J‖² s_max² + ε)) with τ = 2 ln(255 o) (see below).
+    T_ng = camera.T_tensor(means.dtype).detach()
+    md = means @ T_ng[:3, :3].T + T_ng[:3, 3]
+    od = torch.sigmoid(opacity_logits)
+    z = md[:, 2]
+    front = (z > near) & (od >= ALPHA_MIN)
+    zc = torch.where(front, z, torch.ones_like(z))
+    J = _jacobian(md, camera).masked_fill(~front[:, None, None], 0.0)
+    J2 = J.square().sum((1, 2))
+    tau = 2.0 * torch.log((od * 255.0).clamp_min(1.0))
+    bound = torch.sqrt(tau * (J2 * torch.exp(2.0 * log_scales.amax(1)) + EPS2D)) + 1.0
+    u0 = camera.fx * md[:, 0] / zc + camera.cx
+    v0 = camera.fy * md[:, 1] / zc + camera.cy
+    front &= (u0 + bound > 0) & (u0 - bound < W) & (v0 + bound > 0) & (v0 - bound < H)
+    idx = torch.nonzero(front).squeeze(1)
+    cam_ng = Camera(camera.fx, camera.fy, camera.cx, camera.cy, W, H, T_ng)
+    packed, a, c, det = _conics(_take(means, idx), _take(quats_wxyz, idx), _take(log_scales, idx),
+                                _take(opacity_logits, idx), cam_ng)
+    u, v, z = packed[:, 0], packed[:, 1], packed[:, 6]
+    # α ≥ 1/255  ⇔  dᵀQd ≤ τ = 2 ln(255 o); that ellipse's box is |dx| ≤ √(τ a), |dy| ≤ √(τ c)
+    tau = _take(tau, idx)
+    big = 4.0 * max(W, H)
+    ex = torch.sqrt(tau * a).clamp(max=big) + 1e-3  # margin against round-off; α filters
+    ey = torch.sqrt(tau * c).clamp(max=big) + 1e-3
+    if max_radius_px is not None:
+        ex, ey = ex.clamp(max=float(max_radius_px)), ey.clamp(max=float(max_radius_px))
+    ud, vd = u.clamp(-big, W + big), v.clamp(-big, H + big)
+    x0 = torch.ceil(ud - ex - 0.5).clamp(min=0).long()
+    x1 = torch.floor(ud + ex - 0.5).clamp(max=W - 1).long()
+    y0 = torch.ceil(vd - ey - 0.5).clamp(min=0).long()
+    y1 = torch.floor(vd + ey - 0.5).clamp(max=H - 1).long()
+    on = torch.nonzero((x0 <= x1) & (y0 <= y1) & (det > 0)).squeeze(1)
+    order = _take(on, torch.sort(_take(z, on), stable=True).indices)
+    boxes = _take(torch.stack([x0, x1, y0, y1], 1), order)
+    return _take(idx, order), _take(packed[:, :6], order).contiguous(), boxes
 
 
 def _pairs_in_rows(boxes: torch.Tensor, r0: int, r1: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -355,39 +360,64 @@ def _pairs_in_rows(boxes: torch.Tensor, r0: int, r1: int) -> tuple[torch.Tensor,
     return _take(sel, k), _take(bx0, k) + (loc - row * bwk), _take(by0, k) + row
 
 
-# ---------------------------------------------------------------------------- render
+# ---------------------------------------------------------------------------- pairs
 
 
-def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
-           opacity_logits: torch.Tensor, features: torch.Tensor, camera: Camera, *,
-           background: torch.Tensor | None = None, near: float = 0.05, max_radius_px: int | None = None,
-           band_rows: int = 40, with_median_depth: bool = False) -> RenderOutput:
-    """Render N Gaussians with per-Gaussian features (N, C) from `camera` (see the module docstring).
+@dataclass
+class PairBand:
+    """The pairs of rows [r0, r1), in (pixel, depth) order: `g` positions into PairList.gaussians,
+    `px`/`py` pixel columns/rows, `pix` the pixel's index inside the band, `seg_start` the position
+    of the pixel's first pair."""
 
-    All per-Gaussian inputs are float32 (or float64, for gradient checks) tensors and receive
-    gradients; `camera.T_cam_world` may also be a tensor with grad. `band_rows` rows are rasterized
-    at a time (bands with more than MAX_PAIRS_PER_BAND candidate pairs are halved); the result
-    does not depend on it beyond float rounding. `max_radius_px` clamps the footprint half-width
-    (trades exactness for speed with very large splats).
+    r0: int
+    r1: int
+    g: torch.Tensor
+    px: torch.Tensor
+    py: torch.Tensor
+    pix: torch.Tensor
+    seg_start: torch.Tensor
+
+
+@dataclass
+class PairList:
+    """The pixel–Gaussian pairs of one view, enumerated without grad (`enumerate_pairs`).
+
+    `render(..., pairs=)` composites exactly these pairs, with α, depth order inside a pixel
+    aside, recomputed at the camera it is given; while that camera stays within a fraction of a
+    pixel of the one they were enumerated at, the set is the one a fresh enumeration finds up
+    to pairs at the α = 1/255 and T = 1e-4 boundaries (L_CAA, where only a sub-degree Sim(3)
+    moves, reuses a view's list: refine.py)."""
+
+    gaussians: torch.Tensor    # (m,) indices into the inputs of the Gaussians the pairs use
+    bands: list[PairBand]
+    width: int
+    height: int
+
+    @property
+    def n_pairs(self) -> int:
+        return int(sum(b.g.numel() for b in self.bands))
+
+
+def enumerate_pairs(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
+                    opacity_logits: torch.Tensor, camera: Camera, *, near: float = 0.05,
+                    max_radius_px: int | None = None, band_rows: int = 40) -> PairList:
+    """Every (pixel, Gaussian) pair with α ≥ 1/255 in front of the pixel's T < 1e-4 point, no grad.
+
+    Candidates are the pixels of each Gaussian's box, in bands of `band_rows` rows (a band with
+    more than MAX_PAIRS_PER_BAND candidates is halved); they are sorted by (pixel, depth rank).
+    A pair behind T < T_MIN gets weight 0 and cannot change the transmittance of the pairs in
+    front of it, so it is dropped here: in the sim rooms' maps more than half the pairs are such
+    occluded ones (2.3 M → 1.0 M at 160×120 on sim/S1) and the backward pass shrinks with them.
     """
-    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background,
-                  near, band_rows)
-    if max_radius_px is not None and not (max_radius_px >= 1):
-        raise RasterizerError(f"max_radius_px must be ≥ 1 or None, got {max_radius_px!r}")
-    dtype = means.dtype
-    W, H, C = camera.width, camera.height, features.shape[1]
-    idx, packed, boxes = _project(means, quats_wxyz, log_scales, opacity_logits, camera, near, max_radius_px)
-    feats_idx = _take(features, idx)
-    geo = packed[:, :6].detach().contiguous()
-
-    bands: list[torch.Tensor] = []
-    medians: list[torch.Tensor] = []
-    n_pairs = 0
-    band_rows = int(band_rows)
-    todo = [(r, min(r + band_rows, H)) for r in range(0, H, band_rows)][::-1]
-    while todo:
-        r0, r1 = todo.pop()
-        with torch.no_grad():
+    W, H = camera.width, camera.height
+    with torch.no_grad():
+        idx, geo, boxes = _project(means, quats_wxyz, log_scales, opacity_logits, camera, near, max_radius_px)
+        dtype = geo.dtype
+        raw: list[tuple[int, int, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        band_rows = int(band_rows)
+        todo = [(r, min(r + band_rows, H)) for r in range(0, H, band_rows)][::-1]
+        while todo:
+            r0, r1 = todo.pop()
             g, px, py = _pairs_in_rows(boxes, r0, r1)
             if g.numel() > MAX_PAIRS_PER_BAND and r1 - r0 > 1:
                 mid = (r0 + r1) // 2
@@ -404,10 +434,6 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
             pix = ((_take(py, ok) - r0) * W + _take(px, ok)).to(torch.int32)
             pix, order = torch.sort(pix, stable=True)
             ok = _take(ok, order)
-            # Early termination before the grad path: a pair behind T < T_MIN gets weight 0 and
-            # cannot change the transmittance of the pairs in front of it, so it is dropped here.
-            # In the sim rooms' maps more than half the pairs are such occluded ones (2.3 M → 1.0 M
-            # at 160×120 on sim/S1), and the backward pass shrinks with them (0.33 s → 0.06 s).
             la = torch.log1p(-_take(a_ng, ok).clamp(max=ALPHA_MAX).double())
             _, counts = torch.unique_consecutive(pix, return_counts=True)
             cs = torch.cumsum(la, 0)
@@ -415,18 +441,62 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
             first = torch.repeat_interleave(torch.cumsum(counts, 0) - counts, counts)
             live = torch.nonzero(excl - _take(excl, first) >= math.log(T_MIN)).squeeze(1)
             ok, pix = _take(ok, live), _take(pix, live)
-            g = _take(g, ok)
-            pcx = _take(px, ok).to(dtype) + 0.5
-            pcy = _take(py, ok).to(dtype) + 0.5
             _, counts = torch.unique_consecutive(pix, return_counts=True)
             seg_start = torch.repeat_interleave(torch.cumsum(counts, 0) - counts, counts)
-            pix = pix.long()
-        n_pairs += int(g.numel())
+            raw.append((r0, r1, _take(g, ok), _take(px, ok), _take(py, ok), pix.long(), seg_start))
+        # keep only the Gaussians some pair uses, so a render projects (with grad) just those
+        used = torch.zeros(idx.numel(), dtype=torch.bool)
+        for r in raw:
+            used[r[2]] = True
+        pos = torch.cumsum(used.long(), 0) - 1
+        bands = [PairBand(r0, r1, _take(pos, g), px, py, pix, seg) for r0, r1, g, px, py, pix, seg in raw]
+        return PairList(idx[used], bands, W, H)
+
+
+# ---------------------------------------------------------------------------- render
+
+
+def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
+           opacity_logits: torch.Tensor, features: torch.Tensor, camera: Camera, *,
+           background: torch.Tensor | None = None, near: float = 0.05, max_radius_px: int | None = None,
+           band_rows: int = 40, with_median_depth: bool = False, pairs: PairList | None = None) -> RenderOutput:
+    """Render N Gaussians with per-Gaussian features (N, C) from `camera` (see the module docstring).
+
+    All per-Gaussian inputs are float32 (or float64, for gradient checks) tensors and receive
+    gradients; `camera.T_cam_world` may also be a tensor with grad. `band_rows` rows are rasterized
+    at a time (bands with more than MAX_PAIRS_PER_BAND candidate pairs are halved); the result
+    does not depend on it beyond float rounding. `max_radius_px` clamps the footprint half-width
+    (trades exactness for speed with very large splats). `pairs`: a PairList of these Gaussians
+    from `enumerate_pairs` to composite instead of enumerating afresh (then `near`,
+    `max_radius_px` and `band_rows` are the list's).
+    """
+    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background,
+                  near, band_rows)
+    if max_radius_px is not None and not (max_radius_px >= 1):
+        raise RasterizerError(f"max_radius_px must be ≥ 1 or None, got {max_radius_px!r}")
+    dtype = means.dtype
+    W, H, C = camera.width, camera.height, features.shape[1]
+    if pairs is None:
+        pairs = enumerate_pairs(means, quats_wxyz, log_scales, opacity_logits, camera, near=near,
+                                max_radius_px=max_radius_px, band_rows=band_rows)
+    elif (pairs.width, pairs.height) != (W, H):
+        raise RasterizerError(f"pairs were enumerated for {pairs.width}×{pairs.height}, the camera is {W}×{H}")
+    elif pairs.gaussians.numel() and int(pairs.gaussians.max()) >= means.shape[0]:
+        raise RasterizerError("pairs refer to more Gaussians than were given")
+    gi = pairs.gaussians
+    packed = _conics(_take(means, gi), _take(quats_wxyz, gi), _take(log_scales, gi), _take(opacity_logits, gi),
+                     camera)[0]
+    feats_used = _take(features, gi)
+
+    bands: list[torch.Tensor] = []
+    medians: list[torch.Tensor] = []
+    for band in pairs.bands:
+        r0, r1, g, pix, seg_start = band.r0, band.r1, band.g, band.pix, band.seg_start
         # one gather per pair for the geometry and one for the features, split by unbind: a
         # column slice's backward would allocate (and fill) a zero tensor of the whole gather each
         gu, gv, gA, gB, gC, go, gz = _take(packed, g).unbind(1)
-        tf = _take(feats_idx, g)
-        dx, dy = pcx - gu, pcy - gv
+        tf = _take(feats_used, g)
+        dx, dy = band.px.to(dtype) + 0.5 - gu, band.py.to(dtype) + 0.5 - gv
         power = -0.5 * (gA * dx * dx + gC * dy * dy) - gB * dx * dy
         alpha = (go * torch.exp(power)).clamp(max=ALPHA_MAX)
         # T_k = exp(Σ_{j<k} log(1 − α_j)) within the pixel's segment, float64 (a float32 cumsum
@@ -446,7 +516,7 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
                 med = torch.zeros((r1 - r0) * W, dtype=dtype)
                 med[_take(pix, hit)] = _take(gz.detach(), hit)
                 medians.append(med)
-    acc = torch.cat(bands, 0).reshape(H, W, C + 2)
+    acc = torch.cat(bands, 0).reshape(H, W, C + 2) if bands else torch.zeros(H, W, C + 2, dtype=dtype)
     alpha_img = acc[..., C + 1]
     feats = acc[..., :C]
     if background is not None:
@@ -454,8 +524,9 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
     hit = alpha_img.detach() > 1e-12
     depth = torch.where(hit, acc[..., C] / torch.where(hit, alpha_img, torch.ones_like(alpha_img)),
                         torch.zeros_like(alpha_img))
-    median = torch.cat(medians, 0).reshape(H, W) if with_median_depth else None
-    return RenderOutput(features=feats, depth=depth, alpha=alpha_img, median_depth=median, n_pairs=n_pairs)
+    median = (torch.cat(medians, 0).reshape(H, W) if medians else torch.zeros(H, W, dtype=dtype)) \
+        if with_median_depth else None
+    return RenderOutput(features=feats, depth=depth, alpha=alpha_img, median_depth=median, n_pairs=pairs.n_pairs)
 
 
 def render_map(gmap, camera: Camera, features: str | np.ndarray = "rgb", **kw) -> RenderOutput:

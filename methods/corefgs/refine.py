@@ -31,6 +31,11 @@ confs = {
     # (0.123° / 0.051° at both) in 75 % of the time.
     "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 128,
                 "max_views": 12, "estimate_scale": "auto", "seed": 0,
+                # a view's pixel–Gaussian pairs are enumerated once and re-enumerated only when B's
+                # camera has moved a sample of its Gaussians by more than this many pixels since
+                # (0: every iteration, the exact rasterizer); each iteration still composites the
+                # pairs with grad at the current transform (rasterizer.PairList)
+                "pair_refresh_px": 0.25,
                 # L_CAA is a local correction: a refined transform that turned more than this away
                 # from the coarse one fitted something other than the overlap (seen with sparse maps)
                 "max_correction_deg": 1.0},
@@ -75,7 +80,7 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     import torch
     from tqdm import tqdm
 
-    from methods.corefgs.rasterizer import Camera, render, sim3_exp
+    from methods.corefgs.rasterizer import Camera, enumerate_pairs, render, sim3_exp
 
     conf = confs[conf] if isinstance(conf, str) else conf
     if not views_T_A_cam:
@@ -99,6 +104,13 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     mB_in_A = S_init.apply(gmap_B.means.astype(np.float64))
     subsets = [_in_view(mB_in_A, T, camera) for T in views]
     B_views = [tens(gmap_B, idx) for idx in subsets]
+    # per view: its PairList, the camera it was enumerated at, and probe points for the shift test
+    pair_lists: list = [None] * len(cams_A)
+    pair_T: list = [None] * len(cams_A)
+    probe_rng = np.random.default_rng(conf["seed"] + 1)
+    probes = [bv[0][torch.from_numpy(probe_rng.choice(len(bv[0]), min(2000, len(bv[0])), replace=False))].double()
+              if len(bv[0]) else bv[0].double() for bv in B_views]
+    n_enumerations = [0]
     # the correction ΔS (x ↦ s R (x − p) + p + t) pivots about B's centroid in A, so ω and t are
     # decoupled; S = ΔS·S_init, composed in float64
     seen = np.unique(np.concatenate(subsets)) if subsets else np.arange(0)
@@ -118,13 +130,31 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
         top = torch.cat([s * R, (p + t - s * (R @ p))[:, None]], dim=1)
         return torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=torch.float64)], dim=0), s
 
-    def view_loss(k, D, s):
+    def shift_px(k, T_old, T_new):
+        """The largest pixel displacement of view k's probe points between two B cameras."""
+        c, P = cams_A[k], probes[k]
+        uv = []
+        for T in (T_old, T_new):
+            pc = P @ T[:3, :3].T + T[:3, 3]
+            z = pc[:, 2].clamp(min=0.05)
+            uv.append(torch.stack([c.fx * pc[:, 0] / z, c.fy * pc[:, 1] / z], 1))
+        return float((uv[1] - uv[0]).norm(dim=1).max()) if len(P) else 0.0
+
+    def view_loss(k, D, s, reuse_pairs=False):
         # T_cam_B = T_cam_A · ΔS · S_init, its 3×4 block divided by s: a rigid camera on B's own frame
         M = T_C_A[k] @ D @ M_init
         sc = s * float(S_init.scale)
-        T_cam_B = torch.cat([M[:3] / sc, M[3:]], dim=0).float()
+        T_cam_B = torch.cat([M[:3] / sc, M[3:]], dim=0)
         c = cams_A[k]
-        out = render(*B_views[k][:4], B_views[k][4], Camera(c.fx, c.fy, c.cx, c.cy, c.width, c.height, T_cam_B))
+        cam = Camera(c.fx, c.fy, c.cx, c.cy, c.width, c.height, T_cam_B.float())
+        pairs = None
+        if reuse_pairs:
+            T_now = T_cam_B.detach()
+            if pair_lists[k] is None or shift_px(k, pair_T[k], T_now) > conf["pair_refresh_px"]:
+                pair_lists[k], pair_T[k] = enumerate_pairs(*B_views[k][:4], cam), T_now
+                n_enumerations[0] += 1
+            pairs = pair_lists[k]
+        out = render(*B_views[k][:4], B_views[k][4], cam, pairs=pairs)
         tgt = targets[k]
         depth = out.depth * sc.float()
         w = (tgt.alpha * out.alpha).detach()
@@ -147,7 +177,7 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     for it in tqdm(range(conf["iters"]), desc="refine: L_CAA", leave=False, disable=not progress):
         k = int(order[it])
         D, s = delta_matrix()
-        loss, wsum = view_loss(k, D, s)
+        loss, wsum = view_loss(k, D, s, reuse_pairs=bool(conf.get("pair_refresh_px")))
         if float(wsum) < 1.0:
             sched.step()
             continue
@@ -168,7 +198,8 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     correction_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
     accepted = loss_after < loss_before and correction_deg <= conf["max_correction_deg"]
     S = delta @ S_init if accepted else S_init
-    return RefineResult(S, {"iters": len(losses), "views": len(cams_A), "gaussians_B": int(len(seen)),
+    return RefineResult(S, {"iters": len(losses), "views": len(cams_A), "pair_enumerations": n_enumerations[0],
+                            "gaussians_B": int(len(seen)),
                             "gaussians_B_per_view": float(np.mean([len(i) for i in subsets])),
                             "loss_all_views_before": loss_before,
                             "loss_all_views_after": loss_after, "accepted": bool(accepted), "correction_deg": correction_deg,
