@@ -5,7 +5,8 @@ Gaussians (in-plane sigma ≈ 0.6 × spacing, 1 mm thick, opacity ≈ 0.85, rand
 from inside (camera near the centre, ~67° horizontal field of view, looking at a corner region).
 Times the median of `--repeat` runs of render() forward and of forward + backward (an L1 loss on
 colour and depth, gradients on every Gaussian parameter), plus a Sim(3)-only step (grad on the 7
-parameters through transform_gaussians, the alignment refinement's inner loop).
+parameters through transform_gaussians) and the same step compositing a pair list enumerated once
+(`enumerate_pairs`, as L_CAA reuses it between iterations: refine.py).
 
 Run:  .venv/bin/python bench/rasterizer.py [--repeat 5] [--sizes 20000 100000] [--threads 2]
 The note measured 40–130 ms forward at 160×120 (20k–100k Gaussians) on this machine kind.
@@ -85,13 +86,13 @@ def main(argv=None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import torch
 
-    from methods.corefgs.rasterizer import render, sim3_exp, transform_gaussians
+    from methods.corefgs.rasterizer import enumerate_pairs, render, sim3_exp, transform_gaussians
 
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, median of {args.repeat}")
     print("times in ms as wall / process CPU (CPU sums all threads)")
-    print(f"{'Gaussians':>9} {'res':>8} {'pairs':>7} {'forward':>13} {'fwd+bwd':>13} {'Sim3 step':>13}")
+    print(f"{'Gaussians':>9} {'res':>8} {'pairs':>7} {'forward':>13} {'fwd+bwd':>13} {'Sim3 step':>13} {'reused pairs':>13}")
     for n in args.sizes:
         params = room_gaussians(n)
         for res in args.resolutions:
@@ -113,15 +114,17 @@ def main(argv=None) -> int:
             trans = torch.zeros(3, requires_grad=True)
             log_s = torch.zeros((), requires_grad=True)
 
-            def sim3_step():
+            def sim3_step(pairs=None):
                 s, R, t = sim3_exp(omega, trans, log_s)
                 m, q, ls = transform_gaussians(params[0], params[1], params[2], s, R, t)
-                out = render(m, q, ls, params[3], params[4], cam)
+                out = render(m, q, ls, params[3], params[4], cam, pairs=pairs)
                 loss = out.features.abs().mean() + 0.2 * out.depth.abs().mean()
                 loss.backward()
 
+            pair_list = enumerate_pairs(*params[:4], cam)
+
             pairs = fwd().n_pairs
-            cells = [median_ms(f, args.repeat) for f in (fwd, fwd_bwd, sim3_step)]
+            cells = [median_ms(f, args.repeat) for f in (fwd, fwd_bwd, sim3_step, lambda: sim3_step(pair_list))]
             cells = " ".join(f"{w:>6.0f} /{c:>5.0f}" for w, c in cells)
             print(f"{n:>9} {res:>8} {pairs / 1e6:>6.2f}M {cells}", flush=True)
     return 0
