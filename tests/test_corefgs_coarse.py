@@ -43,8 +43,10 @@ def test_exact_pairs_give_the_transform_back():
     S = Sim3(1.7, random_rotation(rng), rng.normal(size=3) * 3)
     pairs, TA, TB = _scene(rng, S)
     est, _ = estimate_sim3(pairs, TA, TB)
-    assert rotation_angle_deg(est.R, S.R) < 1e-6
-    assert direction_angle_deg(est.t, S.t) < 1e-6
+    # 1e-5°: an angle from arccos((tr R − 1)/2) resolves nothing below √(2·eps) rad ≈ 1.2e-6°, so
+    # a tighter bound tests the float rounding of the solver's last step (1.7e-6° with scipy 1.17)
+    assert rotation_angle_deg(est.R, S.R) < 1e-5
+    assert direction_angle_deg(est.t, S.t) < 1e-5
     assert abs(est.scale - S.scale) < 1e-6
 
 

@@ -29,13 +29,22 @@ confs = {
     # coarse 0.225°: λ_d 0.2 → 0.399°, 1.0 → 0.191°; sim S1–S7 mean 0.273° → 0.218°, coarse 0.239°).
     # render_width 128 (160×120 before): train T01–T03 with surfel maps gave the same mean errors
     # (0.123° / 0.051° at both) in 75 % of the time.
+    # max_views 20, i.e. every view of the (at most 10) verified pairs from both agents: with 12 of
+    # them the result depended on which 12 (train T01–T07, seed 0 / 1: rotation mean 0.131° /
+    # 0.145°, T07 0.030° / 0.215°); with all 20, 0.127° / 0.131°, direction 0.071° / 0.049° → 0.047°
     "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 128,
-                "max_views": 12, "estimate_scale": "auto", "seed": 0,
+                "max_views": 20, "estimate_scale": "auto", "seed": 0,
                 # a view's pixel–Gaussian pairs are enumerated once and re-enumerated only when B's
                 # camera has moved a sample of its Gaussians by more than this many pixels since
                 # (0: every iteration, the exact rasterizer); each iteration still composites the
-                # pairs with grad at the current transform (rasterizer.PairList)
-                "pair_refresh_px": 0.25,
+                # pairs with grad at the current transform (rasterizer.PairList). 3 px, not less:
+                # Adam's early translation steps (lr 1e-2 m) jitter the camera by ~0.5–1 px, so a
+                # sub-pixel threshold re-enumerates nearly every iteration and saves nothing
+                # (train/T03: 0.25 px → 388 enumerations in 500 iterations, 1 px → 153, 3 px → 18;
+                # train T01–T07 with 12 views: rotation mean 0.131° at 1 px, the same transforms as
+                # enumerating every iteration, 0.136° at 3 px, far inside the spread over view
+                # subsets above; sim/S7's L_CAA 140 s → 60 s)
+                "pair_refresh_px": 3.0,
                 # L_CAA is a local correction: a refined transform that turned more than this away
                 # from the coarse one fitted something other than the overlap (seen with sparse maps)
                 "max_correction_deg": 1.0},
