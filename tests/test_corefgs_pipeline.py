@@ -88,8 +88,8 @@ def test_refinement_reduces_a_perturbed_transform_error():
         views.append(T)
     dR = axis_angle_rotation(rng.normal(size=3), 1.5)
     S0 = Sim3(1.0, dR @ gt.R, gt.t + np.array([0.06, -0.04, 0.03]))
-    # pair_refresh_px 0.5: at 80 px wide the 1.5° correction moves B's camera by a few pixels, so
-    # the refresh (below) has to fire under the default's 3 px too
+    # pair_refresh_px 0.5, below the default 3 px: at 80 px wide this 1.5° correction moves B's
+    # camera by only a few pixels, and the assertion on re-enumeration below needs some
     conf = {**refine.confs["fast"], "iters": 150, "render_width": 80, "max_correction_deg": 3.0, "pair_refresh_px": 0.5}
     r = refine.main(mA, mB, S0, views, cam, conf, estimate_scale=False)
     before, after = _errors(S0, gt)[0], _errors(r.S_B_to_A, gt)[0]
