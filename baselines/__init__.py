@@ -1,3 +1,9 @@
-"""Runnable CPU baselines (`coquad run baseline`), adapters from other methods' native outputs
-(`coquad adapt`), the exporters those methods are run through (`export`) and the report
-(`report.leaderboard`). docs/BASELINES.md describes each."""
+"""The runnable CPU baselines (`coquad run baseline`; registry `baselines.registry.BASELINES`),
+described in docs/BASELINES.md §1.
+
+    run_baseline("icp", "data", "subs/icp", init="subs/corefgs_coarse") -> BaselineRun
+"""
+
+from baselines.run import BaselineRun, run_baseline
+
+__all__ = ["BaselineRun", "run_baseline"]

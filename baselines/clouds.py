@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coquad.dataset import Scene
+from coquad.geometry import backproject_depth
 
 
 @dataclass
@@ -28,19 +29,13 @@ class Cloud:
 
 def backproject_agent(scene: Scene, agent: str, pixel_stride: int = 4, frame_stride: int = 1,
                       max_depth_m: float = 10.0) -> Cloud:
-    """Every `pixel_stride`-th pixel of every `frame_stride`-th frame with valid depth, mapped into
-    `L<agent>`: `p_L = T_L_C · (z K⁻¹ [u, v, 1]ᵀ)` (pinhole, OpenCV pixel centres, z-depth)."""
-    cam = scene.camera(agent)
-    K_inv = np.linalg.inv(np.asarray(cam.K, dtype=np.float64))
+    """Every `pixel_stride`-th pixel of every `frame_stride`-th frame with valid depth (≤
+    `max_depth_m`), mapped into `L<agent>`: `p_L = T_L_C · (z K⁻¹ [u, v, 1]ᵀ)` (pinhole, OpenCV
+    pixel centres, z-depth; `coquad.geometry.backproject_depth`)."""
+    K = scene.camera(agent).K
     T = scene.poses(agent).matrices()
-    v, u = np.mgrid[0:cam.height:pixel_stride, 0:cam.width:pixel_stride]
-    rays = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1).astype(np.float64) @ K_inv.T
-    out = []
-    for i in range(0, len(T), frame_stride):
-        z = scene.depth_m(agent, i)[v.ravel(), u.ravel()].astype(np.float64)
-        ok = np.isfinite(z) & (z > 0) & (z <= max_depth_m)
-        p_C = rays[ok] * z[ok, None]
-        out.append(p_C @ T[i, :3, :3].T + T[i, :3, 3])
+    out = [backproject_depth(scene.depth_m(agent, i), K, T[i], stride=pixel_stride, max_depth=max_depth_m)[0]
+           for i in range(0, len(T), frame_stride)]
     pts = np.concatenate(out) if out else np.zeros((0, 3))
     return Cloud(pts, None, f"L{agent}")
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coquad.geometry import Sim3
+from coquad.geometry import Sim3, umeyama_batched
 
 N_BINS = 11  # per angular feature, 3 features → 33 bins (PCL/Open3D FPFH)
 
@@ -90,18 +90,6 @@ def mutual_matches(f_src: np.ndarray, f_dst: np.ndarray) -> np.ndarray:
     return np.stack([s[ok], a[ok]], axis=1)
 
 
-def _batched_kabsch(P: np.ndarray, Q: np.ndarray):
-    """Rigid fits Q ≈ R P + t for a batch of point triples (B×3×3), Umeyama 1991 without scale."""
-    mp, mq = P.mean(axis=1, keepdims=True), Q.mean(axis=1, keepdims=True)
-    H = np.einsum("bki,bkj->bij", Q - mq, P - mp)
-    U, _, Vt = np.linalg.svd(H)
-    S = np.tile(np.eye(3), (len(P), 1, 1))
-    S[:, 2, 2] = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
-    R = U @ S @ Vt
-    t = mq[:, 0] - np.einsum("bij,bj->bi", R, mp[:, 0])
-    return R, t
-
-
 @dataclass
 class RansacResult:
     T_dst_src: Sim3
@@ -132,7 +120,7 @@ def ransac_registration(src: np.ndarray, dst: np.ndarray, matches: np.ndarray, m
         tried += batch
         if not ok.any():
             continue
-        R, t = _batched_kabsch(P[ok], Q[ok])
+        R, t = umeyama_batched(P[ok], Q[ok])[1:]
         res = np.einsum("bij,mj->bmi", R, ps) + t[:, None] - pd[None]
         n_in = (np.einsum("bmi,bmi->bm", res, res) < max_corr_m ** 2).sum(axis=1)
         k = int(np.argmax(n_in))
@@ -143,6 +131,6 @@ def ransac_registration(src: np.ndarray, dst: np.ndarray, matches: np.ndarray, m
     R, t = best
     inl = np.linalg.norm(ps @ R.T + t - pd, axis=1) < max_corr_m
     if inl.sum() >= 3:
-        Rr, tr = _batched_kabsch(ps[inl][None], pd[inl][None])
+        Rr, tr = umeyama_batched(ps[inl][None], pd[inl][None])[1:]
         R, t = Rr[0], tr[0]
     return RansacResult(Sim3(1.0, R, t), int(inl.sum()), M, tried)

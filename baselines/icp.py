@@ -3,7 +3,7 @@
 What it estimates: by default a **rigid** transform (SE(3), scale fixed at 1). In the rgbd-posed
 track both clouds are back-projected from metric depth with the agents' metric local poses, and
 each local frame is a rigid transform of the world (`coquad.dataset.random_local_frame` draws
-scale 1; DESIGN §3), so the true `T_B_to_A` has scale 1 and a free scale would only add a degree
+scale 1; docs/FORMAT.md §1), so the true `T_B_to_A` has scale 1 and a free scale would only add a degree
 of freedom that partial overlap constrains badly (a shrinking cloud fits planes better).
 `with_scale=True` adds the scale to the linear system (for an initial transform from a method that
 works in its own, arbitrarily scaled, frame, or for data whose frames do differ in scale).
@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coquad.geometry import Sim3
+from coquad.geometry import Sim3, rotvec_to_matrix
 
 
 @dataclass
@@ -25,12 +25,6 @@ class IcpResult:
     inlier_rmse: float  # metres, point-to-point over those correspondences
     iterations: int
     history: list[float] = field(default_factory=list)  # point-to-plane RMSE per iteration
-
-
-def _so3_exp(w: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(w).as_matrix()
 
 
 def point_to_plane_icp(src: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray, init: Sim3,
@@ -74,7 +68,7 @@ def point_to_plane_icp(src: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray
             sw = np.sqrt(w)
             A, r = A * sw[:, None], r * sw
         x, *_ = np.linalg.lstsq(A, -r, rcond=None)
-        dT = Sim3(float(np.exp(x[6])) if with_scale else 1.0, _so3_exp(x[:3]), x[3:6])
+        dT = Sim3(float(np.exp(x[6])) if with_scale else 1.0, rotvec_to_matrix(x[:3]), x[3:6])
         T = dT @ T
         if np.linalg.norm(x[:3]) < tol and np.linalg.norm(x[3:6]) < tol:
             break

@@ -16,10 +16,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
-import numpy as np
-
+from coquad.confs import resolve_conf
 from coquad.dataset import Scene
 from coquad.errors import CoquadError
 from coquad.geometry import Sim3
@@ -38,7 +37,8 @@ class SceneOutput:
     info: dict[str, Any] = field(default_factory=dict)  # per-agent diagnostics (fitness, time …)
 
     def to_json(self) -> dict:
-        body: dict[str, Any] = {"registration": {f"T_{a}_to_A": T.to_json() for a, T in sorted(self.transforms.items())}}
+        reg = {f"T_{a}_to_A": T.to_json() for a, T in sorted(self.transforms.items())}
+        body: dict[str, Any] = {"registration": reg}
         if self.referring:
             body["referring"] = self.referring
         return body
@@ -56,12 +56,11 @@ class Baseline:
     inputs: list[str]
     default_conf: str = "default"
 
-    def conf(self, name: str | None, overrides: dict[str, Any] | None = None) -> dict:
-        name = name or self.default_conf
-        if name not in self.confs:
-            raise BaselineError(f"baseline {self.name!r} has no configuration {name!r} "
-                                f"(configurations: {', '.join(self.confs)})")
-        c = dict(self.confs[name])
+    def conf(self, conf: str | Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None) -> dict:
+        """The settings of configuration `conf` (a name, a dict over the default conf, or None: the
+        default; `coquad.confs.resolve_conf`), with `overrides` (`--set KEY=VALUE`) parsed to the
+        type of the setting they replace."""
+        c = resolve_conf(self.confs, conf, self.default_conf, what=f"baseline {self.name!r} configuration")
         for k, v in (overrides or {}).items():
             if k not in c:
                 raise BaselineError(f"baseline {self.name!r}: unknown setting {k!r} "
@@ -72,7 +71,8 @@ class Baseline:
                 try:
                     c[k] = type(c[k])(v)
                 except ValueError:
-                    raise BaselineError(f"baseline {self.name!r}: {k} must be a {type(c[k]).__name__}, got {v!r}") from None
+                    raise BaselineError(f"baseline {self.name!r}: {k} must be a {type(c[k]).__name__}, "
+                                        f"got {v!r}") from None
         return c
 
 
@@ -198,7 +198,7 @@ def _referring_runner(policy: str) -> Runner:
                 gm = mapping.main(scene, ag, conf["mapping"]).gmap
             maps[ag] = gm
         models = referring.load_models()
-        rconf = {**referring.confs[conf["referring"]], "policy": policy}
+        rconf = {**resolve_conf(referring.confs, conf["referring"], what="referring conf"), "policy": policy}
         r = referring.answer_scene(scene, maps, init["B"], models, rconf)
         out = SceneOutput({"B": init["B"]})
         out.referring = {s: {q: rle_encode(m) for q, m in ms.items()} for s, ms in r["masks"].items()}
@@ -256,6 +256,3 @@ def get(name: str) -> Baseline:
         raise BaselineError(f"unknown baseline {name!r} (baselines: {', '.join(BASELINES)})")
     return BASELINES[name]
 
-
-def _json_safe(info: dict) -> dict:
-    return {k: (float(v) if isinstance(v, (np.floating,)) else v) for k, v in info.items()}

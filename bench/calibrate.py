@@ -42,7 +42,8 @@ def accuracy(n: int, duration_s: float) -> None:
         pt, pr = pose_errors(p.X, cam.X)
         plain.append((1e3 * pt, math.degrees(pr), 1e3 * abs(p.delta_s - cam.delta_s)))
     a, b = np.array(rows), np.array(plain)
-    print(f"accuracy over {n} synthetic captures ({int(duration_s * 30)} frames each; 0.3 px, 0.5 mm / 0.1°, 5 % flipped):")
+    print(f"accuracy over {n} synthetic captures ({int(duration_s * 30)} frames each; "
+          "0.3 px, 0.5 mm / 0.1°, 5 % flipped):")
     print("| path | X trans median / worst (mm) | X rot median / worst (deg) | δ median / worst (ms) |")
     print("|---|---|---|---|")
     print(f"| robust (RANSAC + Huber, δ joint) | {np.median(a[:, 0]):.2f} / {a[:, 0].max():.2f} | "
@@ -67,7 +68,8 @@ def speed(frames: int, images: bool) -> None:
         rng = np.random.default_rng(0)
         t0 = time.perf_counter()
         views = [render_view(board, S, cam.K, T, cfg.width, cfg.height, rng) for T in cam.T_O_P]
-        print(f"rendered {len(views)} frames at {cfg.width}×{cfg.height} in {time.perf_counter() - t0:.1f} s (not timed)")
+        took = time.perf_counter() - t0
+        print(f"rendered {len(views)} frames at {cfg.width}×{cfg.height} in {took:.1f} s (not timed)")
     t0 = time.perf_counter()
     if images:
         dets = [detect_board(v, cfg.board) for v in views]

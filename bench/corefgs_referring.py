@@ -25,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coquad.clikit import resolve_scenes  # noqa: E402
 from coquad.dataset import Dataset  # noqa: E402
 from coquad.geometry import Sim3  # noqa: E402
 from coquad.io import atomic_write_json, rle_encode  # noqa: E402
@@ -82,7 +83,8 @@ def main() -> int:
     p.add_argument("--out", help="folder for the two submissions and the figures (default: a temporary one)")
     a = p.parse_args()
     ds = Dataset(a.data)
-    keys = a.scenes.split(",") if a.scenes else [k for k in ds.scene_keys if k.startswith("sim/")]
+    keys = resolve_scenes(ds.scene_keys, a.scenes, a.data) if a.scenes else [k for k in ds.scene_keys
+                                                                             if k.startswith("sim/")]
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="corefgs_referring_"))
     models = referring.load_models()
     conf = "fast" if a.fast else "default"

@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coquad.clikit import resolve_scenes  # noqa: E402
 from coquad.dataset import Dataset  # noqa: E402
 from coquad.geometry import direction_angle_deg, rotation_angle_deg  # noqa: E402
 from coquad.io import atomic_write_json  # noqa: E402
@@ -50,7 +50,8 @@ def main() -> int:
     p.add_argument("--from-run", help="a finished `coquad run corefgs` output: read its transforms and times")
     a = p.parse_args()
     ds = Dataset(a.data)
-    keys = a.scenes.split(",") if a.scenes else [k for k in ds.scene_keys if k.startswith("sim/")]
+    keys = resolve_scenes(ds.scene_keys, a.scenes, a.data) if a.scenes else [k for k in ds.scene_keys
+                                                                             if k.startswith("sim/")]
     run_stats = None
     if a.from_run:
         f = Path(a.from_run) / "corefgs_stats.json"
@@ -64,7 +65,6 @@ def main() -> int:
     rows = []
     print(f"{'scene':8} {'stage':6} {'rot°':>7} {'tdir°':>7} {'ATE m':>7} {'s':>7}")
     for key in keys:
-        t0 = time.time()
         if run_stats is not None:
             from coquad.geometry import Sim3
 

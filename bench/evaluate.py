@@ -82,7 +82,7 @@ def build(root: Path, n_queries: int, n_scenes: int = 5, W: int = 640, H: int = 
             sub_scenes[f"sim/{name}"] = {"registration": {"T_B_to_A": S_W_L["A"].inverse() @ S_W_L["B"]},
                                          "referring": {"fused": preds}}
     write_manifest(root, generator={"name": "bench/evaluate.py"})
-    write_submission(root.parent / "sub", MethodInfo("bench"), sub_scenes)
+    write_submission(root.parent / "sub", MethodInfo("bench"), sub_scenes, overwrite=True)
     return root.parent / "sub"
 
 

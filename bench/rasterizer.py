@@ -1,6 +1,6 @@
 """Speed of the CoRef-GS CPU rasterizer (methods/corefgs/rasterizer.py), 2 threads.
 
-Scene (as in shared/notes/method.md §1.4): a 4 m cubic room whose six faces are covered with flat
+Scene (as in docs/METHOD.md §4.2): a 4 m cubic room whose six faces are covered with flat
 Gaussians (in-plane sigma ≈ 0.6 × spacing, 1 mm thick, opacity ≈ 0.85, random colours), seen
 from inside (camera near the centre, ~67° horizontal field of view, looking at a corner region).
 Times the median of `--repeat` runs of render() forward and of forward + backward (an L1 loss on
@@ -9,7 +9,7 @@ parameters through transform_gaussians) and the same step compositing a pair lis
 (`enumerate_pairs`, as L_CAA reuses it between iterations: refine.py).
 
 Run:  .venv/bin/python bench/rasterizer.py [--repeat 5] [--sizes 20000 100000] [--threads 2]
-The note measured 40–130 ms forward at 160×120 (20k–100k Gaussians) on this machine kind.
+docs/METHOD.md §4.2 gives 40–130 ms forward at 160×120 (20k–100k Gaussians) on this machine kind.
 """
 
 from __future__ import annotations

@@ -19,6 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coquad.confs import resolve_conf  # noqa: E402
 from coquad.errors import CoquadError  # noqa: E402
 from coquad.io import atomic_write_json  # noqa: E402
 
@@ -45,7 +46,7 @@ def main() -> int:
     p.add_argument("--out", help="also write the summary as JSON")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args()
-    conf = dict(rt.confs[a.conf])
+    conf = resolve_conf(rt.confs, a.conf)
     conf["refit_all"] = False  # the bench measures the held-out model
     for kv in a.set:
         k, _, v = kv.partition("=")
@@ -53,7 +54,12 @@ def main() -> int:
     if a.val_scenes:
         conf["val_scenes"] = int(a.val_scenes) if a.val_scenes.isdigit() else a.val_scenes.split(",")
     try:
-        emb = rt._load_visual_embedder()[0] if a.embedder == "visual" else rt.colour_embed_fn
+        if a.embedder == "visual":
+            from methods.corefgs.visual import load_crop_embedder
+
+            emb = load_crop_embedder().embed
+        else:
+            emb = rt.colour_embed_fn
         scenes = a.scenes.split(",") if a.scenes else None
         t0 = time.time()
         s = rt.main(a.data, a.save, conf, emb, progress=not a.quiet, scenes=scenes)

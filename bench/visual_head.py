@@ -1,4 +1,4 @@
-"""CoRef-GS visual head (methods/corefgs/visual.py): train on the finished train scenes with one
+"""CoRef-GS visual head (methods/corefgs/visual.py, visual_train.py): train on the finished train scenes with one
 scene held out, and print its phrase / category / colour top-1 accuracy on the held-out scene
 (nearest MiniLM anchor among every category × colour of the train ∪ held-out labels), the
 training accuracy, and the collection and training times.
@@ -7,14 +7,13 @@ training accuracy, and the collection and training times.
     python bench/visual_head.py --data data --weights methods/corefgs/weights/visual_head.pt [--eval-split sim]
 
 The held-out scene defaults to the last finished one. Nothing is written unless --out is given
-(the shipped weights come from `methods.corefgs.visual.main`, trained on all scenes).
+(the shipped weights come from `methods.corefgs.visual_train.main`, trained on all scenes).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,11 +23,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import methods.corefgs  # noqa: E402,F401  (sets OMP_WAIT_POLICY before torch loads)
 
 
+def _annotated_scenes(root: str, split: str) -> list[str]:
+    """Names of the finished scenes of `split` with annotations (the core's finished-scene rule)."""
+    from coquad.dataset import finished_scene_keys, has_annotations
+
+    return [k.split("/", 1)[1] for k in finished_scene_keys(root, split) if has_annotations(root, k)]
+
+
 def main() -> int:
     import numpy as np
 
+    from coquad.confs import resolve_conf
     from coquad.io import atomic_write_json
-    from methods.corefgs import visual as V
+    from methods.corefgs import visual
+    from methods.corefgs import visual_train as V
     from methods.corefgs.text_encoder import default_encoder
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -44,12 +52,12 @@ def main() -> int:
     a = p.parse_args()
     if a.weights:
         return score_weights(a)
-    scenes = a.scenes.split(",") if a.scenes else V.finished_scenes(a.data, "train")
+    scenes = a.scenes.split(",") if a.scenes else _annotated_scenes(a.data, "train")
     if len(scenes) < 2:
         print(f"need ≥ 2 finished train scenes under {a.data}, have {scenes}", file=sys.stderr)
         return 2
     val = a.val or scenes[-1]
-    conf = {**V.confs[a.conf], "val_scenes": [val]}
+    conf = {**resolve_conf(V.confs, a.conf), "val_scenes": [val]}
     if a.epochs:
         conf["epochs"] = a.epochs
     enc = default_encoder()
@@ -74,7 +82,7 @@ def main() -> int:
                         ("category", vs.category), ("colour", vs.colour))}
     print(f"{'majority':10} {maj['phrase']:8.3f} {maj['category']:9.3f} {maj['colour']:8.3f}")
     # per-category held-out accuracy, to see where it fails
-    z = V._forward_batched(model, vs.images, vs.extras)
+    z = visual._forward_batched(model, vs.images, vs.extras)
     voc = V.Vocabulary(nv["categories"], nv["colours"])
     _, A_cat, _ = voc.anchors(enc)
     _, y_cat, _ = voc.labels(vs)
@@ -96,17 +104,20 @@ def score_weights(a) -> int:
     anchors of its own vocabulary (meta) extended by that split's labels."""
     import numpy as np
 
-    from methods.corefgs import visual as V
+    from coquad.confs import resolve_conf
+    from methods.corefgs import visual
+    from methods.corefgs import visual_train as V
     from methods.corefgs.text_encoder import default_encoder
 
-    model, meta = V.load_visual_head(a.weights)
+    model, meta = visual.load_visual_head(a.weights)
     enc = default_encoder()
-    scenes = V.finished_scenes(a.data, a.eval_split)
+    scenes = _annotated_scenes(a.data, a.eval_split)
     if not scenes:
         print(f"no finished {a.eval_split} scenes with annotations under {a.data}", file=sys.stderr)
         return 2
-    crops = V.collect_training_crops(a.data, a.eval_split, scenes=scenes, frame_step=V.confs["default"]["frame_step"],
-                                     min_pixels=V.confs["default"]["min_pixels"], progress=True)
+    d = resolve_conf(V.confs)
+    crops = V.collect_training_crops(a.data, a.eval_split, scenes=scenes, frame_step=d["frame_step"],
+                                     min_pixels=d["min_pixels"], progress=True)
     known = meta.get("vocabulary", {})
     vocab = V.Vocabulary(sorted(set(known.get("categories", [])) | set(crops.category)),
                          sorted(set(known.get("colours", [])) | set(crops.colour)))

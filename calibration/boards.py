@@ -1,6 +1,6 @@
 """Calibration boards: chessboard and ChArUco detection, PnP, per-frame gates, and rendering.
 
-Pattern frame P (the PnP object frame), ../shared/notes/calibration.md §5:
+Pattern frame P (the PnP object frame; docs/CALIBRATION.md, Conventions):
 - chessboard: origin at the first inner corner, x along a corner row (index fastest), y along
   the columns, z = x × y into the board (a camera squarely facing the printed face gets R ≈ I);
 - ChArUco: origin at the outer board corner, OpenCV's `getChessboardCorners()` (first corner at
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from coquad.errors import CoquadError
+from coquad.geometry import make_T, project_points, rotvec_to_matrix, transform_points
 
 
 class BoardError(CoquadError):
@@ -124,8 +125,6 @@ def render_board(spec: BoardSpec, px_per_square: int = 60) -> tuple[np.ndarray, 
     Pixel-centre convention: square edges lie on pixel boundaries (k·pps − 0.5), so a corner
     is at a half-integer pixel coordinate and warping with `H = K [r1 r2 t] S` is unbiased.
     """
-    import cv2
-
     pps = int(px_per_square)
     m = pps  # white margin of one square
     sx, sy = spec.squares_x, spec.squares_y
@@ -272,33 +271,14 @@ class PnPResult:
     reason: str = ""
 
 
-def project(K: np.ndarray, dist: np.ndarray | None, T_O_P: np.ndarray, pts_P: np.ndarray) -> np.ndarray:
-    """Pixel projections of P points under one or many poses, OpenCV distortion k1 k2 p1 p2 k3.
-
-    Vectorised over a leading pose axis: `T_O_P (…, 4, 4)`, `pts_P (…, n, 3)` → `(…, n, 2)`.
-    """
-    p = np.einsum("...ij,...nj->...ni", T_O_P[..., :3, :3], pts_P) + T_O_P[..., None, :3, 3]
-    x, y = p[..., 0] / p[..., 2], p[..., 1] / p[..., 2]
-    d = np.zeros(5) if dist is None else np.r_[np.asarray(dist, dtype=np.float64).ravel(), np.zeros(5)][:5]
-    if np.any(d):
-        k1, k2, p1, p2, k3 = d
-        r2 = x * x + y * y
-        rad = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
-        x, y = (x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
-    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], -1)
-
-
 def solve_pnp(det: Detection, K: np.ndarray, dist: np.ndarray | None = None,
               max_rms_px: float = 1.0, min_ambiguity: float = 1.5) -> PnPResult:
     """Planar PnP: IPPE (both solutions, Collins & Bartoli IJCV 2014) + Levenberg–Marquardt.
 
     Gates: reprojection RMS ≤ `max_rms_px`; IPPE ratio ≥ `min_ambiguity` (otherwise the board
-    may be flipped, notes §1.4); at least 6 points; board in front of the camera.
+    may be flipped); at least 6 points; board in front of the camera.
     """
     import cv2
-
-    from calibration.transforms import T_from_rvec_t
 
     obj = det.object_points.astype(np.float64)
     img = det.image_points.astype(np.float64).reshape(-1, 1, 2)
@@ -311,8 +291,8 @@ def solve_pnp(det: Detection, K: np.ndarray, dist: np.ndarray | None = None,
         return PnPResult(np.eye(4), math.inf, 0.0, n, False, "PnP failed")
     errs = np.asarray(errs).ravel()
     rv, tv = cv2.solvePnPRefineLM(obj, img, K, dist_cv, rvecs[0].copy(), tvecs[0].copy())
-    T = T_from_rvec_t(rv.ravel(), tv.ravel())
-    r = project(K, dist_cv, T, obj) - det.image_points
+    T = make_T(rotvec_to_matrix(rv.ravel()), tv.ravel())
+    r = project_points(K, transform_points(T, obj), dist_cv) - det.image_points
     rms = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
     ratio = float(errs[1] / max(errs[0], 1e-12)) if len(errs) > 1 else math.inf
     reason = ""

@@ -1,20 +1,7 @@
 """Camera-to-marker extrinsic `X = T_C_O` and board-pattern-to-board-body `Y = T_B_P` from
-AX = ZB (robot-world / hand-eye: Zhuang et al. 1994; Shah 2013; Li et al. 2010).
-
-Per synchronised frame i (notes §1.1):
-
-    A_i X = Y B_i,   A_i = T_B_C,i = T_M_B(t_i+δ)⁻¹ T_M_C(t_i+δ)   (MoCap, relative)
-                     B_i = T_P_O,i = T_O_P,i⁻¹                         (PnP, or given poses)
-
-Pipeline (`solve_extrinsic`): excitation check (refuses one-axis motion) → RANSAC over
-3-frame samples with SHAH → every OpenCV linear solver on the inliers, the best kept by median
-pose-consistency residual → robust (Huber) least squares on the board-corner reprojection error
-(or, with precomputed poses, on the normalised pose residual), optionally with δ → 3×MAD frame
-rejection and one re-run → residual report per frame (mm / deg, as the paper reports them).
-
-OpenCV argument mapping (notes §1.2, verified exact on noise-free data and tested here):
-`calibrateRobotWorldHandEye(R_world2cam=T_O_P, R_base2gripper=T_C_B)` → base2world = `Y⁻¹`,
-gripper2cam = `X⁻¹`; `calibrateHandEye(gripper2base=T_B_C, target2cam=T_O_P)` → cam2gripper = X.
+AX = ZB, `A_i X = Y B_i` per synchronised frame (docs/CALIBRATION.md, Conventions): the
+excitation check, OpenCV's linear solvers, RANSAC, robust refinement and the residual report
+(`solve_extrinsic` runs them in order; the OpenCV argument mapping is at `solve_linear`).
 """
 
 from __future__ import annotations
@@ -24,17 +11,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from calibration.boards import Detection, project
-from calibration.transforms import (
-    T_from_rvec_t,
-    T_to_json,
-    inv_T,
-    make_T,
-    pose_errors,
-    rotation_angle_rad,
-    rvec_t_from_T,
-)
+from calibration.boards import Detection
+from calibration.transforms import T_to_json, pose_errors
 from coquad.errors import CoquadError
+from coquad.geometry import (
+    invert_T,
+    make_T,
+    matrix_to_rotvec,
+    project_points,
+    project_to_so3,
+    rotation_angles_rad,
+    rotvec_to_matrix,
+    transform_points,
+)
 
 RWHE_METHODS = ("shah", "li")
 HANDEYE_METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
@@ -82,8 +71,8 @@ def excitation(A: np.ndarray, B: np.ndarray, min_angle_deg: float = 5.0) -> dict
         if j.size == 0:
             break
         Rrel = np.swapaxes(A[i, :3, :3], -1, -2)[None] @ A[j, :3, :3]
-        ang = rotation_angle_rad(Rrel)
-        w = np.stack([Rrel[:, 2, 1] - Rrel[:, 1, 2], Rrel[:, 0, 2] - Rrel[:, 2, 0], Rrel[:, 1, 0] - Rrel[:, 0, 1]], -1)
+        ang = rotation_angles_rad(Rrel)
+        w = matrix_to_rotvec(Rrel)  # only its direction (the rotation axis) is used
         good = ang > math.radians(min_angle_deg)
         if good.any():
             ww = w[good] / np.linalg.norm(w[good], axis=1, keepdims=True)
@@ -120,19 +109,24 @@ def _R_t_lists(T: np.ndarray) -> tuple[list, list]:
 
 def solve_linear(A: np.ndarray, B: np.ndarray, method: str = "shah",
                  max_handeye_frames: int = 60) -> tuple[np.ndarray, np.ndarray]:
-    """X = T_C_O and Y = T_B_P by one OpenCV solver (argument mapping in the module docstring)."""
+    """X = T_C_O and Y = T_B_P by one OpenCV solver.
+
+    Argument mapping (docs/CALIBRATION.md, OpenCV mapping; exact on noise-free data, tested):
+    `calibrateRobotWorldHandEye(R_world2cam=T_O_P, R_base2gripper=T_C_B)` → base2world = `Y⁻¹`,
+    gripper2cam = `X⁻¹`; `calibrateHandEye(gripper2base=T_B_C, target2cam=T_O_P)` → cam2gripper = X.
+    """
     import cv2
 
     if len(A) < 3:
         raise ExtrinsicError(f"need at least 3 frames, have {len(A)}")
-    T_O_P = inv_T(B)
+    T_O_P = invert_T(B)
     if method in RWHE_METHODS:
         flag = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}[method]
         Rw, tw = _R_t_lists(T_O_P)
-        Rb, tb = _R_t_lists(inv_T(A))
+        Rb, tb = _R_t_lists(invert_T(A))
         R_b2w, t_b2w, R_g2c, t_g2c = cv2.calibrateRobotWorldHandEye(Rw, tw, Rb, tb, method=flag)
-        X = inv_T(make_T(R_g2c, np.ravel(t_g2c)))
-        Y = inv_T(make_T(R_b2w, np.ravel(t_b2w)))
+        X = invert_T(make_T(R_g2c, np.ravel(t_g2c)))
+        Y = invert_T(make_T(R_b2w, np.ravel(t_b2w)))
         return X, Y
     if method in HANDEYE_METHODS:
         if len(A) > max_handeye_frames:
@@ -155,17 +149,15 @@ def solve_linear(A: np.ndarray, B: np.ndarray, method: str = "shah",
 
 def mean_Y(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Y from X: the chordal L2 mean of `A_i X B_i⁻¹` over frames (rotation by SVD projection)."""
-    from coquad.geometry import project_to_so3
-
-    Ys = A @ X @ inv_T(B)
+    Ys = A @ X @ invert_T(B)
     return make_T(project_to_so3(Ys[:, :3, :3].sum(0)), np.median(Ys[:, :3, 3], axis=0))
 
 
 def consistency(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame, as the paper reports it (notes §0.4): the board pose predicted from the MoCap,
+    """Per frame, as the paper reports it (docs/CALIBRATION.md, Conventions): the board pose predicted from the MoCap,
     `X⁻¹ A_i⁻¹ Y = T_O_P`, against the measured one `B_i⁻¹`: distance of the board origin in the
     camera frame (m) and rotation angle (rad)."""
-    return pose_errors(inv_T(X)[None] @ inv_T(A) @ Y[None], inv_T(B))
+    return pose_errors(invert_T(X)[None] @ invert_T(A) @ Y[None], invert_T(B))
 
 
 # --------------------------------------------------------------------------- RANSAC
@@ -190,8 +182,8 @@ def ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, thresh_m: flo
     it = 0
     for it in range(1, iterations + 1):
         s = rng.choice(n, 3, replace=False)
-        d01 = rotation_angle_rad(A[s[0], :3, :3].T @ A[s[1], :3, :3])
-        d02 = rotation_angle_rad(A[s[0], :3, :3].T @ A[s[2], :3, :3])
+        d01 = rotation_angles_rad(A[s[0], :3, :3].T @ A[s[1], :3, :3])
+        d02 = rotation_angles_rad(A[s[0], :3, :3].T @ A[s[2], :3, :3])
         if min(d01, d02) < math.radians(5):
             continue
         try:
@@ -246,19 +238,15 @@ def _corner_arrays(dets: list[Detection], frames: np.ndarray):
 def _pose_residual_parts(B: np.ndarray, Tp: np.ndarray) -> np.ndarray:
     """(N, 6): rotation vector of `B_i⁻¹ Tp_i` and the camera-centre error, both in the optical
     frame O (so the PnP depth error, ≫ the lateral one, is its own component)."""
-    from scipy.spatial.transform import Rotation
-
-    Rm_t = np.swapaxes(B[:, :3, :3], 1, 2)
-    rv = Rotation.from_matrix(Rm_t @ Tp[:, :3, :3]).as_rotvec()
-    dt = np.einsum("nij,nj->ni", Rm_t, Tp[:, :3, 3] - B[:, :3, 3])
-    return np.c_[rv, dt]
+    E = invert_T(B) @ Tp
+    return np.c_[matrix_to_rotvec(E[:, :3, :3]), E[:, :3, 3]]
 
 
 @single_thread_blas
 def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, delta0: float,
            loss: str = "huber", with_delta: bool = False, f_scale: float | None = None,
            residual: str = "pose") -> dict:
-    """Least squares over (X, Y[, δ]) (notes §1.4), X and Y as increments on X0, Y0.
+    """Least squares over (X, Y[, δ]) (docs/CALIBRATION.md, Method 3), X and Y as increments on X0, Y0.
 
     `residual="pose"` (default): per frame, the camera pose predicted from MoCap `Y⁻¹ A_i(δ) X`
     against the measured `B_i`, as 6 components in the optical frame (rotation vector, centre
@@ -283,8 +271,8 @@ def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, de
     A0 = A0[frames]
 
     def unpack(p):
-        X = X0 @ T_from_rvec_t(p[0:3], p[3:6])
-        Y = Y0 @ T_from_rvec_t(p[6:9], p[9:12])
+        X = X0 @ make_T(rotvec_to_matrix(p[0:3]), p[3:6])
+        Y = Y0 @ make_T(rotvec_to_matrix(p[6:9]), p[9:12])
         return X, Y, (delta0 + p[12] if with_delta else delta0)
 
     cache = {delta0: A0}
@@ -299,7 +287,7 @@ def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, de
     if not corners:
         # one robust scale for the rotation and one for the translation (isotropic: the reported
         # residual is the centre distance, and per-axis scales trade it for lateral accuracy)
-        e0 = _pose_residual_parts(B, inv_T(Y0)[None] @ A0 @ X0[None])
+        e0 = _pose_residual_parts(B, invert_T(Y0)[None] @ A0 @ X0[None])
         s_r = max(1.4826 * float(np.median(np.linalg.norm(e0[:, :3], axis=1))) / math.sqrt(3), 1e-7)
         s_t = max(1.4826 * float(np.median(np.linalg.norm(e0[:, 3:], axis=1))) / math.sqrt(3), 1e-6)
         scale = np.array([s_r] * 3 + [s_t] * 3)
@@ -308,10 +296,10 @@ def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, de
         X, Y, d = unpack(p)
         A = A_of(d)
         if corners:
-            T_O_P = inv_T(X)[None] @ inv_T(A) @ Y[None]
-            pred = project(prob.K, prob.dist, T_O_P[fi], P[:, None, :])[:, 0, :]
+            T_O_P = invert_T(X)[None] @ invert_T(A) @ Y[None]
+            pred = project_points(prob.K, transform_points(T_O_P[fi], P[:, None, :]), prob.dist)[:, 0, :]
             return (pred - uv).ravel()
-        return (_pose_residual_parts(B, inv_T(Y)[None] @ A @ X[None]) / scale).ravel()
+        return (_pose_residual_parts(B, invert_T(Y)[None] @ A @ X[None]) / scale).ravel()
 
     n_par = 13 if with_delta else 12
     fs = f_scale if f_scale is not None else (1.0 if corners else 1.5)
@@ -327,8 +315,10 @@ def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, de
         s2 = float(np.sum(res.fun ** 2)) / dof
         cov = np.linalg.pinv(J.T @ J) * s2
         sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-        out["std"] = {"X_rot_deg": float(np.degrees(np.linalg.norm(sd[0:3]))), "X_trans_mm": float(1e3 * np.linalg.norm(sd[3:6])),
-                      "Y_rot_deg": float(np.degrees(np.linalg.norm(sd[6:9]))), "Y_trans_mm": float(1e3 * np.linalg.norm(sd[9:12]))}
+        out["std"] = {"X_rot_deg": float(np.degrees(np.linalg.norm(sd[0:3]))),
+                      "X_trans_mm": float(1e3 * np.linalg.norm(sd[3:6])),
+                      "Y_rot_deg": float(np.degrees(np.linalg.norm(sd[6:9]))),
+                      "Y_trans_mm": float(1e3 * np.linalg.norm(sd[9:12]))}
         if with_delta:
             out["std"]["delta_ms"] = float(1e3 * sd[12])
     except np.linalg.LinAlgError:
@@ -355,10 +345,10 @@ def residual_report(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray,
     per = [{"frame": int(f), "trans_mm": float(1e3 * a), "rot_deg": float(math.degrees(b)), "used": bool(u)}
            for f, a, b, u in zip(frames, dt, dr, used)]
     if prob is not None and prob.detections is not None and prob.K is not None:
-        T_O_P = inv_T(X)[None] @ inv_T(A) @ Y[None]
+        T_O_P = invert_T(X)[None] @ invert_T(A) @ Y[None]
         for k, f in enumerate(frames):
             d = prob.detections[f]
-            r = project(prob.K, prob.dist, T_O_P[k], d.object_points) - d.image_points
+            r = project_points(prob.K, transform_points(T_O_P[k], d.object_points), prob.dist) - d.image_points
             per[k]["reproj_rms_px"] = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
     u = np.asarray(used, bool)
     summ = {"frames": int(len(frames)), "used": int(u.sum()),
@@ -404,8 +394,12 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
                     robust: bool = True, use_ransac: bool = True, refine_delta: bool = False,
                     loss: str = "huber", seed: int = 0, thresh_m: float = 0.02, thresh_deg: float = 2.0,
                     frame_ok: np.ndarray | None = None, residual: str = "pose") -> ExtrinsicResult:
-    """The whole extrinsic pipeline (module docstring). `robust=False, use_ransac=False`
-    gives plain least squares over all frames (the comparison the tests make)."""
+    """The whole extrinsic pipeline: excitation check (refuses one-axis motion) → RANSAC over
+    3-frame samples with SHAH → every OpenCV linear solver in `methods` on the inliers, the best
+    kept by median pose-consistency residual → robust (`loss`) least squares on the `residual`
+    (`refine`), with δ when `refine_delta` → 3×MAD frame rejection and one re-run → residual report
+    per frame (mm / deg, as the paper reports them). `robust=False, use_ransac=False` gives plain
+    least squares over all frames (the comparison the tests make)."""
     A_all, okm = prob.A_at(delta_s)
     if refine_delta:
         # frames must keep their MoCap over the whole range δ may move in, or the cost jumps
@@ -415,8 +409,8 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
     frames = np.nonzero(ok)[0]
     notes = []
     if len(frames) < 3:
-        raise ExtrinsicError(f"only {len(frames)} frames have both a board pose and MoCap at δ = {delta_s * 1e3:.1f} ms "
-                             "(need ≥ 3): check the clock offset and the body names")
+        raise ExtrinsicError(f"only {len(frames)} frames have both a board pose and MoCap at "
+                             f"δ = {delta_s * 1e3:.1f} ms (need ≥ 3): check the clock offset and the body names")
     A, B = A_all[frames], prob.B[frames]
     ex = check_excitation(A, B)
     rng = np.random.default_rng(seed)
@@ -426,7 +420,8 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
         notes.append(f"RANSAC: {int(inl.sum())}/{len(inl)} inlier frames after {rs.iterations} samples")
     else:
         inl = np.ones(len(frames), bool)
-    # every linear solver on the inliers; keep the best by median consistency (notes §1.3: never trust one)
+    # every linear solver on the inliers; keep the best by median consistency (never trust one:
+    # DANIILIDIS fails on the ETH robot-arm set, docs/CALIBRATION.md, Method 3)
     cands = {}
     best = None
     for m in methods:
@@ -443,7 +438,8 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
         if best is None or score < best[0]:
             best = (score, m, X, Y)
     if best is None:
-        raise ExtrinsicError("every linear solver failed: " + "; ".join(f"{k}: {v.get('error')}" for k, v in cands.items()))
+        why = "; ".join(f"{k}: {v.get('error')}" for k, v in cands.items())
+        raise ExtrinsicError(f"every linear solver failed: {why}")
     _, method, X, Y = best
     delta = float(delta_s)
     info = {}
@@ -454,7 +450,7 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
         X, Y, delta = r["X"], r["Y"], r["delta_s"]
         info = {k: v for k, v in r.items() if k not in ("X", "Y")}
         if robust:
-            # 3×MAD rejection over all frames, then one re-run (notes §1.4 step 4)
+            # 3×MAD rejection over all frames, then one re-run (docs/CALIBRATION.md, Method 3)
             A2, okm2 = prob.A_at(delta)
             ok2 = okm2 & (np.ones(len(okm2), bool) if frame_ok is None else frame_ok)
             frames = np.nonzero(ok2)[0]

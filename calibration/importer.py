@@ -1,24 +1,11 @@
-"""`coquad import capture` and `coquad import annotations`: recordings → dataset format 1.
-
-Capture → scene (source "real"): world W = the MoCap frame. Each camera becomes an agent; its
-frames get `T_W_C = T_M_C(t + δ) · X` (calibration.poses), frames without a reference pose are
-left out (and counted); every `query_every`-th kept frame is held out as a query view (views are
-not mapping frames, docs/FORMAT.md §8.5), so masks can be drawn on them later. The local frame
-L_X is the agent's first mapping pose (an odometry frame starting at identity), or the MoCap frame.
-
-Depth: a capture without depth still needs `depth/NNNNNN.png` for every frame (the format and
-`coquad check` require them); they are written all-zero (0 = invalid, FORMAT §8.4) and the scene
-declares only the `rgb` track. masks2d and instance maps are all-zero (no segments) likewise.
-
-Annotations (COCO JSON from CVAT / LabelMe): one annotation per query target mask, on a query
-view image; `attributes.text` (or `query`, `description`, `caption`) holds the referring text;
-`attributes.mask` = "visible" marks the visible part of a query whose amodal mask is another
-annotation with the same `attributes.query_id`; a single mask serves as both.
+"""Recordings → dataset format 1: a calibrated capture → a real scene (`import_capture`), query
+masks drawn in CVAT / LabelMe → that scene's queries (`import_annotations`); docs/CALIBRATION.md, Import.
 """
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,38 +32,55 @@ def _agent_inputs(root: Path, a: dict, agent: str):
 
 
 def _calibration(d: Path, agent: str) -> tuple[np.ndarray, float]:
-    from calibration.transforms import T_from_json
-    from coquad.io import IOFormatError, read_json
+    """X and δ of one agent from DIR/extrinsic.json, δ from DIR/sync.json when there is one."""
+    from calibration.inputs import read_extrinsic, read_sync_delta
+    from coquad.errors import CoquadError
 
     try:
-        e = read_json(d / "extrinsic.json")
-    except IOFormatError as err:
+        e = read_extrinsic(d / "extrinsic.json")
+        delta = read_sync_delta(d / "sync.json") if (d / "sync.json").is_file() else e.delta_s
+    except CoquadError as err:
         raise CaptureImportError(f"agent {agent}: {err}") from None
-    if not isinstance(e, dict) or e.get("format") != "coquad-extrinsic/1":
-        raise CaptureImportError(f"{d / 'extrinsic.json'}: not an extrinsic result")
-    X = T_from_json(e["X_T_C_O"], str(d / "extrinsic.json"))
-    delta = float(e["delta_s"])
-    if (d / "sync.json").is_file():
-        try:
-            delta = float(read_json(d / "sync.json")["delta_s"])
-        except (IOFormatError, KeyError, TypeError, ValueError) as err:
-            raise CaptureImportError(f"{d / 'sync.json'}: no usable delta_s ({err})") from None
-    return X, delta
+    return e.X, delta
+
+
+@dataclass(frozen=True)
+class ImportedScene:
+    """What `import_capture` wrote: per agent (mapping frames, query views, frames without a reference pose)."""
+
+    key: str
+    root: Path
+    agents: dict[str, tuple[int, int, int]]
+    has_depth: bool
+
+    def summary(self) -> str:
+        parts = [f"{ag}: {f} mapping frames, {q} query views, {n} frames without a reference pose"
+                 for ag, (f, q, n) in self.agents.items()]
+        return f"scene {self.key} → {self.root} ({'; '.join(parts)}; depth {'present' if self.has_depth else 'absent'})"
 
 
 def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path, split: str, scene: str,
                    stride: int = 1, query_every: int = 10, local_frame: str = "first", max_gap_s: float = 0.025,
-                   overwrite: bool = False, progress: bool = False) -> str:
-    """Write one real scene from a capture; returns a one-paragraph summary."""
-    from calibration.cli import _capture_json
-    from calibration.pipeline import load_camera
+                   overwrite: bool = False, progress: bool = False) -> ImportedScene:
+    """Write one real scene (source "real") from a capture and each agent's calibration.
+
+    World W = the MoCap frame. Each camera becomes an agent; its frames get `T_W_C = T_M_C(t + δ) · X`
+    (`calibration.poses.reference_poses`); frames without a reference pose are left out (and
+    counted); every `query_every`-th kept frame is held out as a query view (views are not
+    mapping frames, docs/FORMAT.md §8.5), so masks can be drawn on them later. The local frame
+    L_X is the agent's first mapping pose (`local_frame="first"`, an odometry frame starting at
+    identity) or the MoCap frame. A capture without depth still gets `depth/NNNNNN.png` for
+    every frame (the format requires them): all-zero (0 = invalid, docs/FORMAT.md §8.4), and the
+    scene declares only the `rgb` track; masks2d and instance maps are all-zero (no segments).
+    """
+    from calibration.inputs import read_camera, read_capture
     from calibration.poses import reference_poses
     from calibration.readers import iter_bag_images, read_poses
     from coquad.dataset import AgentInfo, SceneInfo, SceneTruth, SceneWriter, write_manifest
     from coquad.geometry import SE3, Sim3
     from coquad.io import Trajectory, read_depth_m
 
-    root, cap = _capture_json(capture)
+    root, cap = read_capture(capture)
     agents = cap["agents"]
     missing = sorted(set(agents) - set(calib))
     if missing:
@@ -94,7 +98,7 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
     plan, size, fps = {}, None, []
     for ag in sorted(agents):
         a = agents[ag]
-        cam = load_camera(Path(a["intrinsics"]) if Path(a["intrinsics"]).is_absolute() else root / a["intrinsics"])
+        cam = read_camera(Path(a["intrinsics"]) if Path(a["intrinsics"]).is_absolute() else root / a["intrinsics"])
         if size is None:
             size = (cam.width, cam.height)
         elif size != (cam.width, cam.height):
@@ -161,7 +165,8 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
             for k, i in it:
                 rgb = p["get"](int(i))
                 if rgb.shape[:2] != (H, W):
-                    raise CaptureImportError(f"agent {ag}: frame {i} is {rgb.shape[1]}×{rgb.shape[0]}, camera.json says {W}×{H}")
+                    raise CaptureImportError(f"agent {ag}: frame {i} is {rgb.shape[1]}×{rgb.shape[0]}, "
+                                             f"camera.json says {W}×{H}")
                 if p["depth"] is not None:
                     stem = Path(p["names"][i]).stem if p["names"] else f"{i:06d}"
                     dp = p["depth"] / f"{stem}.png"
@@ -185,9 +190,9 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
                          fps=float(np.median(fps)) if fps else 30.0, extra=extra)
         w.close(info)
     write_manifest(out)
-    parts = [f"{ag}: {i.num_frames} mapping frames, {i.num_query_views} query views, "
-             f"{plan[ag]['n_invalid']} frames without a reference pose" for ag, i in infos.items()]
-    return f"scene {split}/{scene} → {out} ({'; '.join(parts)}; depth {'present' if has_depth else 'absent'})"
+    return ImportedScene(f"{split}/{scene}", Path(out),
+                         {ag: (i.num_frames, i.num_query_views, plan[ag]["n_invalid"]) for ag, i in infos.items()},
+                         has_depth)
 
 
 # --------------------------------------------------------------------------- annotations
@@ -213,21 +218,49 @@ def _mask_from_segmentation(seg, H: int, W: int, where: str) -> np.ndarray:
     return mask_utils.decode(rle).astype(bool)
 
 
-def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Path, replace: bool = False) -> str:
+@dataclass(frozen=True)
+class ImportedQueries:
+    """What `import_annotations` wrote: `added` queries into scene `key`, `total` queries there now."""
+
+    key: str
+    root: Path
+    added: int
+    total: int
+
+    def summary(self) -> str:
+        return f"{self.added} queries imported into {self.key} ({self.total} in all) → {self.root}"
+
+
+def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Path,
+                       replace: bool = False) -> ImportedQueries:
+    """Give a finished scene the queries drawn on its query views (COCO JSON from CVAT / LabelMe).
+
+    One annotation per query target mask, on a query view image (`agent_X/query_views/rgb/vNNN.png`,
+    `X_vNNN.png` or `vNNN.png`); `attributes.text` (or `query`, `description`, `caption`) holds the
+    referring text; `attributes.mask` = "visible" marks the visible part of a query whose amodal
+    mask is another annotation with the same `attributes.query_id`; a single mask serves as both.
+    The queries are added to the scene's (or replace them, `replace`); queries.json, gt.json and
+    the masks are written by `coquad.dataset.write_scene_queries` (every SceneWriter check, on
+    every query, before anything is written), then the manifest is rewritten.
+    """
     from coquad.dataset import (
-        QUERY_ID_RE,
         Dataset,
         DatasetError,
         Instance,
         Query,
         QueryTruth,
         SceneTruth,
+        check_query_masks,
         write_manifest,
+        write_scene_queries,
     )
-    from coquad.io import IOFormatError, atomic_write_json, read_json, rle_encode
+    from coquad.io import IOFormatError, read_json
+
+    from coquad.clikit import resolve_scenes
 
     try:
         ds = Dataset(dataset)
+        scene_key = resolve_scenes(ds.scene_keys, scene_key, str(ds.root), option="--scene")[0]  # S1 or real/S1
         sc = ds.scene(scene_key)
         ann = ds.annotations(scene_key)
         truth = ann.truth
@@ -248,12 +281,14 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
                                      "X_vNNN.png or agent_X/query_views/rgb/vNNN.png)")
         agent = m.group(1) or m.group(2) or single
         if agent is None or agent not in sc.agents:
-            raise CaptureImportError(f"{coco_path}: image {fn!r}: cannot tell which agent (scene has {', '.join(sc.agents)})")
+            raise CaptureImportError(f"{coco_path}: image {fn!r}: cannot tell which agent "
+                                     f"(scene has {', '.join(sc.agents)})")
         view = m.group(3)
         if int(view[1:]) >= sc.info.agents[agent].num_query_views:
             raise CaptureImportError(f"{coco_path}: image {fn!r}: agent {agent} has no query view {view}")
         if (im.get("width"), im.get("height")) not in ((W, H), (None, None)):
-            raise CaptureImportError(f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, scene is {W}×{H}")
+            raise CaptureImportError(f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, "
+                                     f"scene is {W}×{H}")
         images[im.get("id")] = (agent, view)
     groups: dict[str, dict] = {}
     for a in coco["annotations"]:
@@ -264,8 +299,6 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         attr = a.get("attributes") or {}
         text = attr.get("text") or attr.get("query") or attr.get("description") or a.get("caption")
         qid = str(attr.get("query_id") or f"{agent}-{view}-{int(a.get('id', 0)):03d}")
-        if not QUERY_ID_RE.match(qid):
-            raise CaptureImportError(f"{where}: query id {qid!r} must match {QUERY_ID_RE.pattern}")
         mask = _mask_from_segmentation(a.get("segmentation"), H, W, where)
         g = groups.setdefault(qid, {"agent": agent, "view": view, "text": None, "amodal": None, "visible": None,
                                     "instance": attr.get("instance_id", a.get("track_id", a.get("id"))),
@@ -284,6 +317,7 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
     qtruth = {} if replace else dict(truth.queries)
     instances = {i.id: i for i in ([] if replace else truth.instances)}
     taken = {q.query_id for q in queries}
+    masks = {}
     for qid, g in groups.items():
         if qid in taken:
             raise CaptureImportError(f"{coco_path}: query {qid} already exists in {scene_key} (use --replace)")
@@ -291,10 +325,10 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
             raise CaptureImportError(f"{coco_path}: query {qid} has no referring text (attributes.text)")
         amodal = g["amodal"] if g["amodal"] is not None else g["visible"]
         visible = g["visible"] if g["visible"] is not None else amodal
-        if not amodal.any():
-            raise CaptureImportError(f"{coco_path}: query {qid}: empty mask")
-        if (visible & ~amodal).any():
-            raise CaptureImportError(f"{coco_path}: query {qid}: the visible mask is not inside the amodal mask")
+        try:  # the id pattern, a non-empty amodal mask, visible ⊆ amodal (SceneWriter's checks)
+            amodal, visible = check_query_masks(qid, amodal, visible)
+        except DatasetError as e:
+            raise CaptureImportError(f"{coco_path}: {e}") from None
         try:
             iid = int(g["instance"])
         except (TypeError, ValueError):
@@ -310,13 +344,11 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         qtruth[qid] = QueryTruth(qid, iid, kind, rtype, at.get("relation"), at.get("landmark_id"),
                                  int(at.get("num_distractors", 0)), float(visible.sum() / amodal.sum()),
                                  {"target": g["category"]})
-        atomic_write_json(ann.dir / "masks" / f"{qid}.json", {"amodal": rle_encode(amodal), "visible": rle_encode(visible)},
-                          indent=None)
-    if replace:
-        for p in (ann.dir / "masks").glob("*.json") if (ann.dir / "masks").is_dir() else []:
-            if p.stem not in qtruth:
-                p.unlink()
-    atomic_write_json(sc.dir / "queries.json", [q.to_json() for q in queries])
-    atomic_write_json(ann.dir / "gt.json", SceneTruth(truth.S_W_L, list(instances.values()), qtruth).to_json())
+        masks[qid] = (amodal, visible)
+    try:
+        write_scene_queries(dataset, scene_key, queries, SceneTruth(truth.S_W_L, list(instances.values()), qtruth),
+                            masks)
+    except DatasetError as e:
+        raise CaptureImportError(str(e)) from None
     write_manifest(dataset)
-    return f"{len(groups)} queries imported into {scene_key} ({len(queries)} in all) → {dataset}"
+    return ImportedQueries(scene_key, Path(dataset), len(groups), len(queries))

@@ -1,21 +1,20 @@
-"""Glue from recordings to solver inputs: observations (PnP or given poses), MoCap, sync, extrinsic.
+"""From recordings to results: board observations (PnP or given poses), clock offset, extrinsic.
 
-Used by the CLI, the tests and the benchmark, so all three run the same path.
+The library functions the commands, the tests and the benchmark call, so all run the same path.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from calibration.boards import BoardSpec, Detection, detect_board, solve_pnp
 from calibration.extrinsic import ExtrinsicResult, Problem, solve_extrinsic
-from calibration.poses import RelativeMoCap
-from calibration.readers import ImageFolder, PoseSeries, ReaderError
-from calibration.sync import CoarseSync, camera_speed_from_poses, coarse_offset, speed_from_mocap
-from calibration.transforms import inv_T
+from calibration.poses import PoseInterpolator, RelativeMoCap
+from calibration.readers import ImageFolder, PoseSeries
+from calibration.sync import CoarseSync, camera_speed_from_poses, coarse_offset, speed_from_gyro, speed_from_mocap
+from coquad.geometry import invert_T
 
 
 @dataclass
@@ -54,7 +53,7 @@ def observations_from_detections(stamps: np.ndarray, dets: list[Detection | None
         rms[i] = r.rms_px
         reasons.append(r.reason)
         if r.ok:
-            B[i] = inv_T(r.T_O_P)
+            B[i] = invert_T(r.T_O_P)
             ok[i] = True
     return Observations(np.asarray(stamps, dtype=np.float64), B, ok, list(dets), K, dist, reasons, rms,
                         names or [])
@@ -84,13 +83,26 @@ def problem(obs: Observations, rel: RelativeMoCap) -> Problem:
 
 def coarse_sync(obs: Observations, rel: RelativeMoCap, grid_s: float = 0.002,
                 max_lag_s: float | None = None) -> CoarseSync:
-    """Stage-1 δ from PnP rotations against MoCap `T_B_C` (notes §0.6)."""
+    """Stage-1 δ from PnP rotations against MoCap `T_B_C` (not `T_M_C`: only the relative pose
+    has the same ‖ω‖ as the camera-to-board PnP poses; docs/CALIBRATION.md, Method 2)."""
     tc, wc = camera_speed_from_poses(obs.stamps, obs.B, obs.ok)
     t = obs.stamps[obs.ok]
     h = float(np.median(np.diff(t))) if t.size > 1 else 1 / 30
     s = rel.cam.series.stamps
     return coarse_offset(tc, wc, lambda g: speed_from_mocap(rel, g, h), (float(s[0]), float(s[-1])), h,
                          grid_s=grid_s, max_lag_s=max_lag_s)
+
+
+def coarse_sync_gyro(camera_body: PoseSeries, t_gyro: np.ndarray, w_gyro: np.ndarray, h: float,
+                     max_gap_s: float = 0.025, max_lag_s: float | None = None) -> CoarseSync:
+    """Stage-1 δ from an IMU gyro (stamps, rad/s) against the camera body's MoCap `T_M_C`, over
+    the baseline `h` (one camera period). The gyro measures inertial ω, so it is compared with
+    the camera body in the MoCap world, not with `T_B_C`; there is no fine stage (no board poses)."""
+    interp = PoseInterpolator(camera_body, max_gap_s)
+    s = camera_body.stamps
+    tg, wg = speed_from_gyro(t_gyro, w_gyro, h)
+    return coarse_offset(tg, wg, lambda g: speed_from_mocap(interp, g, h), (float(s[0]), float(s[-1])), h,
+                         max_lag_s=max_lag_s)
 
 
 def calibrate(obs: Observations, rel: RelativeMoCap, delta_s: float | None = None, refine_delta: bool = True,
@@ -102,14 +114,3 @@ def calibrate(obs: Observations, rel: RelativeMoCap, delta_s: float | None = Non
         delta_s = cs.delta_s
     res = solve_extrinsic(problem(obs, rel), delta_s, refine_delta=refine_delta, frame_ok=obs.ok, **kw)
     return res, cs
-
-
-def load_camera(path: str | Path):
-    """coquad's camera.json (K, width, height, distortion)."""
-    from coquad.dataset import Camera, DatasetError
-    from coquad.io import IOFormatError, read_json
-
-    try:
-        return Camera.from_json(read_json(path), str(path))
-    except (IOFormatError, DatasetError) as e:
-        raise ReaderError(str(e)) from None

@@ -1,10 +1,5 @@
-"""Reference poses: MoCap interpolated at corrected camera stamps, composed with the extrinsic.
-
-`T_M_O(t_cam) = T_M_C(t_cam + δ) · X` with `X = T_C_O` and `t_mocap = t_camera + δ`.
-Rotation by SLERP (scipy `Slerp`, shortest arc), position linearly. Never extrapolated; a
-frame is invalid when the bracketing MoCap samples are more than `max_gap_s` (25 ms, 2.5
-periods at 100 Hz) apart or either is occluded (notes §4). The interpolation error at 100 Hz is
-a·dt²/8 ≈ 0.06 mm for 5 m/s², negligible beside the MoCap noise.
+"""Reference poses: MoCap interpolated at corrected camera stamps, composed with the extrinsic,
+`T_M_O(t_cam) = T_M_C(t_cam + δ) · X` (docs/CALIBRATION.md, Method 4).
 """
 
 from __future__ import annotations
@@ -14,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.readers import PoseSeries
-from calibration.transforms import make_T
 from coquad.errors import CoquadError
+from coquad.geometry import invert_T, make_T, matrix_to_quat_xyzw
 
 MAX_GAP_S = 0.025
 
@@ -29,7 +24,13 @@ OK, OUTSIDE, GAP, OCCLUDED = "ok", "outside MoCap span", "MoCap gap", "occluded"
 
 
 class PoseInterpolator:
-    """`T_M_body(t)` from a MoCap series, with a validity flag and a reason per query."""
+    """`T_M_body(t)` from a MoCap series, with a validity flag and a reason per query.
+
+    Rotation by SLERP (scipy `Slerp`, shortest arc), position linearly; never extrapolated. A
+    query is invalid when the bracketing MoCap samples are more than `max_gap_s` (25 ms, 2.5
+    periods at 100 Hz) apart or either is occluded. The interpolation error at 100 Hz is
+    a·dt²/8 ≈ 0.06 mm for 5 m/s², negligible beside the MoCap noise.
+    """
 
     def __init__(self, series: PoseSeries, max_gap_s: float = MAX_GAP_S):
         from scipy.spatial.transform import Rotation, Slerp
@@ -73,7 +74,8 @@ class PoseInterpolator:
 
 
 class RelativeMoCap:
-    """`T_B_C(t) = T_M_B(t)⁻¹ T_M_C(t)`: the camera body in the board body's frame (notes §0.1),
+    """`T_B_C(t) = T_M_B(t)⁻¹ T_M_C(t)`: the camera body in the board body's frame (relative, so
+    the MoCap world frame drops out and the board may move; docs/CALIBRATION.md, Conventions),
     or `T_M_C(t)` when there is no board body (a static, untracked target)."""
 
     def __init__(self, camera: PoseSeries, board: PoseSeries | None = None, max_gap_s: float = MAX_GAP_S):
@@ -81,13 +83,11 @@ class RelativeMoCap:
         self.board = PoseInterpolator(board, max_gap_s) if board is not None else None
 
     def __call__(self, t_mocap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from calibration.transforms import inv_T
-
         T_M_C, ok = self.cam(t_mocap)
         if self.board is None:
             return T_M_C, ok
         T_M_B, okb = self.board(t_mocap)
-        return inv_T(T_M_B) @ T_M_C, ok & okb
+        return invert_T(T_M_B) @ T_M_C, ok & okb
 
     def validity(self, t_mocap: np.ndarray) -> tuple[np.ndarray, list[str]]:
         ok, why = self.cam.validity(t_mocap)
@@ -116,7 +116,8 @@ class ReferencePoses:
 
 def reference_poses(camera_body: PoseSeries, stamps_cam: np.ndarray, X_T_C_O: np.ndarray, delta_s: float,
                     max_gap_s: float = MAX_GAP_S) -> ReferencePoses:
-    """Camera (optical-frame) poses in the MoCap world at the camera stamps (notes §4)."""
+    """Camera (optical-frame) poses `T_M_O = T_M_C(t + δ) · X` in the MoCap world at the camera
+    stamps; frames without valid MoCap (see `PoseInterpolator`) are marked invalid, with the reason."""
     interp = PoseInterpolator(camera_body, max_gap_s)
     t = np.asarray(stamps_cam, dtype=np.float64) + float(delta_s)
     _, why = interp.validity(t)
@@ -135,12 +136,11 @@ def write_reference_poses(path, ref: ReferencePoses, header: str = "") -> None:
     """TUM file of the valid frames (T_M_O, camera clock stamps) and a `<stem>_validity.csv`."""
     from pathlib import Path
 
-    from calibration.transforms import quat_xyzw_from_T
     from coquad.io import Trajectory, atomic_write_text, write_tum
 
     path = Path(path)
     v = ref.valid
-    traj = Trajectory(ref.stamps[v].copy(), ref.T_M_O[v, :3, 3].copy(), quat_xyzw_from_T(ref.T_M_O[v]))
+    traj = Trajectory(ref.stamps[v].copy(), ref.T_M_O[v, :3, 3].copy(), matrix_to_quat_xyzw(ref.T_M_O[v, :3, :3]))
     write_tum(path, traj, header=header or f"T_M_O: camera optical frame in the MoCap world at camera stamps; "
               f"delta = {ref.delta_s!r} s (t_mocap = t_camera + delta)")
     atomic_write_text(path.with_name(path.stem + "_validity.csv"),

@@ -6,12 +6,13 @@ each of these counted in its `StampReport`, so nothing is dropped without a line
 Occluded samples (blank Motive cells, zero / NaN quaternions) stay in the series with
 `valid = False`: interpolation must know where the gaps are.
 
-Formats (../shared/notes/calibration.md §3): OptiTrack Motive CSV (multi-row header, rigid-body
+Formats (docs/CALIBRATION.md, Readers): OptiTrack Motive CSV (multi-row header, rigid-body
 quaternion X,Y,Z,W then position X,Y,Z, "Length Units" from the header), Vicon Nexus/Tracker CSV
 (segment blocks, mm and deg, helical or Euler rotation), ROS 1 / ROS 2 bags through `rosbags`
 (PoseStamped, TransformStamped, Image, CompressedImage, Imu; header stamps), image folders with
-a timestamps file, TUM and plain `t,x,y,z,qx,qy,qz,qw` CSV (ETH hand_eye_calibration layout).
-Every reader fails with one `ReaderError` line naming the file (and the line where it applies).
+a timestamps file, TUM and plain `t,x,y,z,qx,qy,qz,qw` CSV (ETH hand_eye_calibration layout),
+stamp-only files and event-time files. Every reader fails with one `ReaderError` line naming the
+file (and the line where it applies).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Iterator
 import numpy as np
 
 from coquad.errors import CoquadError
+from coquad.geometry import make_T, matrix_to_quat_xyzw, quats_xyzw_to_matrices, rotvec_to_matrix
 
 #: Positions beyond this (after unit conversion) mean the units are wrong: no MoCap hall is 100 m.
 MAX_PLAUSIBLE_POSITION_M = 100.0
@@ -94,11 +96,9 @@ class PoseSeries:
 
     def matrices(self) -> np.ndarray:
         """`(N, 4, 4)`; invalid samples get the identity (use `valid` to mask them)."""
-        from calibration.transforms import T_from_quat_xyzw
-
         q = np.where(self.valid[:, None], self.quats_xyzw, [0.0, 0.0, 0.0, 1.0])
         p = np.where(self.valid[:, None], self.positions, 0.0)
-        return T_from_quat_xyzw(p, q)
+        return make_T(quats_xyzw_to_matrices(q), p)
 
     def subset(self, mask: np.ndarray) -> "PoseSeries":
         return PoseSeries(self.name, self.stamps[mask], self.positions[mask], self.quats_xyzw[mask],
@@ -106,10 +106,8 @@ class PoseSeries:
 
     @staticmethod
     def from_matrices(name: str, stamps: np.ndarray, T: np.ndarray) -> "PoseSeries":
-        from calibration.transforms import quat_xyzw_from_T
-
         T = np.asarray(T, dtype=np.float64)
-        return clean_series(name, np.asarray(stamps, dtype=np.float64), T[:, :3, 3], quat_xyzw_from_T(T),
+        return clean_series(name, np.asarray(stamps, dtype=np.float64), T[:, :3, 3], matrix_to_quat_xyzw(T[:, :3, :3]),
                             np.ones(len(T), bool), where=name)
 
 
@@ -324,8 +322,6 @@ def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical",
     `(frame − first frame + sub_frame) / rate`. `rotation`: "helical" (RX RY RZ = axis × angle,
     the global segment export) or "euler-xyz". Empty cells = occluded.
     """
-    from scipy.spatial.transform import Rotation
-
     path = Path(path)
     rows = list(csv.reader(_read_lines(path)))
     start = next((k for k, r in enumerate(rows) if r and r[0].strip() in ("Segments", "Objects")), None)
@@ -385,9 +381,11 @@ def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical",
     if ru == "deg":
         rv = np.radians(rv)
     if rotation == "helical":
-        q = Rotation.from_rotvec(rv).as_quat()
+        q = matrix_to_quat_xyzw(rotvec_to_matrix(rv))
     elif rotation == "euler-xyz":
-        q = Rotation.from_euler("xyz", rv).as_quat()
+        from scipy.spatial.transform import Rotation  # Euler angles: no kernel function, Vicon's convention only
+
+        q = matrix_to_quat_xyzw(Rotation.from_euler("xyz", rv).as_matrix())
     else:
         raise ReaderError(f"rotation must be 'helical' or 'euler-xyz', got {rotation!r}")
     pos = v[:, 3:6] * LENGTH_UNITS[tu]
@@ -436,6 +434,41 @@ def read_pose_csv(path: str | Path, name: str | None = None, max_gap_s: float = 
                         str(path), max_gap_s)
 
 
+def read_stamps(path: str | Path) -> np.ndarray:
+    """Sorted stamps (s) of a timestamps file without images: `name seconds` or `seconds` per
+    line (the last field is the time; commas count as spaces), `#` comments."""
+    path = Path(path)
+    vals = []
+    for lineno, line in enumerate(_read_lines(path), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        f = s.replace(",", " ").split()
+        try:
+            vals.append(float(f[-1]))
+        except ValueError:
+            raise ReaderError(f"{path}:{lineno}: not a time: {s!r}") from None
+    return np.sort(np.asarray(vals))
+
+
+def read_event_times(path: str | Path) -> np.ndarray:
+    """Event times (s), one per line in file order (the first field; `#` comments), e.g. the
+    trigger events of `coquad calibrate sync`."""
+    path = Path(path)
+    vals = []
+    for lineno, line in enumerate(_read_lines(path), start=1):
+        s = line.split("#")[0].strip().split(",")[0].split()
+        if not s:
+            continue
+        try:
+            vals.append(float(s[0]))
+        except ValueError:
+            raise ReaderError(f"{path}:{lineno}: not a time in seconds: {line.strip()!r}") from None
+    if not vals:
+        raise ReaderError(f"{path}: no event times")
+    return np.asarray(vals)
+
+
 def read_poses(path: str | Path, fmt: str = "auto", body: str | None = None,
                max_gap_s: float = 0.025, **kw) -> PoseSeries:
     """Dispatch on format: motive | vicon | tum | csv | bag (auto: by extension and first line)."""
@@ -449,7 +482,8 @@ def read_poses(path: str | Path, fmt: str = "auto", body: str | None = None,
                    "vicon" if first.split(",")[0].strip() in ("Segments", "Objects") else "csv")
     if fmt == "motive":
         if not body:
-            raise ReaderError(f"{path}: a Motive file needs a rigid-body name (bodies: {', '.join(motive_bodies(path))})")
+            bodies = ", ".join(motive_bodies(path))
+            raise ReaderError(f"{path}: a Motive file needs a rigid-body name (bodies: {bodies})")
         return read_motive_csv(path, body, max_gap_s)
     if fmt == "vicon":
         if not body:

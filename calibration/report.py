@@ -30,6 +30,10 @@ def _fmt(v, nd=2):
     return "—" if v is None else f"{v:.{nd}f}"
 
 
+def _stats_row(name: str, st: dict, nd: int = 2) -> str:
+    return f"| {name} | " + " | ".join(_fmt(st[k], nd) for k in ("mean", "rms", "median", "max")) + " |"
+
+
 def extrinsic_report(out: Path, result_json: dict, coarse: dict | None, name: str = "extrinsic") -> Path:
     """`<name>.md` + `<name>_residuals.png` (residual histograms, translation and rotation)."""
     plt = _plt()
@@ -50,23 +54,23 @@ def extrinsic_report(out: Path, result_json: dict, coarse: dict | None, name: st
     s = result_json["residuals"]
     X, Y = result_json["X_T_C_O"], result_json["Y_T_B_P"]
     lines = [
-        f"# Camera-to-marker extrinsic", "",
+        "# Camera-to-marker extrinsic", "",
         f"- X = T_C_O (optical frame → camera marker body): t = {np.round(X['translation'], 5).tolist()} m, "
         f"q_xyzw = {np.round(X['rotation_xyzw'], 6).tolist()}",
         f"- Y = T_B_P (board pattern → board marker body): t = {np.round(Y['translation'], 5).tolist()} m, "
         f"q_xyzw = {np.round(Y['rotation_xyzw'], 6).tolist()}",
         f"- clock offset used: δ = {1e3 * result_json['delta_s']:.2f} ms (t_mocap = t_camera + δ)"
-        + (f"; coarse cross-correlation {1e3 * coarse['delta_s']:.2f} ms (peak r = {coarse['ncc_peak']:.3f})" if coarse else ""),
+        + (f"; coarse cross-correlation {1e3 * coarse['delta_s']:.2f} ms (peak r = {coarse['ncc_peak']:.3f})"
+           if coarse else ""),
         f"- linear initialisation: {result_json['init_method']}; refinement: {result_json['refinement'].get('loss')} "
         f"on {result_json['refinement'].get('residual_kind')}",
         f"- frames: {s['frames']} with board pose and MoCap, {s['used']} used", "",
         "| residual (used frames) | mean | RMS | median | max |", "|---|---|---|---|---|",
-        f"| translation (mm) | {_fmt(s['trans_mm']['mean'])} | {_fmt(s['trans_mm']['rms'])} | {_fmt(s['trans_mm']['median'])} | {_fmt(s['trans_mm']['max'])} |",
-        f"| rotation (deg) | {_fmt(s['rot_deg']['mean'], 3)} | {_fmt(s['rot_deg']['rms'], 3)} | {_fmt(s['rot_deg']['median'], 3)} | {_fmt(s['rot_deg']['max'], 3)} |",
+        _stats_row("translation (mm)", s["trans_mm"]),
+        _stats_row("rotation (deg)", s["rot_deg"], 3),
     ]
     if "reproj_px" in s:
-        r = s["reproj_px"]
-        lines.append(f"| corner reprojection RMS (px) | {_fmt(r['mean'])} | {_fmt(r['rms'])} | {_fmt(r['median'])} | {_fmt(r['max'])} |")
+        lines.append(_stats_row("corner reprojection RMS (px)", s["reproj_px"]))
     lines += ["", "Linear solvers (median residual on the RANSAC inliers):", "",
               "| method | trans (mm) | rot (deg) |", "|---|---|---|"]
     for m, c in result_json["candidates"].items():

@@ -22,10 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.boards import BoardSpec, Detection, project, render_board, render_view
+from calibration.boards import BoardSpec, Detection, render_board, render_view
 from calibration.readers import PoseSeries, clean_series, write_motive_csv
-from calibration.transforms import T_from_rvec_t, T_to_json, inv_T, make_T, quat_xyzw_from_T
+from calibration.transforms import T_to_json
 from coquad.errors import CoquadError
+from coquad.geometry import (
+    invert_T,
+    make_T,
+    matrix_to_quat_xyzw,
+    matrix_to_rotvec,
+    project_points,
+    random_rotation,
+    rotvec_to_matrix,
+    transform_points,
+)
 
 
 class SimulateError(CoquadError):
@@ -98,11 +108,9 @@ class SyntheticCapture:
 
 
 def _random_T(rng: np.random.Generator, t_scale: float, rot_deg: float = 180.0) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    rv = Rotation.random(random_state=rng).as_rotvec()
+    rv = matrix_to_rotvec(random_rotation(rng))  # a uniformly random axis
     rv = rv / max(np.linalg.norm(rv), 1e-9) * math.radians(rng.uniform(0.3, 1.0) * rot_deg)
-    return T_from_rvec_t(rv, rng.normal(0, t_scale, 3))
+    return make_T(rotvec_to_matrix(rv), rng.normal(0, t_scale, 3))
 
 
 def _trajectory_params(rng: np.random.Generator) -> dict:
@@ -112,8 +120,6 @@ def _trajectory_params(rng: np.random.Generator) -> dict:
 def T_P_O_at(t: np.ndarray, prm: dict, cfg: SimConfig) -> np.ndarray:
     """Camera pose in the pattern frame at MoCap-clock times t: orbit about the board centre,
     distance breathing, roll and a small look-around wiggle (all smooth)."""
-    from scipy.spatial.transform import Rotation
-
     t = np.asarray(t, dtype=np.float64)
     ph, f = prm["ph"], prm["f"]
     s = cfg.motion_scale
@@ -123,24 +129,23 @@ def T_P_O_at(t: np.ndarray, prm: dict, cfg: SimConfig) -> np.ndarray:
     d = cfg.distance_m * (1 + 0.15 * w(0, 0.17))
     if cfg.single_axis:
         a = s * (0.5 * w(1, 0.13) + 0.2 * w(2, 0.71))
-        rv = np.c_[np.zeros_like(t), a, np.zeros_like(t)]
-        R = Rotation.from_rotvec(rv).as_matrix()
-        p = centre + np.einsum("nij,j->ni", R, [0, 0, 1.0]) * (-d)[:, None]
+        R = rotvec_to_matrix(np.c_[np.zeros_like(t), a, np.zeros_like(t)])
+        p = centre + R[:, :, 2] * (-d)[:, None]  # the optical axis, d back from the centre
         return make_T(R, p)
     a = s * (0.45 * w(1, 0.13) + 0.15 * w(2, 0.71))  # orbit about y_P
     b = s * (0.35 * w(3, 0.19) + 0.12 * w(4, 0.97))  # orbit about x_P
     r = s * (0.45 * w(5, 0.23) + 0.15 * w(6, 1.13))  # roll about the optical axis
     wig = s * 0.06 * w(7, 0.61)
-    R_orbit = Rotation.from_rotvec(np.c_[np.zeros_like(t), a, np.zeros_like(t)]) * \
-        Rotation.from_rotvec(np.c_[b, np.zeros_like(t), np.zeros_like(t)])
-    R = (R_orbit * Rotation.from_rotvec(np.c_[wig, -wig, r])).as_matrix()
-    p = centre + R_orbit.apply(np.c_[np.zeros_like(t), np.zeros_like(t), -d])
+    R_orbit = rotvec_to_matrix(np.c_[np.zeros_like(t), a, np.zeros_like(t)]) @ \
+        rotvec_to_matrix(np.c_[b, np.zeros_like(t), np.zeros_like(t)])
+    R = R_orbit @ rotvec_to_matrix(np.c_[wig, -wig, r])
+    p = centre + R_orbit[:, :, 2] * (-d)[:, None]
     return make_T(R, p)
 
 
 def make_capture(cfg: SimConfig) -> SyntheticCapture:
     """Truth and noisy MoCap log of a synthetic capture (no images; see `write_capture`)."""
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # Euler angles only: the kernel has none
 
     ss = np.random.SeedSequence(cfg.seed)
     r_geo, r_moc, r_cam = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -154,7 +159,7 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
     truth_T_M = {}
     for k in range(cfg.cameras):
         agent = "AB"[k]
-        X = make_T(Rotation.random(random_state=r_geo).as_matrix(), r_geo.uniform(-0.06, 0.06, 3))
+        X = make_T(random_rotation(r_geo), r_geo.uniform(-0.06, 0.06, 3))
         delta = cfg.delta_s if cfg.delta_s is not None else float(r_geo.uniform(-0.08, 0.08))
         if k and cfg.delta_s is not None:
             delta = cfg.delta_s + 0.0123 * k
@@ -166,15 +171,15 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
         n_bad = int(round(cfg.corrupt_fraction * n))
         bad = np.sort(r_cam.choice(np.arange(5, n - 5), n_bad, replace=False)) if n_bad else np.zeros(0, int)
         T_P_O = T_P_O_at(t_true, prm, cfg)
-        cams[agent] = CameraTruth(agent, f"Cam{agent}", X, delta, K, stamps, t_true, inv_T(T_P_O), bad,
+        cams[agent] = CameraTruth(agent, f"Cam{agent}", X, delta, K, stamps, t_true, invert_T(T_P_O), bad,
                                   {"trajectory": prm})
-        truth_T_M[f"Cam{agent}"] = T_M_B @ Y @ T_P_O_at(tm, prm, cfg) @ inv_T(X)
+        truth_T_M[f"Cam{agent}"] = T_M_B @ Y @ T_P_O_at(tm, prm, cfg) @ invert_T(X)
     truth_T_M["Board"] = np.repeat(T_M_B[None], n_moc, axis=0)
     keep = r_moc.random(n_moc) >= cfg.dropout_rate
     keep[[0, -1]] = True
     for name, T in truth_T_M.items():
         rv_noise = r_moc.normal(0, math.radians(cfg.mocap_noise_deg), (n_moc, 3))
-        T_noisy = T @ T_from_rvec_t(rv_noise, np.zeros((n_moc, 3)))
+        T_noisy = T @ make_T(rotvec_to_matrix(rv_noise), np.zeros((n_moc, 3)))
         T_noisy[:, :3, 3] += r_moc.normal(0, cfg.mocap_noise_mm * 1e-3, (n_moc, 3))
         valid = np.ones(n_moc, bool)
         if name.startswith("Cam"):
@@ -186,7 +191,7 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
     for name, (T, valid) in series.items():
         T, valid = T[keep], valid[keep]
         p = np.where(valid[:, None], T[:, :3, 3], np.nan)
-        mocap[name] = clean_series(name, tm[keep], p, quat_xyzw_from_T(T), valid, name)
+        mocap[name] = clean_series(name, tm[keep], p, matrix_to_quat_xyzw(T[:, :3, :3]), valid, name)
     return SyntheticCapture(cfg, Y, T_M_B, cams, mocap, tm[keep])
 
 
@@ -200,7 +205,7 @@ def synthetic_detections(cap: SyntheticCapture, agent: str, noise_px: float, rng
     out: list[Detection | None] = []
     bad = set(cam.corrupted.tolist()) if flip_corrupted else set()
     for i, T in enumerate(cam.T_O_P):
-        uv = project(cam.K, None, T, obj)
+        uv = project_points(cam.K, transform_points(T, obj))
         inside = (uv[:, 0] > 0) & (uv[:, 0] < cap.config.width - 1) & (uv[:, 1] > 0) & (uv[:, 1] < cap.config.height - 1)
         if inside.sum() < 6:
             out.append(None)

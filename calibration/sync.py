@@ -1,19 +1,8 @@
 """Clock offset δ between camera and MoCap, `t_mocap = t_camera + δ`, and the trigger check.
 
-Two stages (notes §2; cf. Kalibr `findTimeshiftCameraImuPrior`, Kimera `CrossCorrTimeAligner`):
-
-1. coarse: normalised cross-correlation (Pearson r per lag over the overlap, computed with FFTs
-   and running sums) of angular-speed norms on a common grid (default 2 ms), parabolic
-   sub-sample peak. Both sides use the same finite-difference baseline h (one camera period),
-   so they are low-passed alike and the peak is unbiased: camera ‖ω‖ from consecutive PnP
-   rotations (or from the IMU gyro, box-filtered over h), MoCap ‖ω‖ from `T_B_C` SLERP-sampled
-   h/2 either side of each grid time. ‖ω‖ of `T_P_O` and of `T_B_C` are identical by construction
-   (body-frame rates of `Y⁻¹ A X` and of A differ by a constant rotation).
-2. fine: 1-D bounded minimisation (Brent) of the robust pose-consistency cost over δ near the
-   coarse peak, X and Y re-solved in closed form at each δ (SHAH) unless given.
-
-Confidence: the peak r, the best r outside the main lobe, their margin, and the ±1 ms
-curvature-based standard deviation of the peak.
+Two stages (docs/CALIBRATION.md, Method 2; cf. Kalibr `findTimeshiftCameraImuPrior`, Kimera
+`CrossCorrTimeAligner`): coarse cross-correlation of angular speeds (`coarse_offset`), then a
+1-D refinement on pose consistency (`refine_delta`).
 """
 
 from __future__ import annotations
@@ -24,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coquad.errors import CoquadError
+from coquad.geometry import rotation_angles_rad
 
 #: Below this spread of ‖ω‖ (std over the overlap) the offset is not observable.
 MIN_SPEED_STD_DEG_S = 2.0
@@ -41,12 +31,10 @@ def speed_from_rotations(stamps: np.ndarray, R: np.ndarray, max_step_s: float | 
     """‖ω‖ (rad/s) between consecutive rotations, at the interval midpoints; intervals longer
     than `max_step_s` (default 1.5 × the median period: dropped frames) are skipped."""
     t = np.asarray(stamps, dtype=np.float64)
-    from calibration.transforms import rotation_angle_rad
-
     dt = np.diff(t)
     if max_step_s is None:
         max_step_s = 1.5 * float(np.median(dt))
-    ang = rotation_angle_rad(np.swapaxes(R[:-1], 1, 2) @ R[1:])
+    ang = rotation_angles_rad(np.swapaxes(R[:-1], 1, 2) @ R[1:])
     ok = (dt > 0) & (dt <= max_step_s)
     return (0.5 * (t[:-1] + t[1:]))[ok], (ang[ok] / dt[ok])
 
@@ -65,11 +53,9 @@ def speed_from_gyro(stamps: np.ndarray, gyro: np.ndarray, h: float) -> tuple[np.
 def speed_from_mocap(interp, grid: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """‖ω‖ of a MoCap pose function over the same baseline h as the camera, at `grid` times;
     returns the values and a validity mask (both ends valid)."""
-    from calibration.transforms import rotation_angle_rad
-
     T0, ok0 = interp(grid - h / 2)
     T1, ok1 = interp(grid + h / 2)
-    ang = rotation_angle_rad(np.swapaxes(T0[:, :3, :3], 1, 2) @ T1[:, :3, :3])
+    ang = rotation_angles_rad(np.swapaxes(T0[:, :3, :3], 1, 2) @ T1[:, :3, :3])
     return ang / h, ok0 & ok1
 
 
@@ -125,7 +111,16 @@ class CoarseSync:
 def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span: tuple[float, float],
                   h: float, grid_s: float = 0.002, max_lag_s: float | None = None,
                   smooth_s: float = 0.05, min_overlap_frac: float = 0.5) -> CoarseSync:
-    """δ maximising NCC(‖ω_cam‖(t), ‖ω_mocap‖(t + δ)) (module docstring, stage 1).
+    """δ maximising NCC(‖ω_cam‖(t), ‖ω_mocap‖(t + δ)), the coarse stage.
+
+    Normalised cross-correlation (Pearson r per lag over the overlap, computed with FFTs and
+    running sums) of angular-speed norms on a common grid (default 2 ms), parabolic sub-sample
+    peak. Both sides use the same finite-difference baseline h (one camera period), so they are
+    low-passed alike and the peak is unbiased: camera ‖ω‖ from consecutive PnP rotations (or from
+    the IMU gyro, box-filtered over h), MoCap ‖ω‖ from `T_B_C` SLERP-sampled h/2 either side of
+    each grid time. ‖ω‖ of `T_P_O` and of `T_B_C` are identical by construction (body-frame
+    rates of `Y⁻¹ A X` and of A differ by a constant rotation). Confidence: the peak r, the best
+    r outside the main lobe, their margin, and the curvature-based standard deviation of the peak.
 
     `mocap_speed(grid) -> (values, valid)`; `mocap_span` the MoCap time span; `max_lag_s` bounds
     |δ − (mocap start − camera start)| search only when given (default: every lag with at least
@@ -209,6 +204,7 @@ def camera_speed_from_poses(stamps: np.ndarray, T_P_O: np.ndarray, ok: np.ndarra
 
 
 def refine_delta(prob, *a, **kw) -> dict:
+    """The fine stage (`_refine_delta`), run with one BLAS thread."""
     from calibration.extrinsic import single_thread_blas
 
     return single_thread_blas(_refine_delta)(prob, *a, **kw)
@@ -290,7 +286,7 @@ class TriggerCheck:
 
 def trigger_check(t_camera_events: np.ndarray, t_mocap_events: np.ndarray, delta_s: float,
                   frame_period_s: float = 1 / 30) -> TriggerCheck:
-    """The paper's visual-trigger check (notes §8): each camera event (e.g. an LED onset seen
+    """The paper's visual-trigger check (docs/CALIBRATION.md, Trigger check): each camera event (e.g. an LED onset seen
     in the images) is matched to the nearest MoCap event after correction; residual =
     `t_cam + δ − t_mocap`; passes when every |residual| is below one frame period (33 ms)."""
     tc = np.sort(np.asarray(t_camera_events, dtype=np.float64))

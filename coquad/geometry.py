@@ -1,9 +1,14 @@
-"""Rigid and similarity transforms, quaternions (xyzw), Umeyama alignment, angle errors.
+"""The one geometry kernel: quaternions (both orders), rotations, 4×4 stacks, pinhole projection
+and depth back-projection, Sim(3) / SE(3), Umeyama alignment, angle errors.
 
-Conventions (DESIGN §2): `T_a_b` maps points of frame b into frame a, `x_a = T_a_b x_b`; a
-camera pose `T_W_C` is camera-to-world. A Sim(3) `S = (s, R, t)` acts as `x_a = s R x_b + t`
+Conventions (docs/FORMAT.md §1): `T_a_b` maps points of frame b into frame a, `x_a = T_a_b x_b`;
+a camera pose `T_W_C` is camera-to-world. A Sim(3) `S = (s, R, t)` acts as `x_a = s R x_b + t`
 and is written to JSON as `{"scale": s, "rotation_xyzw": [x, y, z, w], "translation": [..]}`.
-Quaternions are always x, y, z, w (scipy's and TUM's order).
+
+Quaternions come in two orders and every name says which: **x, y, z, w** is scipy's, TUM's and
+every coquad file's; **w, x, y, z** is MuJoCo's, COLMAP's and the Gaussian maps'. Both are
+Hamilton quaternions, `R(q1 ⊗ q2) = R(q1) R(q2)`. Every package uses these functions; the
+differentiable torch versions live in `methods/corefgs/rasterizer.py` under the same names.
 """
 
 from __future__ import annotations
@@ -26,7 +31,19 @@ class GeometryError(CoquadError):
     """A transform, rotation or point set that is malformed or degenerate."""
 
 
-# --------------------------------------------------------------------------- rotations
+# --------------------------------------------------------------------------- quaternions
+
+
+def xyzw_to_wxyz(q_xyzw: Any) -> np.ndarray:
+    """Reorder quaternions (…, 4) from x, y, z, w to w, x, y, z."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    return np.concatenate([q[..., 3:4], q[..., :3]], axis=-1)
+
+
+def wxyz_to_xyzw(q_wxyz: Any) -> np.ndarray:
+    """Reorder quaternions (…, 4) from w, x, y, z to x, y, z, w."""
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
 
 
 def quat_xyzw_to_matrix(q_xyzw: Any) -> np.ndarray:
@@ -40,8 +57,8 @@ def quat_xyzw_to_matrix(q_xyzw: Any) -> np.ndarray:
     return quats_xyzw_to_matrices(q / n)
 
 
-def quats_xyzw_to_matrices(q_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in x, y, z, w order.
+def quats_xyzw_to_matrices(q_xyzw: Any) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) of unit quaternions (…, 4) in x, y, z, w order (unchecked).
 
     Written out in numpy rather than through scipy's Rotation: importing scipy.spatial costs
     ~0.8 s, which `coquad evaluate` would pay at every start for a ten-term formula.
@@ -55,12 +72,71 @@ def quats_xyzw_to_matrices(q_xyzw: np.ndarray) -> np.ndarray:
     ], -2)
 
 
-def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix, with w >= 0 for a canonical sign."""
+def quats_wxyz_to_matrices(q_wxyz: Any, normalise: bool = False) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) of quaternions (…, 4) in w, x, y, z order.
+
+    With `normalise`, each quaternion is divided by its norm first (a quaternion of any length
+    then gives a rotation); without, it must already be a unit quaternion.
+    """
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    if normalise:
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return quats_xyzw_to_matrices(wxyz_to_xyzw(q))
+
+
+def matrix_to_quat_xyzw(R: Any) -> np.ndarray:
+    """Unit quaternions (…, 4) in x, y, z, w order of rotation matrices (…, 3, 3), with w ≥ 0
+    (the canonical sign of the pair ±q)."""
     from scipy.spatial.transform import Rotation
 
-    q = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
-    return -q if q[3] < 0 else q
+    R = np.asarray(R, dtype=np.float64)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q = np.where(q[:, 3:4] < 0, -q, q)
+    return q.reshape(R.shape[:-2] + (4,))
+
+
+def matrix_to_quat_wxyz(R: Any) -> np.ndarray:
+    """Unit quaternions (…, 4) in w, x, y, z order of rotation matrices (…, 3, 3), with w ≥ 0."""
+    return xyzw_to_wxyz(matrix_to_quat_xyzw(R))
+
+
+def quat_multiply_wxyz(q1: Any, q2: Any) -> np.ndarray:
+    """Hamilton product q1 ⊗ q2 of quaternions (…, 4) in w, x, y, z order, broadcasting:
+    R(q1 ⊗ q2) = R(q1) R(q2) (apply q2 first)."""
+    q1 = np.asarray(q1, dtype=np.float64) if not isinstance(q1, np.ndarray) else q1
+    q2 = np.asarray(q2, dtype=np.float64) if not isinstance(q2, np.ndarray) else q2
+    w1, v1 = q1[..., :1], q1[..., 1:]
+    w2, v2 = q2[..., :1], q2[..., 1:]
+    w = w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True)
+    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    return np.concatenate([w, v], axis=-1)
+
+
+def quat_multiply_xyzw(q1: Any, q2: Any) -> np.ndarray:
+    """Hamilton product q1 ⊗ q2 of quaternions (…, 4) in x, y, z, w order (see quat_multiply_wxyz)."""
+    return wxyz_to_xyzw(quat_multiply_wxyz(xyzw_to_wxyz(q1), xyzw_to_wxyz(q2)))
+
+
+def axis_angle_to_quat_wxyz(axis: Any, angle_rad: Any) -> np.ndarray:
+    """Unit quaternions (…, 4), w, x, y, z, of rotations by `angle_rad` about `axis` (…, 3)
+    (the axis need not be unit): (cos θ/2, sin θ/2 · a)."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    half = 0.5 * np.asarray(angle_rad, dtype=np.float64)[..., None]
+    return np.concatenate([np.cos(half), np.sin(half) * a], axis=-1)
+
+
+def quats_wxyz_z_to(directions: Any) -> np.ndarray:
+    """Unit quaternions (M, 4), w, x, y, z, of the shortest rotations taking the z axis onto the
+    unit vectors `directions` (M, 3): q ∝ (1 + z·n, z × n); for n = −z, a half-turn about x."""
+    n = np.asarray(directions, dtype=np.float64)
+    q = np.stack([1.0 + n[:, 2], -n[:, 1], n[:, 0], np.zeros(len(n))], axis=1)
+    anti = q[:, 0] < 1e-6
+    q[anti] = [0.0, 1.0, 0.0, 0.0]
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+# --------------------------------------------------------------------------- rotations
 
 
 def project_to_so3(M: np.ndarray) -> np.ndarray:
@@ -81,8 +157,8 @@ def is_rotation(R: np.ndarray, tol: float = ORTHO_TOL) -> bool:
 def split_scaled_rotation(sR: np.ndarray) -> tuple[float, np.ndarray]:
     """Split a scaled rotation `sR` into `(s, R)`: s = det(sR)^(1/3), R = polar(sR / s).
 
-    This is the scale removal of DESIGN §5: feeding `sR` directly into the angle formula lets the
-    clip hide rotation errors whenever s > 1 (metrics.md §2.5).
+    This is the scale removal of docs/METRICS.md §2: feeding `sR` directly into the angle formula
+    lets the clip hide rotation errors whenever s > 1.
     """
     sR = np.asarray(sR, dtype=np.float64)
     det = float(np.linalg.det(sR))
@@ -92,18 +168,30 @@ def split_scaled_rotation(sR: np.ndarray) -> tuple[float, np.ndarray]:
     return s, project_to_so3(sR / s)
 
 
-def rotation_angle_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
-    """Geodesic angle between two rotations in degrees (DESIGN §5).
+def rotation_angles_rad(R: Any) -> np.ndarray:
+    """Geodesic angles (…) of rotations (…, 3, 3) in radians: ``arccos(clip((tr R − 1) / 2, −1, 1))``.
 
-    ``arccos(clip((tr(R_estᵀ R_gt) − 1) / 2, −1, 1))``, the GaussReg / NoPoSplat formula.
-    Both inputs must be rotations; strip a scale first with `split_scaled_rotation`.
+    The one rotation-angle formula of coquad (docs/METRICS.md §2), the metric's and calibration's.
+    Resolution: ~2e-8 rad (1e-6°) near 0, from the rounding of the trace.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def rotation_angle_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
+    """Geodesic angle between two rotations in degrees (docs/METRICS.md §2).
+
+    ``arccos(clip((tr(R_estᵀ R_gt) − 1) / 2, −1, 1))``, the GaussReg / NoPoSplat formula (the same
+    as `rotation_angles_rad`, for one pair). Both inputs must be rotations; strip a scale first
+    with `split_scaled_rotation`.
     """
     c = (np.trace(np.asarray(R_est).T @ np.asarray(R_gt)) - 1.0) / 2.0
     return math.degrees(math.acos(min(1.0, max(-1.0, float(c)))))
 
 
 def direction_angle_deg(v_est: np.ndarray, v_gt: np.ndarray) -> float:
-    """Angle between two vectors in degrees, in [0°, 180°], not folded (metrics.md §2.4).
+    """Angle between two vectors in degrees, in [0°, 180°], not folded (docs/METRICS.md §2).
 
     Raises GeometryError for a zero vector: the direction is undefined and no epsilon is added.
     """
@@ -114,6 +202,122 @@ def direction_angle_deg(v_est: np.ndarray, v_gt: np.ndarray) -> float:
         raise GeometryError("a translation direction is undefined for a zero or non-finite vector")
     # atan2(|a×b|, a·b): the same angle as arccos of the cosine, without its ~1e-6° floor
     return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
+
+
+def rotvec_to_matrix(rotvec: Any) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) of rotation vectors (…, 3) (axis × angle in radians)."""
+    from scipy.spatial.transform import Rotation
+
+    r = np.asarray(rotvec, dtype=np.float64)
+    return Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
+
+
+def matrix_to_rotvec(R: Any) -> np.ndarray:
+    """Rotation vectors (…, 3) of rotation matrices (…, 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, dtype=np.float64)
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation drawn uniformly from SO(3) with the given generator (never the global RNG)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.random(random_state=rng).as_matrix()
+
+
+def axis_angle_rotation(axis: Any, angle_deg: float) -> np.ndarray:
+    """The rotation matrix of `angle_deg` degrees about `axis` (any length)."""
+    from scipy.spatial.transform import Rotation
+
+    a = np.asarray(axis, dtype=np.float64)
+    return Rotation.from_rotvec(a / np.linalg.norm(a) * math.radians(angle_deg)).as_matrix()
+
+
+# --------------------------------------------------------------------------- 4×4 stacks
+
+
+def make_T(R: Any, t: Any) -> np.ndarray:
+    """Homogeneous transforms (…, 4, 4) from rotations (…, 3, 3) and translations (…, 3)."""
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    T = np.zeros(R.shape[:-2] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def invert_T(T: Any) -> np.ndarray:
+    """Inverses of rigid transforms (…, 4, 4): ``[Rᵀ, −Rᵀ t]``."""
+    T = np.asarray(T, dtype=np.float64)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    return make_T(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
+
+
+def transform_points(T: Any, points: Any) -> np.ndarray:
+    """Points (…, N, 3) mapped by 4×4 transforms (…, 4, 4) (rigid or similarity): ``A p + t``."""
+    T = np.asarray(T, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64)
+    return p @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
+
+
+# --------------------------------------------------------------------------- pinhole cameras
+
+
+def project_points(K: Any, p_C: Any, distortion: Any = None) -> np.ndarray:
+    """Pixel coordinates (…, 2) of points (…, 3) in the OpenCV camera frame (x right, y down,
+    z forward), OpenCV pixel centres (docs/FORMAT.md §1).
+
+    `distortion`: OpenCV's k1 k2 p1 p2 k3 (fewer values are padded with zeros); None or zeros
+    project through `K` alone. Points behind the camera are not filtered (the caller decides).
+    """
+    K = np.asarray(K, dtype=np.float64)
+    p = np.asarray(p_C, dtype=np.float64)
+    d = None if distortion is None else np.r_[np.asarray(distortion, dtype=np.float64).ravel(), np.zeros(5)][:5]
+    if d is None or not np.any(d):
+        uvw = p @ K.T
+        return uvw[..., :2] / uvw[..., 2:3]
+    x, y = p[..., 0] / p[..., 2], p[..., 1] / p[..., 2]
+    k1, k2, p1, p2, k3 = d
+    r2 = x * x + y * y
+    rad = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2**3
+    x, y = (x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], -1)
+
+
+def unproject(u: Any, v: Any, z: Any, K: Any) -> np.ndarray:
+    """Points (…, 3) in the camera frame of pixels (u, v) (OpenCV centres) at z-depth `z`:
+    ``z K⁻¹ [u, v, 1]ᵀ`` for a pinhole K without skew. Non-finite depths give non-finite points."""
+    K = np.asarray(K, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z * np.ones_like(u)], axis=-1)
+
+
+def pixel_grid(height: int, width: int, stride: int = 1, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices (v, u) of every `stride`-th pixel from `offset`, as (h', w') arrays."""
+    return np.mgrid[offset:height:stride, offset:width:stride]
+
+
+def backproject_depth(depth_m: np.ndarray, K: Any, T_F_C: Any = None, stride: int = 1, offset: int = 0,
+                      min_depth: float = 0.0, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """The valid pixels of a z-depth map (metres, NaN / 0 = none) as points in frame F.
+
+    Every `stride`-th pixel from `offset` whose depth is finite and in (min_depth, max_depth] is
+    unprojected (`unproject`) and mapped by `T_F_C` (4×4 camera-to-F; None: the camera frame).
+    Returns (points (M, 3) float64, pixel indices (M, 2) as rows (v, u)).
+    """
+    H, W = depth_m.shape
+    v, u = pixel_grid(H, W, stride, offset)
+    z = depth_m[v, u].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(z) & (z > min_depth) & (z <= max_depth)
+    v, u, z = v[ok], u[ok], z[ok]
+    p = unproject(u, v, z, K)
+    if T_F_C is not None:
+        p = transform_points(T_F_C, p)
+    return p, np.stack([v, u], axis=1)
 
 
 # --------------------------------------------------------------------------- transforms
@@ -256,7 +460,7 @@ class Sim3:
 
     @staticmethod
     def from_json(obj: Any) -> "Sim3":
-        """From `{"scale", "rotation_xyzw", "translation"}` or `{"matrix": 4×4}` (DESIGN §2)."""
+        """From `{"scale", "rotation_xyzw", "translation"}` or `{"matrix": 4×4}` (docs/FORMAT.md §1)."""
         if not isinstance(obj, Mapping):
             raise GeometryError("a Sim(3) must be a JSON object")
         if "matrix" in obj:
@@ -317,15 +521,28 @@ def umeyama_alignment(
     return Sim3(c, R, t)
 
 
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A rotation drawn uniformly from SO(3) with the given generator (never the global RNG)."""
-    from scipy.spatial.transform import Rotation
+def umeyama_batched(src: Any, dst: Any, with_scale: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Umeyama's fit (the equations of `umeyama_alignment`) for a batch of point sets at once:
+    `src`, `dst` (…, N, 3) → scales (…), rotations (…, 3, 3), translations (…, 3), with
+    `dst ≈ s R src + t`; s = 1 unless `with_scale`.
 
-    return Rotation.random(random_state=rng).as_matrix()
-
-
-def axis_angle_rotation(axis: Any, angle_deg: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    a = np.asarray(axis, dtype=np.float64)
-    return Rotation.from_rotvec(a / np.linalg.norm(a) * math.radians(angle_deg)).as_matrix()
+    Unchecked (no degeneracy test) and vectorised, for hypothesis loops such as 3-point RANSAC,
+    where most samples are thrown away; a single fit whose result is reported goes through
+    `umeyama_alignment`, which checks its input (the metrics use that one, so their numbers do
+    not depend on how the batch is reduced).
+    """
+    x = np.asarray(src, dtype=np.float64)
+    y = np.asarray(dst, dtype=np.float64)
+    n = x.shape[-2]
+    mu_x, mu_y = x.mean(axis=-2), y.mean(axis=-2)
+    xc, yc = x - mu_x[..., None, :], y - mu_y[..., None, :]
+    U, D, Vt = np.linalg.svd(np.swapaxes(yc, -1, -2) @ xc / n)
+    S = np.broadcast_to(np.eye(3), U.shape).copy()
+    S[..., 2, 2] = np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)
+    R = U @ S @ Vt
+    if with_scale:
+        c = np.sum(D * S[..., [0, 1, 2], [0, 1, 2]], axis=-1) / (np.sum(xc * xc, axis=(-2, -1)) / n)
+    else:
+        c = np.ones(x.shape[:-2])
+    t = mu_y - c[..., None] * np.einsum("...ij,...j->...i", R, mu_x)
+    return c, R, t

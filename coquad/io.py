@@ -1,6 +1,6 @@
 """File IO shared by every stage: TUM trajectories, 16-bit PNGs, masks (COCO RLE / PNG), JSON.
 
-Every writer writes to a temporary file in the destination folder and renames it (DESIGN §7), so
+Every writer writes to a temporary file in the destination folder and renames it (docs/FORMAT.md §1), so
 an interrupted run never leaves a half-written file. Every reader fails with one `IOFormatError`
 line that names the file (and the line or field).
 """
@@ -136,7 +136,7 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """Camera-to-frame poses `T_F_C` with timestamps, as in a TUM file (DESIGN §2).
+    """Camera-to-frame poses `T_F_C` with timestamps, as in a TUM file (docs/FORMAT.md §3).
 
     `positions` are the camera centres in frame F; `quats_xyzw` the orientations (x, y, z, w).
     """
@@ -420,7 +420,7 @@ def write_mask_png(path: str | os.PathLike, mask: np.ndarray) -> None:
 
 
 def read_mask_png(path: str | os.PathLike) -> np.ndarray:
-    """A binary mask from an 8-bit PNG, foreground = value > 127 (metrics.md §1.6)."""
+    """A binary mask from an 8-bit PNG, foreground = value > 127 (docs/FORMAT.md §11.4)."""
     img = read_png(path)
     if img.dtype != np.uint8:
         raise IOFormatError(f"{path}: a mask PNG must be 8-bit, got {img.dtype}")

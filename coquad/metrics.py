@@ -1,4 +1,4 @@
-"""The metrics of CoQuad-Ref, exactly as DESIGN §5 and docs/METRICS.md define them.
+"""The metrics of CoQuad-Ref, exactly as docs/METRICS.md defines them.
 
 Registration (per scene, estimate and truth both B→A): rotation error, translation-direction
 error, scale error, aligned ATE RMSE over the joint A+B trajectory (equal to
@@ -70,7 +70,7 @@ def aligned_ate(est_positions: np.ndarray, ref_positions: np.ndarray) -> ATEResu
     """Aligned ATE RMSE: one Umeyama Sim(3) of the estimate onto the truth, then the RMSE.
 
     `sqrt(mean ‖s R p_i + t − q_i‖²)` over all poses, estimate → reference, with scale — evo's
-    `-a -s` (metrics.md §3).
+    `-a -s` (docs/METRICS.md §1.5).
     """
     S = umeyama_alignment(est_positions, ref_positions, with_scale=True)
     e = np.linalg.norm(S.apply(est_positions) - np.asarray(ref_positions, dtype=np.float64), axis=1)
@@ -82,10 +82,10 @@ def joint_ate(
     centres_world: dict[str, np.ndarray],
     T_to_A: dict[str, Sim3],
 ) -> ATEResult:
-    """ATE of the cooperative trajectory (DESIGN §5): A's centres in L_A plus every other agent's
+    """ATE of the cooperative trajectory (docs/METRICS.md §1.5): A's centres in L_A plus every other agent's
     centres mapped into L_A by its estimated `T_<X>_to_A`, aligned jointly onto the world truth.
 
-    Aligning B alone would absorb the registration error entirely (metrics.md §2.5 pitfall).
+    Aligning B alone would absorb the registration error entirely (docs/METRICS.md §1.5).
     """
     est, ref = [], []
     for a in sorted(centres_local):

@@ -1,4 +1,4 @@
-"""Spatial relations between objects (DESIGN §6): the predicates behind CoQuad-Ref's queries.
+"""Spatial relations between objects: the predicates behind CoQuad-Ref's queries.
 
 Shared by the query generator (sim_scenes/queries.py) and by anyone who wants relation labels.
 Every relation is a small function of two objects' geometry — oriented boxes that rotate only

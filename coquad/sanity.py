@@ -66,4 +66,4 @@ def reference_submission(data: str | Path, out: str | Path, kind: str = "oracle"
         scenes[key] = {"registration": reg, "referring": ref}
     method = MethodInfo(name=f"reference-{kind}", version="1", track="rgbd-posed",
                         inputs=["annotations (evaluator check, not a method)"])
-    return write_submission(out, method, scenes)
+    return write_submission(out, method, scenes, overwrite=True)  # a reference is rebuilt from the truth

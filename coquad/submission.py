@@ -1,4 +1,4 @@
-"""Submissions (DESIGN §4): reading from a folder or a `.zip`, and validation against a dataset.
+"""Submissions (docs/FORMAT.md §11): reading, writing and validation — from a folder or a `.zip`, against a dataset.
 
     submission.json = {
       "format": "coquad-submission/1",
@@ -379,18 +379,113 @@ def validate_submission(sub: Submission, ds: Dataset, scene_keys: list[str] | No
 # --------------------------------------------------------------------------- writing
 
 
-def write_submission(out: str | os.PathLike, method: MethodInfo, scenes: dict[str, dict]) -> Path:
-    """Write `submission.json` (atomically) into `out`; `scenes` is the JSON body per scene."""
+def read_submission_json(out: str | os.PathLike) -> dict | None:
+    """The raw body of `out/submission.json` (to add to it), None if there is none; a file that
+    is not a submission is a SubmissionError."""
+    p = Path(out) / "submission.json"
+    if not p.is_file():
+        return None
+    try:
+        obj = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise SubmissionError(f"{p}: cannot add to it, not a readable submission ({e})") from None
+    if not isinstance(obj, dict) or obj.get("format") != SUBMISSION_FORMAT or not isinstance(obj.get("scenes"), dict):
+        raise SubmissionError(f"{p}: cannot add to it, not a {SUBMISSION_FORMAT} file")
+    return obj
+
+
+def check_submission_writable(out: str | os.PathLike, merge: bool = False, overwrite: bool = False) -> None:
+    """Fail before any work when `out` cannot take a submission (`write_submission` checks again).
+
+    An existing `out/submission.json` is an error unless `merge` (add to it) or `overwrite`."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SubmissionError(f"{out}: exists and is not a folder")
+    if (out / "submission.json").is_file():
+        if merge:
+            read_submission_json(out)
+        elif not overwrite:
+            raise SubmissionError(f"{out}/submission.json exists; choose a new folder or pass --merge to add to it")
+
+
+def _method_json(method: MethodInfo | dict) -> dict:
+    return method.to_json() if isinstance(method, MethodInfo) else dict(method)
+
+
+def _scene_json(body: dict) -> dict:
+    """A scene's body with Sim3 objects turned into their JSON."""
+    body = dict(body)
+    reg = body.get("registration")
+    if isinstance(reg, dict):
+        body["registration"] = {k: (v.to_json() if k.startswith("T_") and isinstance(v, Sim3) else v)
+                                for k, v in reg.items()}
+    return body
+
+
+def write_submission(out: str | os.PathLike, method: MethodInfo | dict, scenes: dict[str, dict],
+                     merge: bool = False, overwrite: bool = False) -> Path:
+    """Write `out/submission.json` atomically; `scenes` is the JSON body per scene (a
+    `T_<X>_to_A` may be a Sim3). The one submission writer of coquad.
+
+    An existing submission there is an error, unless `overwrite` (replaced) or `merge`: then it
+    keeps everything that `scenes` does not replace; per scene, the registration keys and the
+    referring settings given here overwrite its own, the rest stays (so RegGS's transform and
+    LangSplat's masks can be put into one submission), and the method names and inputs are joined.
+    """
     from coquad.io import atomic_write_json
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for key, body in scenes.items():
-        T = body.get("registration", {})
-        for k, v in T.items():
-            if k.startswith("T_") and isinstance(v, Sim3):
-                T[k] = v.to_json()
-    atomic_write_json(out / "submission.json",
-                      {"format": SUBMISSION_FORMAT, "method": method.to_json(), "scenes": scenes}, indent=None)
+    check_submission_writable(out, merge, overwrite)
+    m = _method_json(method)
+    old = read_submission_json(out) if merge and out.is_dir() else None
+    if old is None:
+        body = {"format": SUBMISSION_FORMAT, "method": m, "scenes": {}}
+    else:
+        body = old
+        bm = body.setdefault("method", {})
+        if m.get("name") and m["name"] not in str(bm.get("name", "")):
+            bm["name"] = f"{bm.get('name')} + {m['name']}" if bm.get("name") else m["name"]
+        bm["inputs"] = list(dict.fromkeys(list(bm.get("inputs", [])) + list(m.get("inputs", []))))
+    for key, sc in scenes.items():
+        sc = _scene_json(sc)
+        if old is None:
+            body["scenes"][key] = sc
+            continue
+        dst: dict[str, Any] = body["scenes"].setdefault(key, {})
+        if "registration" in sc:
+            dst.setdefault("registration", {}).update(sc["registration"])
+        for setting, preds in sc.get("referring", {}).items():
+            dst.setdefault("referring", {})[setting] = preds
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "submission.json", body, indent=None)
+    except OSError as e:
+        raise SubmissionError(f"{out}: cannot write the submission ({e.strerror or e})") from None
     return out
 
+
+def read_transforms(path: str | os.PathLike, scene_keys: list[str] | None = None,
+                    option: str = "--init", track: str | None = None) -> dict[str, dict[str, Sim3]]:
+    """`T_<X>_to_A` per scene of a submission: {scene key: {agent: Sim3}} (scenes it lacks: {}).
+
+    For the commands that start from another method's transforms (`--init`, `--transform`);
+    `option` prefixes the errors. With `track`, a submission of another track is refused."""
+    out: dict[str, dict[str, Sim3]] = {}
+    with load_submission(path) as sub:
+        if track is not None and sub.method.track != track:
+            raise SubmissionError(f"{option} {path}: a submission of the {sub.method.track!r} track; "
+                                  f"this needs the {track!r} track")
+        keys = list(sub.scenes) if scene_keys is None else scene_keys
+        for k in keys:
+            out[k] = {}
+            ss = sub.scenes.get(k)
+            if ss is None:
+                continue
+            for a in ss.transforms:
+                try:
+                    T = transform(ss, a, f"{path}: scenes.{k}")
+                except SubmissionError as e:
+                    raise SubmissionError(f"{option}: {e}") from None
+                if T is not None:
+                    out[k][a] = T
+    return out

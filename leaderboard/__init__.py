@@ -1,16 +1,16 @@
 """Tables and plots from results.json files and the CoRef-GS paper's published numbers.
 
-API: `main(results, reported, fmt, out)` (the `coquad leaderboard` command), `render(...)`,
-`load_results`, `load_reported`, `check_reported`, `build_tables`, `to_markdown`, `to_latex`,
-`to_csv`, `to_html`, `write_plots`; errors are `LeaderboardError` (a `CoquadError`).
+API: `render(results, reported, fmt)` (the leaderboard as text) and `write(results, reported, fmt,
+out, plots)` (the `coquad leaderboard` command's files); `load_results`, `load_reported`,
+`check_reported`, `build_tables` (each table's DataFrame: `Table.frame()`), `to_markdown`,
+`to_latex`, `to_csv`, `to_html`, `write_plots`; errors are `LeaderboardError` (a `CoquadError`).
 """
 from .reported_data import (REPORTED_CSV, LeaderboardError, build_reported, check_reported,
                             load_reported)
 from .tables import build_tables, load_results
-from .render import to_csv, to_html, to_latex, to_markdown, tidy_rows
-from .cli import main, render
+from .render import render, to_csv, to_html, to_latex, to_markdown, tidy_rows, write
 from .plots import write_plots
 
-__all__ = ["main", "render", "LeaderboardError", "REPORTED_CSV", "build_reported", "check_reported",
+__all__ = ["render", "write", "LeaderboardError", "REPORTED_CSV", "build_reported", "check_reported",
            "load_reported", "load_results", "build_tables", "to_markdown", "to_latex", "to_csv",
            "to_html", "tidy_rows", "write_plots"]

@@ -1,66 +1,123 @@
-"""Matplotlib (Agg) plots: per-scene bars per method, and the cooperative gain."""
+"""Matplotlib bar charts of the leaderboard tables, drawn by one function (`bar_chart`): per-scene
+bars per method (the referring tables) and the cooperative gain; PNG files for `--plots`, inline
+SVG for the HTML page."""
 from __future__ import annotations
 
+import html
+import io
+import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .tables import REPRODUCED, Table
+from .tables import REPRODUCED, Row, Table
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+GAIN_TITLE = "Cooperative gain: Fused - max(Local A, Local B)"
 
 
-def _plt():
+def bar_chart(title: str, categories: list[str], series: list[tuple[str, list]], ylabel: str,
+              rotate: bool = False) -> Figure:
+    """Grouped bars: one group per category, one bar per series (name, a value per category; None
+    draws no bar), a line at zero, the legend below. A Figure of its own (no pyplot state)."""
+    import textwrap
+
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    per, low = (1.2, 5) if rotate else (0.9, 6)
+    width = max(low, per * len(categories) + 2)
+    ncol = min(3, max(1, len(series)))
+    legend_rows = -(-len(series) // ncol)
+    fig = Figure(figsize=(width, 3.2 + 0.2 * legend_rows + (0.4 if rotate else 0)), layout="constrained")
+    ax = fig.add_subplot()
+    w = 0.8 / max(1, len(series))
+    x = np.arange(len(categories))
+    for k, (name, values) in enumerate(series):
+        ax.bar(x + k * w - 0.4 + w / 2, [np.nan if v is None else v for v in values], w, label=name)
+    ax.axhline(0, color="k", lw=0.8)
+    if rotate:
+        ax.set_xticks(x, categories, rotation=20, ha="right", fontsize=8)
+    else:
+        ax.set_xticks(x, categories)
+    ax.set_ylabel(ylabel)
+    ax.set_title(textwrap.fill(title, int(width * 11)), fontsize=10)
+    ax.spines[["top", "right"]].set_visible(False)
+    if series:
+        fig.legend(loc="outside lower center", ncol=ncol, fontsize=8, frameon=False)
+    return fig
+
+
+def figure_svg(fig: Figure, label: str = "", ids: str = "") -> str:
+    """The figure as an `<svg>` element to inline in an HTML page: text kept as text, no XML
+    prologue, no metadata (so no date, and nothing fetched from outside); `ids` prefixes its
+    element ids, which matplotlib numbers alike in every figure, so that a page's ids stay unique."""
     import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "coquad-leaderboard"}):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+    text = buf.getvalue()
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text[text.index("<svg"):], flags=re.S)
+    if ids:
+        text = re.sub(r'(\bid="|xlink:href="#|url\(#)', lambda m: m.group(1) + ids, text)
+    if label:
+        text = text.replace("<svg ", f'<svg role="img" aria-label="{html.escape(label)}" ', 1)
+    return text
+
+
+def _save_png(fig: Figure, out: str | Path) -> Path:
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    return out
+
+
+def _per_scene(table: Table, title: str, rows: list[tuple[str, Row]], metric: str) -> Figure:
+    return bar_chart(title, [c.name for c in table.columns], [(name, [c.value for c in r.cells]) for name, r in rows],
+                     f"{metric} (%)")
+
+
+def _gain(table: Table) -> Figure:
+    rows = [r for _, r in table.rows()]
+    names = [" / ".join(x for x in r.labels[:2] if x != "–") for r in rows]
+    return bar_chart(GAIN_TITLE, names, [("mIoU gain", [r.cells[6].value for r in rows]),
+                                         ("mAcc gain", [r.cells[7].value for r in rows])], "points", rotate=True)
+
+
+def page_charts(table: Table) -> list[str]:
+    """The HTML page's charts of `table`, as inline SVG: for a referring table, the per-scene bars of
+    each section (published and reproduced apart); for the cooperation table, the gain."""
+    out = []
+    if table.key.startswith("referring"):
+        for sec in table.sections:
+            if not any(c.value is not None for r in sec.rows for c in r.cells):
+                continue
+            metric = sec.rows[0].labels[1] if sec.rows else ""
+            tag = "reproduced with coquad" if sec.source == REPRODUCED else "published"
+            title = f"{table.title}: {metric} per scene ({tag})"
+            fig = _per_scene(table, title, [(r.labels[0], r) for r in sec.rows], metric)
+            out.append(figure_svg(fig, title, f"{table.key}-{len(out)}-"))
+    elif table.key == "cooperation" and any(c.value is not None for _, r in table.rows() for c in r.cells[6:]):
+        out.append(figure_svg(_gain(table), GAIN_TITLE, f"{table.key}-0-"))
+    return out
 
 
 def plot_per_scene(table: Table, out: str | Path, metric: str = "mIoU") -> Path:
-    """Grouped bars: one group per scene column (and Mean), one bar per method, for `metric`."""
-    import numpy as np
-    plt = _plt()
+    """Grouped bars: one group per scene column (and Mean), one bar per method, for `metric`
+    (published rows marked "(paper)")."""
     rows = [(r.labels[0] + ("" if sec.source == REPRODUCED else " (paper)"), r)
             for sec in table.sections for r in sec.rows if r.labels[1] == metric]
-    cats = [c.name for c in table.columns]
-    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(cats) + 2), 3.6))
-    w = 0.8 / max(1, len(rows))
-    x = np.arange(len(cats))
-    for k, (name, r) in enumerate(rows):
-        ax.bar(x + k * w - 0.4 + w / 2, [c.value if c.value is not None else np.nan for c in r.cells], w, label=name)
-    ax.set_xticks(x, cats)
-    ax.set_ylabel(f"{metric} (%)")
-    ax.set_title(f"{table.title}: {metric} per scene")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save_png(_per_scene(table, f"{table.title}: {metric} per scene", rows, metric), out)
 
 
 def plot_gain(table: Table, out: str | Path) -> Path:
     """Bars of the cooperative gain (Fused - max(Local A, Local B)) in mIoU and mAcc points."""
-    import numpy as np
-    plt = _plt()
-    rows = [r for sec in table.sections for r in sec.rows]
-    names = [" / ".join(x for x in r.labels[:2] if x != "–") for r in rows]
-    x = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(rows) + 2), 3.4))
-    for k, (lab, j) in enumerate((("mIoU gain", 6), ("mAcc gain", 7))):
-        ax.bar(x + (k - 0.5) * 0.38, [r.cells[j].value if r.cells[j].value is not None else np.nan for r in rows],
-               0.38, label=lab)
-    ax.axhline(0, color="k", lw=0.8)
-    ax.set_xticks(x, names, rotation=20, ha="right", fontsize=8)
-    ax.set_ylabel("points")
-    ax.set_title("Cooperative gain: Fused - max(Local A, Local B)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save_png(_gain(table), out)
 
 
 def write_plots(tables: list[Table], out_dir: str | Path) -> list[Path]:
-    """All plots for `tables` as PNGs in `out_dir`."""
+    """All plots for `tables` as PNGs in `out_dir` (created if needed)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []

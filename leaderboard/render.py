@@ -1,37 +1,80 @@
-"""Render leaderboard tables as Markdown, LaTeX (booktabs), tidy CSV and standalone HTML."""
+"""The leaderboard in four formats, each table's DataFrame rendered by pandas: Markdown
+(`DataFrame.to_markdown`), LaTeX and HTML (`Styler.to_latex`, `Styler.to_html`), tidy CSV
+(`DataFrame.to_csv`); and `render` / `write`, the library functions of `coquad leaderboard`."""
 from __future__ import annotations
 
-import csv
 import html
-import io
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .tables import (BREAKDOWN, MASK, REPRODUCED, Result, Table, _get, _pct)
+import numpy as np
 
-DOWN = "↓"
+from coquad.io import atomic_write_text
+
+from .reported_data import LeaderboardError, check_reported, load_reported
+from .tables import DOWN, REPRODUCED, Result, Table, _get, _pct, build_tables, load_results
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from pandas.io.formats.style import Styler
+
+FORMATS = {"md": "md", "markdown": "md", "latex": "latex", "tex": "latex", "csv": "csv", "html": "html"}
+MISSING = "–"
+BOLD = "font-weight: bold;"
 
 
-def _header(col, arrow=DOWN) -> str:
-    return col.name + (f" {arrow}" if col.lower_better else "")
+def _label_columns(frame: pd.DataFrame, names: list[str]) -> pd.DataFrame:
+    """`frame` with the row labels `names` as leading text columns (the index stays, so each row
+    keeps its unique key; a table with groups gets them under an empty group)."""
+    import pandas as pd
+
+    grouped = frame.columns.nlevels > 1
+    labels = pd.DataFrame({("", n) if grouped else n: frame.index.get_level_values(n) for n in names},
+                          index=frame.index)
+    return pd.concat([labels, frame], axis=1)
 
 
-def _full_header(col) -> str:
-    return (f"{col.group} " if col.group else "") + _header(col)
+def _styler(t: Table, frame: pd.DataFrame, n_labels: int, na_rep: str, **kw) -> Styler:
+    """A Styler of `frame` (label columns first, then the table's columns): every value printed
+    with its own decimals, the best of each column within its section bold."""
+    import pandas as pd
+    from pandas.io.formats.style import Styler
+
+    st = Styler(frame, **kw)
+    dec = t.decimals().to_numpy()        # rows in the order of `frame`, whatever its index levels
+    for j in range(dec.shape[1]):
+        for d in sorted(set(dec[:, j])):
+            st.format(f"{{:.{d}f}}", subset=(frame.index[dec[:, j] == d], [frame.columns[n_labels + j]]),
+                      na_rep=na_rep)
+    best = t.best().to_numpy()
+    css = [[""] * n_labels + [BOLD if b else "" for b in row] for row in best]
+    st.apply(lambda df: pd.DataFrame(css, index=df.index, columns=df.columns), axis=None)
+    return st
 
 
 # ------------------------------------------------------------------ Markdown
 
+def _markdown_table(t: Table) -> str:
+    """The table by DataFrame.to_markdown (tabulate's pipe table): labels left, values right,
+    each group's name before its columns' names, the best bold."""
+    frame, dec, best = t.frame(), t.decimals().to_numpy(), t.best().to_numpy()
+    shown = frame.astype(object)
+    for (i, j), v in np.ndenumerate(frame.to_numpy()):
+        txt = MISSING if np.isnan(v) else f"{v:.{dec[i, j]}f}"
+        shown.iat[i, j] = f"**{txt}**" if best[i, j] else txt
+    shown.columns = [" ".join(x for x in c if x) if isinstance(c, tuple) else c for c in shown.columns]
+    shown = shown.reset_index()
+    for n in t.label_names:
+        shown[n] = shown[n].str.replace("|", "\\|", regex=False)
+    return shown.to_markdown(index=False, tablefmt="pipe", disable_numparse=True,
+                             colalign=["left"] * len(t.label_names) + ["right"] * len(t.columns))
+
+
 def to_markdown(tables: list[Table], notes: list[str] = ()) -> str:
     out = ["# CoQuad-Ref leaderboard", ""]
     for t in tables:
-        out += [f"## {t.title}", ""]
-        head = t.label_names + [_full_header(c) for c in t.columns]
-        out.append("| " + " | ".join(head) + " |")
-        out.append("|" + "|".join([":---"] * len(t.label_names) + ["---:"] * len(t.columns)) + "|")
-        for sec in t.sections:
-            for r in sec.rows:
-                cells = [f"**{c.text()}**" if c.bold else c.text() for c in r.cells]
-                out.append("| " + " | ".join([x.replace("|", "\\|") for x in r.labels] + cells) + " |")
-        out += ["", f"*{t.caption}*", ""]
+        out += [f"## {t.title}", "", _markdown_table(t), "", f"*{t.caption}*", ""]
     if notes:
         out += ["## Published numbers that disagree", ""] + [f"- {n}" for n in notes] + [""]
     return "\n".join(out)
@@ -39,24 +82,40 @@ def to_markdown(tables: list[Table], notes: list[str] = ()) -> str:
 
 # ------------------------------------------------------------------ LaTeX
 
+# for pdflatex without extra packages: what Styler's escape="latex" leaves alone (OT1 prints < > as ¡ ¿)
+_TEX_UNICODE = {"–": "--", DOWN: r"$\downarrow$", "×": r"$\times$", "<": r"$<$", ">": r"$>$"}
 _TEX = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-        "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}",
-        "–": "--", "↓": r"$\downarrow$", "×": r"$\times$"}
+        "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}", **_TEX_UNICODE}
 
 
 def tex_escape(s: str) -> str:
+    """Text for LaTeX outside the tables (captions, comments): Styler does not escape those."""
     return "".join(_TEX.get(ch, ch) for ch in str(s))
 
 
-def _groups(cols):
-    """Runs of consecutive columns with the same group: [(group, start, n)]."""
-    runs = []
-    for j, c in enumerate(cols):
-        if runs and runs[-1][0] == c.group:
-            runs[-1][2] += 1
-        else:
-            runs.append([c.group, j, 1])
-    return runs
+def _tex_unicode(s) -> str:
+    return "".join(_TEX_UNICODE.get(ch, ch) for ch in str(s))
+
+
+def _latex_table(t: Table) -> str:
+    """The tabular: the section's labels (`t.group_labels`) as the sparse row index, italic, a rule
+    under each section; the other labels and the values as columns; booktabs rules."""
+    groups = list(t.group_labels)
+    rest = [n for n in t.label_names if n not in groups]
+    frame = t.frame()
+    frame = _label_columns(frame, rest).reorder_levels(groups + rest)
+    st = _styler(t, frame, len(rest), _tex_unicode(MISSING))
+    st.format(escape="latex", formatter=_tex_unicode, subset=list(frame.columns[:len(rest)]))
+    st.format_index(escape="latex", formatter=_tex_unicode, axis="index")
+    st.format_index(escape="latex", formatter=_tex_unicode, axis="columns")
+    st.map_index(lambda v: BOLD, axis="columns")
+    st.map_index(lambda v: "font-style: italic;", axis="index", level=0)
+    st.hide(axis="index", names=True)
+    st.hide(axis="index", level=list(range(len(groups), frame.index.nlevels)))
+    tex = st.to_latex(hrules=True, column_format="l" * (len(groups) + len(rest)) + "|" + "c" * len(t.columns),
+                      multicol_align="c", multirow_align="naive", clines="all;data", convert_css=True)
+    # pandas also rules off the last group, which would double the bottom rule
+    return re.sub(r"\n\\cline[^\n]*(?=\n\\bottomrule)", "", tex)
 
 
 def to_latex(tables: list[Table], notes: list[str] = ()) -> str:
@@ -67,27 +126,9 @@ def to_latex(tables: list[Table], notes: list[str] = ()) -> str:
            "% rows under 'reported in the CoRef-GS paper' are the paper's published numbers."]
     out += [f"% disagreement in the published numbers: {n}" for n in notes]
     for t in tables:
-        labels = [n for n in t.label_names if n != "Source"]
-        nl, nc = len(labels), len(t.columns)
-        ncol = nl + nc
-        out += ["", r"\begin{table}[t]", r"\centering", r"\scriptsize",
-                r"\resizebox{\linewidth}{!}{%",
-                r"\begin{tabular}{" + "l" * nl + "|" + "c" * nc + "}", r"\toprule"]
-        runs = _groups(t.columns)
-        if any(g for g, _, _ in runs):
-            cells = [""] * nl + [r"\multicolumn{%d}{c}{\textbf{%s}}" % (n, tex_escape(g)) for g, _, n in runs]
-            out.append(" & ".join(cells) + r" \\")
-            out.append(" ".join(r"\cmidrule(lr){%d-%d}" % (nl + s + 1, nl + s + n) for g, s, n in runs if g))
-        out.append(" & ".join([r"\textbf{%s}" % tex_escape(n) for n in labels]
-                              + [r"\textbf{%s}" % tex_escape(_header(c)) for c in t.columns]) + r" \\")
-        for i, sec in enumerate(t.sections):
-            out.append(r"\midrule")
-            out.append(r"\multicolumn{%d}{l}{\textit{%s}} \\" % (ncol, tex_escape(sec.source)))
-            for r in sec.rows:
-                lab = [tex_escape(x) for x, n in zip(r.labels, t.label_names) if n != "Source"]
-                cells = [(r"\textbf{%s}" if c.bold else "%s") % tex_escape(c.text()) for c in r.cells]
-                out.append(" & ".join(lab + cells) + r" \\")
-        out += [r"\bottomrule", r"\end{tabular}%", "}",
+        # the float around pandas' tabular: scaled to the text width, caption and label below
+        out += ["", r"\begin{table}[t]", r"\centering", r"\scriptsize", r"\resizebox{\linewidth}{!}{%",
+                _latex_table(t).rstrip("\n") + "%", "}",
                 r"\caption{\textbf{%s.} %s}" % (tex_escape(t.title), tex_escape(t.caption)),
                 r"\label{tab:coquad-%s}" % t.key.replace("_", "-"), r"\end{table}"]
     return "\n".join(out) + "\n"
@@ -139,136 +180,140 @@ def tidy_rows(results: list[Result], reported: list[dict] | None) -> list[dict]:
 
 
 def to_csv(results: list[Result], reported: list[dict] | None) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
-    w.writeheader()
-    for r in tidy_rows(results, reported):
-        w.writerow({**r, "value": repr(float(r["value"]))})
-    return buf.getvalue()
+    import pandas as pd
+
+    df = pd.DataFrame(tidy_rows(results, reported), columns=CSV_COLUMNS)
+    df["value"] = df["value"].astype(float)
+    return df.to_csv(index=False, lineterminator="\n")
 
 
 # ------------------------------------------------------------------ HTML
 
-_PALETTE = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7",
-            "#9c755f", "#bab0ac"]
-
+# Sorts the rows of one section (the cells carrying the same "secN" class) among themselves.
 _SCRIPT = """
 function lbSort(th){var table=th.closest('table');var idx=Array.prototype.indexOf.call(th.parentNode.children,th);
-var asc=th.getAttribute('data-dir')!=='asc';th.parentNode.querySelectorAll('th').forEach(function(h){h.removeAttribute('data-dir');});
-th.setAttribute('data-dir',asc?'asc':'desc');
-table.querySelectorAll('tbody').forEach(function(tb){var rows=Array.prototype.slice.call(tb.querySelectorAll('tr.row'));
-rows.sort(function(a,b){var x=a.children[idx].getAttribute('data-v')||a.children[idx].textContent;
-var y=b.children[idx].getAttribute('data-v')||b.children[idx].textContent;var fx=parseFloat(x),fy=parseFloat(y);
-var c=(!isNaN(fx)&&!isNaN(fy))?fx-fy:(isNaN(fx)&&!isNaN(fy)?1:(!isNaN(fx)&&isNaN(fy)?-1:x.localeCompare(y)));return asc?c:-c;});
-rows.forEach(function(r){tb.appendChild(r);});});}
+var asc=th.getAttribute('data-dir')!=='asc';
+th.parentNode.querySelectorAll('th').forEach(function(h){h.removeAttribute('data-dir');});
+th.setAttribute('data-dir',asc?'asc':'desc');var tb=table.tBodies[0],blocks=[],key=null;
+Array.prototype.slice.call(tb.rows).forEach(function(r){
+var k=(r.cells[0].className.match(/\\bsec\\d+\\b/)||[''])[0];if(k!==key){blocks.push([]);key=k;}
+blocks[blocks.length-1].push(r);});
+blocks.forEach(function(rows){rows.sort(function(a,b){var x=a.cells[idx].textContent,y=b.cells[idx].textContent;
+var fx=parseFloat(x),fy=parseFloat(y);
+var c=(!isNaN(fx)&&!isNaN(fy))?fx-fy:(isNaN(fx)&&!isNaN(fy)?1:(!isNaN(fx)&&isNaN(fy)?-1:x.localeCompare(y)));
+return asc?c:-c;});rows.forEach(function(r){tb.appendChild(r);});});}
+document.addEventListener('DOMContentLoaded',function(){
+document.querySelectorAll('table.sortable thead tr:last-child th').forEach(function(th){
+th.addEventListener('click',function(){lbSort(th);});});});
 """
 
 _STYLE = """body{font-family:system-ui,sans-serif;margin:2em;color:#222}
-table{border-collapse:collapse;margin:1em 0;font-size:13px}th,td{padding:3px 8px;border-bottom:1px solid #ddd;text-align:right}
-th{cursor:pointer;background:#f4f4f4;border-top:2px solid #333}th.lab,td.lab{text-align:left}
-tbody.reproduced td{background:#eef6ee}tr.sec td{text-align:left;font-style:italic;background:#fafafa}
-td.best{font-weight:bold}caption{caption-side:bottom;text-align:left;font-size:12px;color:#555;padding-top:4px}
+table{border-collapse:collapse;margin:1em 0;font-size:13px}
+th,td{padding:3px 8px;border-bottom:1px solid #ddd;text-align:right}
+thead tr:last-child th{cursor:pointer;background:#f4f4f4;border-top:2px solid #333}td.lab{text-align:left}
+caption{caption-side:bottom;text-align:left;font-size:12px;color:#555;padding-top:4px}
 th[data-dir=asc]::after{content:' \\25B2'}th[data-dir=desc]::after{content:' \\25BC'}"""
 
-
-def _svg_bars(title: str, categories: list[str], series: list[tuple[str, list]], unit: str = "%") -> str:
-    """Grouped vertical bars as inline SVG: one group per category, one bar per series."""
-    vals = [v for _, vs in series for v in vs if v is not None]
-    if not vals or not categories:
-        return ""
-    lo, hi = min(0.0, min(vals)), max(0.0, max(vals))
-    if hi == lo:
-        hi = lo + 1
-    W, H, L, B, T = max(360, 60 + len(categories) * (14 * len(series) + 16)), 230, 44, 40, 24
-    ph = H - B - T
-    y = lambda v: T + ph * (hi - v) / (hi - lo)
-    gw = (W - L - 10) / len(categories)
-    bw = max(2.0, (gw - 10) / len(series))
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H + 18 * ((len(series) + 2) // 3)}" '
-             f'role="img" aria-label="{html.escape(title)}">',
-             f'<text x="{L}" y="14" font-size="12" font-weight="bold">{html.escape(title)}</text>',
-             f'<line x1="{L}" y1="{y(0):.1f}" x2="{W - 10}" y2="{y(0):.1f}" stroke="#333"/>',
-             f'<text x="{L - 4}" y="{y(hi) + 4:.1f}" font-size="10" text-anchor="end">{hi:.0f}{unit}</text>',
-             f'<text x="{L - 4}" y="{y(lo) + 4:.1f}" font-size="10" text-anchor="end">{lo:.0f}{unit}</text>']
-    for i, cat in enumerate(categories):
-        x0 = L + i * gw + 5
-        for k, (name, vs) in enumerate(series):
-            v = vs[i]
-            if v is None:
-                continue
-            top, bot = sorted((y(v), y(0)))
-            parts.append(f'<rect x="{x0 + k * bw:.1f}" y="{top:.1f}" width="{bw - 1:.1f}" height="{max(bot - top, 0.5):.1f}" '
-                         f'fill="{_PALETTE[k % len(_PALETTE)]}"><title>{html.escape(name)} {html.escape(cat)}: '
-                         f'{v:.2f}{unit}</title></rect>')
-        parts.append(f'<text x="{x0 + gw / 2 - 5:.1f}" y="{H - B + 14}" font-size="10" text-anchor="middle">'
-                     f'{html.escape(cat)}</text>')
-    for k, (name, _) in enumerate(series):
-        lx, ly = L + (k % 3) * 200, H - 8 + 18 * (k // 3)
-        parts.append(f'<rect x="{lx}" y="{ly - 9}" width="10" height="10" fill="{_PALETTE[k % len(_PALETTE)]}"/>'
-                     f'<text x="{lx + 14}" y="{ly}" font-size="10">{html.escape(name[:32])}</text>')
-    parts.append("</svg>")
-    return "".join(parts)
+_REPRODUCED_CSS = "background-color: #eef6ee;"
 
 
-def _charts(t: Table) -> str:
-    if t.key.startswith("referring"):
-        cats = [c.name for c in t.columns]
-        out = []
-        for sec in t.sections:
-            metric = sec.rows[0].labels[1] if sec.rows else ""
-            series = [(r.labels[0], [c.value for c in r.cells]) for r in sec.rows]
-            tag = "reproduced with coquad" if sec.source == REPRODUCED else "published"
-            out.append(_svg_bars(f"{t.title}: {metric} per scene ({tag})", cats, series))
-        return "".join(out)
-    if t.key == "cooperation":
-        rows = [r for sec in t.sections for r in sec.rows]
-        cats = [" / ".join(x for x in r.labels[:2] if x != "–") for r in rows]
-        return _svg_bars("Cooperative gain: Fused - max(Local A, Local B), points", cats,
-                         [("mIoU gain", [r.cells[6].value for r in rows]),
-                          ("mAcc gain", [r.cells[7].value for r in rows])], unit="")
-    return ""
+def _html_table(t: Table) -> str:
+    """The table by Styler.to_html: the labels as the first columns, each row's cells classed by
+    its section (`secN`, for the sort script), reproduced rows green, the best of each column bold."""
+    import pandas as pd
+
+    frame = _label_columns(t.frame(), t.label_names)
+    nl = len(t.label_names)
+    # the table's id is T_<key>, and its cell styles name it: they apply to this table only
+    st = _styler(t, frame, nl, MISSING, uuid=t.key, cell_ids=False)
+    st.format(escape="html", subset=list(frame.columns[:nl]))
+    st.format_index(escape="html", axis="columns")
+    st.map_index(lambda v: "text-align: left;" if v in t.label_names else "", axis="columns",
+                 level=frame.columns.nlevels - 1)
+    secs = [(i, sec.source) for i, sec in enumerate(t.sections) for _ in sec.rows]
+    st.set_td_classes(pd.DataFrame([[f"sec{i}" + (" lab" if j < nl else "") for j in range(frame.shape[1])]
+                                    for i, _ in secs], index=frame.index, columns=frame.columns))
+    green = [[_REPRODUCED_CSS if src == REPRODUCED else ""] * frame.shape[1] for _, src in secs]
+    st.apply(lambda df: pd.DataFrame(green, index=df.index, columns=df.columns), axis=None)
+    st.hide(axis="index")
+    st.set_table_attributes('class="sortable"')
+    st.set_caption(html.escape(t.caption))
+    return st.to_html()
 
 
 def to_html(tables: list[Table], notes: list[str] = ()) -> str:
+    from .plots import page_charts
+
     e = html.escape
     out = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
            "<title>CoQuad-Ref leaderboard</title>", f"<style>{_STYLE}</style>",
            f"<script>{_SCRIPT}</script>", "</head>", "<body>", "<h1>CoQuad-Ref leaderboard</h1>",
-           "<p>Rows marked <em>reproduced with coquad</em> (green) were computed by coquad from "
-           "results.json files; rows marked <em>reported in the CoRef-GS paper</em> are the published "
-           "numbers. Click a column header to sort (each block sorts on its own). Bold: best of the "
-           f"column within its block; {DOWN}: lower is better.</p>"]
+           ("<p>Rows marked <em>reproduced with coquad</em> (green) were computed by coquad from "
+            "results.json files; rows marked <em>reported in the CoRef-GS paper</em> are the published "
+            "numbers. Click a column header to sort (each block sorts on its own). Bold: best of the "
+            f"column within its block; {DOWN}: lower is better.</p>")]
     for t in tables:
         out.append(f'<h2 id="{e(t.key)}">{e(t.title)}</h2>')
-        out.append(f'<table class="sortable" id="table-{e(t.key)}">')
-        out.append(f"<caption>{e(t.caption)}</caption>")
-        out.append("<thead>")
-        runs = _groups(t.columns)
-        if any(g for g, _, _ in runs):
-            out.append("<tr>" + "".join('<td class="lab"></td>' for _ in t.label_names)
-                       + "".join(f'<td colspan="{n}" style="text-align:center;font-weight:bold">{e(g)}</td>'
-                                 for g, _, n in runs) + "</tr>")
-        out.append("<tr>" + "".join(f'<th class="lab" onclick="lbSort(this)">{e(n)}</th>' for n in t.label_names)
-                   + "".join(f'<th onclick="lbSort(this)">{e(_header(c))}</th>' for c in t.columns) + "</tr>")
-        out.append("</thead>")
-        for sec in t.sections:
-            cls = "reproduced" if sec.source == REPRODUCED else "reported"
-            out.append(f'<tbody class="{cls}">')
-            for r in sec.rows:
-                tds = "".join(f'<td class="lab">{e(x)}</td>' for x in r.labels)
-                for c in r.cells:
-                    dv = "" if c.value is None else f' data-v="{c.value!r}"'
-                    best = ' class="best"' if c.bold else ""
-                    txt = f"<b>{e(c.text())}</b>" if c.bold else e(c.text())
-                    tds += f"<td{best}{dv}>{txt}</td>"
-                out.append(f'<tr class="row">{tds}</tr>')
-            out.append("</tbody>")
-        out.append("</table>")
-        chart = _charts(t)
-        if chart:
-            out.append(f'<div class="charts">{chart}</div>')
+        out.append(_html_table(t).strip())
+        charts = page_charts(t)
+        if charts:
+            out.append(f'<div class="charts">{"".join(charts)}</div>')
     if notes:
         out.append("<h2>Published numbers that disagree</h2><ul>"
                    + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>")
     out += ["</body>", "</html>"]
     return "\n".join(out) + "\n"
+
+
+# ------------------------------------------------------------------ the library functions
+
+def _inputs(results: list[str], reported: bool) -> tuple[list[Result], list[dict] | None]:
+    res = load_results(list(results or []))
+    rep = load_reported() if reported else None
+    if not res and not rep:
+        raise LeaderboardError("nothing to show: give results.json files and/or --reported")
+    return res, rep
+
+
+def _format(fmt: str) -> str:
+    if fmt not in FORMATS:
+        raise LeaderboardError(f"unknown format {fmt!r}: use one of md, latex, csv, html")
+    return FORMATS[fmt]
+
+
+def _render(res: list[Result], rep: list[dict] | None, fmt: str) -> str:
+    notes = [str(d) for d in check_reported(rep)] if rep else []
+    if fmt == "csv":
+        return to_csv(res, rep)
+    tables = build_tables(res, rep)
+    if not tables:
+        raise LeaderboardError("nothing to show: the inputs have no registration or referring numbers")
+    return {"md": to_markdown, "latex": to_latex, "html": to_html}[fmt](tables, notes)
+
+
+def render(results: list[str], reported: bool, fmt: str) -> str:
+    """The leaderboard of the results.json files `results` (and the paper's published numbers if
+    `reported`) as text in format `fmt` (md, latex, csv, html). Raises LeaderboardError."""
+    fmt = _format(fmt)
+    return _render(*_inputs(results, reported), fmt)
+
+
+def write(results: list[str], reported: bool, fmt: str, out: str | Path | None = None,
+          plots: str | Path | None = None) -> list[Path]:
+    """Write the leaderboard in format `fmt` to the file `out` (atomically) if given, and the
+    matplotlib plots (per-scene bars per method, the cooperative gain, PNG) into the folder `plots`
+    if given. Returns the files written, the leaderboard first. Raises LeaderboardError."""
+    fmt = _format(fmt)
+    res, rep = _inputs(results, reported)
+    written: list[Path] = []
+    if out is not None:
+        path = Path(out)
+        if path.parent and not path.parent.is_dir():
+            raise LeaderboardError(f"output folder does not exist: {path.parent}")
+        atomic_write_text(path, _render(res, rep, fmt))
+        written.append(path)
+    if plots is not None:
+        from .plots import write_plots
+
+        written += write_plots(build_tables(res, rep), plots)
+    return written

@@ -1,8 +1,10 @@
 """The CoRef-GS paper's published numbers as a tidy project data file, and their checks.
 
-`build_reported(src_dir, out)` turns the transcribed tables (``../shared/data/paper_reported/*.csv``
-in the development checkout) into ``leaderboard/reported/paper_reported.csv``, which ships with the
-package; nothing reads the shared folder at run time. Run it again with::
+``leaderboard/reported/paper_reported.csv`` ships with the package and is all that is read at run
+time. `build_reported(src_dir, out)` writes it from the paper's tables transcribed by hand into
+three CSV files (``registration.csv``: split, method, rot_deg, tdir_deg, ate; ``referring_per_scene.csv``:
+split, method, metric, S1…, mean; ``ablations.csv``: table, setting, metric, value; lines starting
+with ``#`` are comments). Run it again with::
 
     python -m leaderboard.reported_data SRC_DIR [OUT_CSV]
 
@@ -15,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path

@@ -2,18 +2,23 @@
 
 A `Table` is format-free: columns (with group, unit and direction), rows of cells, and sections
 ("reported in the CoRef-GS paper" vs "reproduced with coquad") that are never mixed: the best
-value of each column is marked within each section. Percent cells are 100 x the fractions in
+value of each column is marked within each section. `Table.frame()` is its DataFrame, which
+`leaderboard.render` turns into each format. Percent cells are 100 x the fractions in
 results.json; registration cells are degrees and ATE (metres for coquad, scene units in the paper).
 """
 from __future__ import annotations
 
-import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .reported_data import LeaderboardError, load_reported
+from coquad.results import ResultsError, method_name, read_results, results_path
+
+from .reported_data import LeaderboardError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 REPRODUCED = "reproduced with coquad"
 SETTING, MASK = "fused", "amodal"     # the official headline numbers (results.json `official`)
@@ -25,11 +30,19 @@ BREAKDOWN = [("kind", "local", "Local"), ("kind", "cooperative", "Cooperative"),
              ("relation_type", "none", "Attribute-only")]
 
 
+DOWN = "↓"
+
+
 @dataclass
 class Column:
     name: str
     group: str = ""
     lower_better: bool | None = False   # None: not ranked (no bold)
+
+    @property
+    def header(self) -> str:
+        """The column's name, with ↓ where lower is better."""
+        return self.name + (f" {DOWN}" if self.lower_better else "")
 
 
 @dataclass
@@ -64,8 +77,39 @@ class Table:
     label_names: list[str]
     columns: list[Column]
     sections: list[Section]
+    # the labels that are the same for every row of a section, outermost first: LaTeX groups rows by them
+    group_labels: tuple[str, ...] = ("Source",)
 
-    def mark_best(self) -> "Table":
+    def rows(self) -> list[tuple[int, Row]]:
+        """Every row with the number of its section, in order."""
+        return [(i, r) for i, sec in enumerate(self.sections) for r in sec.rows]
+
+    def _frame(self, cell_value) -> pd.DataFrame:
+        import pandas as pd
+
+        rows = self.rows()
+        index = pd.MultiIndex.from_tuples([tuple(r.labels) for _, r in rows], names=self.label_names)
+        if any(c.group for c in self.columns):
+            columns = pd.MultiIndex.from_tuples([(c.group, c.header) for c in self.columns])
+        else:
+            columns = pd.Index([c.header for c in self.columns])
+        return pd.DataFrame([[cell_value(c) for c in r.cells] for _, r in rows], index=index, columns=columns)
+
+    def frame(self) -> pd.DataFrame:
+        """The table as one DataFrame: a row per table row, indexed by its labels (a MultiIndex named
+        `label_names`, so the source is part of every row's key); a column per value column, a
+        MultiIndex (group, header) where the table has groups; NaN where a value is missing."""
+        return self._frame(lambda c: math.nan if c.value is None else float(c.value))
+
+    def decimals(self) -> pd.DataFrame:
+        """The digits each cell is printed with (the paper's own for published numbers), as `frame()`."""
+        return self._frame(lambda c: c.decimals)
+
+    def best(self) -> pd.DataFrame:
+        """True where a cell is the best of its column within its section (see `mark_best`), as `frame()`."""
+        return self._frame(lambda c: c.bold)
+
+    def mark_best(self) -> Table:
         """Bold the best value of every ranked column, separately within each section."""
         for sec in self.sections:
             for j, col in enumerate(self.columns):
@@ -129,31 +173,30 @@ def _pct(v):
 
 
 def load_results(paths: list[str]) -> list[Result]:
-    """Read results.json files (a directory means DIR/results.json), ranked by the headline
-    (fused amodal mIoU averaged over the splits, best first; ties keep the given order)."""
+    """Read results.json files (a directory means DIR/results.json) with `coquad.results`, ranked by
+    the headline (fused amodal mIoU averaged over the splits, best first; ties keep the given order).
+    Each is named by its method; a name given twice gets its folder's name, then a number."""
     out: list[Result] = []
     for p in paths:
-        path = Path(p)
-        if path.is_dir():
-            path = path / "results.json"
-        if not path.is_file():
-            raise LeaderboardError(f"results file not found: {p}")
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise LeaderboardError(f"{path}: not valid JSON ({e})") from None
-        if not isinstance(data, dict) or data.get("format") != "coquad-results/1":
-            raise LeaderboardError(f"{path}: not a coquad results file (format must be 'coquad-results/1')")
-        if not isinstance(data.get("scenes"), dict) or not isinstance(data.get("splits"), dict):
-            raise LeaderboardError(f"{path}: results file has no 'scenes'/'splits' objects")
-        name = str((data.get("method") or {}).get("name") or path.parent.name or path.stem)
-        out.append(Result(name, str(path), data))
+            data = read_results(p)
+        except ResultsError as e:
+            raise LeaderboardError(str(e)) from None
+        out.append(Result(method_name(data, p), str(results_path(p)), data))
     seen: dict[str, int] = {}
     for r in out:
         seen[r.name] = seen.get(r.name, 0) + 1
     for r in out:                      # same method name twice: tell them apart by their folder
         if seen[r.name] > 1:
             r.name = f"{r.name} [{Path(r.path).parent.name}]"
+    counts: dict[str, int] = {}
+    for r in out:
+        counts[r.name] = counts.get(r.name, 0) + 1
+    numbered: dict[str, int] = {}
+    for r in out:                      # the same folder name too: a table row needs a unique label
+        if counts[r.name] > 1:
+            numbered[r.name] = numbered.get(r.name, 0) + 1
+            r.name = f"{r.name} ({numbered[r.name]})"
     return sorted(out, key=lambda r: -r.headline())
 
 
@@ -259,11 +302,12 @@ def referring_tables(results: list[Result], reported: list[dict] | None) -> list
                     rows = [r for r in sec.rows if r.labels[1] == metric]
                     if rows:
                         split_secs.append(Section(sec.source, rows))
-            suffix = "" if len(groups) == 1 else (" (published)" if secs[0].source != REPRODUCED else " (reproduced)")
-            tables.append(Table(f"referring_{split}" + ("" if len(groups) == 1 else
-                                                         ("_reported" if secs[0].source != REPRODUCED else "_reproduced")),
-                                f"Referring segmentation, {name}{suffix}", cap,
-                                ["Method", "Metric", "Source"], cols, split_secs).mark_best())
+            published = secs[0].source != REPRODUCED
+            suffix = "" if len(groups) == 1 else (" (published)" if published else " (reproduced)")
+            key = "" if len(groups) == 1 else ("_reported" if published else "_reproduced")
+            tables.append(Table(f"referring_{split}{key}", f"Referring segmentation, {name}{suffix}", cap,
+                                ["Method", "Metric", "Source"], cols, split_secs,
+                                ("Source", "Metric")).mark_best())
     return tables
 
 
@@ -291,8 +335,8 @@ def cooperation_table(results: list[Result], reported: list[dict] | None) -> Tab
             sections.append(Section(src, [row(["CoRef-GS", "–", src],
                                               [g("Agent A local map", "mIoU"), g("Agent A local map", "mAcc")],
                                               [g("Agent B local map", "mIoU"), g("Agent B local map", "mAcc")],
-                                              [g("Cooperative aligned map", "mIoU"), g("Cooperative aligned map", "mAcc")],
-                                              2)]))
+                                              [g("Cooperative aligned map", "mIoU"),
+                                               g("Cooperative aligned map", "mAcc")], 2)]))
     if results:
         sec = Section(REPRODUCED)
         for res in results:

@@ -1,19 +1,20 @@
 """Build a layout into a MuJoCo model in memory (`mujoco.MjSpec`), with a geom → instance table.
 
 The room is planes (floor, one textured plane per wall, ceiling) so 2-D textures map once per
-wall (a 2-D texture on a box is stretched, feasibility.md §1). Each wall gets a texture of its
-own so the two robots' views of different walls cannot be confused. Objects are one body each,
+wall (a 2-D texture on a box is stretched: docs/GENERATION.md, "MuJoCo facts the code relies
+on"). Each wall gets a texture of its own so the two robots' views of different walls cannot be
+confused. Objects are one body each,
 their geoms named `obj<id>/<k>`. The render camera is a free-standing worldbody camera that
 `SceneRenderer.set_pose` moves.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from coquad.geometry import axis_angle_to_quat_wxyz, matrix_to_quat_wxyz
 from sim_scenes.layout import Layout
 from sim_scenes.render import mujoco_module
 
@@ -31,11 +32,9 @@ class BuiltScene:
     spec: object
 
 
-def _quat_from_axes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> list[float]:
-    mujoco = mujoco_module()
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.stack([x, y, z], axis=1).ravel())
-    return q.tolist()
+def _quat_of_axes(x, y, z) -> list[float]:
+    """w, x, y, z of the frame whose axes (in the world) are x, y, z."""
+    return matrix_to_quat_wxyz(np.stack([x, y, z], axis=1)).tolist()
 
 
 def _add_texture(spec, name: str, img: np.ndarray, kind: str = "2d"):
@@ -84,7 +83,7 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
     wb = spec.worldbody
     # floor and ceiling
     # one unrepeated image per surface, at its real size: a tiled texture repeats its content,
-    # which makes different places look alike to a registration method (feasibility.md §1)
+    # which makes different places look alike to a registration method (docs/GENERATION.md)
     fw, fd = xmax - xmin, ymax - ymin
     ppm = min(TEXTURE_PX_PER_M, MAX_TEXTURE_PX / max(fw, fd))
     _add_texture(spec, "floor_tex", textures.floor(rng, (round(fd * ppm), round(fw * ppm)), metres=(fd, fw)))
@@ -95,7 +94,7 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
     _add_material(spec, "ceiling_mat", "ceiling_tex", rgba=(0.95, 0.95, 0.95, 1), texrepeat=(2, 2))
     wb.add_geom(name="room/ceiling", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[cx, cy, room.height],
                 size=[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.1], material="ceiling_mat",
-                quat=_quat_from_axes(np.array([1.0, 0, 0]), np.array([0, -1.0, 0]), np.array([0, 0, -1.0])))
+                quat=_quat_of_axes([1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]))
     # walls: plane normal (local z) = inward normal, local x = −(wall direction), local y = up
     walls = room.walls()
     lengths = [float(np.linalg.norm(b - a)) for a, b, _ in walls]
@@ -113,7 +112,7 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
         mid = (a + b) / 2
         wb.add_geom(name=f"room/wall{i}", type=mujoco.mjtGeom.mjGEOM_PLANE,
                     pos=[mid[0], mid[1], room.height / 2], size=[L / 2, room.height / 2, 0.1],
-                    material=f"wall{i}_mat", quat=_quat_from_axes(-d, np.array([0, 0, 1.0]), np.r_[n, 0.0]))
+                    material=f"wall{i}_mat", quat=_quat_of_axes(-d, [0, 0, 1.0], np.r_[n, 0.0]))
     # partition walls: thin boxes with a wallpaper of their own (a cube texture: a 2-D one on a
     # box would be stretched into stripes)
     for k, (x0, x1, y0, y1, h) in enumerate(room.partitions):
@@ -133,7 +132,7 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
     names_to_instance: dict[str, int] = {}
     for o in layout.objects:
         body = wb.add_body(name=f"obj{o.id}", pos=o.pos.tolist(),
-                           quat=[math.cos(o.yaw / 2), 0.0, 0.0, math.sin(o.yaw / 2)])
+                           quat=axis_angle_to_quat_wxyz([0.0, 0.0, 1.0], o.yaw).tolist())
         for gname in add_asset_to_body(spec, body, o.asset, f"obj{o.id}"):
             names_to_instance[gname] = o.id
     wb.add_camera(name="render_cam", pos=[cx, cy, 0.3], fovy=60.0)

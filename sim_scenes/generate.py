@@ -21,10 +21,21 @@ from pathlib import Path
 import numpy as np
 
 from coquad import __version__
-from coquad.dataset import (AgentInfo, Camera, Instance, SceneInfo, SceneTruth, SceneWriter, random_local_frame,
-                            shuffled_segments, write_manifest)
+from coquad.dataset import (
+    MANIFEST,
+    AgentInfo,
+    Camera,
+    Instance,
+    SceneInfo,
+    SceneTruth,
+    SceneWriter,
+    is_finished_scene,
+    random_local_frame,
+    shuffled_segments,
+    write_manifest,
+)
 from coquad.errors import CoquadError
-from coquad.geometry import SE3, Sim3, axis_angle_rotation
+from coquad.geometry import SE3, axis_angle_rotation, invert_T, project_points, transform_points
 from coquad.io import Trajectory
 from sim_scenes.splits import SceneDef, scenes_of
 
@@ -35,7 +46,7 @@ SEEN_MIN_PX = 400
 #: ... in at least this fraction of its mapping frames (5 %: 10 of 200).
 SEEN_MIN_FRAME_FRACTION = 0.05
 GENERATOR_NAME = "coquad.sim_scenes"
-#: The view-angle rule (notes/generation.md §5.1): at least this many shared objects must be seen by
+#: The view-angle rule (docs/GENERATION.md, "Known limits"): at least this many shared objects must be seen by
 #: the two robots from view directions ≥ WIDE_VIEW_DEG apart: these are where left and right flip
 #: between the robots, which view-conditioned cooperative queries are about. Not every shared object:
 #: one against a side wall is seen by both robots from the same side whatever the paths do.
@@ -67,7 +78,8 @@ class GenerateConfig:
 
 
 def stage_rngs(scene: SceneDef, seed: int, attempt: int = 0) -> dict[str, np.random.Generator]:
-    """One generator per named stage, from `SeedSequence([seed, scene seed])` (DESIGN §2).
+    """One generator per named stage, from `SeedSequence([seed, scene seed])` (docs/GENERATION.md,
+    "Pipeline": a stage changed does not shift the others).
 
     A re-planning `attempt` > 0 keeps the layout and materials streams and redraws the stages from
     the paths on, from `SeedSequence([seed, scene seed, attempt])`."""
@@ -348,18 +360,13 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
 
 def _box_in_frustum(b, T_W_C: np.ndarray, K: np.ndarray, W: int, H: int) -> bool:
     """Whether any part of an oriented box can project into the image (a cheap pre-filter)."""
-    c, s = np.asarray(b.center), np.asarray(b.size) / 2
-    cy, sy = math.cos(b.yaw), math.sin(b.yaw)
-    R = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
-    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * s @ R.T + c
-    p = (corners - T_W_C[:3, 3]) @ T_W_C[:3, :3]
+    p = transform_points(invert_T(T_W_C), b.corners())
     front = p[:, 2] > 0.05
     if not front.any():
         return False
     if not front.all():
         return True  # straddles the image plane: let the renderer decide
-    uv = p @ K.T
-    uv = uv[:, :2] / uv[:, 2:3]
+    uv = project_points(K, p)
     return bool(uv[:, 0].max() >= 0 and uv[:, 0].min() < W and uv[:, 1].max() >= 0 and uv[:, 1].min() < H)
 
 
@@ -375,67 +382,133 @@ def _worker(args):
     return generate_scene(Path(root), scene, cfg, progress=False)
 
 
-def parse_shard(s: str | None) -> tuple[int, int]:
+def parse_shard(s: str | tuple[int, int] | None) -> tuple[int, int]:
+    """`"i/n"` (or `(i, n)`) → (i, n) with 0 ≤ i < n; None or empty → (0, 1), the whole split."""
     if not s:
         return 0, 1
     try:
-        i, n = (int(x) for x in s.split("/"))
-    except ValueError:
+        i, n = (int(x) for x in (s.split("/") if isinstance(s, str) else s))
+    except (TypeError, ValueError):
         raise GenerateError(f"--shard must be i/n with 0 ≤ i < n, got {s!r}") from None
     if not (n >= 1 and 0 <= i < n):
         raise GenerateError(f"--shard must be i/n with 0 ≤ i < n, got {s!r}")
     return i, n
 
 
-def main(split: str, out: str, scenes: list[str] | None = None, cfg: GenerateConfig = GenerateConfig(),
-         workers: int = 1, shard: str | None = None, resume: bool = False, progress: bool = True) -> int:
+@dataclass
+class GeneratePlan:
+    """What `main` will do: the scenes to make, those already finished (`resume`), the GL backend."""
+
+    split: str
+    root: Path
+    todo: list[SceneDef]
+    skipped: list[SceneDef]
+    gl_backend: str
+
+    def describe(self, cfg: GenerateConfig) -> str:
+        """The one line said before the work starts."""
+        n_skip = len(self.skipped)
+        return (f"generating {len(self.todo)} scene(s) of split {self.split} into {self.root} "
+                f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
+                f"{cfg.motion} motion, GL {self.gl_backend})"
+                + (f"; {n_skip} already done (--resume)" if n_skip else ""))
+
+
+@dataclass
+class GenerateResult:
+    """What `main` made: the scenes written now (keys, in the split's order) with their summaries
+    (as stored in each scene.json's `extra.summary`), those skipped as already finished, and the
+    manifest rewritten over every finished scene of the root."""
+
+    root: Path
+    written: list[str]
+    skipped: list[str]
+    summaries: dict[str, dict]
+    manifest: Path
+    gl_backend: str
+    seconds: float
+
+    def summary_lines(self) -> list[str]:
+        """Two lines per scene written (layout, overlap, walks; queries), in key order."""
+        lines = []
+        for key in sorted(self.summaries):
+            r = self.summaries[key]
+            wide = r["shared_view_angle_deg"]["fraction_widest_pair_ge_90"] or 0
+            lines.append(
+                f"  {r['scene']}: {r['room_type']}, {r['num_objects']} objects, overlap {r['overlap_fraction']:.2f}, "
+                f"shared {r['shared_objects']} ({wide:.0%} seen ≥ 90° apart), "
+                + ", ".join(f"{k} walked {v['path_length_m']:.1f} m "
+                            f"(max tracking err {v['tracking_error_max_m']:.2f} m)" for k, v in r["agents"].items())
+                + f", {r['seconds']:.0f} s")
+            q = r.get("queries", {})
+            if q.get("num_queries"):
+                lines.append(f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
+                             f"{q['fraction_view_dependent']:.0%} view-dependent, "
+                             f"{q['fraction_attribute_only']:.0%} attribute-only, {q['paired']} in A/B pairs)")
+            else:
+                lines.append("      queries: none")
+        return lines
+
+
+def plan(split: str, out: str | Path, scenes: list[str] | None = None, shard: str | tuple[int, int] | None = None,
+         resume: bool = False) -> GeneratePlan:
+    """Resolve the scenes (names `S1` or keys `sim/S1`; None: the whole split), take every n-th
+    from the i-th (`shard`), choose the GL backend (failing early and clearly, before any work),
+    create the root and set aside the finished scenes (`resume`, `coquad.dataset.is_finished_scene`)."""
     from sim_scenes.render import select_gl_backend
 
     root = Path(out)
-    defs = scenes_of(split, scenes)
+    names = None if scenes is None else [s.split("/", 1)[1] if s.startswith(f"{split}/") else s for s in scenes]
+    defs = scenes_of(split, names)
     i, n = parse_shard(shard)
     defs = defs[i::n]
-    backend = select_gl_backend()  # fail early and clearly, before any work
+    backend = select_gl_backend()
     root.mkdir(parents=True, exist_ok=True)
-    todo = [d for d in defs if not (resume and (root / d.split / d.name / "scene.json").is_file())]
-    skipped = len(defs) - len(todo)
-    print(f"generating {len(todo)} scene(s) of split {split} into {root} "
-          f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
-          f"{cfg.motion} motion, GL {backend})" + (f"; {skipped} already done (--resume)" if skipped else ""))
+    done = [d for d in defs if resume and is_finished_scene(root, d.key)]
+    return GeneratePlan(split, root, [d for d in defs if d not in done], done, backend)
+
+
+def run(p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 1,
+        progress: bool = True) -> GenerateResult:
+    """Generate the scenes of a plan (`workers` > 1: scenes in parallel processes), then rewrite
+    the manifest over every finished scene in the root (other shards' too), under a lock."""
+    root = p.root
     results = []
     t0 = time.time()
-    if workers > 1 and len(todo) > 1:
+    if workers > 1 and len(p.todo) > 1:
         import multiprocessing as mp
 
         from tqdm import tqdm
 
-        with mp.get_context("spawn").Pool(min(workers, len(todo)), maxtasksperchild=1) as pool:
-            for r in tqdm(pool.imap_unordered(_worker, [(str(root), d, cfg) for d in todo]), total=len(todo),
+        with mp.get_context("spawn").Pool(min(workers, len(p.todo)), maxtasksperchild=1) as pool:
+            for r in tqdm(pool.imap_unordered(_worker, [(str(root), d, cfg) for d in p.todo]), total=len(p.todo),
                           desc="scenes", unit="scene", disable=not progress):
                 results.append(r)
     else:
         from tqdm import tqdm
 
-        for d in tqdm(todo, desc="scenes", unit="scene", disable=not progress):
+        for d in tqdm(p.todo, desc="scenes", unit="scene", disable=not progress):
             results.append(generate_scene(root, d, cfg, progress=progress))
-    # the manifest over every finished scene in the root (other shards' too), under a lock
     with open(root / ".manifest.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        write_manifest(root, generator={"name": GENERATOR_NAME, "versions": _versions(), "config": cfg.to_json(),
-                                        "split_seeds": {d.key: d.seed for d in scenes_of(split)}})
-    for r in sorted(results, key=lambda r: r["scene"]):
-        a = r["agents"]
-        print(f"  {r['scene']}: {r['room_type']}, {r['num_objects']} objects, overlap {r['overlap_fraction']:.2f}, "
-              f"shared {r['shared_objects']} ({(r['shared_view_angle_deg']['fraction_widest_pair_ge_90'] or 0):.0%} seen ≥ 90° apart), "
-              + ", ".join(f"{k} walked {v['path_length_m']:.1f} m (max tracking err {v['tracking_error_max_m']:.2f} m)"
-                          for k, v in a.items())
-              + f", {r['seconds']:.0f} s")
-        q = r.get("queries", {})
-        if q.get("num_queries"):
-            print(f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
-                  f"{q['fraction_view_dependent']:.0%} view-dependent, {q['fraction_attribute_only']:.0%} attribute-only, "
-                  f"{q['paired']} in A/B pairs)")
-        else:
-            print("      queries: none")
-    print(f"done in {time.time() - t0:.0f} s; manifest {root / 'coquad.json'}")
-    return 0
+        write_manifest(root, generator={"name": GENERATOR_NAME, "versions": _versions(),
+                                                   "config": cfg.to_json(),
+                                                   "split_seeds": {d.key: d.seed for d in scenes_of(p.split)}})
+    summaries = {r["scene"]: r for r in results}
+    return GenerateResult(root, [d.key for d in p.todo if d.key in summaries], [d.key for d in p.skipped],
+                          summaries, root / MANIFEST, p.gl_backend,
+                          time.time() - t0)
+
+
+def main(split: str, out: str | Path, scenes: list[str] | None = None, cfg: GenerateConfig = GenerateConfig(),
+         workers: int = 1, shard: str | tuple[int, int] | None = None, resume: bool = False,
+         progress: bool = True) -> GenerateResult:
+    """Generate scenes of a split into the dataset root `out` (the library entry of `coquad generate`).
+
+    `scenes`: names (`S1`) or keys (`sim/S1`), None for the whole split; `shard` `"i/n"` or (i, n):
+    every n-th scene from the i-th; `resume`: skip finished scenes. With `progress`, a line saying
+    what will be made, then progress bars. Raises GenerateError / SplitError on bad input."""
+    p = plan(split, out, scenes, shard, resume)
+    if progress:
+        print(p.describe(cfg), flush=True)
+    return run(p, cfg, workers=workers, progress=progress)

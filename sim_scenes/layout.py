@@ -163,7 +163,7 @@ class PlacedObject:
         return (self.pos[0] - e[0], self.pos[0] + e[0], self.pos[1] - e[1], self.pos[1] + e[1])
 
     def obb(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """(centre, full size along the box axes, yaw): the oriented box of DESIGN §6."""
+        """(centre, full size along the box axes, yaw): the instance's `obb` (docs/FORMAT.md §9.1)."""
         sz = np.asarray(self.asset.size, dtype=float)
         return np.array([self.pos[0], self.pos[1], self.pos[2] + sz[2] / 2]), sz, self.yaw
 

@@ -1,8 +1,8 @@
 """A Go2-sized quadruped with a head camera that walks a 2D path, in MuJoCo physics or kinematically.
 
-The robot is built in code with :class:`mujoco.MjSpec` (Go2 numbers from
-``shared/notes/generation.md`` §3.1: ≈15.2 kg, trunk box 0.376 × 0.094 × 0.114 m, thigh and calf
-0.213 m, foot spheres r 0.022, Go2 joint ranges and torque limits). The compiler is set to radians
+The robot is built in code with :class:`mujoco.MjSpec` (Go2 numbers, docs/GENERATION.md "The
+robot": ≈15.2 kg, trunk box 0.376 × 0.094 × 0.114 m, thigh and calf 0.213 m, foot spheres
+r 0.022, Go2 joint ranges and torque limits). The compiler is set to radians
 explicitly: MJCF/MjSpec angles default to degrees.
 
 Two motion modes return the same :class:`Walk`:
@@ -35,9 +35,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
+
+from coquad.geometry import make_T, matrix_to_quat_wxyz, quats_wxyz_to_matrices
+from sim_scenes.render import mujoco_module
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = [
     "WalkConfig", "Walk", "walk_path", "build_go2_spec", "leg_ik", "camera_mount", "camera_motion_stats",
@@ -45,7 +51,7 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------------------------
-# Go2 numbers (shared/notes/generation.md §3.1; numbers only, no files copied)
+# Go2 numbers (docs/GENERATION.md "The robot"; numbers only, no files copied)
 # ----------------------------------------------------------------------------------------------
 TRUNK_SIZE = (0.3762, 0.0935, 0.114)          # full box extents, m
 TRUNK_MASS = 6.921                              # kg, includes the head geoms
@@ -155,12 +161,6 @@ def camera_mount(camera_pitch_deg: float = 0.0, camera_height_offset: float = 0.
     return pos, R
 
 
-def _mat2quat(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    return q
-
-
 def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 200.0, kv: float = 5.0,
                    timestep: float = 0.002, camera_pitch_deg: float = 0.0, camera_height_offset: float = 0.0,
                    camera_forward_offset: float = 0.0, floor: bool = True) -> mujoco.MjSpec:
@@ -170,6 +170,7 @@ def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 
     feet are geoms ``{name}_{leg}_foot``. 12 position actuators (kp, kv, Go2 torque limits) in the
     same order as the joints. Only the feet, calves and trunk collide, and only with the world.
     Angles are radians (``compiler.degree = False``)."""
+    mujoco = mujoco_module(render=False)
     spec = mujoco.MjSpec()
     spec.modelname = name
     spec.compiler.degree = False                   # MjSpec / MJCF default is degrees
@@ -199,7 +200,7 @@ def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 
     trunk.add_geom(name=f"{name}_chin", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.047, 0, 0],
                    pos=[0.293, 0, -0.06], mass=0.2, rgba=[0.2, 0.2, 0.22, 1], **visual)
     cpos, cR = camera_mount(camera_pitch_deg, camera_height_offset, camera_forward_offset)
-    trunk.add_camera(name=camera_name, pos=cpos.tolist(), quat=_mat2quat(cR).tolist(), fovy=70.0)
+    trunk.add_camera(name=camera_name, pos=cpos.tolist(), quat=matrix_to_quat_wxyz(cR).tolist(), fovy=70.0)
     trunk.add_site(name=f"{name}_imu", pos=[0, 0, 0])
 
     for i, leg in enumerate(LEG_NAMES):
@@ -394,18 +395,6 @@ def polyline_distance(points_xy: np.ndarray, polyline: np.ndarray) -> np.ndarray
     return d.min(axis=1)
 
 
-def _yaw_of_quat(q: np.ndarray) -> float:
-    w, x, y, z = q
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def _rpy_to_mat(roll, pitch, yaw) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll), vectorised → (N,3,3)."""
     cr, sr = np.cos(roll), np.sin(roll)
@@ -424,22 +413,9 @@ def _rpy_to_mat(roll, pitch, yaw) -> np.ndarray:
     return R
 
 
-def _mat_to_quat_batch(R: np.ndarray) -> np.ndarray:
-    out = np.empty(R.shape[:-2] + (4,))
-    flat = R.reshape(-1, 3, 3)
-    o = out.reshape(-1, 4)
-    for i in range(len(flat)):
-        mujoco.mju_mat2Quat(o[i], np.ascontiguousarray(flat[i]).ravel())
-    return out
-
-
 def _camera_poses(base_xyz: np.ndarray, R_W_B: np.ndarray, cfg: WalkConfig) -> np.ndarray:
     cpos, cR = camera_mount(cfg.camera_pitch_deg, cfg.camera_height_offset, cfg.camera_forward_offset)
-    T = np.zeros((len(base_xyz), 4, 4))
-    T[:, :3, :3] = R_W_B @ (cR @ _CV_FROM_MJ)
-    T[:, :3, 3] = base_xyz + R_W_B @ cpos
-    T[:, 3, 3] = 1.0
-    return T
+    return make_T(R_W_B @ (cR @ _CV_FROM_MJ), base_xyz + R_W_B @ cpos)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -523,6 +499,7 @@ class _Follower:
 
 def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, start_yaw: float,
                   max_time_s: float) -> Walk:
+    mujoco = mujoco_module(render=False)
     spec = build_go2_spec("go2", "head", kp=cfg.kp, kv=cfg.kv, timestep=cfg.timestep,
                           camera_pitch_deg=cfg.camera_pitch_deg, camera_height_offset=cfg.camera_height_offset,
                           camera_forward_offset=cfg.camera_forward_offset)
@@ -548,7 +525,7 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
     frame_dt = 1.0 / cfg.fps
     n_max = int(math.floor(max_time_s * cfg.fps + 1e-9)) + 1
     qpos_rec = np.zeros((n_max, m.nq))
-    fell = bool(1.0 - 2.0 * (d.qpos[4] ** 2 + d.qpos[5] ** 2) < 0.5 or d.qpos[2] < 0.15)   # collapsed standing
+    fell = bool(quats_wxyz_to_matrices(d.qpos[3:7])[2, 2] < 0.5 or d.qpos[2] < 0.15)   # collapsed standing
     k_frame = 0
     k_step = 0                      # physics steps since t = 0
     next_ctrl = 0
@@ -564,10 +541,10 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
                 mujoco.mj_step(m, d, nstep=next_ctrl - k_step)
                 k_step = next_ctrl
             q = d.qpos
-            upz = 1.0 - 2.0 * (q[4] * q[4] + q[5] * q[5])
-            if upz < 0.5 or q[2] < 0.15:
+            R_W_B = quats_wxyz_to_matrices(q[3:7])  # the trunk's orientation (MuJoCo keeps q unit)
+            if R_W_B[2, 2] < 0.5 or q[2] < 0.15:  # trunk z axis tilted past 60°, or trunk down
                 fell = True
-            yaw = _yaw_of_quat(q[3:7])
+            yaw = math.atan2(R_W_B[1, 0], R_W_B[0, 0])
             vx, vy, wz = follower.command(q[:2].copy(), yaw, dt_c)
             amp = min(1.0, k_step * dt / ramp)
             # slow stride-gain adaptation: an open-loop trot slips, so the trunk is slower than the feet
@@ -579,9 +556,8 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
             vx *= stride_gain
             dz = None
             if cfg.attitude_gain:
-                w_, x_, y_, z_ = q[3:7]
-                roll = math.atan2(2 * (w_ * x_ + y_ * z_), 1 - 2 * (x_ * x_ + y_ * y_))
-                pitch = math.asin(max(-1.0, min(1.0, 2 * (w_ * y_ - z_ * x_))))
+                roll = math.atan2(R_W_B[2, 1], R_W_B[2, 2])
+                pitch = math.asin(max(-1.0, min(1.0, -R_W_B[2, 0])))
                 r = _HIP_POS + trot.feet
                 dz = cfg.attitude_gain * (roll * r[:, 1] - pitch * r[:, 0])
             feet = trot.step(dt_c, vx * amp, vy * amp, wz * amp, amp, dz)
@@ -599,10 +575,10 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
             break
     qpos_rec = qpos_rec[:n_frames].copy()
     base = qpos_rec[:, :3].copy()
-    R = np.stack([_quat_to_mat(qq) for qq in qpos_rec[:, 3:7]])
-    upz_all = R[:, 2, 2]
-    fell = bool(fell or np.any(upz_all < 0.5) or np.any(base[:, 2] < 0.15))
-    yaw = np.array([_yaw_of_quat(qq) for qq in qpos_rec[:, 3:7]])
+    R = quats_wxyz_to_matrices(qpos_rec[:, 3:7], normalise=True)
+    fell = bool(fell or np.any(R[:, 2, 2] < 0.5) or np.any(base[:, 2] < 0.15))
+    R_raw = quats_wxyz_to_matrices(qpos_rec[:, 3:7])
+    yaw = np.arctan2(R_raw[:, 1, 0], R_raw[:, 0, 0])
     times = np.arange(n_frames) * frame_dt
     return Walk(times=times, T_W_C=_camera_poses(base, R, cfg), base_xyz=base, base_yaw=yaw, path_xy=wp.copy(),
                 fell=fell, tracking_error_m=polyline_distance(base[:, :2], wp),
@@ -824,7 +800,7 @@ def _walk_kinematic(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, s
     phase = (phase0 + f * times) % 1.0
     feet = _steady_gait_feet(cfg, phase, v_body, wz, amp)
     qj = leg_ik(feet).reshape(n, 12)
-    qpos = np.concatenate([base, _mat_to_quat_batch(R), qj], axis=1)
+    qpos = np.concatenate([base, matrix_to_quat_wxyz(R), qj], axis=1)
     return Walk(times=times, T_W_C=_camera_poses(base, R, cfg), base_xyz=base, base_yaw=_wrap(yaw), path_xy=wp.copy(),
                 fell=False, tracking_error_m=polyline_distance(base[:, :2], wp), reached_end=bool(reached),
                 qpos=qpos, sim_time_s=float(times[-1]))

@@ -3,10 +3,10 @@
 One `SceneRenderer` wraps `mujoco.Renderer` for a compiled scene. The OpenGL backend is chosen
 automatically before MuJoCo is imported: EGL (Mesa llvmpipe) first, OSMesa as fallback, each
 probed in a subprocess because MuJoCo binds its GL backend at import time; if neither works the
-error says what to install. Facts this relies on (../shared/notes/feasibility.md §1):
-depth is planar z-depth in metres; background pixels read as the far plane; segmentation gives
-(geom id, object type); intrinsics fx = fy = H / (2 tan(fovy / 2)), OpenCV principal point
-((W − 1) / 2, (H − 1) / 2); a MuJoCo camera looks along −z with y up.
+error says what to install. Facts this relies on (docs/GENERATION.md, "MuJoCo facts the code
+relies on"): depth is planar z-depth in metres; background pixels read as the far plane;
+segmentation gives (geom id, object type); intrinsics fx = fy = H / (2 tan(fovy / 2)), OpenCV
+principal point ((W − 1) / 2, (H − 1) / 2); a MuJoCo camera looks along −z with y up.
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from coquad.clikit import require
 from coquad.errors import CoquadError
+from coquad.geometry import matrix_to_quat_wxyz, unproject
 
 #: OpenCV camera axes from MuJoCo camera axes (x right; y down instead of up; z forward instead of back).
 T_MJCAM_CV = np.diag([1.0, -1.0, -1.0])
@@ -42,7 +44,11 @@ _PROBE = (
 
 @lru_cache(maxsize=1)
 def select_gl_backend() -> str:
-    """Set MUJOCO_GL to a working headless backend (respecting one the user set) and return it."""
+    """Set MUJOCO_GL to a working headless backend (respecting one the user set) and return it.
+
+    Without mujoco installed this is one MissingExtraError naming `pip install "coquad[sim]"`,
+    not a failed probe."""
+    require("mujoco")
     if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL"):
         return os.environ["MUJOCO_GL"]
     wanted = os.environ.get("MUJOCO_GL")
@@ -62,9 +68,17 @@ def select_gl_backend() -> str:
     )
 
 
-def mujoco_module():
-    """`import mujoco` after the GL backend has been chosen."""
-    select_gl_backend()
+def mujoco_module(render: bool = True):
+    """`import mujoco` after the GL backend has been chosen: every module of sim_scenes imports
+    mujoco through this, so the choice comes first whichever module runs first.
+
+    With `render=False` (physics only) a machine without a working GL backend is not an error;
+    rendering later raises the RenderError that says what to install."""
+    try:
+        select_gl_backend()
+    except RenderError:
+        if render:
+            raise
     import mujoco
 
     return mujoco
@@ -74,13 +88,6 @@ def intrinsics(width: int, height: int, fovy_deg: float) -> np.ndarray:
     """K of a MuJoCo camera in the OpenCV pixel-centre convention."""
     f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
-
-
-def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    mujoco = mujoco_module()
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    return q
 
 
 class SceneRenderer:
@@ -136,7 +143,7 @@ class SceneRenderer:
         T = np.asarray(T_W_C, dtype=np.float64)
         R_mj = T[:3, :3] @ T_MJCAM_CV
         self.model.cam_pos[self.cam_id] = T[:3, 3]
-        self.model.cam_quat[self.cam_id] = quat_wxyz_from_matrix(R_mj)
+        self.model.cam_quat[self.cam_id] = matrix_to_quat_wxyz(R_mj)
         self.mujoco.mj_kinematics(self.model, self.data)
         self.mujoco.mj_camlight(self.model, self.data)
 
@@ -195,11 +202,10 @@ class SceneRenderer:
         """Independent check: (z-depth, instance id) at pixel centres by `mj_ray` (slow; for tests)."""
         mujoco = self.mujoco
         T = np.asarray(T_W_C, dtype=np.float64)
-        Kinv = np.linalg.inv(self.K)
         depths, ids = [], []
         geomid = np.zeros(1, dtype=np.int32)
-        for u, v in np.asarray(uv):
-            d_C = Kinv @ np.array([u, v, 1.0])
+        for u, v in np.asarray(uv, dtype=np.float64):
+            d_C = unproject(u, v, 1.0, self.K)
             d_W = T[:3, :3] @ d_C
             dist = mujoco.mj_ray(self.model, self.data, T[:3, 3], d_W, None, 1, -1, geomid)
             depths.append(dist if dist >= 0 else np.nan)  # d_C has z = 1: the ray parameter is z-depth

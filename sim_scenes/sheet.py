@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from coquad.dataset import Dataset
+from coquad.relations import Box
 
 
 def _colour_ids(ids: np.ndarray) -> np.ndarray:
@@ -56,10 +57,9 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
     for x0, x1, y0, y1, _h in extra["summary"]["room"].get("partitions", []):
         ax.fill([x0, x1, x1, x0], [y0, y0, y1, y1], color="k")
     for o in extra["layout"]:
-        c, s, yaw = np.array(o["obb_center"]), np.array(o["obb_size"]), o["yaw_rad"]
-        R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-        corners = (R @ (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * s[:2] / 2).T).T + c[:2]
-        ax.fill(*corners.T, alpha=0.25 if o["anchor"] != "support" else 0.6,
+        c = np.array(o["obb_center"])
+        fp = Box(o["id"], o["category"], c, o["obb_size"], o["yaw_rad"]).footprint
+        ax.fill(*np.r_[fp, fp[:1]].T, alpha=0.25 if o["anchor"] != "support" else 0.6,
                 color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(o["anchor"], "grey"))
         if o["anchor"] not in ("support",):
             ax.text(c[0], c[1], o["category"], fontsize=6, ha="center", va="center")

@@ -6,7 +6,7 @@ something to hold on to: a blank wall defeats the registration between the two r
 even the plain-looking surfaces (painted plaster, plastic) carry stains, mottling and marks that
 do not repeat.
 
-How the images are used in MuJoCo (feasibility.md §1):
+How the images are used in MuJoCo (docs/GENERATION.md, "MuJoCo facts the code relies on"):
 
 - walls, floor and ceiling are planes with `type="2d"` textures mapped once per plane; pass a
   non-square `(H, W)` with W/H equal to the surface's aspect and its size in metres (`metres=`)

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.adapters.masks import REASONGROUNDER_BACKGROUND_RGB, query_view_index
 from coquad.cli import main as coquad_main
 from coquad.dataset import Dataset
 from coquad.evaluate import Evaluator, evaluate
 from coquad.geometry import Sim3, random_rotation
 from coquad.io import rle_decode
 from coquad.submission import load_submission
+from interop.adapters.masks import REASONGROUNDER_BACKGROUND_RGB
+from interop.query_views import query_view_index
 
 KEY = "sim/T0"
 

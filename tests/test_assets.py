@@ -21,6 +21,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 cv2 = pytest.importorskip("cv2")
 
+from coquad.geometry import quat_multiply_wxyz  # noqa: E402
 from sim_scenes import textures as tx  # noqa: E402
 from sim_scenes.assets import (  # noqa: E402
     CATEGORIES, PLACEMENTS, Asset, add_asset_to_body, asset_bounds, lathe_mesh, make_asset, part_bounds,
@@ -288,19 +289,13 @@ def _room_spec(seed: int, n_assets: int = 30):
     for i, (x, y, qz) in enumerate(((0, 3, 0), (0, -3, math.pi), (3, 0, -math.pi / 2), (-3, 0, math.pi / 2))):
         q = [math.cos(qz / 2), 0, 0, math.sin(qz / 2)]
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[x, y, 1.4], size=[3, 1.4, 0.1],
-                                quat=(np.array(mujoco_quat_mul(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]))).tolist(),
+                                quat=quat_multiply_wxyz(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]).tolist(),
                                 material=f"room_mat{i + 1}")
     cats = [CATEGORIES[int(k)] for k in rng.integers(0, len(CATEGORIES), n_assets)]
     for k, cat in enumerate(cats):
         body = spec.worldbody.add_body(name=f"obj{k}", pos=[float(v) for v in rng.uniform(-2.5, 2.5, 2)] + [0.0])
         add_asset_to_body(spec, body, make_asset(cat, rng), f"obj{k}")
     return spec
-
-
-def mujoco_quat_mul(a, b):
-    out = np.zeros(4)
-    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
-    return out
 
 
 def test_room_scene_compiles_quickly():

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -59,7 +60,8 @@ def test_icp_recovers_a_small_perturbation_of_the_truth(icp_toy, tmp_path):
                         "--quiet"]) == 0
     before = evaluate(icp_toy, tmp_path / "init")["scenes"]["sim/T0"]["registration"]
     after = evaluate(icp_toy, out)["scenes"]["sim/T0"]["registration"]
-    T_est = Sim3.from_json(json.loads((out / "submission.json").read_text())["scenes"]["sim/T0"]["registration"]["T_B_to_A"])
+    T_est = Sim3.from_json(
+        json.loads((out / "submission.json").read_text())["scenes"]["sim/T0"]["registration"]["T_B_to_A"])
     assert before["rot_deg"] == pytest.approx(3.0, abs=1e-6)
     assert after["rot_deg"] < 0.5
     assert np.linalg.norm(T_est.t - T_gt.t) < 0.02  # metres, |t_gt| ≈ 10 m
@@ -122,9 +124,8 @@ def test_bad_input_is_one_line_and_exit_2(toy_root, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(ln.startswith("coquad run") for ln in err)
     assert not (tmp_path / "s").exists()  # nothing written half-way
-    with pytest.raises(SystemExit) as e:
-        coquad_main(["run", "baseline", "nosuch", str(toy_root), "--out", out])
-    assert e.value.code == 2
+    assert coquad_main(["run", "baseline", "nosuch", str(toy_root), "--out", out]) == 2  # a usage error
+    assert "invalid choice: 'nosuch'" in capsys.readouterr().err
     assert coquad_main(["run", "baseline", "identity", str(toy_root), "--out", out, "--quiet"]) == 0
     assert coquad_main(["run", "baseline", "identity", str(toy_root), "--out", out, "--quiet"]) == 2  # exists
     assert coquad_main(["run", "baseline", "identity", str(toy_root), "--out", out, "--quiet", "--merge"]) == 0
@@ -142,12 +143,13 @@ def test_registry_is_extensible_and_confs_override():
 
 
 def test_report_writes_a_markdown_leaderboard(toy_root, tmp_path):
-    from baselines.report import leaderboard
+    from pipelines.benchmark import leaderboard
 
     for name in ("identity", "icp"):
         assert coquad_main(["run", "baseline", name, str(toy_root), "--out", str(tmp_path / name), "--quiet"]) == 0
     md = leaderboard(toy_root, [tmp_path / "identity", tmp_path / "icp"], tmp_path / "board", reported=False)
     text = md.read_text()
-    assert "baseline:identity" in text and "baseline:icp" in text and "| Method |" in text
+    # the Method column's header (pandas pads the Markdown columns)
+    assert "baseline:identity" in text and "baseline:icp" in text and re.search(r"^\| Method +\|", text, re.M)
     assert (tmp_path / "board" / "identity" / "results.json").is_file()
     assert (tmp_path / "board" / "icp" / "results.json").is_file()

@@ -6,10 +6,17 @@ import json
 import numpy as np
 import pytest
 
-from calibration.cli import calibrate_main, import_main
 from calibration.transforms import T_from_json, pose_errors
 from coquad.cli import main as coquad_main
 from coquad.dataset import Dataset, check_dataset
+
+
+def calibrate_main(argv):
+    return coquad_main(["calibrate", *argv])
+
+
+def import_main(argv):
+    return coquad_main(["import", *argv])
 
 
 @pytest.fixture(scope="module")
@@ -93,26 +100,28 @@ def test_import_annotations_from_coco(run):
     assert abs(am.sum() - 201 * 151) < 500 and vis.sum() < am.sum() and not (vis & ~am).any()
     assert truth["A-q1"].visible_fraction == pytest.approx(vis.sum() / am.sum())
     # the same queries again: refused (no silent overwrite), nothing changed
+    from calibration.cli import import_annotations
     from calibration.importer import CaptureImportError
 
+    args = import_annotations.parser("coquad import annotations").parse_args(
+        [str(ds), "--scene", "real/R01", "--coco", str(run / "coco.json")])
     with pytest.raises(CaptureImportError, match="already exists"):
-        import_main(["annotations", str(ds), "--scene", "real/R01", "--coco", str(run / "coco.json")])
+        import_annotations.run(args)
     assert check_dataset(ds).ok
 
 
 def test_usage_errors_one_line_exit_2(run, capsys):
     assert coquad_main(["calibrate", "extrinsic", "--bogus"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("coquad calibrate: error:") and "\n" not in err
+    assert err.startswith("coquad calibrate extrinsic: error:") and "\n" not in err
     assert coquad_main(["calibrate", "poses", "--capture", str(run / "cap"), "--extrinsic", str(run / "nope.json"),
                         "--out", str(run / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("coquad calibrate: error:") and "nope.json" in err[-1]
+    assert err[-1].startswith("coquad calibrate poses: error:") and "nope.json" in err[-1]
     assert coquad_main(["import", "capture", str(run / "cap"), "--calib", f"A={run / 'A'}", "--out",
                         str(run / "ds2"), "--scene", "R02"]) == 2
     assert "no --calib for agent(s) B" in capsys.readouterr().err
     assert not (run / "ds2").exists() or not any((run / "ds2").rglob("scene.json"))
     for cmd in ("extrinsic", "sync", "poses", "simulate"):
-        with pytest.raises(SystemExit) as e:
-            calibrate_main([cmd, "--help"])
-        assert e.value.code == 0
+        assert calibrate_main([cmd, "--help"]) == 0
+        assert capsys.readouterr().out.startswith(f"usage: coquad calibrate {cmd}")

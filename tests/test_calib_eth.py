@@ -1,4 +1,4 @@
-"""Real captures: the ETH hand_eye_calibration sample sets (../shared/data/eth_handeye/README.md).
+"""Real captures: the ETH hand_eye_calibration sample sets (tests/data/eth_handeye/README.md).
 
 A hand-held PrimeSense camera tracked by Vicon (100 Hz), with camera-to-target poses from images
 (~30 Hz): the README gives residuals of about 8–10 mm / 0.85–1.1° per pose and δ of 20–30 ms
@@ -61,6 +61,6 @@ def test_robot_arm_sim_unsorted_duplicates(eth):
     c = res.candidates
     for m in ("tsai", "park", "horaud"):
         assert c[m]["trans_mm_median"] < 3.0 and c[m]["rot_deg_median"] < 0.3
-    assert c["daniilidis"]["trans_mm_median"] > 20.0  # the known failure (notes §1.3) ...
+    assert c["daniilidis"]["trans_mm_median"] > 20.0  # the known failure (docs/CALIBRATION.md, Method 3) ...
     assert res.method != "daniilidis"  # ... is not the one kept
     assert res.report["summary"]["trans_mm"]["median"] < 3.0

@@ -10,7 +10,8 @@ from calibration.extrinsic import ALL_METHODS, ExtrinsicError, consistency, refi
 from calibration.pipeline import calibrate, coarse_sync, observations_from_detections, problem
 from calibration.poses import RelativeMoCap
 from calibration.simulate import SimConfig, make_capture, synthetic_detections
-from calibration.transforms import make_T, pose_errors
+from calibration.transforms import pose_errors
+from coquad.geometry import invert_T, make_T, project_points, transform_points
 
 
 def _setup(cfg, noise_px, seed=1):
@@ -62,10 +63,8 @@ def test_opencv_mapping_direction(noise_free):
     X, Y = solve_linear(A[f], obs.B[f], "shah")
     dt, _ = consistency(A[f], obs.B[f], X, Y)
     assert dt.max() < 1e-6
-    from calibration.transforms import inv_T
-
-    Xw, Yw = solve_linear(inv_T(A[f]), obs.B[f], "shah")
-    assert np.median(consistency(inv_T(A[f]), obs.B[f], Xw, Yw)[0]) > 1e-3
+    Xw, Yw = solve_linear(invert_T(A[f]), obs.B[f], "shah")
+    assert np.median(consistency(invert_T(A[f]), obs.B[f], Xw, Yw)[0]) > 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -148,8 +147,6 @@ def test_rendered_board_detection_order_and_pnp(spec):
     pattern's (the 180° ambiguity resolved from the colouring), PnP within 1 mm / 0.1°."""
     from scipy.spatial.transform import Rotation
 
-    from calibration.boards import project
-
     rng = np.random.default_rng(0)
     img, S = render_board(spec)
     K = np.array([[690.0, 0, 479.5], [0, 690, 269.5], [0, 0, 1]])
@@ -165,7 +162,7 @@ def test_rendered_board_detection_order_and_pnp(spec):
             if d is None:
                 continue
             found += 1
-            err = np.linalg.norm(d.image_points - project(K, None, T, d.object_points), axis=1)
+            err = np.linalg.norm(d.image_points - project_points(K, transform_points(T, d.object_points)), axis=1)
             assert err.mean() < 0.2, (det_name, err.mean())
             p = solve_pnp(d, K)
             dt, dr = pose_errors(p.T_O_P, T)

@@ -6,7 +6,8 @@ import numpy as np
 
 from calibration.poses import GAP, OCCLUDED, OUTSIDE, PoseInterpolator, reference_poses
 from calibration.readers import clean_series
-from calibration.transforms import make_T, pose_errors, quat_xyzw_from_T
+from calibration.transforms import pose_errors
+from coquad.geometry import make_T, matrix_to_quat_xyzw
 
 
 def _analytic(t):
@@ -20,7 +21,7 @@ def _analytic(t):
 def _series(t, valid=None):
     T = _analytic(t)
     v = np.ones(len(t), bool) if valid is None else valid
-    return clean_series("body", t, T[:, :3, 3], quat_xyzw_from_T(T), v, "body")
+    return clean_series("body", t, T[:, :3, 3], matrix_to_quat_xyzw(T[:, :3, :3]), v, "body")
 
 
 def test_interpolation_accuracy_at_100hz():

@@ -67,7 +67,7 @@ def test_demo_runs_every_stage_end_to_end(tmp_path):
     (["--shard", "3/2"], "--shard must be i/n"),
     (["--resolution", "10x10"], "16–4096"),
     (["--resolution", "big"], "WIDTHxHEIGHT"),
-    (["--scenes", "S9"], "unknown scene"),
+    (["--scenes", "S9"], "no scene 'S9'"),
     (["--frames", "1"], "--frames must be"),
 ])
 def test_generate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, msg):

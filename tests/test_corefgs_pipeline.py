@@ -6,11 +6,15 @@ import math
 import numpy as np
 import pytest
 
+from coquad.clikit import is_available
 from coquad.geometry import Sim3, axis_angle_rotation, direction_angle_deg, rotation_angle_deg
 
 from conftest import run_cli
 
-pytest.importorskip("mujoco")
+# find_spec, not importorskip: importing mujoco here would bind it to no GL backend before
+# sim_scenes.render chooses one (it must come first)
+if not is_available("mujoco"):
+    pytest.skip("needs mujoco (the sim extra)", allow_module_level=True)
 pytest.importorskip("torch")
 
 

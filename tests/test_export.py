@@ -1,4 +1,4 @@
-"""baselines/export.py: COLMAP and nerfstudio exports of one agent, read back independently."""
+"""interop/export.py: COLMAP and nerfstudio exports of one agent, read back independently."""
 
 import json
 import shutil
@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines.export import ExportError, export_colmap, export_nerfstudio, main
 from coquad.dataset import Dataset
 from coquad.errors import CoquadError
 from coquad.io import read_png
 from coquad.toyscene import ToyConfig, make_toy_dataset
+from interop.export import ExportError, export_colmap, export_nerfstudio, main
 
 FRAMES = 5
 PPF = 300
@@ -270,7 +270,7 @@ def test_existing_output(scene, tmp_path):
 
 
 def test_failure_leaves_nothing(scene, tmp_path, monkeypatch):
-    import baselines.export as ex
+    import interop.export as ex
 
     def boom(*a, **k):
         raise ExportError("simulated failure")
@@ -288,7 +288,11 @@ def test_bad_points_per_frame(scene, tmp_path):
 
 
 def test_main_prints_one_line(toy, tmp_path, capsys):
-    assert main(str(toy), "sim/T0", "A", "colmap", str(tmp_path / "c")) == 0
+    from coquad.cli import main as cli_main
+
+    # `--scene` takes the scene's name as well as split/scene
+    assert cli_main(["export", str(toy), "--scene", "T0", "--agent", "A", "--format", "colmap",
+                     "--out", str(tmp_path / "c")]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and "colmap" in out[0] and "LA" in out[0]
     readme = (tmp_path / "c" / "README.txt").read_text()
@@ -322,7 +326,10 @@ def truth_sub(toy, tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def qv_A(toy, truth_sub, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("qv") / "A"
-    assert main(str(toy), "sim/T0", "A", "colmap", str(out), query_views=True, transform=str(truth_sub)) == 0
+    from coquad.cli import main as cli_main
+
+    assert cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap", "--out", str(out),
+                     "--query-views", "--transform", str(truth_sub)]) == 0
     return out
 
 
@@ -496,8 +503,9 @@ def _fake_masks(out: Path, root: Path, layout: str, scene) -> dict[str, np.ndarr
 def test_query_views_names_map_back_through_adapters(toy, scene, truth_sub, tmp_path, agent, transform, layout):
     """Masks named after the exported cameras come back to their query ids in `coquad adapt`'s
     matcher (by view number and text), given the export's view_order.txt."""
-    from baselines.adapters.masks import match_masks, read_view_order
     from coquad.io import rle_decode
+    from interop.adapters.masks import match_masks
+    from interop.query_views import read_view_order
 
     out = tmp_path / "exp"
     main(str(toy), "sim/T0", agent, "colmap", str(out), query_views=True,
@@ -616,7 +624,7 @@ def test_query_views_cli(toy, truth_sub, tmp_path, capsys):
 
 
 def test_query_views_failure_leaves_nothing(scene, tmp_path, monkeypatch):
-    import baselines.export as ex
+    import interop.export as ex
 
     def boom(*a, **k):
         raise ExportError("simulated failure")

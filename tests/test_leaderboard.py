@@ -162,26 +162,29 @@ def test_reported_and_reproduced_rows_are_kept_apart(two_results):
 def test_toy_results_render_all_formats(toy_results, tmp_path):
     for fmt in ("md", "latex", "csv", "html"):
         out = tmp_path / f"lb.{fmt}"
-        assert L.main([toy_results], True, fmt, str(out)) == 0
+        assert L.write([toy_results], True, fmt, str(out)) == [out]
         assert out.stat().st_size > 1000
     md = (tmp_path / "lb.md").read_text()
     assert "reproduced with coquad" in md and "T0" in md and "↓" in md and "**" in md
     assert "Table 4a" in md                                  # the disagreement note
 
 
-def test_main_stdout_and_errors(two_results, capsys, tmp_path):
-    assert L.main(two_results, False, "md", None) == 0
-    assert "| good | reproduced with coquad |" in capsys.readouterr().out
+def test_command_stdout_and_errors(two_results, capsys, tmp_path):
+    from coquad.clikit import run_command
+    from leaderboard.cli import leaderboard
+
+    assert run_command(leaderboard, [*two_results, "--format", "md"], "coquad leaderboard") == 0
+    assert re.search(r"\| good +\| reproduced with coquad +\|", capsys.readouterr().out)  # tabulate pads
     with pytest.raises(L.LeaderboardError, match="unknown format"):
-        L.main(two_results, False, "pdf", None)
+        L.render(two_results, False, "pdf")
     with pytest.raises(L.LeaderboardError, match="not found"):
-        L.main([str(tmp_path / "nope.json")], False, "md", None)
+        L.render([str(tmp_path / "nope.json")], False, "md")
     with pytest.raises(L.LeaderboardError, match="nothing to show"):
-        L.main([], False, "md", None)
+        L.write([], False, "md", None)
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "other"}')
     with pytest.raises(L.LeaderboardError, match="coquad-results/1"):
-        L.main([str(bad)], False, "md", None)
+        L.render([str(bad)], False, "md")
     from coquad.errors import CoquadError
     assert issubclass(L.LeaderboardError, CoquadError)
 
@@ -251,8 +254,11 @@ def test_html_well_formed_with_tables_and_charts(two_results):
     assert not p.errors and not p.stack
     tables = L.build_tables(L.load_results(two_results), L.load_reported())
     assert p.tables == len(tables) and p.svgs >= 3
-    assert "lbSort" in text and "http://" not in text.replace('xmlns="http://www.w3.org/2000/svg"', "")
-    assert "reproduced with coquad" in text and "<b>" in text
+    # matplotlib's SVG declares the XLink namespace too: a name, nothing fetched
+    for ns in ('xmlns="http://www.w3.org/2000/svg"', 'xmlns:xlink="http://www.w3.org/1999/xlink"'):
+        text = text.replace(ns, "")
+    assert "lbSort" in text and "http://" not in text
+    assert "reproduced with coquad" in text and "font-weight: bold" in text    # Styler's CSS for the best
 
 
 def test_csv_round_trips_via_pandas(two_results):

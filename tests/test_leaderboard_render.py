@@ -3,12 +3,11 @@
 import shutil
 import subprocess
 
-import numpy as np
 import pytest
 
 from conftest import CHROMIUM, chromium_screenshot
 
-from leaderboard.cli import main as leaderboard_main
+from leaderboard import write as write_leaderboard
 
 PDFLATEX = shutil.which("pdflatex")
 
@@ -25,7 +24,7 @@ def results_file(toy_root, tmp_path_factory):
 
 @pytest.mark.skipif(PDFLATEX is None, reason="pdflatex not installed (Debian: texlive-latex-recommended)")
 def test_latex_compiles_inside_a_paper(results_file, tmp_path):
-    leaderboard_main([results_file], True, "latex", str(tmp_path / "tables.tex"))
+    write_leaderboard([results_file], True, "latex", str(tmp_path / "tables.tex"))
     (tmp_path / "paper.tex").write_text(
         "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}\\usepackage{amssymb}"
         "\\begin{document}\\input{tables.tex}\\end{document}\n")
@@ -38,7 +37,7 @@ def test_latex_compiles_inside_a_paper(results_file, tmp_path):
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (Debian: chromium)")
 def test_html_page_renders_in_headless_chromium(results_file, tmp_path):
     page = tmp_path / "leaderboard.html"
-    leaderboard_main([results_file], True, "html", str(page))
+    write_leaderboard([results_file], True, "html", str(page))
     shot = tmp_path / "shot.png"
     r = chromium_screenshot(page, shot, tmp_path / "profile", "1280,2000")
     assert shot.is_file(), r.stderr[-2000:]

@@ -205,16 +205,16 @@ def test_sim3_exp_and_transform_match_numpy_geometry():
     ref = gm.transformed(Sim3(1.7, R.numpy(), [1.0, 2.0, 3.0]), "A")
     assert np.allclose(m2.numpy(), ref.means, atol=1e-5)
     # quaternions agree up to sign; compare the rotation matrices they give
-    Rt = rz.quat_wxyz_to_rotmat(q2).numpy()
-    Rn = rz.quat_wxyz_to_rotmat(torch.tensor(ref.quats_wxyz, dtype=torch.float64)).numpy()
+    Rt = rz.quats_wxyz_to_matrices(q2).numpy()
+    Rn = rz.quats_wxyz_to_matrices(torch.tensor(ref.quats_wxyz, dtype=torch.float64)).numpy()
     assert np.allclose(Rt, Rn, atol=1e-6)
     assert np.allclose(l2.numpy(), ref.log_scales, atol=1e-6)
     # and R(q') = R R(q)
-    assert np.allclose(Rt, R.numpy() @ rz.quat_wxyz_to_rotmat(q).numpy(), atol=1e-12)
+    assert np.allclose(Rt, R.numpy() @ rz.quats_wxyz_to_matrices(q).numpy(), atol=1e-12)
     # every Shepperd branch of the matrix → quaternion conversion
     for rv in ([0.1, 0.2, 0.3], [3.0, 0.1, 0.0], [0.0, 3.0, 0.1], [0.1, 0.0, 3.0]):
         Rm = torch.tensor(Rotation.from_rotvec(rv).as_matrix())
-        assert torch.allclose(rz.quat_wxyz_to_rotmat(rz.rotmat_to_quat_wxyz(Rm)), Rm, atol=1e-12)
+        assert torch.allclose(rz.quats_wxyz_to_matrices(rz.matrix_to_quat_wxyz(Rm)), Rm, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- geometry conventions

@@ -316,11 +316,14 @@ def test_main_trains_saves_and_reports(toy_root, tmp_path, toy_phi):
         main(toy_root, out, {"epochz": 3}, encoder=_FakeEncoder(toy_phi), progress=False)
 
 
-def test_cli_bad_input_is_one_line_and_exit_2(toy_root, tmp_path, capsys):
-    from methods.corefgs.relation_train import cli
+def test_bad_input_is_one_line_and_exit_2(toy_root, tmp_path, capsys):
+    """The library's error, through the guard every `coquad` command runs in (`coquad train
+    corefgs` is the command; relation_train has no CLI of its own)."""
+    from coquad.clikit import guarded
 
     out = tmp_path / "never.pt"
-    assert cli(["--data", str(toy_root), "--embedder", "colour", "--scenes", "T9", "--out", str(out)]) == 2
+    assert guarded("coquad train corefgs", lambda: main(toy_root, out, embed_fn=colour_embed_fn, scenes=["T9"],
+                                                          progress=False)) == 2
     err = capsys.readouterr().err.strip()
     assert "T9" in err and "\n" not in err and not out.exists()
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import CHROMIUM, chromium_screenshot
 
 from coquad.errors import CoquadError
-from coquad.report import ReportError, pick_queries, write_report
+from pipelines.report import ReportError, pick_queries, write_report
 
 from conftest import run_cli
 
@@ -103,7 +103,7 @@ def report(toy_root, runs, tmp_path_factory):
     subs, res = runs
     d = tmp_path_factory.mktemp("page")
     lb = d / "leaderboard.html"
-    from leaderboard.cli import main as leaderboard_main
+    from leaderboard import write as leaderboard_main
 
     leaderboard_main([str(p) for p in res.values()], False, "html", str(lb))
     out = write_report(d / "out" / "report.html", toy_root, SCENE, subs, res, leaderboard_html=lb, max_queries=4)
@@ -169,7 +169,7 @@ def test_report_structure_images_and_numbers(report, runs, toy_root):
         assert float(cells[6]) == pytest.approx(100 * fused, abs=0.06)
     assert len(scene_rows) == 2
     # the embedded leaderboard page's tables are there, without their sort script
-    assert any((t or "").startswith("table-") for t in {r["table"] for r in page.rows})
+    assert any((t or "").startswith("T_") for t in {r["table"] for r in page.rows})
     assert "onclick" not in report.read_text()
 
 

@@ -14,20 +14,18 @@ torch = pytest.importorskip("torch")
 cv2 = pytest.importorskip("cv2")
 
 from methods.corefgs import visual as V  # noqa: E402
+from methods.corefgs import visual_train as VT  # noqa: E402
 from methods.corefgs.visual import (  # noqa: E402
     CROP_SIZE,
     CropEmbedder,
-    CropSet,
     VisualError,
     VisualHead,
-    collect_training_crops,
     crop_inputs,
     load_crop_embedder,
     load_visual_head,
-    phrase,
     save_visual_head,
-    train_visual_head,
 )
+from methods.corefgs.visual_train import CropSet, collect_training_crops, phrase, train_visual_head  # noqa: E402
 
 K = np.array([[400.0, 0, 80], [0, 300.0, 60], [0, 0, 1]])
 
@@ -135,7 +133,7 @@ def test_augment_brightness_is_exact_on_the_object():
     m[0, 10:40, 10:40] = True
     img, ex = crop_inputs(rgb, m, None, K)
     conf = {"brightness": 0.1, "shift": 0.0, "scale": 0.0, "flip": False, "no_depth_prob": 0.0}
-    x, _, rec = V._augment(torch.from_numpy(img), torch.from_numpy(ex), conf, torch.Generator().manual_seed(0))
+    x, _, rec = VT._augment(torch.from_numpy(img), torch.from_numpy(ex), conf, torch.Generator().manual_seed(0))
     assert not rec.any()
     x = x.numpy()[0]
     inside, out = img[0, 3] == 1, img[0, 3] == 0
@@ -182,7 +180,7 @@ TINY = {"epochs": 10, "lr": 3e-3, "batch": 32, "width": 8, "seed": 0, "balance":
 @pytest.fixture(scope="module")
 def trained(minilm):
     crops = _crop_set(*_drawings(240, seed=1))
-    model, hist = train_visual_head(crops, minilm, {**V.confs["default"], **TINY})
+    model, hist = train_visual_head(crops, minilm, {**VT.confs["default"], **TINY})
     return model, hist
 
 
@@ -211,13 +209,13 @@ def test_held_out_scene_is_scored_and_not_trained_on(minilm):
     a = _crop_set(*_drawings(60, seed=5), scene="train/D0")
     b = _crop_set(*_drawings(30, seed=6), scene="train/D1")
     both = CropSet.concat([a, b])
-    model, hist = train_visual_head(both, minilm, {**V.confs["default"], **TINY, "epochs": 2, "val_scenes": ["D1"]})
+    model, hist = train_visual_head(both, minilm, {**VT.confs["default"], **TINY, "epochs": 2, "val_scenes": ["D1"]})
     assert hist["n_train"] == 60 and hist["n_val"] == 30 and hist["val_scenes"] == ["train/D1"]
     acc = hist["val_accuracy"]
     assert acc["n"] == 30 and set(acc) >= {"phrase", "category", "colour"}
     # the figure is what scoring D1 with the returned model gives
-    vocab = V.Vocabulary.of(a, b)
-    assert acc == V.accuracy(model, b, vocab, vocab.anchors(minilm))
+    vocab = VT.Vocabulary.of(a, b)
+    assert acc == VT.accuracy(model, b, vocab, vocab.anchors(minilm))
     with pytest.raises(VisualError):
         train_visual_head(both, minilm, {**TINY, "val_scenes": ["D0", "D1"]})
     with pytest.raises(VisualError):
@@ -317,8 +315,8 @@ def test_collect_training_crops_matches_instance_maps(toy_train):
 
 def test_main_trains_saves_and_records_meta(toy_train, tmp_path, minilm):
     out = tmp_path / "vh.pt"
-    conf = {**V.confs["default"], **TINY, "epochs": 2, "frame_step": 1, "min_pixels": 20, "val_scenes": ["T1"]}
-    summary = V.main(toy_train, out, conf=conf, encoder=minilm, progress=False)
+    conf = {**VT.confs["default"], **TINY, "epochs": 2, "frame_step": 1, "min_pixels": 20, "val_scenes": ["T1"]}
+    summary = VT.main(toy_train, out, conf=conf, encoder=minilm, progress=False)
     model, meta = load_visual_head(out)
     assert summary["bytes"] == out.stat().st_size < 5e6
     assert meta["scenes"] == ["train/T0", "train/T1"] and meta["val_scenes"] == ["train/T1"]

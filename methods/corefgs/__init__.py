@@ -2,8 +2,9 @@
 
 Stages (each a module with a `confs` dict and a `main()`): `mapping` (local semantic Gaussian maps),
 `coarse` (cross-agent Sim(3) from two-view geometry), `refine` (rendering-based Sim(3) refinement,
-L_CAA), and the query side (`parse`, `text_encoder`, `relevancy`, `association`, `relation_graph`).
-`run` composes them into a submission.
+L_CAA), and the query side (`referring`, with `parse`, `text_encoder`, `visual`, `relevancy`,
+`association`, `relation_graph`). `run.main` composes them into a submission; `visual_train` and
+`relation_train` train the learned parts. The commands are in `cli` (docs/METHOD.md).
 """
 
 import os

@@ -1,5 +1,5 @@
-"""Cross-map instance association (CoRef-GS §III-D, "Cross-map Instance Association"; method
-notes §7).
+"""Cross-map instance association (CoRef-GS §III-D, "Cross-map Instance Association";
+docs/METHOD.md §4.8).
 
 Each local leaf instance is summarised by a semantic descriptor e, a robust 3D centroid c and an
 axis-aligned box B (`LeafSummary`). For a leaf i of map A and a leaf j of map B brought into A's

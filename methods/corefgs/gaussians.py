@@ -43,15 +43,6 @@ class GaussianMapError(CoquadError):
     """A Gaussian map that is malformed (shapes, dtypes, non-finite values) or an unreadable file."""
 
 
-def quat_multiply_wxyz(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Hamilton product q1 ⊗ q2 of quaternions (…, 4) in w, x, y, z order: R(q1⊗q2) = R(q1) R(q2)."""
-    w1, v1 = q1[..., :1], q1[..., 1:]
-    w2, v2 = q2[..., :1], q2[..., 1:]
-    w = w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True)
-    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
-    return np.concatenate([w, v], axis=-1)
-
-
 @dataclass(eq=False)
 class GaussianMap:
     """N Gaussians in one frame. Arrays are cast to their dtypes on construction and the shapes
@@ -171,15 +162,14 @@ class GaussianMap:
         μ' = s R μ + t; q' = q_R ⊗ q (so R(q') = R R(q)); log scales + log s, i.e. the
         covariance R Σ Rᵀ s². Opacity, colours, features and leaf ids are unchanged.
         """
-        from coquad.geometry import Sim3, matrix_to_quat_xyzw
+        from coquad.geometry import Sim3, matrix_to_quat_wxyz, quat_multiply_wxyz
 
         if not isinstance(S, Sim3):
             try:
                 S = Sim3.from_se3(S)
             except AttributeError:
                 raise GaussianMapError(f"transformed needs a Sim3 or SE3, got {type(S).__name__}") from None
-        q_xyzw = matrix_to_quat_xyzw(S.R)
-        q_R = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])
+        q_R = matrix_to_quat_wxyz(S.R)
         q = quat_multiply_wxyz(q_R[None], self.quats_wxyz.astype(np.float64))
         q /= np.linalg.norm(q, axis=1, keepdims=True).clip(1e-30)
         return GaussianMap(

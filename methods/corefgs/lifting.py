@@ -26,7 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
+from coquad.geometry import project_points, transform_points
 
 confs = {
     "default": {
@@ -61,19 +63,15 @@ def project_visible(means_L: np.ndarray, T_L_C: np.ndarray, K: np.ndarray, depth
     """The Gaussians whose means project inside the image and agree with its depth (OpenCV
     pinhole, pixel centres at integers), with the segment id under each."""
     H, W = depth_m.shape
-    T_C_L = np.linalg.inv(T_L_C)
-    X = means_L @ T_C_L[:3, :3].T + T_C_L[:3, 3]
+    X = transform_points(np.linalg.inv(T_L_C), means_L)
     z = X[:, 2]
-    front = z > 0.05
-    zs = np.where(front, z, 1.0)
-    u = np.rint(K[0, 0] * X[:, 0] / zs + K[0, 2]).astype(np.int64)
-    v = np.rint(K[1, 1] * X[:, 1] / zs + K[1, 2]).astype(np.int64)
-    ok = front & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    idx = np.nonzero(ok)[0]
-    d = depth_m[v[idx], u[idx]]
+    front = np.nonzero(z > 0.05)[0]
+    u, v = np.rint(project_points(K, X[front])).astype(np.int64).T
+    ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    idx, u, v = front[ok], u[ok], v[ok]
+    d = depth_m[v, u]
     vis = np.isfinite(d) & (np.abs(z[idx] - d) < tol_m + tol_rel * z[idx])
-    idx = idx[vis]
-    return FrameProjection(frame, idx, segments[v[idx], u[idx]].astype(np.int64))
+    return FrameProjection(frame, idx[vis], segments[v[vis], u[vis]].astype(np.int64))
 
 
 def project_frames(means_L: np.ndarray, scene, agent: str, frames: list[int], conf: dict) -> list[FrameProjection]:
@@ -157,6 +155,6 @@ def lift_segments(num_gaussians: int, projections: list[FrameProjection], conf: 
 
 def main(gmap, scene, agent: str, conf: dict | str = "default") -> np.ndarray:
     """Leaf ids (N,) of an agent's GaussianMap (in its local frame) from its masks2d."""
-    conf = confs[conf] if isinstance(conf, str) else conf
+    conf = resolve_conf(confs, conf, what="lifting conf")
     frames = list(range(0, len(scene.timestamps(agent)), conf["frame_stride"]))
     return lift_segments(len(gmap), project_frames(gmap.means, scene, agent, frames, conf), conf)

@@ -2,7 +2,7 @@
 
 Stages (each a function; `main` composes them):
 
-1. `seed_gaussians` — SplaTAM-style seeding (../shared/notes/method.md §2): one Gaussian per
+1. `seed_gaussians` — SplaTAM-style seeding (docs/METHOD.md §4.3): one Gaussian per
    back-projected pixel of a strided keyframe, scale σ = z·stride/f, colour = pixel,
    de-duplicated on a voxel grid keeping the nearest observation (finest footprint); flattened
    along the depth map's surface normal to a surfel (thickness 0.1·σ) where the normal is reliable.
@@ -25,11 +25,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
+from coquad.geometry import pixel_grid, quats_wxyz_z_to, transform_points, unproject
 from methods.corefgs.gaussians import GaussianMap
+
+if TYPE_CHECKING:
+    import torch
 
 confs = {
     "default": {
@@ -85,25 +91,23 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: i
     """Points (M, 3) in the local frame, their depth z and pixel indices (v, u) at `stride`; with
     `with_normals` also unit surface normals (M, 3) in the local frame, facing the camera, from the
     cross product of the depth map's central differences ±stride (NaN rows where a neighbour is
-    missing or lies across a depth jump of more than 10 % of z: no reliable tangent plane there)."""
+    missing or lies across a depth jump of more than 10 % of z: no reliable tangent plane there).
+
+    Not `coquad.geometry.backproject_depth`: the normals need the whole strided grid (neighbours
+    of invalid pixels included), and the valid depths here are 0.05 m < z < max_depth."""
     H, W = depth_m.shape
-    v, u = np.mgrid[stride // 2:H:stride, stride // 2:W:stride]
+    v, u = pixel_grid(H, W, stride, stride // 2)
     z = depth_m[v, u]
     ok = np.isfinite(z) & (z > 0.05) & (z < max_depth)
-
-    def unproject(vv, uu, zz):
-        # invalid depths (inf, NaN) give non-finite points, masked out by `ok` afterwards
-        with np.errstate(invalid="ignore"):
-            return np.stack([(uu - K[0, 2]) / K[0, 0] * zz, (vv - K[1, 2]) / K[1, 1] * zz, zz], axis=-1)
-
-    p_grid = unproject(v, u, z)
+    # invalid depths (inf, NaN) give non-finite points, masked out by `ok` afterwards
+    p_grid = unproject(u, v, z, K)
     if with_normals:
         d = np.where(np.isfinite(depth_m), depth_m, 0.0)
         vp, vm = np.clip(v + stride, 0, H - 1), np.clip(v - stride, 0, H - 1)
         up, um = np.clip(u + stride, 0, W - 1), np.clip(u - stride, 0, W - 1)
         zs = [d[v, up], d[v, um], d[vp, u], d[vm, u]]
-        du = unproject(v, up, zs[0]) - unproject(v, um, zs[1])
-        dv = unproject(vp, u, zs[2]) - unproject(vm, u, zs[3])
+        du = unproject(up, v, zs[0], K) - unproject(um, v, zs[1], K)
+        dv = unproject(u, vp, zs[2], K) - unproject(u, vm, zs[3], K)
         n_C = np.cross(du, dv)
         n_C /= np.maximum(np.linalg.norm(n_C, axis=-1, keepdims=True), 1e-12)
         smooth = np.all([(zk > 0.05) & (np.abs(zk - z) < 0.1 * z) for zk in zs], axis=0)
@@ -112,19 +116,10 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: i
         n_C[flip] *= -1
         n_C = n_C[ok]
     v, u, z, p_C = v[ok], u[ok], z[ok], p_grid[ok]
-    pts = p_C @ T_L_C[:3, :3].T + T_L_C[:3, 3]
+    pts = transform_points(T_L_C, p_C)
     if with_normals:
         return pts, z, np.stack([v, u], axis=1), n_C @ T_L_C[:3, :3].T
     return pts, z, np.stack([v, u], axis=1)
-
-
-def _quat_z_to(n: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) rotating the z axis onto the unit vectors n (M, 3):
-    q ∝ (1 + z·n, z × n); the antipodal case n = −z takes a half-turn about x."""
-    q = np.stack([1.0 + n[:, 2], -n[:, 1], n[:, 0], np.zeros(len(n))], axis=1)
-    anti = q[:, 0] < 1e-6
-    q[anti] = [0.0, 1.0, 0.0, 0.0]
-    return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)
 
 
 def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> GaussianMap:
@@ -132,7 +127,7 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
 
     Scale σ = z·stride/f (the pixel footprint, SplaTAM). With `surfel_thickness` (a fraction of
     σ) each Gaussian whose pixel has a reliable depth tangent plane is flattened along the surface
-    normal (method.md §2's option): a flat splat renders the surface's depth from any viewpoint,
+    normal (docs/METHOD.md §4.3's option): a flat splat renders the surface's depth from any viewpoint,
     where an isotropic blob's depth depends on where it is seen from."""
     K = np.asarray(scene.camera(agent).K, float)
     f = 0.5 * (K[0, 0] + K[1, 1])
@@ -165,7 +160,7 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
         normals = np.concatenate(N)[keep]
         flat = np.all(np.isfinite(normals), axis=1)
         quats = np.tile(np.float32([1, 0, 0, 0]), (len(P), 1))
-        quats[flat] = _quat_z_to(normals[flat])
+        quats[flat] = quats_wxyz_z_to(normals[flat]).astype(np.float32)
         log_scales[flat, 2] += math.log(thin)
     o = conf["opacity_init"]
     return GaussianMap.from_arrays(
@@ -298,7 +293,7 @@ def cluster_leaves(gmap: GaussianMap, conf: dict) -> np.ndarray:
 
 def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = False) -> LocalMap:
     """The local semantic Gaussian map of `agent` of a coquad.dataset.Scene, in its local frame."""
-    conf = confs[conf] if isinstance(conf, str) else conf
+    conf = resolve_conf(confs, conf, DEFAULT_CONF, "mapping conf")
     t0 = time.time()
     n = len(scene.timestamps(agent))
     keyframes = list(range(0, n, conf["keyframe_stride"]))

@@ -2,7 +2,7 @@
 
 The paper parses a query into a spatial triplet (T, R, O) with a DistilBERT spatial-role parser
 trained on SpRL-2012. Neither those weights nor SpRL ship offline, so this is a deterministic
-stand-in (method notes §7): a relation lexicon matched longest-first over the tokens, with the
+stand-in (docs/METHOD.md §4.9): a relation lexicon matched longest-first over the tokens, with the
 noun phrase before it the target and the one after it the landmark.
 
 Relation names are coquad.relations' predicate names (`RELATIONS`: left_of, right_of,

@@ -1,6 +1,6 @@
 """A differentiable 3D Gaussian splatting rasterizer in plain torch, for CPUs.
 
-Math (notes/method.md §1.3, Inria 3DGS / gsplat conventions):
+Math (docs/METHOD.md §4.1, Inria 3DGS / gsplat conventions):
   * camera frame x right, y down, z forward (OpenCV); μ_c = R_cw μ + t_cw, culled where z < near;
   * EWA splatting (Zwicker et al. 2002; Kerbl et al. 2023 eq. 5): Σ2 = J W Σ Wᵀ Jᵀ + ε I with
     Σ = R S Sᵀ Rᵀ, J the projection Jacobian at the (fov-clamped) mean, ε = 0.3 px² (gsplat eps2d);
@@ -10,7 +10,7 @@ Math (notes/method.md §1.3, Inria 3DGS / gsplat conventions):
     w_k = α_k T_k, stopping once T_k < 1e-4; colour Σ w c + T_end·bg, alpha 1 − T_end = Σ w,
     expected depth Σ w z / Σ w, median depth the z at which T first drops below 0.5.
 
-Design (notes/method.md §1.4, "packed pairs, exact compositing"): every (pixel, Gaussian) pair
+Design (docs/METHOD.md §4.2, "packed pairs, exact compositing"): every (pixel, Gaussian) pair
 inside a Gaussian's footprint is enumerated (without grad) in bands of rows, pairs with α < 1/255
 are dropped, the rest sorted by (pixel, depth rank), pairs behind the early-termination point
 (T < 1e-4) dropped too, α recomputed with grad on the kept pairs and composited with a float64
@@ -129,9 +129,12 @@ class RenderOutput:
 # ---------------------------------------------------------------------------- small math
 
 
-def quat_wxyz_to_rotmat(q: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (…, 3, 3) of quaternions (…, 4) in w, x, y, z order (normalised here)."""
-    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+def quats_wxyz_to_matrices(q: torch.Tensor, normalise: bool = True) -> torch.Tensor:
+    """Rotation matrices (…, 3, 3) of quaternions (…, 4) in w, x, y, z order, differentiable
+    (`coquad.geometry.quats_wxyz_to_matrices` in torch). Normalised by default, unlike the numpy
+    kernel's: the rasterizer's quaternions are optimised and need not stay unit."""
+    if normalise:
+        q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     w, x, y, z = q.unbind(-1)
     return torch.stack([
         1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
@@ -141,7 +144,8 @@ def quat_wxyz_to_rotmat(q: torch.Tensor) -> torch.Tensor:
 
 
 def quat_multiply_wxyz(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-    """Hamilton product q1 ⊗ q2 (w, x, y, z), broadcasting: R(q1 ⊗ q2) = R(q1) R(q2)."""
+    """Hamilton product q1 ⊗ q2 (w, x, y, z), broadcasting: R(q1 ⊗ q2) = R(q1) R(q2)
+    (`coquad.geometry.quat_multiply_wxyz` in torch)."""
     w1, v1 = q1[..., :1], q1[..., 1:]
     w2, v2 = q2[..., :1], q2[..., 1:]
     v1, v2 = torch.broadcast_tensors(v1, v2)
@@ -150,9 +154,12 @@ def quat_multiply_wxyz(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
     return torch.cat([w, v], dim=-1)
 
 
-def rotmat_to_quat_wxyz(R: torch.Tensor) -> torch.Tensor:
-    """Unit quaternion (w, x, y, z) of one 3×3 rotation, differentiable (Shepperd's method:
-    the branch with the largest of 1 ± m00 ± m11 ± m22 keeps the square root well away from 0)."""
+def matrix_to_quat_wxyz(R: torch.Tensor) -> torch.Tensor:
+    """Unit quaternion (w, x, y, z) of one 3×3 rotation, differentiable (`coquad.geometry.
+    matrix_to_quat_wxyz` in torch, for one matrix). Shepperd's method: the branch with the largest
+    of 1 ± m00 ± m11 ± m22 (= 4 q_k²) keeps the square root well away from 0. That branch's
+    component comes out positive, so w > 0 for every rotation of less than 90° (the numpy kernel
+    always gives w ≥ 0); q and −q are the same rotation."""
     m = R
     d = torch.stack([1 + m[0, 0] + m[1, 1] + m[2, 2], 1 + m[0, 0] - m[1, 1] - m[2, 2],
                      1 - m[0, 0] + m[1, 1] - m[2, 2], 1 - m[0, 0] - m[1, 1] + m[2, 2]])
@@ -178,7 +185,7 @@ def _skew(w: torch.Tensor) -> torch.Tensor:
 
 def sim3_exp(omega: torch.Tensor, t: torch.Tensor, log_s: torch.Tensor
              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(s, R, t) = (exp(log_s), exp([ω]×), t): the refinement's Sim(3) parametrisation (method.md §7).
+    """(s, R, t) = (exp(log_s), exp([ω]×), t): the refinement's Sim(3) parametrisation (docs/METHOD.md §4.7).
 
     The translation is used as is (not the group exponential's V·t), so the three parts stay
     decoupled for Adam. Differentiable in all of omega (3,), t (3,) and log_s ().
@@ -202,7 +209,7 @@ def transform_gaussians(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scale
     if R.shape != (3, 3) or t.shape != (3,):
         raise RasterizerError(f"transform_gaussians needs R (3, 3) and t (3,), got {tuple(R.shape)}, {tuple(t.shape)}")
     means2 = s * (means @ R.T) + t
-    quats2 = quat_multiply_wxyz(rotmat_to_quat_wxyz(R)[None], quats_wxyz)
+    quats2 = quat_multiply_wxyz(matrix_to_quat_wxyz(R)[None], quats_wxyz)
     return means2, quats2, log_scales + torch.log(s)
 
 
@@ -283,7 +290,7 @@ def _conics(means, quats_wxyz, log_scales, opacity_logits, camera: Camera):
     opac = torch.sigmoid(opacity_logits)
     x, y, z = mc.unbind(-1)
     # Σ_cam = (R_cw R_q S)(R_cw R_q S)ᵀ, Kerbl et al. eq. 6, then EWA Σ2 = J Σ_cam Jᵀ + ε I
-    M = (R_cw @ quat_wxyz_to_rotmat(quats_wxyz)) * torch.exp(log_scales)[:, None, :]
+    M = (R_cw @ quats_wxyz_to_matrices(quats_wxyz)) * torch.exp(log_scales)[:, None, :]
     JM = _jacobian(mc, camera) @ M
     cov2 = JM @ JM.transpose(1, 2)
     a = cov2[:, 0, 0] + EPS2D
@@ -572,7 +579,7 @@ def brute_force_render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales
     front = torch.nonzero(mc[:, 2].detach() > near).squeeze(1)
     front = front[torch.sort(mc[front, 2].detach(), stable=True).indices]
     mc = mc[front]
-    Rq = quat_wxyz_to_rotmat(quats_wxyz[front])
+    Rq = quats_wxyz_to_matrices(quats_wxyz[front])
     S = torch.diag_embed(torch.exp(log_scales[front]))
     cov_world = Rq @ S @ S @ Rq.transpose(1, 2)
     J = _jacobian(mc, camera)

@@ -35,8 +35,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
-from coquad.geometry import Sim3
+from coquad.geometry import SE3, Sim3
 
 confs = {
     "default": {
@@ -132,7 +133,7 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
     """Leaf id → mean crop embedding over the segments it dominates (stage 1)."""
     from methods.corefgs import lifting
 
-    lconf = lifting.confs["default"]
+    lconf = resolve_conf(lifting.confs, what="lifting conf")
     K = np.asarray(scene.camera(agent).K, float)
     frames = list(range(0, len(scene.timestamps(agent)), conf["embed_frame_stride"]))
     acc: dict[int, np.ndarray] = {}
@@ -171,7 +172,7 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
 
 def semantic_map(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict | str = DEFAULT_CONF) -> SemanticMap:
     """An agent's map with one instance per embedded leaf, in the map's own frame (stage 1)."""
-    conf = confs[conf] if isinstance(conf, str) else conf
+    conf = resolve_conf(confs, conf, DEFAULT_CONF, "referring conf")
     emb = leaf_embeddings(gmap, scene, agent, embed_fn, conf)
     inst = []
     for lid in sorted(emb):
@@ -484,9 +485,7 @@ def query_pose_in(frame_agent: str, query_agent: str, T_Q_C: np.ndarray, S_B_to_
     if frame_agent == query_agent:
         return T_Q_C
     S = S_B_to_A if query_agent == "B" else S_B_to_A.inverse()
-    M = S.matrix() @ T_Q_C
-    M[:3, :3] /= S.scale
-    return M
+    return S.apply_to_pose(SE3.from_matrix(T_Q_C)).matrix()
 
 
 def answer_scene(scene, maps: dict, S_B_to_A: Sim3, models: Models, conf: dict | str = DEFAULT_CONF,
@@ -495,7 +494,7 @@ def answer_scene(scene, maps: dict, S_B_to_A: Sim3, models: Models, conf: dict |
     `maps[agent]` are the agents' GaussianMaps in their local frames (with leaf ids)."""
     from tqdm import tqdm
 
-    conf = confs[conf] if isinstance(conf, str) else conf
+    conf = resolve_conf(confs, conf, DEFAULT_CONF, "referring conf")
     t0 = time.time()
     sem = {ag: semantic_map(maps[ag], scene, ag, models.embed_fn, conf) for ag in ("A", "B")}
     t_sem = time.time() - t0

@@ -7,7 +7,7 @@ renders A's map (no grad, cached per view) and B's map moved by S (with grad) an
 
     L_CAA = Σ_p w_p (λ_rgb·|I_A − I_B|₁ + λ_d·|D_A − D_B|) / Σ_p w_p,   w_p = α_A(p)·α_B(p)
 
-with λ_rgb = 1 and the common-visibility weight w detached (method.md §7); the paper's λ_d = 0.2,
+with λ_rgb = 1 and the common-visibility weight w detached (docs/METHOD.md §4.7); the paper's λ_d = 0.2,
 ours 1.0 by default (see `confs`).
 """
 
@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
-from coquad.geometry import Sim3
+from coquad.geometry import Sim3, project_to_so3, rotation_angles_rad, transform_points
 
 confs = {
     # lr: the paper's 1e-2 for the translation (metres); ω (radians) and log s take lr·rot_lr_factor,
@@ -47,7 +48,10 @@ confs = {
                 "pair_refresh_px": 3.0,
                 # L_CAA is a local correction: a refined transform that turned more than this away
                 # from the coarse one fitted something other than the overlap (seen with sparse maps)
-                "max_correction_deg": 1.0},
+                "max_correction_deg": 1.0,
+                # optional: drop pixels where the two maps' depths differ by more than this (metres):
+                # they show different surfaces; None (off) by default
+                "depth_gate_m": None},
 }
 confs["fast"] = {**confs["default"], "iters": 120, "max_views": 6}
 DEFAULT_CONF = "default"
@@ -65,8 +69,7 @@ class RefineResult:
 
 def _in_view(means_A: np.ndarray, T_A_cam: np.ndarray, camera, margin: float = 0.2) -> np.ndarray:
     """Indices of points (already in A's frame) inside one view's frustum, with a margin."""
-    T_C_A = np.linalg.inv(T_A_cam)
-    pc = means_A @ T_C_A[:3, :3].T + T_C_A[:3, 3]
+    pc = transform_points(np.linalg.inv(T_A_cam), means_A)
     ok = pc[:, 2] > 0.05
     u, v = camera.project(pc[ok]).T
     mw, mh = margin * camera.width, margin * camera.height
@@ -91,7 +94,7 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
 
     from methods.corefgs.rasterizer import Camera, enumerate_pairs, render, sim3_exp
 
-    conf = confs[conf] if isinstance(conf, str) else conf
+    conf = resolve_conf(confs, conf, DEFAULT_CONF, "refine conf")
     if not views_T_A_cam:
         raise RefinementError("no common target views to refine on")
     if conf["estimate_scale"] != "auto":
@@ -198,13 +201,11 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     loss_after = total_loss()
     with torch.no_grad():
         s, R, t = sim3_exp(omega.double(), dt.double(), log_s.double())
-    from coquad.geometry import project_to_so3
-
     s, R, t = float(s), project_to_so3(R.numpy()), t.numpy()
     pv = p.numpy()
     delta = Sim3(s, R, pv + t - s * R @ pv)
     # the refinement only replaces the coarse transform when it lowered L_CAA over all target views
-    correction_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+    correction_deg = float(np.degrees(rotation_angles_rad(R)))
     accepted = loss_after < loss_before and correction_deg <= conf["max_correction_deg"]
     S = delta @ S_init if accepted else S_init
     return RefineResult(S, {"iters": len(losses), "views": len(cams_A), "pair_enumerations": n_enumerations[0],

@@ -11,26 +11,25 @@ At query time the node masks are the *visible* masks of candidates rendered from
 view, so visible GT masks are the matching training input.
 
 `collect_relation_samples` walks a split's finished scenes (annotations included: allowed for
-the train split only, DESIGN §3), `train_relation_gnn` (relation_graph.py) fits the network with
-predicate embeddings φ_R = Φ_text(relation_text(R)) from the MiniLM text encoder, and
-`evaluate_grounding` scores held-out views the way the query-time argmax uses the network.
-
-    python -m methods.corefgs.relation_train --data data [--conf default] [--embedder visual|colour]
-
-writes methods/corefgs/weights/relation_gnn.pt (format of `save_relation_gnn`).
+the train split only, docs/METHOD.md §4.10), `train_relation_gnn` (relation_graph.py) fits the
+network with predicate embeddings φ_R = Φ_text(relation_text(R)) from the MiniLM text encoder,
+and `evaluate_grounding` scores held-out views the way the query-time argmax uses the network.
+`main` does all of it and writes the weights (`save_relation_gnn`); `coquad train corefgs` runs
+it with the visual head's embeddings.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from coquad.confs import ConfError, resolve_conf
 from coquad.errors import CoquadError
+from coquad.geometry import invert_T, transform_points
 from coquad.relations import VIEW_DEPENDENT, RelationError, ViewFrame, as_box, get_relation, holds
 from coquad.relations import RELATIONS as _COQUAD_RELATIONS
 from methods.corefgs.relation_graph import (
@@ -41,6 +40,7 @@ from methods.corefgs.relation_graph import (
     edge_embeddings,
     relation_text,
 )
+from methods.corefgs.visual_train import annotated_scene_keys
 
 
 class RelationTrainError(CoquadError):
@@ -229,26 +229,15 @@ def view_sample(rgb: np.ndarray, depth_m: np.ndarray, instance_ids: np.ndarray, 
 # --------------------------------------------------------------------------- a split
 
 
-def finished_scenes(dataset_root: str | Path, split: str = "train") -> list[str]:
-    """Names of the scenes of `split` that are complete: public scene.json and annotations
-    gt.json both written (the generator writes scenes one by one and renames each at the end)."""
-    root = Path(dataset_root)
-    d = root / split
-    if not d.is_dir():
-        return []
-    return sorted(p.name for p in d.iterdir() if (p / "scene.json").is_file()
-                  and (root / "annotations" / split / p.name / "gt.json").is_file())
-
-
 def _box_depth_image(ids: np.ndarray, boxes: Mapping[int, Any], T_W_C: np.ndarray) -> np.ndarray:
     """Stand-in depth for query views (no depth on disk): each instance's pixels get the camera-frame
     z of its box centre; NaN elsewhere."""
     D = np.full(ids.shape, np.nan)
-    T_C_W = np.linalg.inv(T_W_C)
+    T_C_W = invert_T(T_W_C)
     for i in np.unique(ids[ids != 0]):
         b = boxes.get(int(i))
         if b is not None:
-            D[ids == i] = (T_C_W[:3, :3] @ b.center + T_C_W[:3, 3])[2]
+            D[ids == i] = transform_points(T_C_W, np.asarray(b.center)[None])[0, 2]
     return D
 
 
@@ -269,17 +258,7 @@ def collect_relation_samples(dataset_root: str | Path, split: str = "train", sce
         raise RelationTrainError(f"frame_step must be an integer ≥ 1, got {frame_step!r}")
     embed_fn = colour_embed_fn if embed_fn is None else embed_fn
     root = Path(dataset_root)
-    done = finished_scenes(root, split)
-    if scenes is None:
-        names = done
-    else:
-        names = [s.split("/", 1)[1] if "/" in s else s for s in scenes]
-        missing = [s for s in names if s not in done]
-        if missing:
-            raise RelationTrainError(f"{root}: scene(s) {', '.join(missing)} of split {split!r} are missing or "
-                                     "not finished (need scene.json and annotations gt.json)")
-    if not names:
-        raise RelationTrainError(f"{root}: no finished scene in split {split!r}")
+    names = [k.split("/", 1)[1] for k in annotated_scene_keys(root, split, scenes, RelationTrainError)]
     jobs = []  # (scene, ann, agent, kind, index)
     try:
         for name in names:
@@ -411,15 +390,11 @@ def predicate_embeddings_for(encoder=None, relations: Sequence[str] = TRAIN_RELA
     return {n: np.asarray(e, np.float64) for n, e in zip(names, emb)}
 
 
-def _resolve_conf(conf: str | Mapping) -> dict:
-    if isinstance(conf, str):
-        if conf not in confs:
-            raise RelationTrainError(f"unknown conf {conf!r}; known: {', '.join(confs)}")
-        return dict(confs[conf])
-    unknown = set(conf) - set(confs[DEFAULT_CONF])
-    if unknown:
-        raise RelationTrainError(f"unknown conf keys: {', '.join(sorted(unknown))}")
-    return {**confs[DEFAULT_CONF], **dict(conf)}
+def _resolve_conf(conf: str | Mapping | None) -> dict:
+    try:
+        return resolve_conf(confs, conf, DEFAULT_CONF, "relation GNN conf")
+    except ConfError as e:
+        raise RelationTrainError(str(e)) from None
 
 
 def _val_split(names: list[str], val: Any) -> tuple[list[str], list[str]]:
@@ -476,13 +451,7 @@ def _main(root: Path, out_path, c: dict, embed_fn, encoder, progress: bool, scen
 
     embed_fn = colour_embed_fn if embed_fn is None else embed_fn
     t0 = time.time()
-    done = finished_scenes(root, "train")
-    names = done if scenes is None else [s.split("/")[-1] for s in scenes]
-    missing = [n for n in names if n not in done]
-    if missing:
-        raise RelationTrainError(f"{root}: train scene(s) {', '.join(missing)} are missing or not finished")
-    if not names:
-        raise RelationTrainError(f"{root}: no finished scene in split 'train'")
+    names = [k.split("/", 1)[1] for k in annotated_scene_keys(root, "train", scenes, RelationTrainError)]
     train_names, val_names = _val_split(names, c["val_scenes"])
     if encoder is None:
         from methods.corefgs.text_encoder import default_encoder
@@ -543,53 +512,6 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-def _load_visual_embedder() -> tuple[EmbedFn, dict]:
-    """The shipped CropEmbedder's embed and the identity of its weights (for the meta)."""
-    try:
-        from methods.corefgs.visual import DEFAULT_WEIGHTS as VISUAL_WEIGHTS
-        from methods.corefgs.visual import load_crop_embedder
-    except ImportError as e:
-        raise RelationTrainError(f"--embedder visual needs methods.corefgs.visual ({e})") from None
-    from coquad.io import sha256_file
-
-    emb = load_crop_embedder()
-    return emb.embed, {"embedder_weights": Path(VISUAL_WEIGHTS).name,
-                       "embedder_weights_sha256": sha256_file(VISUAL_WEIGHTS)}
-
-
-def cli(argv: list[str] | None = None) -> int:
-    """`python -m methods.corefgs.relation_train`: train and write the weights; bad input → one line, exit 2."""
-    from coquad.cli import Parser
-
-    p = Parser(prog="python -m methods.corefgs.relation_train",
-               description="Train CoRef-GS's relation GNN on the finished train scenes, with labels from "
-                           "coquad.relations; writes the weights and prints held-out grounding accuracy.")
-    p.add_argument("--data", required=True, help="dataset root holding train/ and annotations/train/")
-    p.add_argument("--out", default=str(DEFAULT_WEIGHTS), help="weights file to write (default: %(default)s)")
-    p.add_argument("--conf", choices=sorted(confs), default=DEFAULT_CONF, help="training settings")
-    p.add_argument("--embedder", choices=("visual", "colour"), default="visual",
-                   help="node embeddings: the CropEmbedder (methods.corefgs.visual) or the weight-free colour stand-in")
-    p.add_argument("--scenes", help="comma-separated train scene names (default: every finished one)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    a = p.parse_args(argv)
-    try:
-        emb, extra = _load_visual_embedder() if a.embedder == "visual" else (colour_embed_fn, {})
-        scenes = [s.strip() for s in a.scenes.split(",") if s.strip()] if a.scenes else None
-        s = main(a.data, a.out, a.conf, emb, progress=not a.quiet, scenes=scenes, extra_meta=extra)
-    except CoquadError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if s["val_metrics"]:
-        print(f"held out {', '.join(s['val_scenes'])}:")
-        print(format_grounding(s["val_metrics"]))
-    print(f"wrote {s['out_path']} ({s['weights_bytes'] / 1024:.0f} KiB) in {s['seconds']['total']:.0f} s")
-    return 0
-
-
-__all__ = ["COLOUR_EMBED_DIM", "DEFAULT_WEIGHTS", "EmbedFn", "RelationTrainError", "TRAIN_RELATIONS", "cli",
-           "collect_relation_samples", "colour_embed_fn", "confs", "evaluate_grounding", "finished_scenes",
-           "format_grounding", "main", "predicate_embeddings_for", "view_sample"]
-
-
-if __name__ == "__main__":
-    sys.exit(cli())
+__all__ = ["COLOUR_EMBED_DIM", "DEFAULT_WEIGHTS", "EmbedFn", "RelationTrainError", "TRAIN_RELATIONS",
+           "collect_relation_samples", "colour_embed_fn", "confs", "evaluate_grounding", "format_grounding", "main",
+           "predicate_embeddings_for", "view_sample"]

@@ -1,4 +1,4 @@
-"""LangSplat / LERF relevancy of embeddings to a text query (CoRef-GS §III-C, method notes §3.2).
+"""LangSplat / LERF relevancy of embeddings to a text query (CoRef-GS §III-C, docs/METHOD.md §4.4).
 
 For an embedding φ (a leaf's or a pixel's), a query embedding q and canonical negatives c_i ∈
 {"object", "things", "stuff", "texture"} (LangSplat `eval/openclip_encoder.py`):
@@ -8,7 +8,7 @@ For an embedding φ (a leaf's or a pixel's), a query embedding q and canonical n
 
 with temperature T = 10. The sigmoid form is what is computed (one pass, stable); the tests
 check it against the softmax definition. LangSplat's T = 10 is tuned for CLIP cosines; in the
-MiniLM stand-in space the cosines spread differently (notes §3.2), so T is a parameter.
+MiniLM stand-in space the cosines spread differently (docs/METHOD.md §4.4), so T is a parameter.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`coquad run corefgs`: the CoRef-GS pipeline over a dataset's scenes, into a submission.
+"""The CoRef-GS pipeline over a dataset's scenes, into a submission (`main`; `coquad run corefgs`).
 
 Per scene: a local map per agent (`mapping`) → coarse S_B_to_A (`coarse`) → rendering refinement
 (`refine`, stage "full") → `T_B_to_A` in the submission → referring (`referring`: leaf semantics,
@@ -13,8 +13,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import Sequence
 
 from coquad.errors import CoquadError
 
@@ -93,32 +92,62 @@ def refer_scene(scene, maps: dict, S_B_to_A, cfg: RunConfig, models, progress: b
     return body, r["stats"]
 
 
-def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig = RunConfig(),
-         progress: bool = True) -> int:
+@dataclass
+class RunResult:
+    """What `main` wrote: the submission folder, the scenes run (keys, in order), those without a
+    transform (the coarse stage failed: scored as missing), the stats written beside the
+    submission, and the settings."""
+
+    path: Path
+    scenes: list[str]
+    failed: list[str]
+    stats: dict
+    config: RunConfig
+
+    @property
+    def submission(self) -> Path:
+        return self.path / "submission.json"
+
+    def summary(self) -> str:
+        """The one line `coquad run corefgs` prints."""
+        cfg = self.config
+        what = ("referring A/B/fused" + ("" if cfg.fusion else " without instance fusion")
+                if cfg.referring is not None else "no referring")
+        failed = f"; no transform for {', '.join(self.failed)}" if self.failed else ""
+        return f"wrote {self.submission} ({len(self.scenes)} scene(s), stage {cfg.stage}, {what}{failed})"
+
+
+def main(dataset: str, out: str, scenes: Sequence[str] | str | None = None, cfg: RunConfig = RunConfig(),
+         progress: bool = True) -> RunResult:
+    """CoRef-GS over the `scenes` of `dataset` (keys or names, as `--scenes` takes them: `S1` or
+    `sim/S1`; None: all), written to the new submission folder `out` with its stats and maps."""
     from tqdm import tqdm
 
+    from coquad.clikit import resolve_scenes
+    from coquad.confs import resolve_conf
     from coquad.dataset import Dataset
     from coquad.io import atomic_write_json
     from coquad.submission import MethodInfo, write_submission
+    from methods.corefgs import coarse, mapping, refine
 
     if cfg.stage not in STAGES:
         raise RunError(f"--stage must be one of {', '.join(STAGES)}, got {cfg.stage!r}")
     ds = Dataset(dataset)
-    keys = ds.scene_keys if not scenes else scenes
-    unknown = [k for k in keys if k not in ds.scene_keys]
-    if unknown:
-        raise RunError(f"scene(s) not in {dataset}: {', '.join(unknown)} (have {', '.join(ds.scene_keys)})")
+    keys = resolve_scenes(ds.scene_keys, scenes, dataset)
     outp = Path(out)
     if (outp / "submission.json").exists():
         raise RunError(f"{outp}/submission.json exists; choose a new folder")
+    # every conf name checked before any work
+    resolve_conf(mapping.confs, cfg.mapping, mapping.DEFAULT_CONF, "mapping conf")
+    resolve_conf(coarse.confs, cfg.coarse, coarse.DEFAULT_CONF, "coarse conf")
+    resolve_conf(refine.confs, cfg.refine, refine.DEFAULT_CONF, "refine conf")
     from methods.corefgs.coarse import CoarseAlignmentError
 
     models = None
     if cfg.referring is not None:
         from methods.corefgs import referring
 
-        if cfg.referring not in referring.confs:
-            raise RunError(f"unknown referring conf {cfg.referring!r} (have {', '.join(referring.confs)})")
+        resolve_conf(referring.confs, cfg.referring, referring.DEFAULT_CONF, "referring conf")
         models = referring.load_models(cfg.visual_weights, cfg.gnn_weights)
     body, stats, failed = {}, {}, []
     for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
@@ -147,7 +176,4 @@ def main(dataset: str, out: str, scenes: list[str] | None = None, cfg: RunConfig
     write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track,
                                       ["rgb", "depth", "poses", "masks2d"]), body)
     atomic_write_json(outp / "corefgs_stats.json", stats)
-    print(f"wrote {outp / 'submission.json'} ({len(body)} scene(s), stage {cfg.stage}, "
-          + ("referring A/B/fused" + ("" if cfg.fusion else " without instance fusion") if models else "no referring")
-          + (f"; no transform for {', '.join(failed)}" if failed else "") + ")")
-    return 0
+    return RunResult(outp, list(body), failed, stats, cfg)

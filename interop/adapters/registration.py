@@ -1,4 +1,4 @@
-"""Registration adapters: a `T_<X>_to_A` from what RegGS and PhotoReg write (method.md §6).
+"""Registration adapters: a `T_<X>_to_A` from what RegGS and PhotoReg write (docs/BASELINES.md §2).
 
 Neither method saves the map-to-map transform, so both recover it from point sets the method
 moved: camera centres (RegGS) or Gaussian means (PhotoReg), fitted with Umeyama's Sim(3)
@@ -7,18 +7,16 @@ moved: camera centres (RegGS) or Gaussian means (PhotoReg), fitted with Umeyama'
 
 from __future__ import annotations
 
+import argparse
 import re
 from pathlib import Path
 
 import numpy as np
 
 from coquad.dataset import Scene
-from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3, umeyama_alignment
 
-
-class AdapterError(CoquadError):
-    """A native output that cannot be read or does not fit the dataset."""
+from interop.adapters.base import Adapter, AdapterError, AdapterOutput, as_path
 
 
 def torch_load(path: Path, what: str):
@@ -160,3 +158,50 @@ def load_photoreg(native: Path, source1: Path, source2: Path, scene: Scene, agen
     else:
         raise AdapterError("one of --agent1/--agent2 must be A (the reference frame)")
     return T, {"gaussians": [len(x1), len(x2)]}
+
+
+# --------------------------------------------------------------------------- the adapters
+
+
+def _output(name: str, native: Path, scene: Scene, T: dict[str, Sim3]) -> AdapterOutput:
+    body = {"registration": {f"T_{a}_to_A": S.to_json() for a, S in T.items()}}
+    line = f"{name} → {scene.key}: " + ", ".join(
+        f"T_{a}_to_A scale {S.scale:.4g}, |t| {float((S.t ** 2).sum() ** 0.5):.4g}" for a, S in T.items())
+    return AdapterOutput(body, [f"{name} native output ({Path(native).name})"], [line])
+
+
+def read_reggs(native: str | Path, scene: Scene, frames: str | Path | None = None) -> AdapterOutput:
+    """RegGS's `estimated_c2w.ckpt` (folder or file) and its frame list (default
+    NATIVE/coquad_frames.txt) → `T_<X>_to_A`."""
+    T, _ = load_reggs(Path(native), as_path(frames), scene)
+    return _output("RegGS", Path(native), scene, T)
+
+
+def read_photoreg(native: str | Path, scene: Scene, source1: str | Path, source2: str | Path,
+                  agent1: str = "A", agent2: str = "B") -> AdapterOutput:
+    """PhotoReg's `gnew.pth` (or its folder) and the two source checkpoints → `T_<X>_to_A`."""
+    T, _ = load_photoreg(Path(native), Path(source1), Path(source2), scene, agent1, agent2)
+    return _output("PhotoReg", Path(native), scene, T)
+
+
+def _reggs_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("native", metavar="NATIVE_OUTPUT",
+                   help="RegGS output folder (holding estimated_c2w.ckpt) or the file")
+    p.add_argument("--frames", help="frame list, one 'AGENT FRAME' line per row of estimated_c2w.ckpt "
+                                    "(default: NATIVE_OUTPUT/coquad_frames.txt)")
+
+
+def _photoreg_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("native", metavar="NATIVE_OUTPUT", help="gnew.pth (or the folder holding it)")
+    p.add_argument("--source1", required=True, help="the checkpoint given as --start_checkpoint (chkpnt*.pth)")
+    p.add_argument("--source2", required=True, help="the checkpoint given as --start_checkpoint2")
+    p.add_argument("--agent1", default="A", help="agent whose map --source1 is (default: A)")
+    p.add_argument("--agent2", default="B", help="agent whose map --source2 is (default: B)")
+
+
+REGISTRATION_ADAPTERS: dict[str, Adapter] = {
+    "reggs": Adapter("reggs", "RegGS", "RegGS: estimated_c2w.ckpt of a joint run over both agents' frames",
+                     _reggs_arguments, read_reggs, ("frames",)),
+    "photoreg": Adapter("photoreg", "PhotoReg", "PhotoReg: gnew.pth and the two source checkpoints",
+                        _photoreg_arguments, read_photoreg, ("source1", "source2", "agent1", "agent2")),
+}

@@ -1,36 +1,29 @@
 """Referring-mask adapters: rendered masks of open-vocabulary / referring 3DGS methods → query ids.
 
-coquad's query views are numbered across agents (`query_view_index`): agent A's views v000, v001,
-… are 0, 1, …, then B's follow. Run a method with the query views as its evaluation cameras in
-that order and named `frame_{k+1:05d}` (the LERF naming these codes parse), and with each query's
-prompt. Each layout below is what the method's public code writes (method.md §6, and the code
-read where said); `n = k + 1` is the view number in the names:
-
-| method | file (relative to NATIVE) | mask |
-|---|---|---|
-| OpenGaussian | `<image_name>_<prompt>.png` in `renders_cluster_silhouette/` (image_name `frame_<n:05d>`) | gray > 10 (their IoU script) |
-| LangSplat, ReLaGS | `<n:05d>/chosen_<prompt>.png` (eval/evaluate_iou_loc.py) | > 127 (0/255, cv2.imwrite) |
-| LangSplatV2 | as LangSplat, or `pred/frame_<n:05d>/<prompt>.jpg` | > 127 |
-| ReferSplat | `<n:05d><category>.npy`, no separator (render.py, renders_npy/) | H×W×1 float ≥ 0.5 |
-| ReasonGrounder | `<prompt>/<k:05d>.png`, k the position in its frame list (render.py, 3DVQA) | not the colour of similarity 0 |
-
-The prompt (ReferSplat: the `category` field of its per-image JSON) may be the query id (best: it
-is unique) or the query's text. A file is matched to a query by (view number, prompt), or by its
-prompt alone when that is a query id.
+A method is run with the query views as its evaluation cameras, in the query-view order
+(`interop.query_views`) and named `frame_{k+1:05d}` (`coquad export --query-views`), and with
+each query's prompt: the query id (best: it is unique) or its text. Each layout in `MASK_LAYOUTS`
+is what the method's public code writes (the table in docs/BASELINES.md §2, "Mask adapters");
+`n = k + 1` is the view number in the names. A file is matched to a query by (view number,
+prompt), or by its prompt alone when that is a query id.
 """
 
 from __future__ import annotations
 
+import argparse
 import re
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from coquad.dataset import Scene
 from coquad.io import rle_encode
 
-from baselines.adapters.registration import AdapterError
+from interop.adapters.base import Adapter, AdapterError, AdapterOutput
+from interop.query_views import query_view_index, read_view_order
 
 #: ReasonGrounder colours similarity through its own 9-colour map; similarity 0 (no object) is
 #: its first colour (0.19, 0.07, 0.23), written by torchvision's save_image as (48, 18, 59).
@@ -65,30 +58,6 @@ class MatchReport:
             if items:
                 out.append(f"  {name} ({len(items)}): {', '.join(items[:8])}{' …' if len(items) > 8 else ''}")
         return out
-
-
-def query_view_index(scene: Scene) -> dict[tuple[str, str], int]:
-    """(agent, view) → k: agents in order (A, B, …), each agent's views v000, v001, … in order."""
-    out, k = {}, 0
-    for a in scene.agents:
-        for v in range(scene.info.agents[a].num_query_views):
-            out[(a, f"v{v:03d}")] = k
-            k += 1
-    return out
-
-
-def read_view_order(path: Path, scene: Scene) -> dict[tuple[str, str], int]:
-    """`--view-order FILE`: the method's view order, one `AGENT VIEW` (e.g. `B v003`) per line."""
-    idx = {}
-    for ln, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
-        s = line.split("#", 1)[0].strip()
-        if not s:
-            continue
-        m = re.fullmatch(r"([A-Z])[\s/,_]+(v\d{3})", s)
-        if not m or (m.group(1), m.group(2)) not in query_view_index(scene):
-            raise AdapterError(f"{path}:{ln}: expected 'AGENT VIEW' of a query view of {scene.key}, got {s!r}")
-        idx[(m.group(1), m.group(2))] = len(idx)
-    return idx
 
 
 def _norm(s: str) -> str:
@@ -204,25 +173,27 @@ def decode_reasongrounder(path: Path) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class MaskMethod:
+class MaskLayout:
+    """How one method names and encodes its rendered masks."""
+
     name: str
-    scan: object
-    decode: object
+    scan: Callable[[Path], list[MaskFile]]
+    decode: Callable[[Path], np.ndarray]
     produced_by: str
 
 
-MASK_METHODS: dict[str, MaskMethod] = {
-    "opengaussian": MaskMethod("OpenGaussian", scan_opengaussian, decode_gray(10),
+MASK_LAYOUTS: dict[str, MaskLayout] = {
+    "opengaussian": MaskLayout("OpenGaussian", scan_opengaussian, decode_gray(10),
                                "its text-query rendering (text2obj/ours_<it>/renders_cluster_silhouette/)"),
-    "langsplat": MaskMethod("LangSplat", scan_langsplat, decode_gray(127),
+    "langsplat": MaskLayout("LangSplat", scan_langsplat, decode_gray(127),
                             "eval/evaluate_iou_loc.py (--output_dir/<dataset>/)"),
-    "langsplatv2": MaskMethod("LangSplatV2", scan_langsplatv2, decode_gray(127),
+    "langsplatv2": MaskLayout("LangSplatV2", scan_langsplatv2, decode_gray(127),
                               "its LERF evaluation (LangSplat layout, or pred/frame_<n>/<prompt>.jpg)"),
-    "refersplat": MaskMethod("ReferSplat", scan_refersplat, decode_npy,
+    "refersplat": MaskLayout("ReferSplat", scan_refersplat, decode_npy,
                              "render.py (<model>/testccc/ours_<it>/renders_npy/)"),
-    "reasongrounder": MaskMethod("ReasonGrounder", scan_reasongrounder, decode_reasongrounder,
+    "reasongrounder": MaskLayout("ReasonGrounder", scan_reasongrounder, decode_reasongrounder,
                                  "render.py --render_target 3DVQA (<model>/train/3DVQA/)"),
-    "relags": MaskMethod("ReLaGS", scan_langsplat, decode_gray(127),
+    "relags": MaskLayout("ReLaGS", scan_langsplat, decode_gray(127),
                          "no published evaluation script: LangSplat's layout (<n:05d>/chosen_<prompt>.png)"),
 }
 
@@ -232,7 +203,7 @@ def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
     """Read a method's mask folder and return ({query_id: RLE}, report)."""
     import cv2
 
-    mm = MASK_METHODS[method_key]
+    mm = MASK_LAYOUTS[method_key]
     native = Path(native)
     if not native.is_dir():
         raise AdapterError(f"{native}: not a folder of {mm.name} masks")
@@ -254,7 +225,8 @@ def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
         if f.prompt in by_id:
             hits = [f.prompt]
         else:
-            hits = by_view_prompt.get((f.view_number, f.prompt)) or by_view_prompt.get((f.view_number, _norm(f.prompt))) or []
+            hits = (by_view_prompt.get((f.view_number, f.prompt))
+                    or by_view_prompt.get((f.view_number, _norm(f.prompt))) or [])
             hits = list(dict.fromkeys(hits))
         if not hits:
             rep.unmatched.append(rel)
@@ -277,3 +249,34 @@ def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
         preds[qid] = rle_encode(m)
         rep.matched[qid] = chosen[qid]
     return preds, rep
+
+
+# --------------------------------------------------------------------------- the adapters
+
+
+def read_masks(method_key: str, native: str | Path, scene: Scene, setting: str = "fused",
+               view_order: str | Path | None = None) -> AdapterOutput:
+    """One `referring` setting of `scene` from a method's mask folder; `view_order` is the
+    method's camera order (an export's view_order.txt; default: `query_view_index`)."""
+    settings = ["fused"] + scene.agents
+    if setting not in settings:
+        raise AdapterError(f"--setting must be one of {', '.join(settings)}, got {setting!r}")
+    vidx = read_view_order(Path(view_order), scene) if view_order else None
+    preds, rep = match_masks(method_key, Path(native), scene, setting, vidx)
+    name = MASK_LAYOUTS[method_key].name
+    return AdapterOutput({"referring": {setting: preds}}, [f"{name} rendered masks ({setting})"], rep.lines())
+
+
+def _mask_arguments(layout: MaskLayout, p: argparse.ArgumentParser) -> None:
+    p.add_argument("native", metavar="NATIVE_OUTPUT", help=f"{layout.name}'s mask folder")
+    p.add_argument("--setting", default="fused",
+                   help="map the masks were rendered from: fused (default) or an agent letter")
+    p.add_argument("--view-order", help="the method's query-view order, one 'AGENT VIEW' per line "
+                                        "(default: A's views, then B's)")
+
+
+MASK_ADAPTERS: dict[str, Adapter] = {
+    key: Adapter(key, mm.name, f"{mm.name}: rendered masks ({mm.produced_by})", partial(_mask_arguments, mm),
+                 partial(read_masks, key), ("setting", "view_order"))
+    for key, mm in MASK_LAYOUTS.items()
+}

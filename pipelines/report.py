@@ -24,11 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from coquad import RESULTS_FORMAT, __version__
+from coquad import __version__
 from coquad.dataset import Dataset, DatasetError, Scene, SceneAnnotations
 from coquad.errors import CoquadError
-from coquad.io import IOFormatError, atomic_write_text, read_json, rle_decode
+from coquad.io import IOFormatError, atomic_write_text, rle_decode
 from coquad.metrics import mask_iou
+from coquad.results import ResultsError, read_results
 from coquad.show import TARGET_RGB, ShowError, draw_outline, jpeg_data_uri, render_query
 from coquad.submission import FUSED, Submission, SubmissionError, decode_mask, load_submission, transform
 
@@ -106,15 +107,11 @@ def colour_depth(depth_m: np.ndarray, far_m: float) -> np.ndarray:
 
 
 def _load_results(name: str, path: Path, scene_key: str) -> dict:
-    if not path.is_file():
-        raise ReportError(f"{path}: results file of {name!r} not found (run `coquad evaluate` first)")
     try:
-        res = read_json(path)
-    except IOFormatError as e:
+        res = read_results(path)
+    except ResultsError as e:
         raise ReportError(f"results of {name!r}: {e}") from None
-    if not isinstance(res, dict) or res.get("format") != RESULTS_FORMAT:
-        raise ReportError(f"{path}: not a {RESULTS_FORMAT} file")
-    if scene_key not in res.get("scenes", {}):
+    if scene_key not in res["scenes"]:
         raise ReportError(f"{path}: results of {name!r} do not cover scene {scene_key!r}")
     return res
 

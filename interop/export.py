@@ -1,50 +1,9 @@
-"""Export one agent of a scene to what 3DGS-style methods read: COLMAP `sparse/0` or nerfstudio.
+"""Export one agent of a scene to what 3DGS-style methods read: a COLMAP text model (`sparse/0`) or a
+nerfstudio `transforms.json`, optionally with the query views as evaluation cameras.
 
-Only the public rgbd-posed input of the scene is used (RGB, depth, `masks2d`, intrinsics and the
-agent's local poses `T_L_C`); nothing under `annotations/` is read. The exported model lives in the
-agent's own local frame `L<X>`, in metres, so a method trained on it gives results in `L<X>` and
-its camera poses can be compared with `poses.txt` directly.
-
-Conventions converted here (docs/FORMAT.md §1 on the coquad side):
-
-- **Pixel centres.** coquad's `K` is in the OpenCV convention (centre of the top-left pixel at
-  (0, 0)). COLMAP puts that centre at (0.5, 0.5), and nerfstudio shoots the ray of pixel (i, j)
-  through (j + 0.5, i + 0.5) with its `cx`, `cy` (`Cameras.get_image_coords`, pixel_offset=0.5),
-  so both get `cx + 0.5`, `cy + 0.5`; the focal lengths are unchanged.
-- **COLMAP poses.** `images.txt` holds world-to-camera `R_C_L`, `t_C_L` (quaternion w x y z,
-  Hamilton); the camera centre is `-R^T t`. The camera axes are OpenCV's (x right, y down, z
-  forward), so only the direction of the transform changes.
-- **nerfstudio poses.** `transform_matrix` is camera-to-world in the OpenGL/Blender camera axes
-  (x right, y up, z back): `T_L_C · diag(1, -1, -1, 1)`.
-
-`points3D.txt` is a subsample of the depth maps back-projected into `L` and coloured from the RGB,
-with empty tracks: COLMAP's text reader and pycolmap accept a point with no track, and the 3DGS
-loader (`scene/dataset_readers.py`, `read_points3D_text`) reads only x y z r g b error. Each image
-line of `images.txt` is followed by an empty POINTS2D line, as the format requires.
-
-**Query views as evaluation cameras** (`query_views=True`, `--query-views`). The referring
-methods render their masks at the scene's held-out query views. Every view answered with the
-exported agent X's map gets a camera in X's frame `L<X>`: X's own views (`query_views/poses.txt`
-as is) and, given the other agents' transforms `T_<Y>_to_A` (`T_to_A`, `--transform SUBMISSION`),
-every other agent's views moved into `L<X>` by `S_Y→X = T_X_to_A⁻¹ ∘ T_Y_to_A` (B's view into A's
-frame: `T_A_C = S·T_B_C`; A's into B's: `S⁻¹`). A transform with scale s ≠ 1 is applied as a
-similarity to the camera *centre* (`c_X = s R c_Y + t`) and as a rotation to its orientation
-(`R_X = R R_Y`), `Sim3.apply_to_pose`: a camera has no size, so this is the pose of the same view
-in a map that is s times larger. The cameras are numbered j = 0, 1, … in the order of
-`baselines.adapters.masks.query_view_index` (A's v000, v001, …, then B's; agents without a
-camera skipped) and named `frame_{j+1:05d}` (the LERF naming the mask adapters parse). Written:
-`query_views/images/frame_NNNNN.png` (copies of `query_views/rgb/vNNN.png`),
-`query_views/query_views.json` (camera name → agent, view, pose, queries asked there) and
-`query_views/view_order.txt` (one `AGENT VIEW` per camera, for `coquad adapt --view-order`);
-COLMAP: a second text model `query_views/sparse/0` (its `points3D.txt` is the map's) to render a
-trained model at with `-s EXPORT/query_views`; nerfstudio: the cameras are added to
-`transforms.json` as the `val`/`test` split (`train_filenames`, `val_filenames`,
-`test_filenames`), with all-zero (invalid) depth files, since nerfstudio needs depth for every
-frame or none.
-
-Use `main()` for the command line (`coquad export DATASET --scene sim/S1 --agent A --format
-colmap|nerfstudio --out DIR [--query-views [--transform SUB]]`); the export functions take a
-`Scene`.
+Only the public rgbd-posed input is read, and the export lives in the agent's local frame `L<X>`, in
+metres. The conventions converted (pixel centres, pose directions, camera axes) and the layout of
+the query-view cameras are in docs/BASELINES.md §2.
 """
 
 from __future__ import annotations
@@ -60,19 +19,27 @@ import numpy as np
 from coquad import __version__
 from coquad.dataset import Camera, Dataset, DatasetError, Query, Scene, frame_name
 from coquad.errors import CoquadError
-from coquad.geometry import SE3, Sim3, matrix_to_quat_xyzw, quats_xyzw_to_matrices
+from coquad.geometry import Sim3, matrix_to_quat_wxyz, quats_wxyz_to_matrices, transform_points, unproject
 from coquad.io import IOFormatError, atomic_directory, dumps_json, read_png, sha256_file, write_depth_mm
+
+from interop.query_views import (
+    QUERY_VIEWS_DIR,
+    QUERY_VIEWS_FORMAT,
+    QUERY_VIEWS_MANIFEST,
+    VIEW_ORDER_FILE,
+    QueryViewCamera,
+    QueryViewError,
+    query_view_cameras,
+    query_view_source,
+    transform_between,
+    write_view_order,
+)
 
 FORMATS = ("colmap", "nerfstudio")
 #: The OpenCV → OpenGL camera-axis flip (y and z negated), applied on the right of `T_L_C`.
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 #: COLMAP and nerfstudio put the centre of the top-left pixel at (0.5, 0.5); coquad/OpenCV at (0, 0).
 PIXEL_CENTRE_SHIFT = 0.5
-#: Folder (inside the export) of the query views' evaluation cameras, and its manifest.
-QUERY_VIEWS_DIR = "query_views"
-QUERY_VIEWS_MANIFEST = "query_views.json"
-QUERY_VIEWS_FORMAT = "coquad-query-views/1"
-VIEW_ORDER_FILE = "view_order.txt"
 
 
 class ExportError(CoquadError):
@@ -98,15 +65,16 @@ def export_colmap(
     """Write a COLMAP text model of `agent`'s frames of `scene` to `out`; returns `out`.
 
     Layout: `images/NNNNNN.png` (the RGB frames), `sparse/0/{cameras,images,points3D}.txt` (one
-    PINHOLE camera, every frame registered with its pose `T_L_C`, `points_per_frame` depth pixels
-    per frame back-projected into `L`), `depth/NNNNNN.png` (uint16 millimetres, z-depth),
-    `masks2d/NNNNNN.png` (uint16 segment ids), `poses_T_L_C.txt` and `timestamps.txt` (copies),
-    `README.txt`. `out` must not exist or be an empty folder; it is built in a temporary sibling
-    folder and renamed into place, so nothing half-written is left on error. With `hardlink=True`
-    the images are hard links to the dataset's files where possible (do not edit them then).
+    PINHOLE camera with cx, cy + 0.5; every frame registered with the world-to-camera inverse of
+    its `T_L_C`, quaternion w x y z; `points_per_frame` depth pixels per frame back-projected into
+    `L`, with empty tracks), `depth/NNNNNN.png` (uint16 millimetres, z-depth), `masks2d/NNNNNN.png`
+    (uint16 segment ids), `poses_T_L_C.txt` and `timestamps.txt` (copies), `README.txt`. `out` must
+    not exist or be an empty folder; it is built in a temporary sibling folder and renamed into
+    place, so nothing half-written is left on error. With `hardlink=True` the images are hard links
+    to the dataset's files where possible (do not edit them then).
 
     With `query_views=True` it also writes the evaluation cameras of the query views answered
-    with this map (module docstring): `query_views/{images,sparse/0}`, `query_views.json`,
+    with this map (docs/BASELINES.md §2): `query_views/{images,sparse/0}`, `query_views.json`,
     `view_order.txt`. `T_to_A` (agent → `T_<Y>_to_A`, e.g. from `load_transforms`) brings in the
     other agents' views; `transform_source` names where it came from, for the manifest.
     """
@@ -130,10 +98,11 @@ def export_nerfstudio(
     """Write a nerfstudio dataset (`transforms.json`) of `agent`'s frames of `scene`; returns `out`.
 
     Layout: `images/`, `depth/` (uint16 mm, `depth_unit_scale_factor` 0.001), `masks2d/`,
-    `transforms.json` (shared OPENCV intrinsics with zero distortion, one frame per image with the
-    OpenGL camera-to-L `transform_matrix`), `sparse_pc.ply` (the back-projected depth points, named
-    by `ply_file_path`, which splatfacto uses to initialise), `poses_T_L_C.txt`, `timestamps.txt`,
-    `README.txt`. Same rules for `out` as `export_colmap`.
+    `transforms.json` (shared OPENCV intrinsics with zero distortion and cx, cy + 0.5, one frame
+    per image with the OpenGL camera-to-L `transform_matrix` = `T_L_C · diag(1, -1, -1, 1)`),
+    `sparse_pc.ply` (the back-projected depth points, named by `ply_file_path`, which splatfacto
+    uses to initialise), `poses_T_L_C.txt`, `timestamps.txt`, `README.txt`. Same rules for `out`
+    as `export_colmap`.
 
     With `query_views=True` the query views' cameras are added to `transforms.json` as the
     `val`/`test` split (the mapping frames are `train_filenames`), their images in
@@ -144,99 +113,71 @@ def export_nerfstudio(
                    query_views, T_to_A, transform_source).path
 
 
-@dataclass(frozen=True)
-class QueryViewCamera:
-    """One evaluation camera: a query view of `agent`, posed in the exported map's frame."""
-
-    index: int  # j, the position in the export (0-based); the name carries j + 1
-    agent: str  # the agent that asks from this view
-    view: str  # "v003" ↔ agent_<agent>/query_views/rgb/v003.png
-    T_L_C: SE3  # camera-to-map, in the exported agent's local frame, metres, OpenCV axes
-    camera: Camera  # the asking agent's intrinsics
-    queries: tuple[Query, ...]  # the queries asked from this view (queries.json order)
-    moved: bool  # True when the pose went through a submission's transform
-
-    @property
-    def name(self) -> str:
-        return f"frame_{self.index + 1:05d}"
-
-
-def query_view_cameras(scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None = None
-                       ) -> tuple[list[QueryViewCamera], list[Query]]:
-    """The evaluation cameras of the query views answered with `agent`'s map, and the queries
-    left without one.
-
-    Without `T_to_A` only `agent`'s own views (their `T_L_C` unchanged); with it (agent →
-    `T_<Y>_to_A`, A's may be left out) every agent's, a view of Y moved into `L<agent>` by
-    `S = T_<agent>_to_A⁻¹ ∘ T_<Y>_to_A` (`Sim3.apply_to_pose`: centre `s R c + t`, rotation
-    `R R_C`). Views are in `query_view_index` order (agents A, B, …; views v000, v001, …).
-    """
-    if agent not in scene.info.agents:
-        raise ExportError(f"{scene.key}: no agent {agent!r} (agents: {', '.join(scene.agents)})")
-    agents = scene.agents if T_to_A is not None else [agent]
-    S_to_X = {} if T_to_A is None else {a: _transform_between(scene, T_to_A, a, agent) for a in agents}
-    by_view: dict[tuple[str, str], list[Query]] = {}
-    for q in scene.queries():
-        by_view.setdefault((q.agent, q.view), []).append(q)
-    cams: list[QueryViewCamera] = []
-    for a in agents:
-        n_views = scene.info.agents[a].num_query_views
-        traj = scene.query_view_poses(a) if n_views else None
-        for v in range(n_views):
-            view = f"v{v:03d}"
-            T = traj.pose(v)
-            S = S_to_X.get(a)
-            cams.append(QueryViewCamera(len(cams), a, view, T if S is None else S.apply_to_pose(T),
-                                        scene.camera(a), tuple(by_view.pop((a, view), ())), S is not None))
-    left = [q for q in scene.queries() if (q.agent, q.view) in by_view]
-    for q in left:
-        if q.agent in agents:  # a view the scene does not have: a broken queries.json
-            n = scene.info.agents[q.agent].num_query_views
-            raise ExportError(f"{scene.dir / 'queries.json'}: query {q.query_id!r} asks from view "
-                              f"{q.view!r} of agent {q.agent}, which has {n} query view(s)")
-    return cams, left
-
-
 def load_transforms(submission: str | os.PathLike, scene: Scene) -> dict[str, Sim3]:
-    """`T_<Y>_to_A` of every agent Y of `scene` from a coquad submission (A: identity).
+    """`T_<Y>_to_A` of every agent Y of `scene` from a coquad submission (A: identity), for
+    `--transform SUBMISSION`.
 
     Only an rgbd-posed submission is accepted: in the rgb track a method's transforms relate its
     own, arbitrarily scaled map frames, not the local frames of `poses.txt`.
     """
-    from coquad.submission import SubmissionError, load_submission, transform
+    from coquad.submission import SubmissionError, load_submission, read_transforms
 
     try:
         with load_submission(submission) as sub:
-            where = f"{submission}: scenes.{scene.key}"
             if sub.method.track != "rgbd-posed":
                 raise ExportError(
                     f"{submission}: track {sub.method.track!r}; only an rgbd-posed submission's transforms "
                     "relate the local frames of poses.txt")
-            ss = sub.scenes.get(scene.key)
-            if ss is None:
+            if scene.key not in sub.scenes:
                 have = ", ".join(sub.scenes) or "none"
                 raise ExportError(f"{submission}: no scene {scene.key} (it has: {have})")
-            out = {"A": Sim3.identity()}
-            for a in scene.agents:
-                if a == "A":
-                    continue
-                S = transform(ss, a, where)
-                if S is None:
-                    raise ExportError(f"{where}.registration: no T_{a}_to_A, needed to place agent "
-                                      f"{a}'s query views")
-                out[a] = S
-            return out
+        given = read_transforms(submission, [scene.key], option="--transform")[scene.key]
     except SubmissionError as e:
         raise ExportError(str(e)) from None
+    out = {"A": Sim3.identity()}
+    for a in scene.agents:
+        if a == "A":
+            continue
+        if a not in given:
+            raise ExportError(f"{submission}: scenes.{scene.key}.registration: no T_{a}_to_A, needed to place "
+                              f"agent {a}'s query views")
+        out[a] = given[a]
+    return out
 
 
-def main(dataset: str, scene_key: str, agent: str, fmt: str, out: str, query_views: bool = False,
-         transform: str | None = None) -> int:
+@dataclass(frozen=True)
+class ExportResult:
+    """What `main` wrote: the folder, and what it holds."""
+
+    path: Path
+    fmt: str
+    scene_key: str
+    agent: str
+    num_frames: int
+    num_points: int
+    query_views: bool = False
+    num_query_views: int = 0
+    num_queries_covered: int = 0
+    num_queries: int = 0
+
+    def summary(self) -> str:
+        """The one line `coquad export` prints."""
+        qv = ""
+        if self.query_views:
+            qv = (f", {self.num_query_views} query-view camera(s) for {self.num_queries_covered}/"
+                  f"{self.num_queries} queries in {self.path / QUERY_VIEWS_DIR}")
+        return (f"wrote {self.fmt} export of {self.scene_key} agent {self.agent} to {self.path} "
+                f"({self.num_frames} frames, {self.num_points} points, frame L{self.agent}, metres{qv})")
+
+
+def main(dataset: str | os.PathLike, scene_key: str, agent: str, fmt: str, out: str | os.PathLike,
+         query_views: bool = False, transform: str | os.PathLike | None = None) -> ExportResult:
     """`coquad export DATASET --scene KEY --agent X --format colmap|nerfstudio --out DIR
-    [--query-views [--transform SUBMISSION]]`.
+    [--query-views [--transform SUBMISSION]]` as a function: export `scene_key` (split/scene)
+    and return what was written.
 
-    Prints one line on success and returns 0. Bad input raises `ExportError` (a `CoquadError`,
-    which the CLI prints as one line with exit code 2); nothing is written then.
+    Bad input raises `ExportError` (a `CoquadError`: one line from the CLI, exit code 2); nothing
+    is written then.
     """
     if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r} (use one of: {', '.join(FORMATS)})")
@@ -250,16 +191,10 @@ def main(dataset: str, scene_key: str, agent: str, fmt: str, out: str, query_vie
     command = f"coquad export {dataset} --scene {scene_key} --agent {agent} --format {fmt} --out {out}"
     if query_views:
         command += " --query-views" + (f" --transform {transform}" if transform is not None else "")
-    res = _export(fmt, scene, agent, Path(out), 2000, 0, False, command, query_views, T_to_A, transform)
-    qv = ""
-    if query_views:
-        qv = (f", {res.num_query_views} query-view camera(s) for {res.num_queries_covered}/"
-              f"{len(scene.queries())} queries in {res.path / QUERY_VIEWS_DIR}")
-    print(
-        f"wrote {fmt} export of {scene_key} agent {agent} to {res.path} "
-        f"({res.num_frames} frames, {res.num_points} points, frame L{agent}, metres{qv})"
-    )
-    return 0
+    source = None if transform is None else str(transform)
+    res = _export(fmt, scene, agent, Path(out), 2000, 0, False, command, query_views, T_to_A, source)
+    return ExportResult(res.path, fmt, scene.key, agent, res.num_frames, res.num_points, query_views,
+                        res.num_query_views, res.num_queries_covered, len(scene.queries()))
 
 
 # --------------------------------------------------------------------------- internals
@@ -294,7 +229,7 @@ def _export(fmt: str, scene: Scene, agent: str, out: Path, points_per_frame: int
         with atomic_directory(out, overwrite=True) as tmp:
             n_frames, n_points = _write(fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed,
                                         hardlink, command, qv)
-    except (DatasetError, IOFormatError) as e:
+    except (DatasetError, IOFormatError, QueryViewError) as e:
         raise ExportError(str(e)) from None
     except OSError as e:
         raise ExportError(f"{out}: cannot write the export ({e.strerror or e})") from None
@@ -311,20 +246,6 @@ class _QueryViews:
     source: str | None  # where T_to_A came from (the submission path), for the manifest
 
 
-def _transform_between(scene: Scene, T_to_A: dict[str, Sim3], src: str, dst: str) -> Sim3 | None:
-    """`S_dst←src = T_dst_to_A⁻¹ ∘ T_src_to_A` (None when src is dst: the pose is used as is)."""
-    if src == dst:
-        return None
-    for a in (src, dst):
-        if a != "A" and a not in T_to_A:
-            raise ExportError(f"{scene.key}: no transform T_{a}_to_A given for agent {a}'s query views")
-    if dst == "A":
-        return T_to_A[src]
-    if src == "A":
-        return T_to_A[dst].inverse()
-    return T_to_A[dst].inverse() @ T_to_A[src]
-
-
 def _check_query_views(scene: Scene, agent: str, qv: _QueryViews) -> None:
     """Before anything is written: there are cameras, each camera is usable, each image is there."""
     if not qv.cameras:
@@ -334,15 +255,11 @@ def _check_query_views(scene: Scene, agent: str, qv: _QueryViews) -> None:
         if a != agent:
             _check_camera(scene, a, scene.camera(a))
     for c in qv.cameras:
-        src = _query_view_source(scene, c)
+        src = query_view_source(scene, c.agent, c.view)
         img = read_png(src)  # decoded once to check that it is an image of the camera's size
         if img.shape[:2] != (c.camera.height, c.camera.width):
             raise ExportError(f"{src}: is {img.shape[1]}×{img.shape[0]}, the camera is "
                               f"{c.camera.width}×{c.camera.height}")
-
-
-def _query_view_source(scene: Scene, c: QueryViewCamera) -> Path:
-    return scene.agent_dir(c.agent) / "query_views" / "rgb" / f"{c.view}.png"
 
 
 def _check_inputs(scene: Scene, agent: str) -> Camera:
@@ -391,27 +308,23 @@ def _place(src: Path, dst: Path, hardlink: bool) -> None:
     shutil.copyfile(src, dst)
 
 
-def _w2c(T_L_C: np.ndarray, q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """COLMAP's world-to-camera quaternion (w, x, y, z) and translation of a camera-to-L pose.
+def _colmap_poses(T_L_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """COLMAP's world-to-camera quaternions (N×4, w x y z, w ≥ 0) and translations (N×3) of
+    camera-to-L poses (N×4×4).
 
-    The inverse rotation's quaternion is the conjugate; the translation is computed with the
-    rotation of that written quaternion, so `-R^T t` gives back the camera centre to rounding.
+    The translation is computed with the rotation of the written quaternion, so `-R^T t` gives
+    back the camera centre to rounding.
     """
-    q = np.asarray(q_xyzw, dtype=np.float64)
-    q = q / np.linalg.norm(q)
-    q_cw_xyzw = np.array([-q[0], -q[1], -q[2], q[3]])
-    if q_cw_xyzw[3] < 0:
-        q_cw_xyzw = -q_cw_xyzw
-    R_cw = quats_xyzw_to_matrices(q_cw_xyzw)
-    t_cw = -R_cw @ T_L_C[:3, 3]
-    return np.array([q_cw_xyzw[3], *q_cw_xyzw[:3]]), t_cw
+    T_L_C = np.asarray(T_L_C, dtype=np.float64).reshape(-1, 4, 4)
+    q_wxyz = matrix_to_quat_wxyz(np.swapaxes(T_L_C[:, :3, :3], -1, -2))
+    R_C_L = quats_wxyz_to_matrices(q_wxyz)
+    return q_wxyz, -np.einsum("nij,nj->ni", R_C_L, T_L_C[:, :3, 3])
 
 
 def _backproject(scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_per_frame: int,
                  rng_seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(N×3 float64 points in L, N×3 uint8 colours): a random subsample of each frame's valid depth."""
     rng = np.random.default_rng(rng_seed)
-    K_inv = np.linalg.inv(np.asarray(cam.K, dtype=np.float64))
     W, H = cam.width, cam.height
     xyz, rgb = [], []
     n = len(T)
@@ -429,8 +342,7 @@ def _backproject(scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_pe
         pick = np.sort(rng.choice(flat, size=min(points_per_frame, flat.size), replace=False))
         v, u = np.divmod(pick, W)
         z = depth.reshape(-1)[pick].astype(np.float64)
-        p_C = (np.stack([u, v, np.ones_like(u)], axis=1).astype(np.float64) @ K_inv.T) * z[:, None]
-        xyz.append(p_C @ T[i, :3, :3].T + T[i, :3, 3])
+        xyz.append(transform_points(T[i], unproject(u, v, z, cam.K)))
         rgb.append(colour.reshape(-1, 3)[pick])
     if not xyz:
         raise ExportError(f"{scene.key}: agent {agent} has no valid depth pixel in any frame")
@@ -461,13 +373,12 @@ def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_pe
     shutil.copyfile(adir / "timestamps.txt", tmp / "timestamps.txt")
 
     xyz, rgb = _backproject(scene, agent, cam, T, points_per_frame, rng_seed)
-    fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
-    cx, cy = float(cam.K[0, 2]) + PIXEL_CENTRE_SHIFT, float(cam.K[1, 2]) + PIXEL_CENTRE_SHIFT
+    fx, fy, cx, cy = _pinhole(cam)
 
     if fmt == "colmap":
         sp = tmp / "sparse" / "0"
         sp.mkdir(parents=True)
-        _write_colmap_text(sp, cam, fx, fy, cx, cy, T, traj.quats_xyzw, names, xyz, rgb)
+        _write_colmap_text(sp, cam, fx, fy, cx, cy, T, names, xyz, rgb)
         if qv is not None:
             _write_query_views(tmp, scene, agent, qv, hardlink)
             _write_query_views_colmap(tmp, qv)
@@ -539,14 +450,14 @@ def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, har
     d = tmp / QUERY_VIEWS_DIR
     (d / "images").mkdir(parents=True)
     for c in qv.cameras:
-        _place(_query_view_source(scene, c), d / "images" / f"{c.name}.png", hardlink)
+        _place(query_view_source(scene, c.agent, c.view), d / "images" / f"{c.name}.png", hardlink)
     transform = None
     if qv.T_to_A is not None:
         transform = {
             "submission": qv.source,
             "note": "S_<Y>_to_<X> = T_<X>_to_A^-1 o T_<Y>_to_A; a camera of Y: centre s R c + t, rotation R R_C",
             **{f"T_{a}_to_A": qv.T_to_A[a].to_json() for a in scene.agents if a != "A" and a in qv.T_to_A},
-            **{f"S_{a}_to_{agent}": _transform_between(scene, qv.T_to_A, a, agent).to_json()
+            **{f"S_{a}_to_{agent}": transform_between(scene, qv.T_to_A, a, agent).to_json()
                for a in scene.agents if a != agent},
         }
     cameras = []
@@ -557,7 +468,7 @@ def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, har
             "index": c.index,
             "agent": c.agent,
             "view": c.view,
-            "source": _query_view_source(scene, c).relative_to(scene.root).as_posix(),
+            "source": query_view_source(scene, c.agent, c.view).relative_to(scene.root).as_posix(),
             "T_L_C": c.T_L_C.matrix().tolist(),
             "moved_by_transform": c.moved,
             "K_opencv": np.asarray(c.camera.K, dtype=float).tolist(),
@@ -585,12 +496,7 @@ def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, har
         "coquad_version": __version__,
     }
     (d / QUERY_VIEWS_MANIFEST).write_text(dumps_json(manifest), encoding="utf-8")
-    (d / VIEW_ORDER_FILE).write_text(
-        f"# query views of {scene.key} in the order of the cameras frame_00001, frame_00002, ... of this export\n"
-        "# (coquad adapt ... --view-order this file)\n"
-        + "".join(f"{c.agent} {c.view}\n" for c in qv.cameras),
-        encoding="utf-8",
-    )
+    write_view_order(d / VIEW_ORDER_FILE, scene.key, [(c.agent, c.view) for c in qv.cameras])
 
 
 def _write_query_views_colmap(tmp: Path, qv: _QueryViews) -> None:
@@ -625,8 +531,8 @@ def _write_query_views_colmap(tmp: Path, qv: _QueryViews) -> None:
         "#   POINTS2D[] as (X, Y, POINT3D_ID)",
         f"# Number of images: {len(qv.cameras)}, mean observations per image: 0",
     ]
-    for c, cid in zip(qv.cameras, ids):
-        q, t = _w2c(c.T_L_C.matrix(), matrix_to_quat_xyzw(c.T_L_C.R))
+    quats, ts = _colmap_poses(np.stack([c.T_L_C.matrix() for c in qv.cameras]))
+    for c, cid, q, t in zip(qv.cameras, ids, quats, ts):
         lines.append(" ".join([str(c.index + 1), *(r(float(v)) for v in q), *(r(float(v)) for v in t),
                                str(cid), f"{c.name}.png"]))
         lines.append("")
@@ -704,7 +610,7 @@ query_views/view_order.txt`. Map settings served: {', '.join(served)}.{left}
 
 
 def _write_colmap_text(sp: Path, cam: Camera, fx: float, fy: float, cx: float, cy: float,
-                       T: np.ndarray, quats_xyzw: np.ndarray, names: list[str], xyz: np.ndarray,
+                       T: np.ndarray, names: list[str], xyz: np.ndarray,
                        rgb: np.ndarray) -> None:
     r = repr
     (sp / "cameras.txt").write_text(
@@ -720,8 +626,8 @@ def _write_colmap_text(sp: Path, cam: Camera, fx: float, fy: float, cx: float, c
         "#   POINTS2D[] as (X, Y, POINT3D_ID)",
         f"# Number of images: {len(names)}, mean observations per image: 0",
     ]
-    for i, name in enumerate(names):
-        q, t = _w2c(T[i], quats_xyzw[i])
+    quats, ts = _colmap_poses(T)
+    for i, (name, q, t) in enumerate(zip(names, quats, ts)):
         lines.append(" ".join([str(i + 1), *(r(float(v)) for v in q), *(r(float(v)) for v in t), "1", f"{name}.png"]))
         lines.append("")  # POINTS2D: none (the points have no tracks)
     (sp / "images.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -768,7 +674,7 @@ def _readme(fmt: str, scene: Scene, agent: str, cam: Camera, fx: float, fy: floa
     K = np.asarray(cam.K, dtype=float)
     if command is None:
         fn = "export_colmap" if fmt == "colmap" else "export_nerfstudio"
-        command = (f"baselines.export.{fn}(Scene({str(scene.root)!r}, {scene.split!r}, {scene.name!r}), "
+        command = (f"interop.export.{fn}(Scene({str(scene.root)!r}, {scene.split!r}, {scene.name!r}), "
                    f"{agent!r}, out, points_per_frame={points_per_frame}, rng_seed={rng_seed})")
     common = f"""CoQuad-Ref export ({fmt}) of scene {scene.key}, agent {agent}
 
@@ -803,7 +709,7 @@ Points: {n_points} points, up to {points_per_frame} valid depth pixels per frame
 (seed {rng_seed}), back-projected into L{agent} and coloured from the RGB.
 """
     if fmt == "colmap":
-        return common + f"""
+        return common + """
 COLMAP text model: sparse/0/cameras.txt (one PINHOLE camera: fx fy cx cy as above),
 sparse/0/images.txt (IMAGE_ID = frame index + 1, world-to-camera QW QX QY QZ TX TY TZ, i.e. the
 inverse of T_L_C, camera centre = -R^T t; the POINTS2D line of every image is empty),

@@ -1,11 +1,11 @@
 """Evaluate several submissions on one dataset and write the leaderboard (Markdown) from them.
 
-    from baselines.report import leaderboard
+    from pipelines.benchmark import leaderboard
     leaderboard("data/coquad", ["subs/identity", "subs/icp", "subs/fpfh"], "out/board")
 
 writes `out/board/<name>/results.json` (+ per_query.csv) for each submission through
-`coquad.evaluate` and `out/board/leaderboard.md` through `leaderboard.cli.render` (the same
-tables as `coquad leaderboard --format md`).
+`coquad.evaluate` and `out/board/leaderboard.md` through `leaderboard.render` (the same tables
+as `coquad leaderboard --format md`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def leaderboard(dataset_root: str | os.PathLike, submissions: list[str | os.Path
                 reported: bool = True) -> Path:
     """Evaluate `submissions` and write `out_dir/leaderboard.md` (with the paper's published
     numbers beside them when `reported`); returns the Markdown path."""
-    from leaderboard.cli import render
+    from leaderboard import render
 
     results = evaluate_all(dataset_root, submissions, out_dir, scene_keys)
     md = render([str(p) for p in results], reported, "md")

@@ -1,0 +1,239 @@
+"""Reading a dataset: `Dataset` (the root and its manifest), `Scene` (the public part of one scene,
+all a method may see) and `SceneAnnotations` (the evaluator's part)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from coquad import DATASET_FORMAT
+from coquad.dataset.layout import ANNOTATIONS, MANIFEST, frame_name, scene_key
+from coquad.dataset.records import (
+    MASK_TYPES,
+    Camera,
+    DatasetError,
+    Query,
+    SceneInfo,
+    SceneTruth,
+    _need,
+)
+from coquad.io import (
+    IOFormatError,
+    Trajectory,
+    read_depth_m,
+    read_instance_png,
+    read_json,
+    read_png,
+    read_tum,
+    sha256_file,
+)
+
+class Scene:
+    """The public part of one scene, read lazily. This is all a method may see."""
+
+    def __init__(self, root: Path, split: str, scene: str):
+        self.root = Path(root)
+        self.split, self.name = split, scene
+        self.dir = self.root / split / scene
+        if not (self.dir / "scene.json").is_file():
+            raise DatasetError(f"{self.dir / 'scene.json'}: file not found")
+        try:
+            self.info = SceneInfo.from_json(read_json(self.dir / "scene.json"), str(self.dir / "scene.json"))
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+        self._cameras: dict[str, Camera] = {}
+        self._queries: list[Query] | None = None
+
+    @property
+    def key(self) -> str:
+        return scene_key(self.split, self.name)
+
+    @property
+    def agents(self) -> list[str]:
+        return sorted(self.info.agents)
+
+    def agent_dir(self, agent: str) -> Path:
+        if agent not in self.info.agents:
+            raise DatasetError(f"{self.key}: no agent {agent!r} (agents: {', '.join(self.agents)})")
+        return self.dir / f"agent_{agent}"
+
+    def camera(self, agent: str) -> Camera:
+        if agent not in self._cameras:
+            p = self.agent_dir(agent) / "camera.json"
+            try:
+                self._cameras[agent] = Camera.from_json(read_json(p), str(p))
+            except IOFormatError as e:
+                raise DatasetError(str(e)) from None
+        return self._cameras[agent]
+
+    def poses(self, agent: str) -> Trajectory:
+        """`T_L_C` of the mapping frames, in the agent's own local frame (rgbd-posed track)."""
+        return _read_traj(self.agent_dir(agent) / "poses.txt", self.info.agents[agent].num_frames)
+
+    def timestamps(self, agent: str) -> np.ndarray:
+        p = self.agent_dir(agent) / "timestamps.txt"
+        try:
+            rows = [ln.split() for ln in p.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+            t = np.array([float(r[1]) for r in rows])
+        except FileNotFoundError:
+            raise DatasetError(f"{p}: file not found") from None
+        except (ValueError, IndexError):
+            raise DatasetError(f"{p}: each line must be 'frame_name seconds'") from None
+        if len(t) != self.info.agents[agent].num_frames:
+            raise DatasetError(f"{p}: {len(t)} lines, scene.json says {self.info.agents[agent].num_frames} frames")
+        if [r[0] for r in rows] != self.frame_ids(agent):
+            raise DatasetError(f"{p}: frame names must be {frame_name(0)}, {frame_name(1)}, … in order")
+        if len(t) > 1 and not np.all(np.diff(t) > 0):
+            raise DatasetError(f"{p}: timestamps must increase")
+        return t
+
+    def frame_ids(self, agent: str) -> list[str]:
+        return [frame_name(i) for i in range(self.info.agents[agent].num_frames)]
+
+    def rgb(self, agent: str, i: int) -> np.ndarray:
+        return read_png(self.agent_dir(agent) / "rgb" / f"{frame_name(i)}.png", np.uint8, 3)
+
+    def depth_m(self, agent: str, i: int) -> np.ndarray:
+        return read_depth_m(self.agent_dir(agent) / "depth" / f"{frame_name(i)}.png", self.camera(agent).depth_scale)
+
+    def masks2d(self, agent: str, i: int) -> np.ndarray:
+        """Class-agnostic segment ids (uint16, 0 = none), shuffled per frame."""
+        return read_instance_png(self.agent_dir(agent) / "masks2d" / f"{frame_name(i)}.png")
+
+    def query_view_poses(self, agent: str) -> Trajectory:
+        """`T_L_C` of the held-out query views, in the agent's local frame."""
+        return _read_traj(
+            self.agent_dir(agent) / "query_views" / "poses.txt", self.info.agents[agent].num_query_views
+        )
+
+    def query_view_rgb(self, agent: str, view: str) -> np.ndarray:
+        return read_png(self.agent_dir(agent) / "query_views" / "rgb" / f"{view}.png", np.uint8, 3)
+
+    def queries(self) -> list[Query]:
+        if self._queries is None:
+            p = self.dir / "queries.json"
+            try:
+                obj = read_json(p)
+            except IOFormatError as e:
+                raise DatasetError(str(e)) from None
+            if not isinstance(obj, list):
+                raise DatasetError(f"{p}: must be a JSON list of queries")
+            out, seen = [], set()
+            for i, q in enumerate(obj):
+                w = f"{p}: [{i}]"
+                qid = _need(q, "query_id", w, str)
+                if qid in seen:
+                    raise DatasetError(f"{w}: duplicate query_id {qid!r}")
+                seen.add(qid)
+                agent = _need(q, "agent", w, str)
+                if agent not in self.info.agents:
+                    raise DatasetError(f"{w}: unknown agent {agent!r}")
+                out.append(Query(qid, agent, _need(q, "view", w, str), _need(q, "text", w, str)))
+            self._queries = out
+        return self._queries
+
+
+def _read_traj(path: Path, expected: int) -> Trajectory:
+    try:
+        tr = read_tum(path)
+    except IOFormatError as e:
+        raise DatasetError(str(e)) from None
+    if len(tr) != expected:
+        raise DatasetError(f"{path}: {len(tr)} poses, scene.json says {expected}")
+    return tr
+
+
+class SceneAnnotations:
+    """The evaluator's part of one scene (annotations/<split>/<scene>/)."""
+
+    def __init__(self, root: Path, split: str, scene: str):
+        self.dir = Path(root) / ANNOTATIONS / split / scene
+        p = self.dir / "gt.json"
+        if not p.is_file():
+            raise DatasetError(f"{p}: file not found (is this a public copy without annotations/?)")
+        try:
+            self.truth = SceneTruth.from_json(read_json(p), str(p))
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+
+    def world_poses(self, agent: str, expected: int | None = None) -> Trajectory:
+        p = self.dir / f"agent_{agent}" / "poses_world.txt"
+        try:
+            tr = read_tum(p)
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+        if expected is not None and len(tr) != expected:
+            raise DatasetError(f"{p}: {len(tr)} poses, expected {expected}")
+        return tr
+
+    def instance_map(self, agent: str, i: int) -> np.ndarray:
+        return read_instance_png(self.dir / f"agent_{agent}" / "instance" / f"{frame_name(i)}.png")
+
+    def query_view_instance_map(self, agent: str, view: str) -> np.ndarray:
+        return read_instance_png(self.dir / f"agent_{agent}" / "query_views" / "instance" / f"{view}.png")
+
+    def query_view_world_poses(self, agent: str) -> Trajectory:
+        p = self.dir / f"agent_{agent}" / "query_views_poses_world.txt"
+        try:
+            return read_tum(p)
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+
+    def query_masks_rle(self, query_id: str) -> dict:
+        """`{"amodal": RLE, "visible": RLE}` of a query, as stored (JSON RLE)."""
+        p = self.dir / "masks" / f"{query_id}.json"
+        try:
+            obj = read_json(p)
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+        for k in MASK_TYPES:
+            if k not in obj:
+                raise DatasetError(f"{p}: missing field '{k}'")
+        return obj
+
+
+class Dataset:
+    """A CoQuad-Ref dataset root: its manifest and scenes."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(f"{self.root}: not a directory")
+        mp = self.root / MANIFEST
+        if not mp.is_file():
+            raise DatasetError(f"{mp}: file not found (not a CoQuad-Ref dataset root)")
+        try:
+            self.manifest = read_json(mp)
+        except IOFormatError as e:
+            raise DatasetError(str(e)) from None
+        fmt = self.manifest.get("format") if isinstance(self.manifest, dict) else None
+        if fmt != DATASET_FORMAT:
+            raise DatasetError(f"{mp}: format is {fmt!r}, expected {DATASET_FORMAT!r}")
+        scenes = self.manifest.get("scenes")
+        if not isinstance(scenes, list) or not all(isinstance(s, str) and s.count("/") == 1 for s in scenes):
+            raise DatasetError(f"{mp}: 'scenes' must be a list of 'split/scene' names")
+        self.scene_keys: list[str] = list(scenes)
+
+    def scene(self, key: str) -> Scene:
+        if key not in self.scene_keys:
+            raise DatasetError(f"{self.root}: no scene {key!r} (scenes: {', '.join(self.scene_keys) or 'none'})")
+        split, name = key.split("/")
+        return Scene(self.root, split, name)
+
+    def scenes(self, split: str | None = None) -> Iterator[Scene]:
+        for k in self.scene_keys:
+            if split is None or k.split("/")[0] == split:
+                yield self.scene(k)
+
+    def annotations(self, key: str) -> SceneAnnotations:
+        split, name = key.split("/")
+        return SceneAnnotations(self.root, split, name)
+
+    @property
+    def manifest_sha256(self) -> str:
+        return sha256_file(self.root / MANIFEST)
+
+

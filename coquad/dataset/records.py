@@ -1,0 +1,305 @@
+"""The typed records of dataset format 1 (docs/FORMAT.md §6–9): cameras, scene info, queries,
+instances and the per-query truth, each with its JSON reader and writer."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from coquad.dataset.layout import AGENT_RE, scene_key
+from coquad.errors import CoquadError
+from coquad.geometry import GeometryError, Sim3, project_points
+
+SCENE_FORMAT = "coquad-scene/1"
+GT_FORMAT = "coquad-gt/1"
+QUERY_KINDS = ("local", "cooperative")
+RELATION_TYPES = ("view-dependent", "view-independent", "none")
+MASK_TYPES = ("amodal", "visible")
+
+
+class DatasetError(CoquadError):
+    """A dataset that is missing, malformed or inconsistent."""
+
+
+
+def _need(obj: Any, key: str, where: str, types: Any = None) -> Any:
+    """`obj[key]`, or a DatasetError naming the file and field; bools are not ints here."""
+    if not isinstance(obj, dict) or key not in obj:
+        raise DatasetError(f"{where}: missing field '{key}'")
+    v = obj[key]
+    if types is not None:
+        allowed = types if isinstance(types, tuple) else (types,)
+        if not isinstance(v, allowed) or (isinstance(v, bool) and bool not in allowed):
+            raise DatasetError(f"{where}: field '{key}' has the wrong type ({type(v).__name__})")
+    return v
+
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """Pinhole intrinsics, OpenCV convention (pixel centres at integer coordinates)."""
+
+    K: np.ndarray
+    width: int
+    height: int
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)  # OpenCV k1 k2 p1 p2 k3
+    depth_scale: float = 0.001  # metres per depth PNG unit (millimetres)
+
+    def to_json(self) -> dict:
+        return {
+            "model": "pinhole",
+            "K": np.asarray(self.K, dtype=float).tolist(),
+            "width": int(self.width),
+            "height": int(self.height),
+            "distortion_model": "opencv",
+            "distortion": [float(v) for v in self.distortion],
+            "depth_scale_m_per_unit": float(self.depth_scale),
+            "depth_kind": "z",
+        }
+
+    @staticmethod
+    def from_json(obj: Any, where: str = "camera.json") -> "Camera":
+        K = np.asarray(_need(obj, "K", where, list), dtype=np.float64)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise DatasetError(f"{where}: K must be a 3×3 matrix with positive focal lengths")
+        w = _need(obj, "width", where, int)
+        h = _need(obj, "height", where, int)
+        if w <= 0 or h <= 0:
+            raise DatasetError(f"{where}: width and height must be positive")
+        dist = tuple(float(v) for v in obj.get("distortion", [0.0] * 5))
+        scale = float(obj.get("depth_scale_m_per_unit", 0.001))
+        if not math.isfinite(scale) or scale <= 0:
+            raise DatasetError(f"{where}: depth_scale_m_per_unit must be > 0")
+        return Camera(K, w, h, dist, scale)
+
+    def project(self, p_C: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (…, 2) of points in the OpenCV camera frame (no distortion)."""
+        return project_points(self.K, p_C)
+
+
+@dataclass
+class AgentInfo:
+    num_frames: int
+    num_query_views: int
+
+    def to_json(self) -> dict:
+        return {"num_frames": self.num_frames, "num_query_views": self.num_query_views}
+
+
+@dataclass
+class SceneInfo:
+    """The public `scene.json` of one scene."""
+
+    split: str
+    scene: str
+    source: str  # "sim" | "real"
+    width: int
+    height: int
+    agents: dict[str, AgentInfo]
+    tracks: list[str] = field(default_factory=lambda: ["rgbd-posed", "rgb"])
+    fps: float = 10.0
+    query_stats: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> str:
+        return scene_key(self.split, self.scene)
+
+    def to_json(self) -> dict:
+        return {
+            "format": SCENE_FORMAT,
+            "split": self.split,
+            "scene": self.scene,
+            "source": self.source,
+            "image_size": {"width": self.width, "height": self.height},
+            "fps": self.fps,
+            "agents": {a: info.to_json() for a, info in sorted(self.agents.items())},
+            "reference_agent": "A",
+            "tracks": list(self.tracks),
+            "query_stats": self.query_stats,
+            **({"extra": self.extra} if self.extra else {}),
+        }
+
+    @staticmethod
+    def from_json(obj: Any, where: str = "scene.json") -> "SceneInfo":
+        if _need(obj, "format", where, str) != SCENE_FORMAT:
+            raise DatasetError(f"{where}: format is {obj['format']!r}, expected {SCENE_FORMAT!r}")
+        size = _need(obj, "image_size", where, dict)
+        agents_obj = _need(obj, "agents", where, dict)
+        agents = {}
+        for a, v in agents_obj.items():
+            if not AGENT_RE.match(a):
+                raise DatasetError(f"{where}: agent name {a!r} is not one capital letter")
+            agents[a] = AgentInfo(
+                _need(v, "num_frames", f"{where}: agents.{a}", int),
+                _need(v, "num_query_views", f"{where}: agents.{a}", int),
+            )
+        if "A" not in agents:
+            raise DatasetError(f"{where}: agent A (the reference frame) is missing")
+        source = _need(obj, "source", where, str)
+        if source not in ("sim", "real"):
+            raise DatasetError(f"{where}: source must be 'sim' or 'real', got {source!r}")
+        return SceneInfo(
+            split=_need(obj, "split", where, str),
+            scene=_need(obj, "scene", where, str),
+            source=source,
+            width=_need(size, "width", f"{where}: image_size", int),
+            height=_need(size, "height", f"{where}: image_size", int),
+            agents=agents,
+            tracks=list(obj.get("tracks", ["rgbd-posed", "rgb"])),
+            fps=float(obj.get("fps", 10.0)),
+            query_stats=dict(obj.get("query_stats", {})),
+            extra=dict(obj.get("extra", {})),
+        )
+
+
+@dataclass(frozen=True)
+class Query:
+    """One referring query, asked from a held-out view of one agent (public)."""
+
+    query_id: str
+    agent: str
+    view: str  # "v003" ↔ agent_<agent>/query_views/rgb/v003.png
+    text: str
+
+    def to_json(self) -> dict:
+        return {"query_id": self.query_id, "agent": self.agent, "view": self.view, "text": self.text}
+
+
+@dataclass(frozen=True)
+class Instance:
+    """An object of the scene, in world coordinates (annotations)."""
+
+    id: int
+    category: str
+    attributes: dict = field(default_factory=dict)
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)  # oriented box centre, W, metres
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # full extents along the box axes
+    yaw: float = 0.0  # box rotation about world z, radians
+    support_parent: int | None = None
+
+    def to_json(self) -> dict:
+        return {
+            "id": self.id,
+            "category": self.category,
+            "attributes": self.attributes,
+            "obb": {"center": list(self.center), "size": list(self.size), "yaw_rad": self.yaw},
+            "support_parent": self.support_parent,
+        }
+
+    @staticmethod
+    def from_json(o: Any, where: str) -> "Instance":
+        obb = o.get("obb", {})
+        return Instance(
+            id=_need(o, "id", where, int),
+            category=_need(o, "category", where, str),
+            attributes=dict(o.get("attributes", {})),
+            center=tuple(float(v) for v in obb.get("center", (0, 0, 0))),
+            size=tuple(float(v) for v in obb.get("size", (0, 0, 0))),
+            yaw=float(obb.get("yaw_rad", 0.0)),
+            support_parent=o.get("support_parent"),
+        )
+
+
+@dataclass(frozen=True)
+class QueryTruth:
+    """The evaluator's truth for one query (annotations/…/gt.json)."""
+
+    query_id: str
+    target_id: int
+    kind: str  # local | cooperative
+    relation_type: str  # view-dependent | view-independent | none
+    relation: str | None = None
+    landmark_id: int | None = None
+    num_distractors: int = 0
+    visible_fraction: float = 1.0
+    parse: dict = field(default_factory=dict)  # {"target": ..., "relation": ..., "landmark": ...}
+
+    @property
+    def view_dependent(self) -> bool:
+        return self.relation_type == "view-dependent"
+
+    def to_json(self) -> dict:
+        return {
+            "target_id": self.target_id,
+            "landmark_id": self.landmark_id,
+            "relation": self.relation,
+            "relation_type": self.relation_type,
+            "view_dependent": self.view_dependent,
+            "kind": self.kind,
+            "num_distractors": self.num_distractors,
+            "visible_fraction": self.visible_fraction,
+            "parse": self.parse,
+            "masks": f"masks/{self.query_id}.json",
+        }
+
+    @staticmethod
+    def from_json(qid: str, o: Any, where: str) -> "QueryTruth":
+        kind = _need(o, "kind", where, str)
+        rtype = _need(o, "relation_type", where, str)
+        if kind not in QUERY_KINDS:
+            raise DatasetError(f"{where}: kind must be one of {QUERY_KINDS}, got {kind!r}")
+        if rtype not in RELATION_TYPES:
+            raise DatasetError(f"{where}: relation_type must be one of {RELATION_TYPES}, got {rtype!r}")
+        return QueryTruth(
+            query_id=qid,
+            target_id=_need(o, "target_id", where, int),
+            kind=kind,
+            relation_type=rtype,
+            relation=o.get("relation"),
+            landmark_id=o.get("landmark_id"),
+            num_distractors=int(o.get("num_distractors", 0)),
+            visible_fraction=float(o.get("visible_fraction", 1.0)),
+            parse=dict(o.get("parse", {})),
+        )
+
+
+@dataclass
+class SceneTruth:
+    """annotations/<split>/<scene>/gt.json: frames, instances and per-query truth."""
+
+    S_W_L: dict[str, Sim3]  # agent → similarity from its local frame L to the world W
+    instances: list[Instance]
+    queries: dict[str, QueryTruth]
+
+    def T_to_A(self, agent: str) -> Sim3:
+        """`T_<X>_to_A = S_W_LA⁻¹ ∘ S_W_LX` (docs/FORMAT.md §9.1)."""
+        return self.S_W_L["A"].inverse() @ self.S_W_L[agent]
+
+    def to_json(self) -> dict:
+        out: dict[str, Any] = {"format": GT_FORMAT}
+        for a, S in sorted(self.S_W_L.items()):
+            out[f"S_W_L{a}"] = S.to_json()
+        for a in sorted(self.S_W_L):
+            if a != "A":
+                out[f"T_{a}_to_A"] = self.T_to_A(a).to_json()
+        out["instances"] = [i.to_json() for i in self.instances]
+        out["queries"] = {q: t.to_json() for q, t in self.queries.items()}
+        return out
+
+    @staticmethod
+    def from_json(obj: Any, where: str = "gt.json") -> "SceneTruth":
+        if _need(obj, "format", where, str) != GT_FORMAT:
+            raise DatasetError(f"{where}: format is {obj['format']!r}, expected {GT_FORMAT!r}")
+        S_W_L = {}
+        for k, v in obj.items():
+            m = re.match(r"^S_W_L([A-Z])$", k)
+            if m:
+                try:
+                    S_W_L[m.group(1)] = Sim3.from_json(v)
+                except GeometryError as e:
+                    raise DatasetError(f"{where}: {k}: {e}") from None
+        if "A" not in S_W_L:
+            raise DatasetError(f"{where}: missing field 'S_W_LA'")
+        inst = [Instance.from_json(o, f"{where}: instances[{i}]") for i, o in enumerate(obj.get("instances", []))]
+        qs = {
+            q: QueryTruth.from_json(q, o, f"{where}: queries.{q}")
+            for q, o in _need(obj, "queries", where, dict).items()
+        }
+        return SceneTruth(S_W_L, inst, qs)
+
+

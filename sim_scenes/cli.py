@@ -1,0 +1,56 @@
+"""`coquad generate`: the simulated split, written as dataset format 1 (docs/GENERATION.md).
+
+Only the argument table and the command body live here; the work is `sim_scenes.generate`
+(imported when the command runs, so `coquad --help` stays fast).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from coquad.clikit import Command, UsageError, add_quiet_argument, parse_resolution, resolve_scenes
+
+SPLIT_CHOICES = ("sim", "train")
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--split", required=True, choices=list(SPLIT_CHOICES), help="sim (S1–S7, test) or train (T01–T13)")
+    p.add_argument("--out", required=True, help="dataset root to write (created if needed)")
+    p.add_argument("--scenes", help="comma-separated scenes, e.g. S1,sim/S3 (default: the whole split)")
+    p.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
+    p.add_argument("--query-views", type=int, default=10, help="held-out query views per agent (default: 10)")
+    p.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT (default: 640x480)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)")
+    p.add_argument("--shard", help="i/n: generate every n-th scene starting at i (for cluster schedulers)")
+    p.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
+    p.add_argument("--seed", type=int, default=0, help="global seed mixed into every scene's seed (default: 0)")
+    p.add_argument("--motion", choices=["physics", "kinematic"], default="physics",
+                   help="physics: trot controller in MuJoCo (default); kinematic: faster path + gait motion")
+    add_quiet_argument(p)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sim_scenes.generate import GenerateConfig, parse_shard, plan, run
+    from sim_scenes.splits import SPLITS
+
+    w, h = parse_resolution(args.resolution)
+    if args.frames < 2 or args.query_views < 1:
+        raise UsageError("--frames must be ≥ 2 and --query-views ≥ 1")
+    keys = resolve_scenes([d.key for d in SPLITS[args.split]], args.scenes, f"split {args.split}")
+    cfg = GenerateConfig(frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion,
+                         seed=args.seed)
+    p = plan(args.split, args.out, keys if args.scenes else None, parse_shard(args.shard), args.resume)
+    print(p.describe(cfg), flush=True)
+    result = run(p, cfg, workers=args.workers, progress=not args.quiet)
+    for line in result.summary_lines():
+        print(line)
+    print(f"done in {result.seconds:.0f} s; manifest {result.manifest}")
+    return 0
+
+
+generate = Command(
+    "generate the simulated split (MuJoCo scenes, two quadrupeds)", _arguments, _run,
+    description="Procedural rooms, two Go2-sized robots walking complementary paths, "
+                "RGB / depth / instances / poses, written as dataset format 1 with its manifest.",
+    needs=("mujoco",))
