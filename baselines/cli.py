@@ -11,18 +11,27 @@ from coquad.clikit import Command, parse_key_values
 def _arguments(p: argparse.ArgumentParser) -> None:
     from baselines.registry import BASELINES
 
-    p.description = ("Run a CPU baseline on a dataset's public data and write a submission. "
-                     "Baselines: " + "; ".join(f"{n}: {b.description}" for n, b in BASELINES.items()))
+    p.description = "Run a CPU baseline on a dataset's public data and write a submission. Baselines: " + "; ".join(
+        f"{n}: {b.description}" for n, b in BASELINES.items()
+    )
     p.add_argument("name", choices=list(BASELINES), metavar="NAME", help=f"one of: {', '.join(BASELINES)}")
     p.add_argument("dataset", help="dataset root (only the public part is read)")
     p.add_argument("--out", required=True, help="submission folder to write")
     p.add_argument("--scenes", help="comma-separated scenes, e.g. sim/S1,S2 (default: all)")
     p.add_argument("--conf", help="named configuration of the baseline (default: default)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one setting of the configuration (repeatable)")
-    p.add_argument("--init", metavar="SUBMISSION",
-                   help="start from this submission's T_<X>_to_A (icp: e.g. CoRef-GS's coarse stage; the "
-                        "referring baselines: a CoRef-GS run, whose saved maps they reuse)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one setting of the configuration (repeatable)",
+    )
+    p.add_argument(
+        "--init",
+        metavar="SUBMISSION",
+        help="start from this submission's T_<X>_to_A (icp: e.g. CoRef-GS's coarse stage; the "
+        "referring baselines: a CoRef-GS run, whose saved maps they reuse)",
+    )
     p.add_argument("--merge", action="store_true", help="add to an existing submission in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-scene lines")
 
@@ -30,9 +39,17 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     from baselines.run import run_baseline
 
-    res = run_baseline(args.name, args.dataset, args.out, scenes=args.scenes, conf=args.conf,
-                       overrides=parse_key_values(args.set), init=args.init, merge=args.merge,
-                       progress=not args.quiet)
+    res = run_baseline(
+        args.name,
+        args.dataset,
+        args.out,
+        scenes=args.scenes,
+        conf=args.conf,
+        overrides=parse_key_values(args.set),
+        init=args.init,
+        merge=args.merge,
+        progress=not args.quiet,
+    )
     print(f"wrote {args.out}/submission.json ({args.name}, {len(res.scenes)} scene(s))")
     return 0
 

@@ -27,15 +27,18 @@ class Cloud:
     frame: str = ""
 
 
-def backproject_agent(scene: Scene, agent: str, pixel_stride: int = 4, frame_stride: int = 1,
-                      max_depth_m: float = 10.0) -> Cloud:
+def backproject_agent(
+    scene: Scene, agent: str, pixel_stride: int = 4, frame_stride: int = 1, max_depth_m: float = 10.0
+) -> Cloud:
     """Every `pixel_stride`-th pixel of every `frame_stride`-th frame with valid depth (≤
     `max_depth_m`), mapped into `L<agent>`: `p_L = T_L_C · (z K⁻¹ [u, v, 1]ᵀ)` (pinhole, OpenCV
     pixel centres, z-depth; `coquad.geometry.backproject_depth`)."""
     K = scene.camera(agent).K
     T = scene.poses(agent).matrices()
-    out = [backproject_depth(scene.depth_m(agent, i), K, T[i], stride=pixel_stride, max_depth=max_depth_m)[0]
-           for i in range(0, len(T), frame_stride)]
+    out = [
+        backproject_depth(scene.depth_m(agent, i), K, T[i], stride=pixel_stride, max_depth=max_depth_m)[0]
+        for i in range(0, len(T), frame_stride)
+    ]
     pts = np.concatenate(out) if out else np.zeros((0, 3))
     return Cloud(pts, None, f"L{agent}")
 

@@ -73,8 +73,8 @@ def compute_fpfh(points: np.ndarray, normals: np.ndarray, radius_m: float, max_n
     nb = np.zeros((n, 3 * N_BINS))
     np.add.at(nb, i, spfh[j] / np.maximum(dd * dd, 1e-12)[:, None])
     for b in range(3):
-        s = nb[:, b * N_BINS:(b + 1) * N_BINS].sum(axis=1, keepdims=True)
-        nb[:, b * N_BINS:(b + 1) * N_BINS] *= 100.0 / np.where(s > 0, s, 1.0)
+        s = nb[:, b * N_BINS : (b + 1) * N_BINS].sum(axis=1, keepdims=True)
+        nb[:, b * N_BINS : (b + 1) * N_BINS] *= 100.0 / np.where(s > 0, s, 1.0)
     fp = spfh + nb
     return fp
 
@@ -98,9 +98,16 @@ class RansacResult:
     hypotheses: int
 
 
-def ransac_registration(src: np.ndarray, dst: np.ndarray, matches: np.ndarray, max_corr_m: float,
-                        max_hypotheses: int = 20000, edge_ratio: float = 0.9, batch: int = 500,
-                        seed: int = 0) -> RansacResult:
+def ransac_registration(
+    src: np.ndarray,
+    dst: np.ndarray,
+    matches: np.ndarray,
+    max_corr_m: float,
+    max_hypotheses: int = 20000,
+    edge_ratio: float = 0.9,
+    batch: int = 500,
+    seed: int = 0,
+) -> RansacResult:
     """3-point RANSAC over feature matches (Fischler & Bolles 1981). A sample passes Open3D's
     `CorrespondenceCheckerBasedOnEdgeLength(0.9)` (every edge of the source triangle within a
     factor 0.9 of the target's) before fitting; the score is the number of matches within
@@ -122,7 +129,7 @@ def ransac_registration(src: np.ndarray, dst: np.ndarray, matches: np.ndarray, m
             continue
         R, t = umeyama_batched(P[ok], Q[ok])[1:]
         res = np.einsum("bij,mj->bmi", R, ps) + t[:, None] - pd[None]
-        n_in = (np.einsum("bmi,bmi->bm", res, res) < max_corr_m ** 2).sum(axis=1)
+        n_in = (np.einsum("bmi,bmi->bm", res, res) < max_corr_m**2).sum(axis=1)
         k = int(np.argmax(n_in))
         if n_in[k] > best_n:
             best_n, best = int(n_in[k]), (R[k], t[k])

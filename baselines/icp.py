@@ -27,9 +27,18 @@ class IcpResult:
     history: list[float] = field(default_factory=list)  # point-to-plane RMSE per iteration
 
 
-def point_to_plane_icp(src: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray, init: Sim3,
-                       max_corr_m: float, max_iterations: int = 30, with_scale: bool = False,
-                       tol: float = 1e-6, dst_tree=None, tukey_k_m: float | None = None) -> IcpResult:
+def point_to_plane_icp(
+    src: np.ndarray,
+    dst: np.ndarray,
+    dst_normals: np.ndarray,
+    init: Sim3,
+    max_corr_m: float,
+    max_iterations: int = 30,
+    with_scale: bool = False,
+    tol: float = 1e-6,
+    dst_tree=None,
+    tukey_k_m: float | None = None,
+) -> IcpResult:
     """Align `src` onto the surface of `dst` (normals `dst_normals`), starting from `init`.
 
     Each iteration: nearest neighbour of every transformed source point in `dst` (cKDTree),
@@ -48,7 +57,7 @@ def point_to_plane_icp(src: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray
     T = init
     hist: list[float] = []
     it = 0
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 (`it` is reported after the loop)
         p = T.apply(src)
         d, j = tree.query(p, distance_upper_bound=max_corr_m)
         ok = np.isfinite(d)
@@ -79,9 +88,14 @@ def point_to_plane_icp(src: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray
     return IcpResult(T, float(ok.mean()) if len(src) else 0.0, rmse, it, hist)
 
 
-def multiscale_icp(src_points: np.ndarray, dst_points: np.ndarray, init: Sim3,
-                   schedule: list[tuple[float, float, int]], with_scale: bool = False,
-                   tukey_factor: float | None = 1.0) -> IcpResult:
+def multiscale_icp(
+    src_points: np.ndarray,
+    dst_points: np.ndarray,
+    init: Sim3,
+    schedule: list[tuple[float, float, int]],
+    with_scale: bool = False,
+    tukey_factor: float | None = 1.0,
+) -> IcpResult:
     """Coarse-to-fine ICP: for each (voxel_m, max_corr_m, iterations) both clouds are voxel
     downsampled, the target's normals estimated, and ICP run from the previous stage's result
     (Tukey's k = `tukey_factor` × voxel size; None = plain least squares)."""

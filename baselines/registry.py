@@ -15,8 +15,9 @@ when SUB has them.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from coquad.confs import resolve_conf
 from coquad.dataset import Scene
@@ -63,16 +64,16 @@ class Baseline:
         c = resolve_conf(self.confs, conf, self.default_conf, what=f"baseline {self.name!r} configuration")
         for k, v in (overrides or {}).items():
             if k not in c:
-                raise BaselineError(f"baseline {self.name!r}: unknown setting {k!r} "
-                                    f"(settings: {', '.join(sorted(c))})")
+                raise BaselineError(f"baseline {self.name!r}: unknown setting {k!r} (settings: {', '.join(sorted(c))})")
             if isinstance(c[k], (list, tuple, bool)):
                 c[k] = _parse_like(c[k], v)
             else:
                 try:
                     c[k] = type(c[k])(v)
                 except ValueError:
-                    raise BaselineError(f"baseline {self.name!r}: {k} must be a {type(c[k]).__name__}, "
-                                        f"got {v!r}") from None
+                    raise BaselineError(
+                        f"baseline {self.name!r}: {k} must be a {type(c[k]).__name__}, got {v!r}"
+                    ) from None
         return c
 
 
@@ -111,8 +112,10 @@ def run_identity(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput
 def _clouds(scene: Scene, conf: dict) -> dict:
     from baselines.clouds import backproject_agent
 
-    return {a: backproject_agent(scene, a, conf["pixel_stride"], conf["frame_stride"], conf["max_depth_m"]).points
-            for a in scene.agents}
+    return {
+        a: backproject_agent(scene, a, conf["pixel_stride"], conf["frame_stride"], conf["max_depth_m"]).points
+        for a in scene.agents
+    }
 
 
 def _schedule(conf: dict) -> list[tuple[float, float, int]]:
@@ -133,8 +136,13 @@ def run_icp(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
             raise BaselineError(f"{scene.key}: too few valid depth points for ICP (agent {a} or A)")
         res = multiscale_icp(clouds[a], clouds["A"], T0, _schedule(conf), conf["with_scale"], conf["tukey_factor"])
         out.transforms[a] = res.T_dst_src
-        out.info[a] = {"fitness": res.fitness, "inlier_rmse_m": res.inlier_rmse, "iterations": res.iterations,
-                       "init": "given" if a in init else "identity", "seconds": time.perf_counter() - t0}
+        out.info[a] = {
+            "fitness": res.fitness,
+            "inlier_rmse_m": res.inlier_rmse,
+            "iterations": res.iterations,
+            "init": "given" if a in init else "identity",
+            "seconds": time.perf_counter() - t0,
+        }
     return out
 
 
@@ -159,8 +167,7 @@ def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOut
         t0 = time.perf_counter()
         p, f = prep[a]
         m = mutual_matches(f, fA)
-        rr = ransac_registration(p, pA, m, conf["ransac_corr_factor"] * v, conf["ransac_hypotheses"],
-                                 seed=conf["seed"])
+        rr = ransac_registration(p, pA, m, conf["ransac_corr_factor"] * v, conf["ransac_hypotheses"], seed=conf["seed"])
         T = rr.T_dst_src
         info = {"matches": rr.num_matches, "ransac_inliers": rr.num_inliers, "hypotheses": rr.hypotheses}
         if conf["refine_icp"]:
@@ -185,8 +192,10 @@ def _referring_runner(policy: str) -> Runner:
         from methods.corefgs.gaussians import GaussianMap
 
         if "B" not in init:
-            raise BaselineError(f"{scene.key}: the referring baselines need T_B_to_A: pass --init SUB, a CoRef-GS "
-                                "output (coquad run corefgs) that registered this scene")
+            raise BaselineError(
+                f"{scene.key}: the referring baselines need T_B_to_A: pass --init SUB, a CoRef-GS "
+                "output (coquad run corefgs) that registered this scene"
+            )
         t0 = time.perf_counter()
         maps = {}
         saved = Path(conf["maps_from"]) / "maps" / scene.key if conf["maps_from"] else None
@@ -202,52 +211,121 @@ def _referring_runner(policy: str) -> Runner:
         r = referring.answer_scene(scene, maps, init["B"], models, rconf)
         out = SceneOutput({"B": init["B"]})
         out.referring = {s: {q: rle_encode(m) for q, m in ms.items()} for s, ms in r["masks"].items()}
-        out.info["B"] = {"seconds": time.perf_counter() - t0, "maps": "saved" if saved is not None else "built",
-                         "instances_A": r["stats"]["instances"]["A"], "instances_B": r["stats"]["instances"]["B"]}
+        out.info["B"] = {
+            "seconds": time.perf_counter() - t0,
+            "maps": "saved" if saved is not None else "built",
+            "instances_A": r["stats"]["instances"]["A"],
+            "instances_B": r["stats"]["instances"]["B"],
+        }
         return out
 
     return run
 
 
-_REFERRING_CONF = {"default": {"maps_from": "", "mapping": "default", "referring": "default"},
-                   "fast": {"maps_from": "", "mapping": "fast", "referring": "fast"}}
-REFERRING_INPUTS = ["rgb", "depth", "poses.txt", "masks2d", "camera.json", "query views",
-                    "T_B_to_A and maps of the --init CoRef-GS run"]
+_REFERRING_CONF = {
+    "default": {"maps_from": "", "mapping": "default", "referring": "default"},
+    "fast": {"maps_from": "", "mapping": "fast", "referring": "fast"},
+}
+REFERRING_INPUTS = [
+    "rgb",
+    "depth",
+    "poses.txt",
+    "masks2d",
+    "camera.json",
+    "query views",
+    "T_B_to_A and maps of the --init CoRef-GS run",
+]
 
 _CLOUD = {"pixel_stride": 4, "frame_stride": 1, "max_depth_m": 8.0}
 
 BASELINES: dict[str, Baseline] = {
     "identity": Baseline(
-        "identity", run_identity, {"default": {}},
-        "T_B_to_A = identity (no alignment; the RegGS (ID) starting point)", []),
+        "identity",
+        run_identity,
+        {"default": {}},
+        "T_B_to_A = identity (no alignment; the RegGS (ID) starting point)",
+        [],
+    ),
     "icp": Baseline(
-        "icp", run_icp,
-        {"default": {**_CLOUD, "voxels_m": (0.2, 0.1, 0.05), "corr_factor": 4.0, "iterations": 30,
-                     "with_scale": False, "tukey_factor": 1.0},
-         "fine": {**_CLOUD, "pixel_stride": 2, "voxels_m": (0.1, 0.05, 0.025), "corr_factor": 3.0,
-                  "iterations": 40, "with_scale": False, "tukey_factor": 1.0},
-         "sim3": {**_CLOUD, "voxels_m": (0.2, 0.1, 0.05), "corr_factor": 4.0, "iterations": 30,
-                  "with_scale": True, "tukey_factor": 1.0}},
-        "point-to-plane ICP on the depth clouds (from identity, or from --init)", RGBD_INPUTS),
+        "icp",
+        run_icp,
+        {
+            "default": {
+                **_CLOUD,
+                "voxels_m": (0.2, 0.1, 0.05),
+                "corr_factor": 4.0,
+                "iterations": 30,
+                "with_scale": False,
+                "tukey_factor": 1.0,
+            },
+            "fine": {
+                **_CLOUD,
+                "pixel_stride": 2,
+                "voxels_m": (0.1, 0.05, 0.025),
+                "corr_factor": 3.0,
+                "iterations": 40,
+                "with_scale": False,
+                "tukey_factor": 1.0,
+            },
+            "sim3": {
+                **_CLOUD,
+                "voxels_m": (0.2, 0.1, 0.05),
+                "corr_factor": 4.0,
+                "iterations": 30,
+                "with_scale": True,
+                "tukey_factor": 1.0,
+            },
+        },
+        "point-to-plane ICP on the depth clouds (from identity, or from --init)",
+        RGBD_INPUTS,
+    ),
     "fpfh-ransac": Baseline(
-        "fpfh-ransac", run_fpfh_ransac,
-        {"default": {**_CLOUD, "voxel_m": 0.1, "normal_radius_factor": 2.5, "feature_radius_factor": 5.0,
-                     "feature_max_nn": 100, "ransac_corr_factor": 1.5, "ransac_hypotheses": 20000,
-                     "seed": 0, "refine_icp": True, "voxels_m": (0.1, 0.05), "corr_factor": 3.0,
-                     "iterations": 30, "tukey_factor": 1.0}},
-        "FPFH features + RANSAC global registration, refined by point-to-plane ICP", RGBD_INPUTS),
+        "fpfh-ransac",
+        run_fpfh_ransac,
+        {
+            "default": {
+                **_CLOUD,
+                "voxel_m": 0.1,
+                "normal_radius_factor": 2.5,
+                "feature_radius_factor": 5.0,
+                "feature_max_nn": 100,
+                "ransac_corr_factor": 1.5,
+                "ransac_hypotheses": 20000,
+                "seed": 0,
+                "refine_icp": True,
+                "voxels_m": (0.1, 0.05),
+                "corr_factor": 3.0,
+                "iterations": 30,
+                "tukey_factor": 1.0,
+            }
+        },
+        "FPFH features + RANSAC global registration, refined by point-to-plane ICP",
+        RGBD_INPUTS,
+    ),
     "semantic-only": Baseline(
-        "semantic-only", _referring_runner("semantic-only"), _REFERRING_CONF,
+        "semantic-only",
+        _referring_runner("semantic-only"),
+        _REFERRING_CONF,
         "referring: the most relevant in-view candidate of the target phrase, no relation reasoning "
-        "(CoRef-GS maps and semantics; --init a CoRef-GS run)", REFERRING_INPUTS),
+        "(CoRef-GS maps and semantics; --init a CoRef-GS run)",
+        REFERRING_INPUTS,
+    ),
     "nearest-landmark": Baseline(
-        "nearest-landmark", _referring_runner("nearest-landmark"), _REFERRING_CONF,
+        "nearest-landmark",
+        _referring_runner("nearest-landmark"),
+        _REFERRING_CONF,
         "referring: the target-phrase candidate nearest (3D) to the landmark-phrase candidate "
-        "(CoRef-GS maps and semantics; --init a CoRef-GS run)", REFERRING_INPUTS),
+        "(CoRef-GS maps and semantics; --init a CoRef-GS run)",
+        REFERRING_INPUTS,
+    ),
     "random-candidate": Baseline(
-        "random-candidate", _referring_runner("random-candidate"), _REFERRING_CONF,
+        "random-candidate",
+        _referring_runner("random-candidate"),
+        _REFERRING_CONF,
         "referring: a random in-view candidate of the target phrase (CoRef-GS maps and semantics; "
-        "--init a CoRef-GS run)", REFERRING_INPUTS),
+        "--init a CoRef-GS run)",
+        REFERRING_INPUTS,
+    ),
 }
 
 
@@ -255,4 +333,3 @@ def get(name: str) -> Baseline:
     if name not in BASELINES:
         raise BaselineError(f"unknown baseline {name!r} (baselines: {', '.join(BASELINES)})")
     return BASELINES[name]
-

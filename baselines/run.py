@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -20,10 +21,17 @@ class BaselineRun:
     scenes: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
-def run_baseline(name: str, dataset: str | os.PathLike, out: str | os.PathLike,
-                 scenes: str | Iterable[str] | None = None, conf: str | Mapping[str, Any] | None = None,
-                 overrides: Mapping[str, Any] | None = None, init: str | os.PathLike | None = None,
-                 merge: bool = False, progress: bool = False) -> BaselineRun:
+def run_baseline(
+    name: str,
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    scenes: str | Iterable[str] | None = None,
+    conf: str | Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    init: str | os.PathLike | None = None,
+    merge: bool = False,
+    progress: bool = False,
+) -> BaselineRun:
     """Run baseline `name` on `dataset`'s public data and write `out/submission.json`.
 
     - `scenes`: `"S1,sim/S2"` or a list (`coquad.clikit.resolve_scenes`); None: every scene;
@@ -39,12 +47,11 @@ def run_baseline(name: str, dataset: str | os.PathLike, out: str | os.PathLike,
     """
     from tqdm import tqdm
 
+    from baselines.registry import get
     from coquad import __version__
     from coquad.clikit import resolve_scenes
     from coquad.dataset import Dataset
     from coquad.submission import check_submission_writable, read_transforms, write_submission
-
-    from baselines.registry import get
 
     b = get(name)
     c = b.conf(conf, overrides)
@@ -62,12 +69,23 @@ def run_baseline(name: str, dataset: str | os.PathLike, out: str | os.PathLike,
         bodies[key] = res.to_json()
         info[key] = {"seconds": time.perf_counter() - t0, **res.info}
         if progress:
-            tqdm.write(f"{key}: " + ", ".join(
-                f"{a}: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in d.items())
-                for a, d in res.info.items()) if res.info else f"{key}: done")
+            tqdm.write(
+                f"{key}: "
+                + ", ".join(
+                    f"{a}: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in d.items())
+                    for a, d in res.info.items()
+                )
+                if res.info
+                else f"{key}: done"
+            )
     inputs = list(b.inputs) + ([f"initial transforms from {init}"] if init is not None else [])
     label = f"[{conf}]" if isinstance(conf, str) and conf else ""
-    method = {"name": f"baseline:{b.name}{label}", "version": __version__, "url": "", "track": "rgbd-posed",
-              "inputs": inputs}
+    method = {
+        "name": f"baseline:{b.name}{label}",
+        "version": __version__,
+        "url": "",
+        "track": "rgbd-posed",
+        "inputs": inputs,
+    }
     path = write_submission(out, method, bodies, merge=merge)
     return BaselineRun(path, method, info)

@@ -21,8 +21,8 @@ import numpy as np
 
 
 def accuracy(n: int, duration_s: float) -> None:
-    from calibration.pipeline import calibrate, observations_from_detections, problem
     from calibration.extrinsic import solve_extrinsic
+    from calibration.pipeline import calibrate, observations_from_detections, problem
     from calibration.poses import RelativeMoCap
     from calibration.simulate import SimConfig, make_capture, synthetic_detections
     from calibration.transforms import pose_errors
@@ -36,21 +36,30 @@ def accuracy(n: int, duration_s: float) -> None:
         rel = RelativeMoCap(cap.mocap["CamA"], cap.mocap["Board"])
         res, cs = calibrate(obs, rel)
         dt, dr = pose_errors(res.X, cam.X)
-        rows.append((1e3 * dt, math.degrees(dr), 1e3 * abs(res.delta_s - cam.delta_s), 1e3 * abs(cs.delta_s - cam.delta_s)))
-        p = solve_extrinsic(problem(obs, rel), cs.delta_s, robust=False, use_ransac=False, refine_delta=True,
-                            frame_ok=obs.ok)
+        rows.append(
+            (1e3 * dt, math.degrees(dr), 1e3 * abs(res.delta_s - cam.delta_s), 1e3 * abs(cs.delta_s - cam.delta_s))
+        )
+        p = solve_extrinsic(
+            problem(obs, rel), cs.delta_s, robust=False, use_ransac=False, refine_delta=True, frame_ok=obs.ok
+        )
         pt, pr = pose_errors(p.X, cam.X)
         plain.append((1e3 * pt, math.degrees(pr), 1e3 * abs(p.delta_s - cam.delta_s)))
     a, b = np.array(rows), np.array(plain)
-    print(f"accuracy over {n} synthetic captures ({int(duration_s * 30)} frames each; "
-          "0.3 px, 0.5 mm / 0.1°, 5 % flipped):")
+    print(
+        f"accuracy over {n} synthetic captures ({int(duration_s * 30)} frames each; "
+        "0.3 px, 0.5 mm / 0.1°, 5 % flipped):"
+    )
     print("| path | X trans median / worst (mm) | X rot median / worst (deg) | δ median / worst (ms) |")
     print("|---|---|---|---|")
-    print(f"| robust (RANSAC + Huber, δ joint) | {np.median(a[:, 0]):.2f} / {a[:, 0].max():.2f} | "
-          f"{np.median(a[:, 1]):.3f} / {a[:, 1].max():.3f} | {np.median(a[:, 2]):.2f} / {a[:, 2].max():.2f} |")
+    print(
+        f"| robust (RANSAC + Huber, δ joint) | {np.median(a[:, 0]):.2f} / {a[:, 0].max():.2f} | "
+        f"{np.median(a[:, 1]):.3f} / {a[:, 1].max():.3f} | {np.median(a[:, 2]):.2f} / {a[:, 2].max():.2f} |"
+    )
     print(f"| coarse cross-correlation only | | | {np.median(a[:, 3]):.2f} / {a[:, 3].max():.2f} |")
-    print(f"| plain least squares | {np.median(b[:, 0]):.2f} / {b[:, 0].max():.2f} | "
-          f"{np.median(b[:, 1]):.3f} / {b[:, 1].max():.3f} | {np.median(b[:, 2]):.2f} / {b[:, 2].max():.2f} |")
+    print(
+        f"| plain least squares | {np.median(b[:, 0]):.2f} / {b[:, 0].max():.2f} | "
+        f"{np.median(b[:, 1]):.3f} / {b[:, 1].max():.3f} | {np.median(b[:, 2]):.2f} / {b[:, 2].max():.2f} |"
+    )
 
 
 def speed(frames: int, images: bool) -> None:
@@ -84,11 +93,13 @@ def speed(frames: int, images: bool) -> None:
     ref = reference_poses(cap.mocap["CamA"], cam.stamps, res.X, res.delta_s)
     t4 = time.perf_counter()
     dt, dr = pose_errors(res.X, cam.X)
-    print(f"{len(cam.stamps)} frames ({'rendered images' if images else 'synthetic corners'}): detection "
-          f"{t1 - t0:.1f} s, PnP {t2 - t1:.1f} s, sync + extrinsic {t3 - t2:.1f} s, reference poses {t4 - t3:.2f} s; "
-          f"total {t4 - t0:.1f} s (target < 30 s); {int(obs.ok.sum())} usable frames, {int(ref.valid.sum())} with "
-          f"reference pose; X error {1e3 * dt:.2f} mm / {math.degrees(dr):.3f}°, δ error "
-          f"{1e3 * abs(res.delta_s - cam.delta_s):.2f} ms")
+    print(
+        f"{len(cam.stamps)} frames ({'rendered images' if images else 'synthetic corners'}): detection "
+        f"{t1 - t0:.1f} s, PnP {t2 - t1:.1f} s, sync + extrinsic {t3 - t2:.1f} s, reference poses {t4 - t3:.2f} s; "
+        f"total {t4 - t0:.1f} s (target < 30 s); {int(obs.ok.sum())} usable frames, {int(ref.valid.sum())} with "
+        f"reference pose; X error {1e3 * dt:.2f} mm / {math.degrees(dr):.3f}°, δ error "
+        f"{1e3 * abs(res.delta_s - cam.delta_s):.2f} ms"
+    )
 
 
 def main() -> None:

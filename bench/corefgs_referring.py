@@ -8,8 +8,8 @@ Without --reuse the whole method runs per scene (maps, coarse, refinement, refer
 time is the whole method's. With --reuse SUB (a `coquad run corefgs` output holding maps/ and
 its submission) the Gaussians and T_B_to_A are taken from there, leaf instances are lifted again
 with the current code, and the referring time is measured; the whole-method time is then the
-one `coquad run corefgs` recorded in SUB/corefgs_stats.json, when that run included referring. Run `coquad generate --split sim
---out data` first; the learned parts are the shipped weights (`coquad train corefgs`).
+one `coquad run corefgs` recorded in SUB/corefgs_stats.json, when that run included referring. Run
+`coquad generate --split sim --out data` first; the learned parts are the shipped weights (`coquad train corefgs`).
 """
 
 from __future__ import annotations
@@ -46,8 +46,12 @@ def paper_figures() -> dict:
                     out["per_scene"][row["metric"]]["mean"] = float(row["mean"])
         with open(PAPER_CSV / "ablations.csv") as f:
             for row in csv.DictReader(r for r in f if not r.startswith("#")):
-                key = {"Agent A local map": "A", "Agent B local map": "B", "Cooperative aligned map": "fused",
-                       "w/o fusion": "no_fusion"}.get(row["setting"])
+                key = {
+                    "Agent A local map": "A",
+                    "Agent B local map": "B",
+                    "Cooperative aligned map": "fused",
+                    "w/o fusion": "no_fusion",
+                }.get(row["setting"])
                 if key and row["table"] in ("3b_cooperation", "4b_instance_fusion"):
                     out[key][row["metric"]] = float(row["value"])
     except OSError:
@@ -83,13 +87,17 @@ def main() -> int:
     p.add_argument("--out", help="folder for the two submissions and the figures (default: a temporary one)")
     a = p.parse_args()
     ds = Dataset(a.data)
-    keys = resolve_scenes(ds.scene_keys, a.scenes, a.data) if a.scenes else [k for k in ds.scene_keys
-                                                                             if k.startswith("sim/")]
+    keys = (
+        resolve_scenes(ds.scene_keys, a.scenes, a.data)
+        if a.scenes
+        else [k for k in ds.scene_keys if k.startswith("sim/")]
+    )
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="corefgs_referring_"))
     models = referring.load_models()
     conf = "fast" if a.fast else "default"
-    cfg = RunConfig(stage="full", mapping="fast" if a.fast else "default", refine="fast" if a.fast else "default",
-                    save_maps=False)
+    cfg = RunConfig(
+        stage="full", mapping="fast" if a.fast else "default", refine="fast" if a.fast else "default", save_maps=False
+    )
     bodies = {"full": {}, "no_fusion": {}}
     times, stats = {}, {}
     run_stats = {}
@@ -102,29 +110,46 @@ def main() -> int:
             maps, S = load_reused(Path(a.reuse), key, sc)
         else:
             r = register_scene(sc, cfg)
-            maps, S = {ag: m for ag, m in r["maps"].items()}, r["S_B_to_A"]
+            maps, S = dict(r["maps"].items()), r["S_B_to_A"]
         t1 = time.time()
         full = referring.answer_scene(sc, maps, S, models, conf)
         t2 = time.time()
         ablation = referring.answer_scene(sc, maps, S, models, conf, settings=("fused",), fusion=False)
-        times[key] = {"registration_and_maps": None if a.reuse else t1 - t0, "referring": t2 - t1,
-                      "whole_method": None if a.reuse else t2 - t0}
+        times[key] = {
+            "registration_and_maps": None if a.reuse else t1 - t0,
+            "referring": t2 - t1,
+            "whole_method": None if a.reuse else t2 - t0,
+        }
         if a.reuse and "referring" in run_stats.get(key, {}).get("seconds", {}):
             # the reused run did the whole method (registration + referring): its time is the one to report
             times[key]["whole_method"] = run_stats[key]["seconds"]["total"]
         stats[key] = full["stats"]
         for name, res in (("full", full), ("no_fusion", ablation)):
-            bodies[name][key] = {"registration": {"T_B_to_A": S},
-                                 "referring": {s: {q: rle_encode(m) for q, m in ms.items()}
-                                               for s, ms in res["masks"].items()}}
+            bodies[name][key] = {
+                "registration": {"T_B_to_A": S},
+                "referring": {s: {q: rle_encode(m) for q, m in ms.items()} for s, ms in res["masks"].items()},
+            }
         whole = times[key]["whole_method"]
-        print(f"  {key}: {t2 - t1:.0f} s referring" + ("" if whole is None else f", {whole:.0f} s whole method")
-              + f"; {full['stats']['fusion']}", flush=True)
+        print(
+            f"  {key}: {t2 - t1:.0f} s referring"
+            + ("" if whole is None else f", {whole:.0f} s whole method")
+            + f"; {full['stats']['fusion']}",
+            flush=True,
+        )
     results = {}
     for name, body in bodies.items():
         d = out / name
-        write_submission(d, MethodInfo(f"CoRef-GS (coquad){'' if name == 'full' else ' w/o fusion'}", "0.1", "",
-                                       "rgbd-posed", ["rgb", "depth", "poses", "masks2d"]), body)
+        write_submission(
+            d,
+            MethodInfo(
+                f"CoRef-GS (coquad){'' if name == 'full' else ' w/o fusion'}",
+                "0.1",
+                "",
+                "rgbd-posed",
+                ["rgb", "depth", "poses", "masks2d"],
+            ),
+            body,
+        )
         results[name] = evaluate(a.data, d)
 
     def fig(name, key, setting, metric):
@@ -133,32 +158,45 @@ def main() -> int:
 
     paper = paper_figures()
     rows = []
-    hdr = f"{'scene':8} {'A mIoU':>7} {'B mIoU':>7} {'fused':>7} {'gain':>6} {'w/o fus':>7} | {'A mAcc':>7} " \
-          f"{'B mAcc':>7} {'fused':>7} {'w/o fus':>7} | {'paper':>6} | {'s':>5}"
+    hdr = (
+        f"{'scene':8} {'A mIoU':>7} {'B mIoU':>7} {'fused':>7} {'gain':>6} {'w/o fus':>7} | {'A mAcc':>7} "
+        f"{'B mAcc':>7} {'fused':>7} {'w/o fus':>7} | {'paper':>6} | {'s':>5}"
+    )
     print(hdr)
     for key in keys:
-        row = {"scene": key, **{f"{s}_{m}": fig("full", key, s, m) for s in ("A", "B", "fused") for m in ("mIoU", "mAcc")},
-               "no_fusion_mIoU": fig("no_fusion", key, "fused", "mIoU"),
-               "no_fusion_mAcc": fig("no_fusion", key, "fused", "mAcc"), "seconds": times[key]}
+        row = {
+            "scene": key,
+            **{f"{s}_{m}": fig("full", key, s, m) for s in ("A", "B", "fused") for m in ("mIoU", "mAcc")},
+            "no_fusion_mIoU": fig("no_fusion", key, "fused", "mIoU"),
+            "no_fusion_mAcc": fig("no_fusion", key, "fused", "mAcc"),
+            "seconds": times[key],
+        }
         row["gain"] = row["fused_mIoU"] - max(row["A_mIoU"], row["B_mIoU"])
         rows.append(row)
         sec = times[key]["whole_method"] or times[key]["referring"]
         ps = paper["per_scene"].get("mIoU", {}).get(key.split("/")[1], float("nan"))
-        print(f"{key:8} {row['A_mIoU']:7.1f} {row['B_mIoU']:7.1f} {row['fused_mIoU']:7.1f} {row['gain']:6.1f} "
-              f"{row['no_fusion_mIoU']:7.1f} | {row['A_mAcc']:7.1f} {row['B_mAcc']:7.1f} {row['fused_mAcc']:7.1f} "
-              f"{row['no_fusion_mAcc']:7.1f} | {ps:6.1f} | {sec:5.0f}")
+        print(
+            f"{key:8} {row['A_mIoU']:7.1f} {row['B_mIoU']:7.1f} {row['fused_mIoU']:7.1f} {row['gain']:6.1f} "
+            f"{row['no_fusion_mIoU']:7.1f} | {row['A_mAcc']:7.1f} {row['B_mAcc']:7.1f} {row['fused_mAcc']:7.1f} "
+            f"{row['no_fusion_mAcc']:7.1f} | {ps:6.1f} | {sec:5.0f}"
+        )
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k not in ("scene", "seconds", "gain")}
     mean["gain"] = mean["fused_mIoU"] - max(mean["A_mIoU"], mean["B_mIoU"])
-    print(f"{'mean':8} {mean['A_mIoU']:7.1f} {mean['B_mIoU']:7.1f} {mean['fused_mIoU']:7.1f} {mean['gain']:6.1f} "
-          f"{mean['no_fusion_mIoU']:7.1f} | {mean['A_mAcc']:7.1f} {mean['B_mAcc']:7.1f} {mean['fused_mAcc']:7.1f} "
-          f"{mean['no_fusion_mAcc']:7.1f} |")
+    print(
+        f"{'mean':8} {mean['A_mIoU']:7.1f} {mean['B_mIoU']:7.1f} {mean['fused_mIoU']:7.1f} {mean['gain']:6.1f} "
+        f"{mean['no_fusion_mIoU']:7.1f} | {mean['A_mAcc']:7.1f} {mean['B_mAcc']:7.1f} {mean['fused_mAcc']:7.1f} "
+        f"{mean['no_fusion_mAcc']:7.1f} |"
+    )
     pa, pb, pf, pn = (paper[k] for k in ("A", "B", "fused", "no_fusion"))
     if pf:
-        print(f"{'paper':8} {pa.get('mIoU', np.nan):7.1f} {pb.get('mIoU', np.nan):7.1f} {pf.get('mIoU', np.nan):7.1f} "
-              f"{pf.get('mIoU', np.nan) - max(pa.get('mIoU', 0), pb.get('mIoU', 0)):6.1f} {pn.get('mIoU', np.nan):7.1f} | "
-              f"{pa.get('mAcc', np.nan):7.1f} {pb.get('mAcc', np.nan):7.1f} {pf.get('mAcc', np.nan):7.1f} "
-              f"{pn.get('mAcc', np.nan):7.1f} |  (Table 3b / 4b; Table 2 mean fused mIoU "
-              f"{paper['per_scene'].get('mIoU', {}).get('mean', np.nan):.1f})")
+        print(
+            f"{'paper':8} {pa.get('mIoU', np.nan):7.1f} {pb.get('mIoU', np.nan):7.1f} {pf.get('mIoU', np.nan):7.1f} "
+            f"{pf.get('mIoU', np.nan) - max(pa.get('mIoU', 0), pb.get('mIoU', 0)):6.1f} "
+            f"{pn.get('mIoU', np.nan):7.1f} | "
+            f"{pa.get('mAcc', np.nan):7.1f} {pb.get('mAcc', np.nan):7.1f} {pf.get('mAcc', np.nan):7.1f} "
+            f"{pn.get('mAcc', np.nan):7.1f} |  (Table 3b / 4b; Table 2 mean fused mIoU "
+            f"{paper['per_scene'].get('mIoU', {}).get('mean', np.nan):.1f})"
+        )
     print("targets: fused mean mIoU ≥ 46; fused ≥ best local + 5; w/o fusion below fused; ≤ 300 s per scene")
     atomic_write_json(out / "figures.json", {"rows": rows, "mean": mean, "paper": paper, "stats": stats})
     print(f"figures and submissions in {out}")

@@ -27,11 +27,19 @@ import numpy as np
 
 
 def build(root: Path, n_queries: int, n_scenes: int = 5, W: int = 640, H: int = 480, seed: int = 0) -> Path:
-    from coquad.dataset import (AgentInfo, Camera, Instance, Query, QueryTruth, SceneInfo, SceneTruth,
-                                SceneWriter, write_manifest)
-    from coquad.geometry import Sim3, axis_angle_rotation
+    from coquad.dataset import (
+        AgentInfo,
+        Camera,
+        Instance,
+        Query,
+        QueryTruth,
+        SceneInfo,
+        SceneTruth,
+        SceneWriter,
+        write_manifest,
+    )
+    from coquad.geometry import SE3, Sim3, axis_angle_rotation
     from coquad.io import Trajectory, rle_encode
-    from coquad.geometry import SE3
     from coquad.submission import MethodInfo, write_submission
 
     rng = np.random.default_rng(seed)
@@ -45,18 +53,24 @@ def build(root: Path, n_queries: int, n_scenes: int = 5, W: int = 640, H: int = 
     for s in range(n_scenes):
         name = f"S{s + 1}"
         with SceneWriter(root, "sim", name, overwrite=True) as w:
-            S_W_L = {"A": Sim3(1.0, axis_angle_rotation([0, 0, 1], 30), [2.0, 1, 0]),
-                     "B": Sim3(1.0, axis_angle_rotation([0, 0, 1], 150), [-1.0, 3, 0])}
+            S_W_L = {
+                "A": Sim3(1.0, axis_angle_rotation([0, 0, 1], 30), [2.0, 1, 0]),
+                "B": Sim3(1.0, axis_angle_rotation([0, 0, 1], 150), [-1.0, 3, 0]),
+            }
             for a in "AB":
                 w.write_camera(a, cam)
                 poses = [SE3(np.eye(3), [i * 0.5, 0.2 * i * i, 0.1 * i]) for i in range(3)]
                 st = np.arange(3) / 10.0
-                w.write_poses(a, Trajectory.from_poses(st, poses),
-                              Trajectory.from_poses(st, [S_W_L[a].apply_to_pose(p) for p in poses]))
+                w.write_poses(
+                    a,
+                    Trajectory.from_poses(st, poses),
+                    Trajectory.from_poses(st, [S_W_L[a].apply_to_pose(p) for p in poses]),
+                )
                 for i in range(3):
                     w.write_frame(a, i, blank, depth, ids, ids)
-                w.write_query_view_poses(a, Trajectory.from_poses([100.0], poses[:1]),
-                                         Trajectory.from_poses([100.0], poses[:1]))
+                w.write_query_view_poses(
+                    a, Trajectory.from_poses([100.0], poses[:1]), Trajectory.from_poses([100.0], poses[:1])
+                )
                 w.write_query_view(a, 0, blank)
             queries, truths, preds = [], {}, {}
             for k in range(per):
@@ -69,8 +83,15 @@ def build(root: Path, n_queries: int, n_scenes: int = 5, W: int = 640, H: int = 
                     visible = amodal
                 w.write_query_masks(qid, amodal, visible)
                 queries.append(Query(qid, "AB"[k % 2], "v000", "the thing"))
-                truths[qid] = QueryTruth(qid, 1, ("local", "cooperative")[k % 2],
-                                         ("view-dependent", "view-independent", "none")[k % 3], None, None, k % 4)
+                truths[qid] = QueryTruth(
+                    qid,
+                    1,
+                    ("local", "cooperative")[k % 2],
+                    ("view-dependent", "view-independent", "none")[k % 3],
+                    None,
+                    None,
+                    k % 4,
+                )
                 dx, dy = rng.normal(0, 15, 2)
                 pred = ((xx - cx - dx) / (rx * 1.1)) ** 2 + ((yy - cy - dy) / ry) ** 2 <= 1
                 if rng.random() < 0.3:
@@ -79,8 +100,10 @@ def build(root: Path, n_queries: int, n_scenes: int = 5, W: int = 640, H: int = 
             w.write_queries(queries)
             w.write_truth(SceneTruth(S_W_L, [Instance(1, "thing")], truths))
             w.close(SceneInfo("sim", name, "sim", W, H, {a: AgentInfo(3, 1) for a in "AB"}))
-            sub_scenes[f"sim/{name}"] = {"registration": {"T_B_to_A": S_W_L["A"].inverse() @ S_W_L["B"]},
-                                         "referring": {"fused": preds}}
+            sub_scenes[f"sim/{name}"] = {
+                "registration": {"T_B_to_A": S_W_L["A"].inverse() @ S_W_L["B"]},
+                "referring": {"fused": preds},
+            }
     write_manifest(root, generator={"name": "bench/evaluate.py"})
     write_submission(root.parent / "sub", MethodInfo("bench"), sub_scenes, overwrite=True)
     return root.parent / "sub"
@@ -140,8 +163,10 @@ def main() -> int:
         res = evaluate(tmp / "data", sub)
         miou = res["splits"]["sim"]["referring"]["fused"]["amodal"]["mIoU"]
         n = args.queries
-        print(f"coquad evaluate : {t_coquad:6.2f} s  {n / t_coquad:8.0f} queries/s "
-              "(3 map settings × 2 mask types, validation, breakdowns)")
+        print(
+            f"coquad evaluate : {t_coquad:6.2f} s  {n / t_coquad:8.0f} queries/s "
+            "(3 map settings × 2 mask types, validation, breakdowns)"
+        )
         print(f"plain (dense)   : {t_plain:6.2f} s  {n / t_plain:8.0f} queries/s (fused only, 2 mask types)")
         print(f"speed-up        : {t_plain / t_coquad:.1f}×   (targets: ≥ 2000 queries/s, ≥ 3×)")
         print(f"fused mIoU agrees: coquad {miou:.6f}  plain {miou_plain:.6f} (pooled means of the same queries)")

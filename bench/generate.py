@@ -19,8 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -36,7 +34,7 @@ def main() -> int:
     from sim_scenes.render import mujoco_module
     from sim_scenes.splits import scenes_of
 
-    mujoco = mujoco_module()
+    mujoco_module()
     cfg = GenerateConfig(frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion)
     scene = scenes_of("sim", [args.scene])[0]
     tmp = Path(tempfile.mkdtemp(prefix="coquad-bench-gen-"))
@@ -63,7 +61,7 @@ def main() -> int:
         built = build_scene(make_layout(rngs["layout"], scene.room_type), rngs["materials"], w, h)
         calls = summary["render_calls"]
         with SceneRenderer(built.model, w, h, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
-            r, mujoco_ = rend.r, rend.mujoco
+            r = rend.r
             # replay the generator's render calls, kind for kind, over the scene's camera poses
             t0 = time.perf_counter()
             k = 0
@@ -80,15 +78,24 @@ def main() -> int:
                     r.disable_depth_rendering()
                     r.disable_segmentation_rendering()
             t_bare = time.perf_counter() - t0
-        print(f"scene {scene.key} ({scene.room_type}), {w}×{h}, {args.motion} motion, "
-              f"{n_views} views (mapping frames + query views, both robots)")
+        print(
+            f"scene {scene.key} ({scene.room_type}), {w}×{h}, {args.motion} motion, "
+            f"{n_views} views (mapping frames + query views, both robots)"
+        )
         print(f"coquad generate : {t_gen:7.1f} s  {n_views / t_gen:6.2f} views/s  (all modalities, PNGs, walk, layout)")
-        print(f"bare render     : {t_bare:7.1f} s  {n_views / t_bare:6.2f} views/s  (the same {sum(calls.values())} "
-              f"render calls: {calls})")
+        print(
+            f"bare render     : {t_bare:7.1f} s  {n_views / t_bare:6.2f} views/s  (the same {sum(calls.values())} "
+            f"render calls: {calls})"
+        )
         print(f"overhead        : {t_gen / t_bare:.2f}×   (target ≤ 1.3×)")
         print(f"split estimate  : {7 * t_gen / 60:.1f} min for S1–S7 at this scene's size (target < 15 min)")
-        print(f"walks           : " + ", ".join(f"{a}: {v['walk_time_s']:.0f} s, max tracking error "
-                                                 f"{v['tracking_error_max_m']:.3f} m" for a, v in summary['agents'].items()))
+        print(
+            "walks           : "
+            + ", ".join(
+                f"{a}: {v['walk_time_s']:.0f} s, max tracking error {v['tracking_error_max_m']:.3f} m"
+                for a, v in summary["agents"].items()
+            )
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

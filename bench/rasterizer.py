@@ -36,18 +36,17 @@ def room_gaussians(n: int, half: float = 2.0, seed: int = 0):
     # rotation taking the Gaussian's local z (the thin axis) onto the face normal
     quats = np.zeros((n, 4))
     quats[axis == 2] = [1, 0, 0, 0]
-    quats[axis == 0] = [math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0]   # about y: z → x
+    quats[axis == 0] = [math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0]  # about y: z → x
     quats[axis == 1] = [math.cos(math.pi / 4), -math.sin(math.pi / 4), 0, 0]  # about x: z → y
     scales = np.stack([np.full(n, 0.6 * spacing), np.full(n, 0.6 * spacing), np.full(n, 1e-3)], 1)
     scales[:, :2] *= rng.uniform(0.7, 1.3, (n, 2))
     f = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
-    return (f(pts), f(quats), f(np.log(scales)), f(np.full(n, math.log(0.85 / 0.15))),
-            f(rng.uniform(0, 1, (n, 3))))
+    return (f(pts), f(quats), f(np.log(scales)), f(np.full(n, math.log(0.85 / 0.15))), f(rng.uniform(0, 1, (n, 3))))
 
 
 def camera(width: int, height: int):
-    from methods.corefgs.rasterizer import Camera
     from coquad.geometry import SE3, axis_angle_rotation
+    from methods.corefgs.rasterizer import Camera
 
     # camera-to-world: at (0.3, -0.2, 0.1), yawed 35° and pitched 10° so a corner is in view
     R_wc = axis_angle_rotation([0, 1, 0], 35.0) @ axis_angle_rotation([1, 0, 0], -10.0)
@@ -89,10 +88,15 @@ def main(argv=None) -> int:
     from methods.corefgs.rasterizer import enumerate_pairs, render, sim3_exp, transform_gaussians
 
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
-          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, median of {args.repeat}")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
+        f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, median of {args.repeat}"
+    )
     print("times in ms as wall / process CPU (CPU sums all threads)")
-    print(f"{'Gaussians':>9} {'res':>8} {'pairs':>7} {'forward':>13} {'fwd+bwd':>13} {'Sim3 step':>13} {'reused pairs':>13}")
+    print(
+        f"{'Gaussians':>9} {'res':>8} {'pairs':>7} {'forward':>13} {'fwd+bwd':>13} {'Sim3 step':>13} "
+        f"{'reused pairs':>13}"
+    )
     for n in args.sizes:
         params = room_gaussians(n)
         for res in args.resolutions:

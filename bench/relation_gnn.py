@@ -38,8 +38,12 @@ def main() -> int:
     p.add_argument("--data", default="data", help="dataset root with train/ and annotations/train/")
     p.add_argument("--conf", choices=sorted(rt.confs), default=rt.DEFAULT_CONF)
     p.add_argument("--val-scenes", help="held-out scenes: comma-separated names, or a number n (the last n finished)")
-    p.add_argument("--embedder", choices=("visual", "colour"), default="colour",
-                   help="node embeddings: methods.corefgs.visual's CropEmbedder, or the weight-free colour stand-in")
+    p.add_argument(
+        "--embedder",
+        choices=("visual", "colour"),
+        default="colour",
+        help="node embeddings: methods.corefgs.visual's CropEmbedder, or the weight-free colour stand-in",
+    )
     p.add_argument("--scenes", help="comma-separated train scenes to use (default: every finished one)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a conf entry")
     p.add_argument("--save", help="also write the weights here (default: none)")
@@ -68,9 +72,11 @@ def main() -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"embedder {s['embedder']} (D = {s['embed_dim']}), text encoder {s['text_encoder']}")
-    print(f"train scenes {','.join(s['train_scenes'])}: {s['num_samples']['train']} views, "
-          f"{s['num_edges']['train']} edges; held out {','.join(s['val_scenes'])}: {s['num_samples']['val']} views")
-    print(f"conf {json.dumps({k: v for k, v in s['conf'].items()})}")
+    print(
+        f"train scenes {','.join(s['train_scenes'])}: {s['num_samples']['train']} views, "
+        f"{s['num_edges']['train']} edges; held out {','.join(s['val_scenes'])}: {s['num_samples']['val']} views"
+    )
+    print(f"conf {json.dumps(dict(s['conf'].items()))}")
     print(f"loss {s['loss'][0]:.3f} → {s['loss'][-1]:.3f} over {len(s['loss'])} epochs")
     tm = s["train_metrics"]["overall"]
     print(f"train views: top1 {100 * tm['top1']:.1f}% (chance {100 * tm['chance']:.1f}%)")

@@ -46,8 +46,11 @@ def main() -> int:
     p.add_argument("--scenes", help="comma-separated train scenes to use (default: all finished)")
     p.add_argument("--epochs", type=int, help="override the conf's epochs")
     p.add_argument("--out", help="also write the figures and history as JSON")
-    p.add_argument("--weights", help="instead of training: score this weights file (e.g. the shipped "
-                                     "methods/corefgs/weights/visual_head.pt) on --eval-split")
+    p.add_argument(
+        "--weights",
+        help="instead of training: score this weights file (e.g. the shipped "
+        "methods/corefgs/weights/visual_head.pt) on --eval-split",
+    )
     p.add_argument("--eval-split", default="sim", help="split scored with --weights (needs its annotations)")
     a = p.parse_args()
     if a.weights:
@@ -62,24 +65,34 @@ def main() -> int:
         conf["epochs"] = a.epochs
     enc = default_encoder()
     t0 = time.time()
-    crops = V.collect_training_crops(a.data, "train", scenes=scenes, frame_step=conf["frame_step"],
-                                     min_pixels=conf["min_pixels"], progress=True)
+    crops = V.collect_training_crops(
+        a.data, "train", scenes=scenes, frame_step=conf["frame_step"], min_pixels=conf["min_pixels"], progress=True
+    )
     t_collect = time.time() - t0
     model, hist = V.train_visual_head(crops, enc, conf, progress=True)
     va, tr = hist["val_accuracy"], hist["train_accuracy"]
     nv = hist["val_vocabulary"]
-    print(f"scenes: {len(scenes)} ({', '.join(scenes)}); held out: {val}; conf {a.conf}, epochs {conf['epochs']}, "
-          f"frame_step {conf['frame_step']}")
-    print(f"crops: {hist['n_train']} train, {hist['n_val']} held-out; vocabulary {len(nv['categories'])} categories × "
-          f"{len(nv['colours'])} colours = {len(nv['categories']) * len(nv['colours'])} phrases")
+    print(
+        f"scenes: {len(scenes)} ({', '.join(scenes)}); held out: {val}; conf {a.conf}, epochs {conf['epochs']}, "
+        f"frame_step {conf['frame_step']}"
+    )
+    print(
+        f"crops: {hist['n_train']} train, {hist['n_val']} held-out; vocabulary {len(nv['categories'])} categories × "
+        f"{len(nv['colours'])} colours = {len(nv['categories']) * len(nv['colours'])} phrases"
+    )
     print(f"{'top-1':10} {'phrase':>8} {'category':>9} {'colour':>8}")
     print(f"{'held-out':10} {va['phrase']:8.3f} {va['category']:9.3f} {va['colour']:8.3f}")
     print(f"{'train':10} {tr['phrase']:8.3f} {tr['category']:9.3f} {tr['colour']:8.3f}")
     # chance levels for reference: the most frequent held-out label
     vs = crops.subset(np.flatnonzero([s.split("/")[-1] == val for s in crops.scene]))
-    maj = {k: collections.Counter(v).most_common(1)[0][1] / len(vs)
-           for k, v in (("phrase", [V.phrase(c, col) for c, col in zip(vs.category, vs.colour)]),
-                        ("category", vs.category), ("colour", vs.colour))}
+    maj = {
+        k: collections.Counter(v).most_common(1)[0][1] / len(vs)
+        for k, v in (
+            ("phrase", [V.phrase(c, col) for c, col in zip(vs.category, vs.colour)]),
+            ("category", vs.category),
+            ("colour", vs.colour),
+        )
+    }
     print(f"{'majority':10} {maj['phrase']:8.3f} {maj['category']:9.3f} {maj['colour']:8.3f}")
     # per-category held-out accuracy, to see where it fails
     z = visual._forward_batched(model, vs.images, vs.extras)
@@ -88,14 +101,30 @@ def main() -> int:
     _, y_cat, _ = voc.labels(vs)
     pred = np.argmax(z @ A_cat.T, 1)
     per = {c: float(np.mean(pred[y_cat == i] == i)) for i, c in enumerate(voc.categories) if np.any(y_cat == i)}
-    print("held-out category accuracy: " + ", ".join(f"{c} {v:.2f} ({int(np.sum(y_cat == voc.categories.index(c)))})"
-                                                     for c, v in sorted(per.items())))
-    print(f"time: collect {t_collect:.1f} s, train {hist['seconds']:.1f} s "
-          f"({hist['seconds'] / max(1, conf['epochs']):.1f} s/epoch on {hist['n_train']} crops)")
+    print(
+        "held-out category accuracy: "
+        + ", ".join(f"{c} {v:.2f} ({int(np.sum(y_cat == voc.categories.index(c)))})" for c, v in sorted(per.items()))
+    )
+    print(
+        f"time: collect {t_collect:.1f} s, train {hist['seconds']:.1f} s "
+        f"({hist['seconds'] / max(1, conf['epochs']):.1f} s/epoch on {hist['n_train']} crops)"
+    )
     if a.out:
-        atomic_write_json(a.out, {"scenes": scenes, "val": val, "conf": conf, "val_accuracy": va, "train_accuracy": tr,
-                                  "majority": maj, "per_category": per, "seconds_collect": t_collect,
-                                  "seconds_train": hist["seconds"], "history": hist["epochs"]})
+        atomic_write_json(
+            a.out,
+            {
+                "scenes": scenes,
+                "val": val,
+                "conf": conf,
+                "val_accuracy": va,
+                "train_accuracy": tr,
+                "majority": maj,
+                "per_category": per,
+                "seconds_collect": t_collect,
+                "seconds_train": hist["seconds"],
+                "history": hist["epochs"],
+            },
+        )
     return 0
 
 
@@ -116,13 +145,18 @@ def score_weights(a) -> int:
         print(f"no finished {a.eval_split} scenes with annotations under {a.data}", file=sys.stderr)
         return 2
     d = resolve_conf(V.confs)
-    crops = V.collect_training_crops(a.data, a.eval_split, scenes=scenes, frame_step=d["frame_step"],
-                                     min_pixels=d["min_pixels"], progress=True)
+    crops = V.collect_training_crops(
+        a.data, a.eval_split, scenes=scenes, frame_step=d["frame_step"], min_pixels=d["min_pixels"], progress=True
+    )
     known = meta.get("vocabulary", {})
-    vocab = V.Vocabulary(sorted(set(known.get("categories", [])) | set(crops.category)),
-                         sorted(set(known.get("colours", [])) | set(crops.colour)))
-    print(f"weights {a.weights} (trained on {len(meta.get('scenes', []))} scenes); scored on {a.eval_split}: "
-          f"{len(scenes)} scenes, {len(crops)} crops; {len(vocab.categories)} × {len(vocab.colours)} phrases")
+    vocab = V.Vocabulary(
+        sorted(set(known.get("categories", [])) | set(crops.category)),
+        sorted(set(known.get("colours", [])) | set(crops.colour)),
+    )
+    print(
+        f"weights {a.weights} (trained on {len(meta.get('scenes', []))} scenes); scored on {a.eval_split}: "
+        f"{len(scenes)} scenes, {len(crops)} crops; {len(vocab.categories)} × {len(vocab.colours)} phrases"
+    )
     print(f"{'top-1':10} {'phrase':>8} {'category':>9} {'colour':>8}")
     rows = {}
     for s in sorted(set(crops.scene)) + ["all"]:

@@ -87,14 +87,14 @@ class BoardSpec:
         return asdict(self)
 
     @staticmethod
-    def from_json(obj: dict, where: str = "board") -> "BoardSpec":
+    def from_json(obj: dict, where: str = "board") -> BoardSpec:
         try:
             return BoardSpec(**obj)
         except TypeError as e:
             raise BoardError(f"{where}: {e}") from None
 
     @staticmethod
-    def parse(text: str) -> "BoardSpec":
+    def parse(text: str) -> BoardSpec:
         """`chessboard:10x7:0.03`, `charuco:7x5:0.04:0.03[:DICT_4X4_250]`, or a JSON file path."""
         p = Path(text)
         if p.suffix == ".json" or p.is_file():
@@ -108,12 +108,15 @@ class BoardSpec:
             if parts[0] == "chessboard" and len(parts) == 3:
                 return BoardSpec("chessboard", sx, sy, float(parts[2]))
             if parts[0] == "charuco" and len(parts) in (4, 5):
-                return BoardSpec("charuco", sx, sy, float(parts[2]), float(parts[3]),
-                                 parts[4] if len(parts) == 5 else "DICT_4X4_250")
+                return BoardSpec(
+                    "charuco", sx, sy, float(parts[2]), float(parts[3]), parts[4] if len(parts) == 5 else "DICT_4X4_250"
+                )
         except (IndexError, ValueError):
             pass
-        raise BoardError(f"board {text!r}: expected chessboard:SXxSY:SQUARE_M or "
-                         "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT], or a board JSON file")
+        raise BoardError(
+            f"board {text!r}: expected chessboard:SXxSY:SQUARE_M or "
+            "charuco:SXxSY:SQUARE_M:MARKER_M[:DICT], or a board JSON file"
+        )
 
 
 # --------------------------------------------------------------------------- rendering
@@ -136,7 +139,7 @@ def render_board(spec: BoardSpec, px_per_square: int = 60) -> tuple[np.ndarray, 
         for j in range(sy):
             for i in range(sx):
                 if (i + j) % 2 == 0:  # square (0, 0), outside inner corner 0, is black
-                    img[m + j * pps: m + (j + 1) * pps, m + i * pps: m + (i + 1) * pps] = 0
+                    img[m + j * pps : m + (j + 1) * pps, m + i * pps : m + (i + 1) * pps] = 0
     # pixel (u, v) ↔ P: x = (u − u0) / ppm with the P origin at pixel u0
     ppm = pps / spec.square_m
     x0, y0 = (0.0, 0.0) if spec.kind == "charuco" else (-spec.square_m, -spec.square_m)
@@ -146,9 +149,18 @@ def render_board(spec: BoardSpec, px_per_square: int = 60) -> tuple[np.ndarray, 
     return img, S
 
 
-def render_view(board_img: np.ndarray, S: np.ndarray, K: np.ndarray, T_O_P: np.ndarray,
-                width: int, height: int, rng: np.random.Generator | None = None,
-                noise_grey: float = 2.0, background: int = 110, supersample: int = 2) -> np.ndarray:
+def render_view(
+    board_img: np.ndarray,
+    S: np.ndarray,
+    K: np.ndarray,
+    T_O_P: np.ndarray,
+    width: int,
+    height: int,
+    rng: np.random.Generator | None = None,
+    noise_grey: float = 2.0,
+    background: int = 110,
+    supersample: int = 2,
+) -> np.ndarray:
     """RGB image of the board seen from pose `T_O_P` (pinhole K, no distortion).
 
     Warps at `supersample`× and area-averages down (anti-aliasing), adds Gaussian grey noise.
@@ -160,8 +172,14 @@ def render_view(board_img: np.ndarray, S: np.ndarray, K: np.ndarray, T_O_P: np.n
     A = np.array([[ss, 0, (ss - 1) / 2], [0, ss, (ss - 1) / 2], [0, 0, 1.0]])
     Rt = np.c_[T_O_P[:3, 0], T_O_P[:3, 1], T_O_P[:3, 3]]
     Hm = A @ K @ Rt @ S
-    big = cv2.warpPerspective(board_img, Hm, (width * ss, height * ss), flags=cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=background)
+    big = cv2.warpPerspective(
+        board_img,
+        Hm,
+        (width * ss, height * ss),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=background,
+    )
     img = cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32)
     if rng is not None and noise_grey > 0:
         img += rng.normal(0.0, noise_grey, img.shape).astype(np.float32)
@@ -213,7 +231,7 @@ def _fix_chessboard_order(gray: np.ndarray, corners: np.ndarray, spec: BoardSpec
                 if not (2 <= x < gray.shape[1] - 2 and 2 <= y < gray.shape[0] - 2):
                     vals = []
                     break
-                vals.append(float(gray[y - 1:y + 2, x - 1:x + 2].mean()))
+                vals.append(float(gray[y - 1 : y + 2, x - 1 : x + 2].mean()))
             # square (−½, −½) is black, its neighbours (½, −½) and (−½, ½) white
             if vals and vals[0] > 0.5 * (vals[1] + vals[2]):
                 grid = grid[::-1, ::-1]
@@ -242,13 +260,16 @@ def detect_board(img: np.ndarray, spec: BoardSpec, detector: str = "sb") -> Dete
     size = spec.inner
     if detector == "sb":
         ok, corners = cv2.findChessboardCornersSB(
-            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+        )
     elif detector == "classic":
         ok, corners = cv2.findChessboardCorners(
-            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        )
         if ok:
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
-                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3))
+            corners = cv2.cornerSubPix(
+                gray, corners, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+            )
     else:
         raise BoardError(f"detector must be 'sb' or 'classic', got {detector!r}")
     if not ok:
@@ -271,8 +292,9 @@ class PnPResult:
     reason: str = ""
 
 
-def solve_pnp(det: Detection, K: np.ndarray, dist: np.ndarray | None = None,
-              max_rms_px: float = 1.0, min_ambiguity: float = 1.5) -> PnPResult:
+def solve_pnp(
+    det: Detection, K: np.ndarray, dist: np.ndarray | None = None, max_rms_px: float = 1.0, min_ambiguity: float = 1.5
+) -> PnPResult:
     """Planar PnP: IPPE (both solutions, Collins & Bartoli IJCV 2014) + Levenberg–Marquardt.
 
     Gates: reprojection RMS ≤ `max_rms_px`; IPPE ratio ≥ `min_ambiguity` (otherwise the board

@@ -43,8 +43,11 @@ def add_recording_arguments(p: argparse.ArgumentParser, need_board: bool = True)
     g.add_argument("--images", help="image folder of the camera")
     g.add_argument("--timestamps", help="timestamps file ('name seconds' per line; default: beside the images)")
     g.add_argument("--intrinsics", help="camera.json (K, width, height, distortion)")
-    g.add_argument("--camera-poses", help="precomputed camera-to-target poses T_P_O instead of images "
-                                          "(TUM or CSV t,x,y,z,qx,qy,qz,qw, as in the ETH data)")
+    g.add_argument(
+        "--camera-poses",
+        help="precomputed camera-to-target poses T_P_O instead of images "
+        "(TUM or CSV t,x,y,z,qx,qy,qz,qw, as in the ETH data)",
+    )
     if need_board:
         g.add_argument("--board", help="board: chessboard:10x7:0.03, charuco:7x5:0.04:0.03[:DICT] or board.json")
         g.add_argument("--detector", choices=["sb", "classic"], default="sb", help="chessboard detector (default: sb)")
@@ -97,12 +100,18 @@ def _extrinsic_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delta-ms", type=float, help="clock offset δ (t_mocap = t_camera + δ); default: estimated")
     p.add_argument("--sync", help="sync.json from `coquad calibrate sync` (its δ as the start)")
     p.add_argument("--fixed-delta", action="store_true", help="do not refine δ in the joint refinement")
-    p.add_argument("--methods",
-                   help="comma-separated linear solvers (default: shah,li,tsai,park,horaud,andreff,daniilidis)")
-    p.add_argument("--loss", choices=["huber", "cauchy", "linear"], default="huber",
-                   help="refinement loss (default: huber)")
-    p.add_argument("--residual", choices=["pose", "reprojection"], default="pose",
-                   help="refinement residual (default: pose; see docs/CALIBRATION.md)")
+    p.add_argument(
+        "--methods", help="comma-separated linear solvers (default: shah,li,tsai,park,horaud,andreff,daniilidis)"
+    )
+    p.add_argument(
+        "--loss", choices=["huber", "cauchy", "linear"], default="huber", help="refinement loss (default: huber)"
+    )
+    p.add_argument(
+        "--residual",
+        choices=["pose", "reprojection"],
+        default="pose",
+        help="refinement residual (default: pose; see docs/CALIBRATION.md)",
+    )
     p.add_argument("--no-ransac", action="store_true", help="skip RANSAC (all frames initialise the solvers)")
     p.add_argument("--seed", type=int, default=0, help="RANSAC seed (default: 0)")
     p.add_argument("--out", required=True, help="output folder")
@@ -121,9 +130,18 @@ def _extrinsic(args: argparse.Namespace) -> int:
     obs = _observations(rec, args)
     methods = split_list(args.methods)
     kw = {"methods": tuple(methods)} if methods else {}
-    res, cs = calibrate(obs, rel, _delta(args), refine_delta=not args.fixed_delta, loss=args.loss,
-                        residual=args.residual, use_ransac=not args.no_ransac, robust=args.loss != "linear",
-                        seed=args.seed, **kw)
+    res, cs = calibrate(
+        obs,
+        rel,
+        _delta(args),
+        refine_delta=not args.fixed_delta,
+        loss=args.loss,
+        residual=args.residual,
+        use_ransac=not args.no_ransac,
+        robust=args.loss != "linear",
+        seed=args.seed,
+        **kw,
+    )
     j = res.to_json()
     j["observations"] = obs.summary()
     if cs is not None:
@@ -132,17 +150,22 @@ def _extrinsic(args: argparse.Namespace) -> int:
     atomic_write_json(out / "extrinsic.json", j)
     md = extrinsic_report(out, j, j.get("coarse_sync"))
     s = j["residuals"]
-    print(f"X = T_C_O: t = {np.round(res.X[:3, 3], 4).tolist()} m; δ = {res.delta_s * 1e3:.2f} ms; residual median "
-          f"{s['trans_mm']['median']:.2f} mm / {s['rot_deg']['median']:.3f}° over {s['used']} frames "
-          f"(init {res.method}) → {out / 'extrinsic.json'}, {md}")
+    print(
+        f"X = T_C_O: t = {np.round(res.X[:3, 3], 4).tolist()} m; δ = {res.delta_s * 1e3:.2f} ms; residual median "
+        f"{s['trans_mm']['median']:.2f} mm / {s['rot_deg']['median']:.3f}° over {s['used']} frames "
+        f"(init {res.method}) → {out / 'extrinsic.json'}, {md}"
+    )
     return 0
 
 
 extrinsic = Command(
-    "camera-to-marker extrinsic X (and board Y) from a board recording", _extrinsic_arguments, _extrinsic,
+    "camera-to-marker extrinsic X (and board Y) from a board recording",
+    _extrinsic_arguments,
+    _extrinsic,
     description="Detect the board (or read given camera-to-target poses), find δ by cross-correlation unless "
-                "given, solve AX = ZB with several OpenCV methods, keep the best, RANSAC over frames, robust "
-                "refinement; writes extrinsic.json + .md.")
+    "given, solve AX = ZB with several OpenCV methods, keep the best, RANSAC over frames, robust "
+    "refinement; writes extrinsic.json + .md.",
+)
 
 # --------------------------------------------------------------------------- calibrate sync
 
@@ -153,10 +176,10 @@ def _sync_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gyro", help="bag with the camera IMU (then no board is needed)")
     p.add_argument("--gyro-topic", default="gyro", help="IMU topic or part of its name (default: gyro)")
     p.add_argument("--max-lag-ms", type=float, help="search |δ| ≤ this (default: every lag with enough overlap)")
-    p.add_argument("--window-ms", type=float, default=20.0,
-                   help="fine-stage window around the coarse δ (default: 20)")
-    p.add_argument("--fps", type=float, default=30.0,
-                   help="camera frame rate: trigger limit = one period (default: 30)")
+    p.add_argument("--window-ms", type=float, default=20.0, help="fine-stage window around the coarse δ (default: 20)")
+    p.add_argument(
+        "--fps", type=float, default=30.0, help="camera frame rate: trigger limit = one period (default: 30)"
+    )
     p.add_argument("--events-camera", help="trigger events seen in the images: one camera-clock time (s) per line")
     p.add_argument("--events-mocap", help="the same events seen by the MoCap: one MoCap-clock time (s) per line")
     p.add_argument("--out", required=True, help="output folder")
@@ -190,10 +213,16 @@ def _sync(args: argparse.Namespace) -> int:
             X, Y = e.X, e.Y
         fine = refine_delta(problem(obs, rel), cs.delta_s, X=X, Y=Y, window_s=args.window_ms / 1000, frame_ok=obs.ok)
         delta, method = fine["delta_s"], "cross-correlation + pose-consistency refinement"
-    j = {"format": "coquad-sync/1", "convention": "t_mocap = t_camera + delta_s", "delta_s": float(delta),
-         "method": method, "camera_signal": signal, "coarse": cs.to_json(),
-         "fine": {k: val for k, val in fine.items() if not k.startswith("curve")} if fine else None,
-         "confidence": cs.confidence}
+    j = {
+        "format": "coquad-sync/1",
+        "convention": "t_mocap = t_camera + delta_s",
+        "delta_s": float(delta),
+        "method": method,
+        "camera_signal": signal,
+        "coarse": cs.to_json(),
+        "fine": {k: val for k, val in fine.items() if not k.startswith("curve")} if fine else None,
+        "confidence": cs.confidence,
+    }
     if args.events_camera or args.events_mocap:
         if not (args.events_camera and args.events_mocap):
             raise CalibrationCliError("the trigger check needs both --events-camera and --events-mocap")
@@ -207,16 +236,21 @@ def _sync(args: argparse.Namespace) -> int:
     if j.get("trigger"):
         t = j["trigger"]
         trig = f"; trigger check {'PASS' if t['passed'] else 'FAIL'} (max {t['max_abs_ms']:.1f} ms)"
-    print(f"δ = {delta * 1e3:.2f} ms (coarse {cs.delta_s * 1e3:.2f} ms, peak r {cs.ncc_peak:.3f}, "
-          f"confidence {cs.confidence:.2f}){trig} → {out / 'sync.json'}, {md}")
+    print(
+        f"δ = {delta * 1e3:.2f} ms (coarse {cs.delta_s * 1e3:.2f} ms, peak r {cs.ncc_peak:.3f}, "
+        f"confidence {cs.confidence:.2f}){trig} → {out / 'sync.json'}, {md}"
+    )
     return 0 if not j.get("trigger") or j["trigger"]["passed"] else EXIT_CHECK_FAILED
 
 
 sync = Command(
-    "clock offset δ by cross-correlating angular speeds; trigger check", _sync_arguments, _sync,
+    "clock offset δ by cross-correlating angular speeds; trigger check",
+    _sync_arguments,
+    _sync,
     description="δ with t_mocap = t_camera + δ: normalised cross-correlation of ‖ω‖ (camera from board PnP "
-                "rotations, or from an IMU gyro in a bag), sub-sample peak, then refinement on pose consistency; "
-                "optional visual-trigger check. Writes sync.json + .md. Exit 1 if the trigger check fails.")
+    "rotations, or from an IMU gyro in a bag), sub-sample peak, then refinement on pose consistency; "
+    "optional visual-trigger check. Writes sync.json + .md. Exit 1 if the trigger check fails.",
+)
 
 # --------------------------------------------------------------------------- calibrate poses
 
@@ -255,10 +289,13 @@ def _poses(args: argparse.Namespace) -> int:
 
 
 poses = Command(
-    "reference camera poses: MoCap at t_camera + δ, composed with X (TUM)", _poses_arguments, _poses,
+    "reference camera poses: MoCap at t_camera + δ, composed with X (TUM)",
+    _poses_arguments,
+    _poses,
     description="Interpolate the camera body (SLERP + linear, never extrapolated; frames whose bracketing MoCap "
-                "samples are > --max-gap-ms apart or occluded are invalid), compose with X = T_C_O; writes "
-                "poses.txt (TUM, T_M_O) + poses_validity.csv.")
+    "samples are > --max-gap-ms apart or occluded are invalid), compose with X = T_C_O; writes "
+    "poses.txt (TUM, T_M_O) + poses_validity.csv.",
+)
 
 # --------------------------------------------------------------------------- calibrate simulate
 
@@ -287,10 +324,19 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.board:
         kw["board"] = BoardSpec.parse(args.board)
     w, h = parse_resolution(args.resolution)
-    cfg = SimConfig(seed=args.seed, duration_s=args.duration, cameras=args.cameras,
-                    delta_s=None if args.delta_ms is None else args.delta_ms / 1000, corrupt_fraction=args.corrupt,
-                    mocap_noise_mm=args.mocap_noise_mm, mocap_noise_deg=args.mocap_noise_deg, units=args.units,
-                    width=w, height=h, **kw)
+    cfg = SimConfig(
+        seed=args.seed,
+        duration_s=args.duration,
+        cameras=args.cameras,
+        delta_s=None if args.delta_ms is None else args.delta_ms / 1000,
+        corrupt_fraction=args.corrupt,
+        mocap_noise_mm=args.mocap_noise_mm,
+        mocap_noise_deg=args.mocap_noise_deg,
+        units=args.units,
+        width=w,
+        height=h,
+        **kw,
+    )
     cap = make_capture(cfg)
     out = write_capture(cap, args.out, render=not args.no_images, progress=not args.quiet)
     ds = ", ".join(f"{a}: δ = {c.delta_s * 1e3:.2f} ms" for a, c in cap.cameras.items())
@@ -299,25 +345,41 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 simulate = Command(
-    "a synthetic capture with known truth (images, Motive CSV, truth.json)", _simulate_arguments, _simulate,
+    "a synthetic capture with known truth (images, Motive CSV, truth.json)",
+    _simulate_arguments,
+    _simulate,
     description="A moving camera (or two) seeing a marker-equipped board; RGB 30 Hz rendered by warping the board "
-                "image, MoCap 100 Hz written as Motive CSV with noise, dropouts, occlusion blanks and a known δ.")
+    "image, MoCap 100 Hz written as Motive CSV with noise, dropouts, occlusion blanks and a known δ.",
+)
 
 # --------------------------------------------------------------------------- import capture
 
 
 def _import_capture_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("capture", help="capture folder or capture.json (format coquad-capture/1)")
-    p.add_argument("--calib", action="append", default=[], required=True,
-                   help="AGENT=DIR with DIR/extrinsic.json (and DIR/sync.json if any); once per agent")
+    p.add_argument(
+        "--calib",
+        action="append",
+        default=[],
+        required=True,
+        help="AGENT=DIR with DIR/extrinsic.json (and DIR/sync.json if any); once per agent",
+    )
     p.add_argument("--out", required=True, help="dataset root")
     p.add_argument("--split", default="real", help="split (default: real)")
     p.add_argument("--scene", required=True, help="scene name")
     p.add_argument("--stride", type=int, default=1, help="keep every n-th frame (default: 1)")
-    p.add_argument("--query-every", type=int, default=10,
-                   help="hold out every n-th kept frame as a query view (default: 10; 0 = none)")
-    p.add_argument("--local-frame", choices=["first", "mocap"], default="first",
-                   help="agent's local frame L: its first mapping pose (default) or the MoCap frame")
+    p.add_argument(
+        "--query-every",
+        type=int,
+        default=10,
+        help="hold out every n-th kept frame as a query view (default: 10; 0 = none)",
+    )
+    p.add_argument(
+        "--local-frame",
+        choices=["first", "mocap"],
+        default="first",
+        help="agent's local frame L: its first mapping pose (default) or the MoCap frame",
+    )
     p.add_argument("--max-gap-ms", type=float, default=25.0)
     p.add_argument("--overwrite", action="store_true", help="replace the scene if it exists")
     p.add_argument("--quiet", action="store_true")
@@ -332,18 +394,31 @@ def _import_capture(args: argparse.Namespace) -> int:
             raise CalibrationCliError(f"--calib {spec!r}: expected AGENT=DIR")
         k, d = spec.split("=", 1)
         calib[k.strip()] = Path(d)
-    res = import_capture(args.capture, calib, args.out, args.split, args.scene, stride=args.stride,
-                         query_every=args.query_every, local_frame=args.local_frame,
-                         max_gap_s=args.max_gap_ms / 1000, overwrite=args.overwrite, progress=not args.quiet)
+    res = import_capture(
+        args.capture,
+        calib,
+        args.out,
+        args.split,
+        args.scene,
+        stride=args.stride,
+        query_every=args.query_every,
+        local_frame=args.local_frame,
+        max_gap_s=args.max_gap_ms / 1000,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+    )
     print(res.summary())
     return 0
 
 
 import_capture = Command(
-    "a recorded capture + calibration → a real scene", _import_capture_arguments, _import_capture,
+    "a recorded capture + calibration → a real scene",
+    _import_capture_arguments,
+    _import_capture,
     description="Images (or a bag) per camera, the MoCap log and each camera's calibration (extrinsic.json, "
-                "sync.json) → a scene of dataset format 1 (source real, world = MoCap frame), then the manifest is "
-                "rewritten. Frames without a reference pose are left out and counted.")
+    "sync.json) → a scene of dataset format 1 (source real, world = MoCap frame), then the manifest is "
+    "rewritten. Frames without a reference pose are left out and counted.",
+)
 
 # --------------------------------------------------------------------------- import annotations
 
@@ -363,9 +438,11 @@ def _import_annotations(args: argparse.Namespace) -> int:
 
 
 import_annotations = Command(
-    "query masks drawn in CVAT / LabelMe (COCO JSON) → a scene's queries", _import_annotations_arguments,
+    "query masks drawn in CVAT / LabelMe (COCO JSON) → a scene's queries",
+    _import_annotations_arguments,
     _import_annotations,
     description="COCO JSON whose images are the scene's query views (file names ending in "
-                "agent_X/query_views/rgb/vNNN.png, X_vNNN.png or vNNN.png) and whose annotations carry the "
-                "referring text in attributes.text → queries.json, gt.json queries and masks; the manifest is "
-                "rewritten.")
+    "agent_X/query_views/rgb/vNNN.png, X_vNNN.png or vNNN.png) and whose annotations carry the "
+    "referring text in attributes.text → queries.json, gt.json queries and masks; the manifest is "
+    "rewritten.",
+)

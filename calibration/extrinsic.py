@@ -67,7 +67,7 @@ def excitation(A: np.ndarray, B: np.ndarray, min_angle_deg: float = 5.0) -> dict
     sel = idx[::step]
     axes, angles = [], []
     for k, i in enumerate(sel):
-        j = sel[k + 1:]
+        j = sel[k + 1 :]
         if j.size == 0:
             break
         Rrel = np.swapaxes(A[i, :3, :3], -1, -2)[None] @ A[j, :3, :3]
@@ -82,8 +82,12 @@ def excitation(A: np.ndarray, B: np.ndarray, min_angle_deg: float = 5.0) -> dict
         return {"pairs": 0, "axis_spread": 0.0, "max_angle_deg": 0.0}
     ax = np.concatenate(axes)
     s = np.linalg.svd(ax, compute_uv=False) / math.sqrt(len(ax))
-    return {"pairs": int(len(ax)), "axis_spread": float(s[1]), "third_axis": float(s[2]),
-            "max_angle_deg": float(np.degrees(np.concatenate(angles).max()))}
+    return {
+        "pairs": int(len(ax)),
+        "axis_spread": float(s[1]),
+        "third_axis": float(s[2]),
+        "max_angle_deg": float(np.degrees(np.concatenate(angles).max())),
+    }
 
 
 def check_excitation(A: np.ndarray, B: np.ndarray, min_spread: float = 0.05) -> dict:
@@ -91,11 +95,13 @@ def check_excitation(A: np.ndarray, B: np.ndarray, min_spread: float = 0.05) -> 
     if ex["pairs"] < 3:
         raise ExtrinsicError(
             f"degenerate motion: the camera barely rotated (largest rotation between frames "
-            f"{ex['max_angle_deg']:.1f}°); rotate it ±30° about at least two axes while keeping the board in view")
+            f"{ex['max_angle_deg']:.1f}°); rotate it ±30° about at least two axes while keeping the board in view"
+        )
     if ex["axis_spread"] < min_spread:
         raise ExtrinsicError(
             f"degenerate motion: the camera rotated about one axis only (axis spread "
-            f"{ex['axis_spread']:.3f} < {min_spread}); X is not observable — rotate about at least two axes")
+            f"{ex['axis_spread']:.3f} < {min_spread}); X is not observable — rotate about at least two axes"
+        )
     return ex
 
 
@@ -103,12 +109,14 @@ def check_excitation(A: np.ndarray, B: np.ndarray, min_spread: float = 0.05) -> 
 
 
 def _R_t_lists(T: np.ndarray) -> tuple[list, list]:
-    return [np.ascontiguousarray(m[:3, :3], dtype=np.float64) for m in T], \
-        [np.ascontiguousarray(m[:3, 3:4], dtype=np.float64) for m in T]  # (3,1): 5.1 gemm bug
+    return [np.ascontiguousarray(m[:3, :3], dtype=np.float64) for m in T], [
+        np.ascontiguousarray(m[:3, 3:4], dtype=np.float64) for m in T
+    ]  # (3,1): 5.1 gemm bug
 
 
-def solve_linear(A: np.ndarray, B: np.ndarray, method: str = "shah",
-                 max_handeye_frames: int = 60) -> tuple[np.ndarray, np.ndarray]:
+def solve_linear(
+    A: np.ndarray, B: np.ndarray, method: str = "shah", max_handeye_frames: int = 60
+) -> tuple[np.ndarray, np.ndarray]:
     """X = T_C_O and Y = T_B_P by one OpenCV solver.
 
     Argument mapping (docs/CALIBRATION.md, OpenCV mapping; exact on noise-free data, tested):
@@ -134,9 +142,13 @@ def solve_linear(A: np.ndarray, B: np.ndarray, method: str = "shah",
             # an evenly spaced subset initialises just as well
             sub = np.linspace(0, len(A) - 1, max_handeye_frames).round().astype(int)
             A, B, T_O_P = A[sub], B[sub], T_O_P[sub]
-        flag = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK,
-                "horaud": cv2.CALIB_HAND_EYE_HORAUD, "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
-                "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS}[method]
+        flag = {
+            "tsai": cv2.CALIB_HAND_EYE_TSAI,
+            "park": cv2.CALIB_HAND_EYE_PARK,
+            "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+            "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+            "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+        }[method]
         Ra, ta = _R_t_lists(A)
         Rt, tt = _R_t_lists(T_O_P)
         R_c2g, t_c2g = cv2.calibrateHandEye(Ra, ta, Rt, tt, method=flag)
@@ -171,8 +183,15 @@ class RansacResult:
     iterations: int
 
 
-def ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, thresh_m: float = 0.02,
-           thresh_deg: float = 2.0, iterations: int = 200, method: str = "shah") -> RansacResult:
+def ransac(
+    A: np.ndarray,
+    B: np.ndarray,
+    rng: np.random.Generator,
+    thresh_m: float = 0.02,
+    thresh_deg: float = 2.0,
+    iterations: int = 200,
+    method: str = "shah",
+) -> RansacResult:
     """RANSAC over 3-frame samples (Fischler & Bolles 1981); inliers by pose consistency
     (ETH hand_eye_calibration defaults: 20 mm, 1–2°). Samples whose rotations are within 5°
     of each other are redrawn (they do not constrain X)."""
@@ -199,11 +218,13 @@ def ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, thresh_m: flo
             best = (score, inl, X, Y)
             frac = inl.mean()
             # standard adaptive stop: P(all-inlier sample) ≥ 99.9 %
-            if frac > 0 and it >= 20 and (1 - frac ** 3) ** it < 1e-3:
+            if frac > 0 and it >= 20 and (1 - frac**3) ** it < 1e-3:
                 break
     if best is None or best[0][0] < 3:
-        raise ExtrinsicError("RANSAC found no consistent set of 3 frames: check the body names, the clock "
-                             "offset and that the board is the tracked one")
+        raise ExtrinsicError(
+            "RANSAC found no consistent set of 3 frames: check the body names, the clock "
+            "offset and that the board is the tracked one"
+        )
     return RansacResult(best[1], best[2], best[3], it)
 
 
@@ -243,9 +264,17 @@ def _pose_residual_parts(B: np.ndarray, Tp: np.ndarray) -> np.ndarray:
 
 
 @single_thread_blas
-def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, delta0: float,
-           loss: str = "huber", with_delta: bool = False, f_scale: float | None = None,
-           residual: str = "pose") -> dict:
+def refine(
+    prob: Problem,
+    frames: np.ndarray,
+    X0: np.ndarray,
+    Y0: np.ndarray,
+    delta0: float,
+    loss: str = "huber",
+    with_delta: bool = False,
+    f_scale: float | None = None,
+    residual: str = "pose",
+) -> dict:
     """Least squares over (X, Y[, δ]) (docs/CALIBRATION.md, Method 3), X and Y as increments on X0, Y0.
 
     `residual="pose"` (default): per frame, the camera pose predicted from MoCap `Y⁻¹ A_i(δ) X`
@@ -303,22 +332,40 @@ def refine(prob: Problem, frames: np.ndarray, X0: np.ndarray, Y0: np.ndarray, de
 
     n_par = 13 if with_delta else 12
     fs = f_scale if f_scale is not None else (1.0 if corners else 1.5)
-    res = least_squares(resid, np.zeros(n_par), loss=loss, f_scale=fs, x_scale="jac", method="trf",
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
+    res = least_squares(
+        resid,
+        np.zeros(n_par),
+        loss=loss,
+        f_scale=fs,
+        x_scale="jac",
+        method="trf",
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=100,
+    )
     X, Y, d = unpack(res.x)
-    out = {"X": X, "Y": Y, "delta_s": float(d), "cost": float(res.cost), "nfev": int(res.nfev),
-           "residual_kind": "reprojection_px" if corners else "pose_normalised"}
+    out = {
+        "X": X,
+        "Y": Y,
+        "delta_s": float(d),
+        "cost": float(res.cost),
+        "nfev": int(res.nfev),
+        "residual_kind": "reprojection_px" if corners else "pose_normalised",
+    }
     # parameter standard deviations from (JᵀJ)⁻¹ σ² (σ² from the residuals, Gauss–Newton)
     try:
         J = res.jac
         dof = max(1, J.shape[0] - J.shape[1])
-        s2 = float(np.sum(res.fun ** 2)) / dof
+        s2 = float(np.sum(res.fun**2)) / dof
         cov = np.linalg.pinv(J.T @ J) * s2
         sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-        out["std"] = {"X_rot_deg": float(np.degrees(np.linalg.norm(sd[0:3]))),
-                      "X_trans_mm": float(1e3 * np.linalg.norm(sd[3:6])),
-                      "Y_rot_deg": float(np.degrees(np.linalg.norm(sd[6:9]))),
-                      "Y_trans_mm": float(1e3 * np.linalg.norm(sd[9:12]))}
+        out["std"] = {
+            "X_rot_deg": float(np.degrees(np.linalg.norm(sd[0:3]))),
+            "X_trans_mm": float(1e3 * np.linalg.norm(sd[3:6])),
+            "Y_rot_deg": float(np.degrees(np.linalg.norm(sd[6:9]))),
+            "Y_trans_mm": float(1e3 * np.linalg.norm(sd[9:12])),
+        }
         if with_delta:
             out["std"]["delta_ms"] = float(1e3 * sd[12])
     except np.linalg.LinAlgError:
@@ -333,17 +380,30 @@ def _stats(v: np.ndarray) -> dict:
     v = np.asarray(v, dtype=np.float64)
     if v.size == 0:
         return {"mean": None, "rms": None, "median": None, "max": None}
-    return {"mean": float(v.mean()), "rms": float(np.sqrt(np.mean(v * v))), "median": float(np.median(v)),
-            "max": float(v.max())}
+    return {
+        "mean": float(v.mean()),
+        "rms": float(np.sqrt(np.mean(v * v))),
+        "median": float(np.median(v)),
+        "max": float(v.max()),
+    }
 
 
-def residual_report(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray,
-                    frames: np.ndarray, used: np.ndarray, prob: Problem | None = None) -> dict:
+def residual_report(
+    A: np.ndarray,
+    B: np.ndarray,
+    X: np.ndarray,
+    Y: np.ndarray,
+    frames: np.ndarray,
+    used: np.ndarray,
+    prob: Problem | None = None,
+) -> dict:
     """Per-frame and summary residuals: camera pose predicted from MoCap vs measured (mm, deg),
     and the board-corner reprojection RMS (px) when corners are known."""
     dt, dr = consistency(A, B, X, Y)
-    per = [{"frame": int(f), "trans_mm": float(1e3 * a), "rot_deg": float(math.degrees(b)), "used": bool(u)}
-           for f, a, b, u in zip(frames, dt, dr, used)]
+    per = [
+        {"frame": int(f), "trans_mm": float(1e3 * a), "rot_deg": float(math.degrees(b)), "used": bool(u)}
+        for f, a, b, u in zip(frames, dt, dr, used)
+    ]
     if prob is not None and prob.detections is not None and prob.K is not None:
         T_O_P = invert_T(X)[None] @ invert_T(A) @ Y[None]
         for k, f in enumerate(frames):
@@ -351,9 +411,13 @@ def residual_report(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray,
             r = project_points(prob.K, transform_points(T_O_P[k], d.object_points), prob.dist) - d.image_points
             per[k]["reproj_rms_px"] = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
     u = np.asarray(used, bool)
-    summ = {"frames": int(len(frames)), "used": int(u.sum()),
-            "trans_mm": _stats(1e3 * dt[u]), "rot_deg": _stats(np.degrees(dr[u])),
-            "all_frames": {"trans_mm": _stats(1e3 * dt), "rot_deg": _stats(np.degrees(dr))}}
+    summ = {
+        "frames": int(len(frames)),
+        "used": int(u.sum()),
+        "trans_mm": _stats(1e3 * dt[u]),
+        "rot_deg": _stats(np.degrees(dr[u])),
+        "all_frames": {"trans_mm": _stats(1e3 * dt), "rot_deg": _stats(np.degrees(dr))},
+    }
     if per and "reproj_rms_px" in per[0]:
         summ["reproj_px"] = _stats(np.array([p["reproj_rms_px"] for p in per])[u])
     return {"per_frame": per, "summary": summ}
@@ -380,20 +444,36 @@ class ExtrinsicResult:
         return {
             "format": "coquad-extrinsic/1",
             "convention": "X = T_C_O maps optical-frame points into the camera marker body; "
-                          "Y = T_B_P maps board-pattern points into the board marker body; "
-                          "t_mocap = t_camera + delta_s",
-            "X_T_C_O": T_to_json(self.X), "Y_T_B_P": T_to_json(self.Y), "delta_s": self.delta_s,
-            "init_method": self.method, "candidates": self.candidates,
-            "excitation": self.excitation, "refinement": self.refine_info,
-            "residuals": self.report["summary"], "per_frame": self.report["per_frame"], "notes": self.notes,
+            "Y = T_B_P maps board-pattern points into the board marker body; "
+            "t_mocap = t_camera + delta_s",
+            "X_T_C_O": T_to_json(self.X),
+            "Y_T_B_P": T_to_json(self.Y),
+            "delta_s": self.delta_s,
+            "init_method": self.method,
+            "candidates": self.candidates,
+            "excitation": self.excitation,
+            "refinement": self.refine_info,
+            "residuals": self.report["summary"],
+            "per_frame": self.report["per_frame"],
+            "notes": self.notes,
         }
 
 
 @single_thread_blas
-def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...] = ALL_METHODS,
-                    robust: bool = True, use_ransac: bool = True, refine_delta: bool = False,
-                    loss: str = "huber", seed: int = 0, thresh_m: float = 0.02, thresh_deg: float = 2.0,
-                    frame_ok: np.ndarray | None = None, residual: str = "pose") -> ExtrinsicResult:
+def solve_extrinsic(
+    prob: Problem,
+    delta_s: float = 0.0,
+    methods: tuple[str, ...] = ALL_METHODS,
+    robust: bool = True,
+    use_ransac: bool = True,
+    refine_delta: bool = False,
+    loss: str = "huber",
+    seed: int = 0,
+    thresh_m: float = 0.02,
+    thresh_deg: float = 2.0,
+    frame_ok: np.ndarray | None = None,
+    residual: str = "pose",
+) -> ExtrinsicResult:
     """The whole extrinsic pipeline: excitation check (refuses one-axis motion) → RANSAC over
     3-frame samples with SHAH → every OpenCV linear solver in `methods` on the inliers, the best
     kept by median pose-consistency residual → robust (`loss`) least squares on the `residual`
@@ -409,8 +489,10 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
     frames = np.nonzero(ok)[0]
     notes = []
     if len(frames) < 3:
-        raise ExtrinsicError(f"only {len(frames)} frames have both a board pose and MoCap at "
-                             f"δ = {delta_s * 1e3:.1f} ms (need ≥ 3): check the clock offset and the body names")
+        raise ExtrinsicError(
+            f"only {len(frames)} frames have both a board pose and MoCap at "
+            f"δ = {delta_s * 1e3:.1f} ms (need ≥ 3): check the clock offset and the body names"
+        )
     A, B = A_all[frames], prob.B[frames]
     ex = check_excitation(A, B)
     rng = np.random.default_rng(seed)
@@ -445,8 +527,9 @@ def solve_extrinsic(prob: Problem, delta_s: float = 0.0, methods: tuple[str, ...
     info = {}
     sel = frames[inl]
     if True:  # plain least squares (robust=False) is the comparison path
-        r = refine(prob, sel, X, Y, delta, loss=loss if robust else "linear", with_delta=refine_delta,
-                   residual=residual)
+        r = refine(
+            prob, sel, X, Y, delta, loss=loss if robust else "linear", with_delta=refine_delta, residual=residual
+        )
         X, Y, delta = r["X"], r["Y"], r["delta_s"]
         info = {k: v for k, v in r.items() if k not in ("X", "Y")}
         if robust:

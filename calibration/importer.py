@@ -54,14 +54,26 @@ class ImportedScene:
     has_depth: bool
 
     def summary(self) -> str:
-        parts = [f"{ag}: {f} mapping frames, {q} query views, {n} frames without a reference pose"
-                 for ag, (f, q, n) in self.agents.items()]
+        parts = [
+            f"{ag}: {f} mapping frames, {q} query views, {n} frames without a reference pose"
+            for ag, (f, q, n) in self.agents.items()
+        ]
         return f"scene {self.key} → {self.root} ({'; '.join(parts)}; depth {'present' if self.has_depth else 'absent'})"
 
 
-def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path, split: str, scene: str,
-                   stride: int = 1, query_every: int = 10, local_frame: str = "first", max_gap_s: float = 0.025,
-                   overwrite: bool = False, progress: bool = False) -> ImportedScene:
+def import_capture(
+    capture: str | Path,
+    calib: dict[str, Path],
+    out: str | Path,
+    split: str,
+    scene: str,
+    stride: int = 1,
+    query_every: int = 10,
+    local_frame: str = "first",
+    max_gap_s: float = 0.025,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> ImportedScene:
     """Write one real scene (source "real") from a capture and each agent's calibration.
 
     World W = the MoCap frame. Each camera becomes an agent; its frames get `T_W_C = T_M_C(t + δ) · X`
@@ -102,8 +114,10 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
         if size is None:
             size = (cam.width, cam.height)
         elif size != (cam.width, cam.height):
-            raise CaptureImportError(f"agent {ag}: image size {cam.width}×{cam.height} differs from agent A's "
-                                     f"{size[0]}×{size[1]} (a scene has one image size)")
+            raise CaptureImportError(
+                f"agent {ag}: image size {cam.width}×{cam.height} differs from agent A's "
+                f"{size[0]}×{size[1]} (a scene has one image size)"
+            )
         kind, src, topic = _agent_inputs(root, a, ag)
         if kind == "bag":
             frames = list(iter_bag_images(src, topic))
@@ -111,7 +125,7 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
             order = np.argsort(stamps, kind="stable")
             frames = [frames[i] for i in order]
             stamps = stamps[order]
-            get = (lambda fr: (lambda i: fr[i][1]))(frames)
+            get = (lambda fr: lambda i: fr[i][1])(frames)
         else:
             stamps = src.stamps
             get = src.read
@@ -123,13 +137,22 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
             raise CaptureImportError(f"agent {ag}: only {len(keep)} frames have a reference pose")
         is_q = np.zeros(len(keep), bool)
         if query_every:
-            is_q[query_every - 1::query_every] = True
+            is_q[query_every - 1 :: query_every] = True
         depth_dir = None
         if a.get("depth"):
             depth_dir = Path(a["depth"]) if Path(a["depth"]).is_absolute() else root / a["depth"]
         names = src.names if kind == "folder" else None
-        plan[ag] = dict(cam=cam, get=get, ref=ref, keep=keep, is_q=is_q, depth=depth_dir, names=names,
-                        n_invalid=int((~ref.valid).sum()), reasons=ref.summary()["invalid"])
+        plan[ag] = dict(
+            cam=cam,
+            get=get,
+            ref=ref,
+            keep=keep,
+            is_q=is_q,
+            depth=depth_dir,
+            names=names,
+            n_invalid=int((~ref.valid).sum()),
+            reasons=ref.summary()["invalid"],
+        )
         if len(stamps) > 1:
             fps.append(1.0 / float(np.median(np.diff(stamps))))
     W, H = size
@@ -165,8 +188,9 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
             for k, i in it:
                 rgb = p["get"](int(i))
                 if rgb.shape[:2] != (H, W):
-                    raise CaptureImportError(f"agent {ag}: frame {i} is {rgb.shape[1]}×{rgb.shape[0]}, "
-                                             f"camera.json says {W}×{H}")
+                    raise CaptureImportError(
+                        f"agent {ag}: frame {i} is {rgb.shape[1]}×{rgb.shape[0]}, camera.json says {W}×{H}"
+                    )
                 if p["depth"] is not None:
                     stem = Path(p["names"][i]).stem if p["names"] else f"{i:06d}"
                     dp = p["depth"] / f"{stem}.png"
@@ -183,16 +207,32 @@ def import_capture(capture: str | Path, calib: dict[str, Path], out: str | Path,
             infos[ag] = AgentInfo(len(mf), len(qv))
         w.write_queries([])
         w.write_truth(SceneTruth(S_W_L, [], {}))
-        extra = {"generator": "calibration.importer", "world": "MoCap frame",
-                 "local_frame": local_frame, "depth": "present" if has_depth else "absent (all-zero = invalid PNGs)",
-                 "frames_without_reference_pose": {ag: p["reasons"] for ag, p in plan.items()}}
-        info = SceneInfo(split, scene, "real", W, H, infos, tracks=["rgbd-posed", "rgb"] if has_depth else ["rgb"],
-                         fps=float(np.median(fps)) if fps else 30.0, extra=extra)
+        extra = {
+            "generator": "calibration.importer",
+            "world": "MoCap frame",
+            "local_frame": local_frame,
+            "depth": "present" if has_depth else "absent (all-zero = invalid PNGs)",
+            "frames_without_reference_pose": {ag: p["reasons"] for ag, p in plan.items()},
+        }
+        info = SceneInfo(
+            split,
+            scene,
+            "real",
+            W,
+            H,
+            infos,
+            tracks=["rgbd-posed", "rgb"] if has_depth else ["rgb"],
+            fps=float(np.median(fps)) if fps else 30.0,
+            extra=extra,
+        )
         w.close(info)
     write_manifest(out)
-    return ImportedScene(f"{split}/{scene}", Path(out),
-                         {ag: (i.num_frames, i.num_query_views, plan[ag]["n_invalid"]) for ag, i in infos.items()},
-                         has_depth)
+    return ImportedScene(
+        f"{split}/{scene}",
+        Path(out),
+        {ag: (i.num_frames, i.num_query_views, plan[ag]["n_invalid"]) for ag, i in infos.items()},
+        has_depth,
+    )
 
 
 # --------------------------------------------------------------------------- annotations
@@ -231,8 +271,9 @@ class ImportedQueries:
         return f"{self.added} queries imported into {self.key} ({self.total} in all) → {self.root}"
 
 
-def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Path,
-                       replace: bool = False) -> ImportedQueries:
+def import_annotations(
+    dataset: str | Path, scene_key: str, coco_path: str | Path, replace: bool = False
+) -> ImportedQueries:
     """Give a finished scene the queries drawn on its query views (COCO JSON from CVAT / LabelMe).
 
     One annotation per query target mask, on a query view image (`agent_X/query_views/rgb/vNNN.png`,
@@ -243,6 +284,7 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
     the masks are written by `coquad.dataset.write_scene_queries` (every SceneWriter check, on
     every query, before anything is written), then the manifest is rewritten.
     """
+    from coquad.clikit import resolve_scenes
     from coquad.dataset import (
         Dataset,
         DatasetError,
@@ -255,8 +297,6 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         write_scene_queries,
     )
     from coquad.io import IOFormatError, read_json
-
-    from coquad.clikit import resolve_scenes
 
     try:
         ds = Dataset(dataset)
@@ -277,18 +317,22 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         fn = str(im.get("file_name", "")).replace("\\", "/")
         m = _VIEW_RE.search(fn)
         if not m:
-            raise CaptureImportError(f"{coco_path}: image {fn!r} is not a query view (name it vNNN.png, "
-                                     "X_vNNN.png or agent_X/query_views/rgb/vNNN.png)")
+            raise CaptureImportError(
+                f"{coco_path}: image {fn!r} is not a query view (name it vNNN.png, "
+                "X_vNNN.png or agent_X/query_views/rgb/vNNN.png)"
+            )
         agent = m.group(1) or m.group(2) or single
         if agent is None or agent not in sc.agents:
-            raise CaptureImportError(f"{coco_path}: image {fn!r}: cannot tell which agent "
-                                     f"(scene has {', '.join(sc.agents)})")
+            raise CaptureImportError(
+                f"{coco_path}: image {fn!r}: cannot tell which agent (scene has {', '.join(sc.agents)})"
+            )
         view = m.group(3)
         if int(view[1:]) >= sc.info.agents[agent].num_query_views:
             raise CaptureImportError(f"{coco_path}: image {fn!r}: agent {agent} has no query view {view}")
         if (im.get("width"), im.get("height")) not in ((W, H), (None, None)):
-            raise CaptureImportError(f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, "
-                                     f"scene is {W}×{H}")
+            raise CaptureImportError(
+                f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, scene is {W}×{H}"
+            )
         images[im.get("id")] = (agent, view)
     groups: dict[str, dict] = {}
     for a in coco["annotations"]:
@@ -300,9 +344,19 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         text = attr.get("text") or attr.get("query") or attr.get("description") or a.get("caption")
         qid = str(attr.get("query_id") or f"{agent}-{view}-{int(a.get('id', 0)):03d}")
         mask = _mask_from_segmentation(a.get("segmentation"), H, W, where)
-        g = groups.setdefault(qid, {"agent": agent, "view": view, "text": None, "amodal": None, "visible": None,
-                                    "instance": attr.get("instance_id", a.get("track_id", a.get("id"))),
-                                    "category": cats.get(a.get("category_id"), "object"), "attr": attr})
+        g = groups.setdefault(
+            qid,
+            {
+                "agent": agent,
+                "view": view,
+                "text": None,
+                "amodal": None,
+                "visible": None,
+                "instance": attr.get("instance_id", a.get("track_id", a.get("id"))),
+                "category": cats.get(a.get("category_id"), "object"),
+                "attr": attr,
+            },
+        )
         if (g["agent"], g["view"]) != (agent, view):
             raise CaptureImportError(f"{where}: query {qid} spans two images")
         kind = str(attr.get("mask", "amodal")).lower()
@@ -338,16 +392,27 @@ def import_annotations(dataset: str | Path, scene_key: str, coco_path: str | Pat
         kind = str(at.get("kind", "local"))
         rtype = str(at.get("relation_type", "none"))
         if kind not in ("local", "cooperative") or rtype not in ("view-dependent", "view-independent", "none"):
-            raise CaptureImportError(f"{coco_path}: query {qid}: kind must be local|cooperative and relation_type "
-                                     "view-dependent|view-independent|none")
+            raise CaptureImportError(
+                f"{coco_path}: query {qid}: kind must be local|cooperative and relation_type "
+                "view-dependent|view-independent|none"
+            )
         queries.append(Query(qid, g["agent"], g["view"], g["text"]))
-        qtruth[qid] = QueryTruth(qid, iid, kind, rtype, at.get("relation"), at.get("landmark_id"),
-                                 int(at.get("num_distractors", 0)), float(visible.sum() / amodal.sum()),
-                                 {"target": g["category"]})
+        qtruth[qid] = QueryTruth(
+            qid,
+            iid,
+            kind,
+            rtype,
+            at.get("relation"),
+            at.get("landmark_id"),
+            int(at.get("num_distractors", 0)),
+            float(visible.sum() / amodal.sum()),
+            {"target": g["category"]},
+        )
         masks[qid] = (amodal, visible)
     try:
-        write_scene_queries(dataset, scene_key, queries, SceneTruth(truth.S_W_L, list(instances.values()), qtruth),
-                            masks)
+        write_scene_queries(
+            dataset, scene_key, queries, SceneTruth(truth.S_W_L, list(instances.values()), qtruth), masks
+        )
     except DatasetError as e:
         raise CaptureImportError(str(e)) from None
     write_manifest(dataset)

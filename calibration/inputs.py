@@ -76,9 +76,15 @@ def resolve_recording(capture: str | Path | None = None, agent: str = "A", **giv
         raise CalibrationInputError(f"{root}: capture has no agent {agent!r} (has {', '.join(cap['agents'])})")
     a = cap["agents"][agent]
     mocap = cap.get("mocap") or {}
-    fill = {"images": a.get("images"), "timestamps": a.get("timestamps"), "intrinsics": a.get("intrinsics"),
-            "camera_body": a.get("camera_body"), "board": cap.get("board"), "board_body": cap.get("board_body"),
-            "mocap": mocap.get("path")}
+    fill = {
+        "images": a.get("images"),
+        "timestamps": a.get("timestamps"),
+        "intrinsics": a.get("intrinsics"),
+        "camera_body": a.get("camera_body"),
+        "board": cap.get("board"),
+        "board_body": cap.get("board_body"),
+        "mocap": mocap.get("path"),
+    }
     new = {}
     for k, val in fill.items():
         if getattr(rec, k) is None and val is not None:
@@ -134,10 +140,13 @@ def read_observations(rec: Recording, detector: str = "sb", progress: bool = Fal
     spec = BoardSpec.parse(rec.board)
     folder = read_image_folder(rec.images, rec.timestamps)
     lines = folder.report.lines("images")
-    obs = observations_from_images(folder, spec, np.asarray(cam.K), np.asarray(cam.distortion), detector=detector,
-                                   progress=progress)
-    lines.append(f"board: {int(obs.ok.sum())}/{len(obs.ok)} frames usable "
-                 + ", ".join(f"{k}: {n}" for k, n in obs.summary()["rejected"].items()))
+    obs = observations_from_images(
+        folder, spec, np.asarray(cam.K), np.asarray(cam.distortion), detector=detector, progress=progress
+    )
+    lines.append(
+        f"board: {int(obs.ok.sum())}/{len(obs.ok)} frames usable "
+        + ", ".join(f"{k}: {n}" for k, n in obs.summary()["rejected"].items())
+    )
     return obs, lines
 
 
@@ -179,8 +188,11 @@ def read_extrinsic(path: str | Path) -> SavedExtrinsic:
         raise CalibrationInputError(f"{path}: not an extrinsic result (format {EXTRINSIC_FORMAT})")
     if not isinstance(d.get("delta_s"), (int, float)):
         raise CalibrationInputError(f"{path}: no number 'delta_s'")
-    return SavedExtrinsic(T_from_json(d.get("X_T_C_O"), f"{path}: X_T_C_O"),
-                          T_from_json(d.get("Y_T_B_P"), f"{path}: Y_T_B_P"), float(d["delta_s"]))
+    return SavedExtrinsic(
+        T_from_json(d.get("X_T_C_O"), f"{path}: X_T_C_O"),
+        T_from_json(d.get("Y_T_B_P"), f"{path}: Y_T_B_P"),
+        float(d["delta_s"]),
+    )
 
 
 def read_sync_delta(path: str | Path) -> float:

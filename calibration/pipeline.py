@@ -38,9 +38,15 @@ class Observations:
         return {"frames": int(len(self.stamps)), "usable": int(self.ok.sum()), "rejected": dict(c)}
 
 
-def observations_from_detections(stamps: np.ndarray, dets: list[Detection | None], K: np.ndarray,
-                                 dist: np.ndarray | None = None, max_rms_px: float = 1.0,
-                                 min_ambiguity: float = 1.2, names: list[str] | None = None) -> Observations:
+def observations_from_detections(
+    stamps: np.ndarray,
+    dets: list[Detection | None],
+    K: np.ndarray,
+    dist: np.ndarray | None = None,
+    max_rms_px: float = 1.0,
+    min_ambiguity: float = 1.2,
+    names: list[str] | None = None,
+) -> Observations:
     n = len(dets)
     B = np.tile(np.eye(4), (n, 1, 1))
     ok = np.zeros(n, bool)
@@ -55,12 +61,18 @@ def observations_from_detections(stamps: np.ndarray, dets: list[Detection | None
         if r.ok:
             B[i] = invert_T(r.T_O_P)
             ok[i] = True
-    return Observations(np.asarray(stamps, dtype=np.float64), B, ok, list(dets), K, dist, reasons, rms,
-                        names or [])
+    return Observations(np.asarray(stamps, dtype=np.float64), B, ok, list(dets), K, dist, reasons, rms, names or [])
 
 
-def observations_from_images(folder: ImageFolder, spec: BoardSpec, K: np.ndarray, dist: np.ndarray | None = None,
-                             detector: str = "sb", progress: bool = False, **kw) -> Observations:
+def observations_from_images(
+    folder: ImageFolder,
+    spec: BoardSpec,
+    K: np.ndarray,
+    dist: np.ndarray | None = None,
+    detector: str = "sb",
+    progress: bool = False,
+    **kw,
+) -> Observations:
     """Detect the board in every image, then PnP with the per-frame gates."""
     it = range(len(folder))
     if progress:
@@ -73,40 +85,60 @@ def observations_from_images(folder: ImageFolder, spec: BoardSpec, K: np.ndarray
 
 def observations_from_poses(series: PoseSeries) -> Observations:
     """Precomputed camera-to-target poses `T_P_O` (e.g. ETH's `*_W_camera_rgb_image_raw.csv`)."""
-    return Observations(series.stamps.copy(), series.matrices(), series.valid.copy(),
-                        reasons=["" if v else "invalid pose" for v in series.valid])
+    return Observations(
+        series.stamps.copy(),
+        series.matrices(),
+        series.valid.copy(),
+        reasons=["" if v else "invalid pose" for v in series.valid],
+    )
 
 
 def problem(obs: Observations, rel: RelativeMoCap) -> Problem:
     return Problem(obs.stamps, obs.B, rel, obs.detections, obs.K, obs.dist)
 
 
-def coarse_sync(obs: Observations, rel: RelativeMoCap, grid_s: float = 0.002,
-                max_lag_s: float | None = None) -> CoarseSync:
+def coarse_sync(
+    obs: Observations, rel: RelativeMoCap, grid_s: float = 0.002, max_lag_s: float | None = None
+) -> CoarseSync:
     """Stage-1 δ from PnP rotations against MoCap `T_B_C` (not `T_M_C`: only the relative pose
     has the same ‖ω‖ as the camera-to-board PnP poses; docs/CALIBRATION.md, Method 2)."""
     tc, wc = camera_speed_from_poses(obs.stamps, obs.B, obs.ok)
     t = obs.stamps[obs.ok]
     h = float(np.median(np.diff(t))) if t.size > 1 else 1 / 30
     s = rel.cam.series.stamps
-    return coarse_offset(tc, wc, lambda g: speed_from_mocap(rel, g, h), (float(s[0]), float(s[-1])), h,
-                         grid_s=grid_s, max_lag_s=max_lag_s)
+    return coarse_offset(
+        tc,
+        wc,
+        lambda g: speed_from_mocap(rel, g, h),
+        (float(s[0]), float(s[-1])),
+        h,
+        grid_s=grid_s,
+        max_lag_s=max_lag_s,
+    )
 
 
-def coarse_sync_gyro(camera_body: PoseSeries, t_gyro: np.ndarray, w_gyro: np.ndarray, h: float,
-                     max_gap_s: float = 0.025, max_lag_s: float | None = None) -> CoarseSync:
+def coarse_sync_gyro(
+    camera_body: PoseSeries,
+    t_gyro: np.ndarray,
+    w_gyro: np.ndarray,
+    h: float,
+    max_gap_s: float = 0.025,
+    max_lag_s: float | None = None,
+) -> CoarseSync:
     """Stage-1 δ from an IMU gyro (stamps, rad/s) against the camera body's MoCap `T_M_C`, over
     the baseline `h` (one camera period). The gyro measures inertial ω, so it is compared with
     the camera body in the MoCap world, not with `T_B_C`; there is no fine stage (no board poses)."""
     interp = PoseInterpolator(camera_body, max_gap_s)
     s = camera_body.stamps
     tg, wg = speed_from_gyro(t_gyro, w_gyro, h)
-    return coarse_offset(tg, wg, lambda g: speed_from_mocap(interp, g, h), (float(s[0]), float(s[-1])), h,
-                         max_lag_s=max_lag_s)
+    return coarse_offset(
+        tg, wg, lambda g: speed_from_mocap(interp, g, h), (float(s[0]), float(s[-1])), h, max_lag_s=max_lag_s
+    )
 
 
-def calibrate(obs: Observations, rel: RelativeMoCap, delta_s: float | None = None, refine_delta: bool = True,
-              **kw) -> tuple[ExtrinsicResult, CoarseSync | None]:
+def calibrate(
+    obs: Observations, rel: RelativeMoCap, delta_s: float | None = None, refine_delta: bool = True, **kw
+) -> tuple[ExtrinsicResult, CoarseSync | None]:
     """Coarse δ (unless given) → extrinsic with δ refined jointly (unless `refine_delta=False`)."""
     cs = None
     if delta_s is None:

@@ -56,8 +56,7 @@ class PoseInterpolator:
         gap = (ta[jc + 1] - ta[jc]) > self.max_gap_s + 1e-9
         occl = ~(self.ok_all[jc] & self.ok_all[jc + 1])
         ok = inside & ~gap & ~occl
-        why = [OK if o else OUTSIDE if not i else OCCLUDED if c else GAP
-               for o, i, c in zip(ok, inside, occl)]
+        why = [OK if o else OUTSIDE if not i else OCCLUDED if c else GAP for o, i, c in zip(ok, inside, occl)]
         return ok, why
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,12 +109,17 @@ class ReferencePoses:
         from collections import Counter
 
         c = Counter(self.reasons)
-        return {"frames": int(len(self.stamps)), "valid": int(self.valid.sum()),
-                "invalid": {k: int(v) for k, v in c.items() if k != OK}, "delta_s": self.delta_s}
+        return {
+            "frames": int(len(self.stamps)),
+            "valid": int(self.valid.sum()),
+            "invalid": {k: int(v) for k, v in c.items() if k != OK},
+            "delta_s": self.delta_s,
+        }
 
 
-def reference_poses(camera_body: PoseSeries, stamps_cam: np.ndarray, X_T_C_O: np.ndarray, delta_s: float,
-                    max_gap_s: float = MAX_GAP_S) -> ReferencePoses:
+def reference_poses(
+    camera_body: PoseSeries, stamps_cam: np.ndarray, X_T_C_O: np.ndarray, delta_s: float, max_gap_s: float = MAX_GAP_S
+) -> ReferencePoses:
     """Camera (optical-frame) poses `T_M_O = T_M_C(t + δ) · X` in the MoCap world at the camera
     stamps; frames without valid MoCap (see `PoseInterpolator`) are marked invalid, with the reason."""
     interp = PoseInterpolator(camera_body, max_gap_s)
@@ -124,9 +128,11 @@ def reference_poses(camera_body: PoseSeries, stamps_cam: np.ndarray, X_T_C_O: np
     T_M_C, ok = interp(t)
     if not ok.any():
         lo, hi = camera_body.stamps[0], camera_body.stamps[-1]
-        raise PosesError(f"no camera frame falls inside the valid MoCap span ({lo:.3f}–{hi:.3f} s) at δ = "
-                         f"{delta_s * 1000:.1f} ms (camera stamps {t[0] - delta_s:.3f}–{t[-1] - delta_s:.3f} s): "
-                         "wrong δ or clocks?")
+        raise PosesError(
+            f"no camera frame falls inside the valid MoCap span ({lo:.3f}–{hi:.3f} s) at δ = "
+            f"{delta_s * 1000:.1f} ms (camera stamps {t[0] - delta_s:.3f}–{t[-1] - delta_s:.3f} s): "
+            "wrong δ or clocks?"
+        )
     T = T_M_C @ X_T_C_O
     T[~ok] = np.eye(4)
     return ReferencePoses(np.asarray(stamps_cam, dtype=np.float64), T, ok, why, float(delta_s))
@@ -141,9 +147,17 @@ def write_reference_poses(path, ref: ReferencePoses, header: str = "") -> None:
     path = Path(path)
     v = ref.valid
     traj = Trajectory(ref.stamps[v].copy(), ref.T_M_O[v, :3, 3].copy(), matrix_to_quat_xyzw(ref.T_M_O[v, :3, :3]))
-    write_tum(path, traj, header=header or f"T_M_O: camera optical frame in the MoCap world at camera stamps; "
-              f"delta = {ref.delta_s!r} s (t_mocap = t_camera + delta)")
-    atomic_write_text(path.with_name(path.stem + "_validity.csv"),
-                      "frame,stamp_camera_s,valid,reason\n" + "".join(
-                          f"{i},{float(t)!r},{int(ok)},{why}\n"
-                          for i, (t, ok, why) in enumerate(zip(ref.stamps, v, ref.reasons))))
+    write_tum(
+        path,
+        traj,
+        header=header
+        or f"T_M_O: camera optical frame in the MoCap world at camera stamps; "
+        f"delta = {ref.delta_s!r} s (t_mocap = t_camera + delta)",
+    )
+    atomic_write_text(
+        path.with_name(path.stem + "_validity.csv"),
+        "frame,stamp_camera_s,valid,reason\n"
+        + "".join(
+            f"{i},{float(t)!r},{int(ok)},{why}\n" for i, (t, ok, why) in enumerate(zip(ref.stamps, v, ref.reasons))
+        ),
+    )

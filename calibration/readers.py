@@ -20,9 +20,9 @@ from __future__ import annotations
 import csv
 import math
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -31,8 +31,17 @@ from coquad.geometry import make_T, matrix_to_quat_xyzw, quats_xyzw_to_matrices,
 
 #: Positions beyond this (after unit conversion) mean the units are wrong: no MoCap hall is 100 m.
 MAX_PLAUSIBLE_POSITION_M = 100.0
-LENGTH_UNITS = {"meters": 1.0, "metres": 1.0, "m": 1.0, "millimeters": 1e-3, "millimetres": 1e-3,
-                "mm": 1e-3, "centimeters": 1e-2, "centimetres": 1e-2, "cm": 1e-2}
+LENGTH_UNITS = {
+    "meters": 1.0,
+    "metres": 1.0,
+    "m": 1.0,
+    "millimeters": 1e-3,
+    "millimetres": 1e-3,
+    "mm": 1e-3,
+    "centimeters": 1e-2,
+    "centimetres": 1e-2,
+    "cm": 1e-2,
+}
 
 
 class ReaderError(CoquadError):
@@ -71,10 +80,12 @@ class StampReport:
 
     def to_json(self) -> dict:
         return {
-            "n_input": self.n_input, "n_out_of_order": self.n_out_of_order,
+            "n_input": self.n_input,
+            "n_out_of_order": self.n_out_of_order,
             "n_duplicates_identical": self.n_duplicates_identical,
             "n_duplicates_conflicting": self.n_duplicates_conflicting,
-            "n_invalid": self.n_invalid, "n_gaps": len(self.gaps),
+            "n_invalid": self.n_invalid,
+            "n_gaps": len(self.gaps),
             "longest_gap_s": max((g[1] for g in self.gaps), default=0.0),
             "median_period_s": self.median_period_s,
         }
@@ -100,19 +111,33 @@ class PoseSeries:
         p = np.where(self.valid[:, None], self.positions, 0.0)
         return make_T(quats_xyzw_to_matrices(q), p)
 
-    def subset(self, mask: np.ndarray) -> "PoseSeries":
-        return PoseSeries(self.name, self.stamps[mask], self.positions[mask], self.quats_xyzw[mask],
-                          self.valid[mask], self.report)
+    def subset(self, mask: np.ndarray) -> PoseSeries:
+        return PoseSeries(
+            self.name, self.stamps[mask], self.positions[mask], self.quats_xyzw[mask], self.valid[mask], self.report
+        )
 
     @staticmethod
-    def from_matrices(name: str, stamps: np.ndarray, T: np.ndarray) -> "PoseSeries":
+    def from_matrices(name: str, stamps: np.ndarray, T: np.ndarray) -> PoseSeries:
         T = np.asarray(T, dtype=np.float64)
-        return clean_series(name, np.asarray(stamps, dtype=np.float64), T[:, :3, 3], matrix_to_quat_xyzw(T[:, :3, :3]),
-                            np.ones(len(T), bool), where=name)
+        return clean_series(
+            name,
+            np.asarray(stamps, dtype=np.float64),
+            T[:, :3, 3],
+            matrix_to_quat_xyzw(T[:, :3, :3]),
+            np.ones(len(T), bool),
+            where=name,
+        )
 
 
-def clean_series(name: str, stamps: np.ndarray, positions: np.ndarray, quats: np.ndarray,
-                 valid: np.ndarray, where: str, max_gap_s: float = 0.025) -> PoseSeries:
+def clean_series(
+    name: str,
+    stamps: np.ndarray,
+    positions: np.ndarray,
+    quats: np.ndarray,
+    valid: np.ndarray,
+    where: str,
+    max_gap_s: float = 0.025,
+) -> PoseSeries:
     """Stamp hygiene: stable sort, merge identical duplicates, keep the first of conflicting ones,
     normalise quaternions, flag zero / non-finite ones invalid, list gaps over `max_gap_s`."""
     stamps = np.asarray(stamps, dtype=np.float64)
@@ -137,9 +162,13 @@ def clean_series(name: str, stamps: np.ndarray, positions: np.ndarray, quats: np
         j = i - 1
         while not keep[j]:
             j -= 1
-        same_vals = (valid[i] == valid[j]) and (not valid[i] or (
-            np.allclose(positions[i], positions[j], atol=1e-9)
-            and min(np.abs(quats[i] - quats[j]).max(), np.abs(quats[i] + quats[j]).max()) < 1e-9))
+        same_vals = (valid[i] == valid[j]) and (
+            not valid[i]
+            or (
+                np.allclose(positions[i], positions[j], atol=1e-9)
+                and min(np.abs(quats[i] - quats[j]).max(), np.abs(quats[i] + quats[j]).max()) < 1e-9
+            )
+        )
         if same_vals:
             rep.n_duplicates_identical += 1
         else:
@@ -161,7 +190,8 @@ def _check_units(where: str, positions: np.ndarray, unit_name: str) -> None:
     if fin.size and float(np.abs(fin).max()) > MAX_PLAUSIBLE_POSITION_M:
         raise ReaderError(
             f"{where}: positions reach {float(np.abs(fin).max()):.4g} m with units '{unit_name}': "
-            "the units are wrong (millimetres read as metres?)")
+            "the units are wrong (millimetres read as metres?)"
+        )
 
 
 def _read_lines(path: Path) -> list[str]:
@@ -205,8 +235,9 @@ def _motive_header(path: Path) -> tuple[dict, dict[str, dict[tuple[str, str], in
         if r and r[0].strip() == "Frame":
             idx["axis"] = k
     if "Type" not in idx or "Name" not in idx or "axis" not in idx:
-        raise ReaderError(f"{path}: Motive header lacks the Type / Name / 'Frame,Time' rows "
-                          "(export with the header rows enabled)")
+        raise ReaderError(
+            f"{path}: Motive header lacks the Type / Name / 'Frame,Time' rows (export with the header rows enabled)"
+        )
     ax = idx["axis"]
     kind_row = rows[ax - 1]
     types, names, axes = rows[idx["Type"]], rows[idx["Name"]], rows[ax]
@@ -267,8 +298,13 @@ def read_motive_csv(path: str | Path, body: str, max_gap_s: float = 0.025) -> Po
     return clean_series(body, t, pos, v[:, 0:4], valid, str(path), max_gap_s)
 
 
-def write_motive_csv(path: str | Path, series: dict[str, PoseSeries], units: str = "Millimeters",
-                     rate_hz: float = 100.0, frames: np.ndarray | None = None) -> None:
+def write_motive_csv(
+    path: str | Path,
+    series: dict[str, PoseSeries],
+    units: str = "Millimeters",
+    rate_hz: float = 100.0,
+    frames: np.ndarray | None = None,
+) -> None:
     """Write rigid bodies as a Motive 1.23-style CSV (blank cells where a sample is invalid).
 
     All series must share stamps. Used by the simulator and the tests; the layout follows a real
@@ -280,10 +316,30 @@ def write_motive_csv(path: str | Path, series: dict[str, PoseSeries], units: str
     t = series[names[0]].stamps
     scale = LENGTH_UNITS[units.lower()]
     frames = np.arange(t.size) if frames is None else frames
-    meta = ["Format Version", "1.23", "Take Name", "coquad_sim", "Take Notes", "", "Capture Frame Rate",
-            f"{rate_hz:.6f}", "Export Frame Rate", f"{rate_hz:.6f}", "Capture Start Time", "2024-01-01 12.00.00.000 PM",
-            "Total Frames in Take", str(t.size), "Total Exported Frames", str(t.size), "Rotation Type",
-            "Quaternion", "Length Units", units, "Coordinate Space", "Global"]
+    meta = [
+        "Format Version",
+        "1.23",
+        "Take Name",
+        "coquad_sim",
+        "Take Notes",
+        "",
+        "Capture Frame Rate",
+        f"{rate_hz:.6f}",
+        "Export Frame Rate",
+        f"{rate_hz:.6f}",
+        "Capture Start Time",
+        "2024-01-01 12.00.00.000 PM",
+        "Total Frames in Take",
+        str(t.size),
+        "Total Exported Frames",
+        str(t.size),
+        "Rotation Type",
+        "Quaternion",
+        "Length Units",
+        units,
+        "Coordinate Space",
+        "Global",
+    ]
     rows = [meta, [], ["", "Type"], ["", "Name"], ["", "ID"], ["", ""], ["Frame", "Time (Seconds)"]]
     for k, n in enumerate(names):
         for kind, axes in (("Rotation", "XYZW"), ("Position", "XYZ")):
@@ -313,8 +369,7 @@ def write_motive_csv(path: str | Path, series: dict[str, PoseSeries], units: str
 # --------------------------------------------------------------------------- Vicon CSV
 
 
-def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical",
-                   max_gap_s: float = 0.025) -> PoseSeries:
+def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical", max_gap_s: float = 0.025) -> PoseSeries:
     """One segment of a Vicon Nexus / Tracker CSV export ("Segments" or "Objects" block).
 
     Layout: block name line, rate line (Hz), a line naming `Subject:Segment` above its columns,
@@ -344,7 +399,7 @@ def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical",
         have = ", ".join(sorted(k for k in names if ":" in k)) or ", ".join(sorted(names)) or "none"
         raise ReaderError(f"{path}: no segment named {segment!r} (segments in the file: {have})")
     c0 = names[segment]
-    labels = [h.strip().upper() for h in head[c0:c0 + 6]]
+    labels = [h.strip().upper() for h in head[c0 : c0 + 6]]
     if labels[:3] == ["TX", "TY", "TZ"]:
         ti, ri = c0, c0 + 3
     elif labels[:3] == ["RX", "RY", "RZ"]:
@@ -396,8 +451,7 @@ def read_vicon_csv(path: str | Path, segment: str, rotation: str = "helical",
 # --------------------------------------------------------------------------- TUM / plain CSV
 
 
-def read_pose_csv(path: str | Path, name: str | None = None, max_gap_s: float = 0.025,
-                  units: str = "m") -> PoseSeries:
+def read_pose_csv(path: str | Path, name: str | None = None, max_gap_s: float = 0.025, units: str = "m") -> PoseSeries:
     """TUM (`t x y z qx qy qz qw`, spaces, `#` comments) or plain CSV `t,x,y,z,qx,qy,qz,qw`
     (commas, optional one-line text header), as ETH hand_eye_calibration writes it.
 
@@ -428,10 +482,13 @@ def read_pose_csv(path: str | Path, name: str | None = None, max_gap_s: float = 
     qn = np.linalg.norm(v[:, 3:], axis=1)
     bad = np.nonzero(np.isfinite(qn) & (qn > 1e-6) & (np.abs(qn - 1) > 1e-2))[0]
     if bad.size:
-        raise ReaderError(f"{path}: quaternion norm {qn[bad[0]]:.4g} on pose {int(bad[0]) + 1}: "
-                          "not x,y,z,w unit quaternions (wrong column order?)")
-    return clean_series(name or path.stem, np.asarray(stamps), pos, v[:, 3:], np.ones(len(stamps), bool),
-                        str(path), max_gap_s)
+        raise ReaderError(
+            f"{path}: quaternion norm {qn[bad[0]]:.4g} on pose {int(bad[0]) + 1}: "
+            "not x,y,z,w unit quaternions (wrong column order?)"
+        )
+    return clean_series(
+        name or path.stem, np.asarray(stamps), pos, v[:, 3:], np.ones(len(stamps), bool), str(path), max_gap_s
+    )
 
 
 def read_stamps(path: str | Path) -> np.ndarray:
@@ -469,8 +526,9 @@ def read_event_times(path: str | Path) -> np.ndarray:
     return np.asarray(vals)
 
 
-def read_poses(path: str | Path, fmt: str = "auto", body: str | None = None,
-               max_gap_s: float = 0.025, **kw) -> PoseSeries:
+def read_poses(
+    path: str | Path, fmt: str = "auto", body: str | None = None, max_gap_s: float = 0.025, **kw
+) -> PoseSeries:
     """Dispatch on format: motive | vicon | tum | csv | bag (auto: by extension and first line)."""
     path = Path(path)
     if fmt == "auto":
@@ -478,8 +536,13 @@ def read_poses(path: str | Path, fmt: str = "auto", body: str | None = None,
             fmt = "bag"
         else:
             first = next((ln for ln in _read_lines(path) if ln.strip()), "")
-            fmt = ("motive" if first.startswith("Format Version") else
-                   "vicon" if first.split(",")[0].strip() in ("Segments", "Objects") else "csv")
+            fmt = (
+                "motive"
+                if first.startswith("Format Version")
+                else "vicon"
+                if first.split(",")[0].strip() in ("Segments", "Objects")
+                else "csv"
+            )
     if fmt == "motive":
         if not body:
             bodies = ", ".join(motive_bodies(path))
@@ -525,8 +588,9 @@ def _open_bag(path: Path):
 
 
 def _connections(r, path: Path, topic: str, types: tuple[str, ...]):
-    conns = [c for c in r.connections if c.msgtype in types and c.topic == topic] or \
-        [c for c in r.connections if c.msgtype in types and topic in c.topic]  # an exact name wins
+    conns = [c for c in r.connections if c.msgtype in types and c.topic == topic] or [
+        c for c in r.connections if c.msgtype in types and topic in c.topic
+    ]  # an exact name wins
     if not conns:
         have = ", ".join(f"{c.topic} ({c.msgtype})" for c in r.connections) or "none"
         raise ReaderError(f"{path}: no topic matching {topic!r} of type {' or '.join(types)} (topics: {have})")
@@ -588,7 +652,9 @@ def iter_bag_images(path: str | Path, topic: str) -> Iterator[tuple[float, np.nd
                     raise ReaderError(f"{path}: image encoding {m.encoding!r} on {c.topic} is not supported")
                 if buf.size < m.height * m.step:
                     raise ReaderError(f"{path}: truncated image on {c.topic} ({buf.size} of {m.height * m.step} bytes)")
-                img = buf[: m.height * m.step].reshape(m.height, m.step)[:, : m.width * ch].reshape(m.height, m.width, ch)
+                img = (
+                    buf[: m.height * m.step].reshape(m.height, m.step)[:, : m.width * ch].reshape(m.height, m.width, ch)
+                )
                 if enc == "bgr8":
                     img = img[..., ::-1]
                 elif enc == "mono8":

@@ -54,25 +54,36 @@ def extrinsic_report(out: Path, result_json: dict, coarse: dict | None, name: st
     s = result_json["residuals"]
     X, Y = result_json["X_T_C_O"], result_json["Y_T_B_P"]
     lines = [
-        "# Camera-to-marker extrinsic", "",
+        "# Camera-to-marker extrinsic",
+        "",
         f"- X = T_C_O (optical frame → camera marker body): t = {np.round(X['translation'], 5).tolist()} m, "
         f"q_xyzw = {np.round(X['rotation_xyzw'], 6).tolist()}",
         f"- Y = T_B_P (board pattern → board marker body): t = {np.round(Y['translation'], 5).tolist()} m, "
         f"q_xyzw = {np.round(Y['rotation_xyzw'], 6).tolist()}",
         f"- clock offset used: δ = {1e3 * result_json['delta_s']:.2f} ms (t_mocap = t_camera + δ)"
-        + (f"; coarse cross-correlation {1e3 * coarse['delta_s']:.2f} ms (peak r = {coarse['ncc_peak']:.3f})"
-           if coarse else ""),
+        + (
+            f"; coarse cross-correlation {1e3 * coarse['delta_s']:.2f} ms (peak r = {coarse['ncc_peak']:.3f})"
+            if coarse
+            else ""
+        ),
         f"- linear initialisation: {result_json['init_method']}; refinement: {result_json['refinement'].get('loss')} "
         f"on {result_json['refinement'].get('residual_kind')}",
-        f"- frames: {s['frames']} with board pose and MoCap, {s['used']} used", "",
-        "| residual (used frames) | mean | RMS | median | max |", "|---|---|---|---|---|",
+        f"- frames: {s['frames']} with board pose and MoCap, {s['used']} used",
+        "",
+        "| residual (used frames) | mean | RMS | median | max |",
+        "|---|---|---|---|---|",
         _stats_row("translation (mm)", s["trans_mm"]),
         _stats_row("rotation (deg)", s["rot_deg"], 3),
     ]
     if "reproj_px" in s:
         lines.append(_stats_row("corner reprojection RMS (px)", s["reproj_px"]))
-    lines += ["", "Linear solvers (median residual on the RANSAC inliers):", "",
-              "| method | trans (mm) | rot (deg) |", "|---|---|---|"]
+    lines += [
+        "",
+        "Linear solvers (median residual on the RANSAC inliers):",
+        "",
+        "| method | trans (mm) | rot (deg) |",
+        "|---|---|---|",
+    ]
     for m, c in result_json["candidates"].items():
         if "error" in c:
             lines.append(f"| {m} | failed: {c['error']} | |")
@@ -81,8 +92,13 @@ def extrinsic_report(out: Path, result_json: dict, coarse: dict | None, name: st
     if result_json["refinement"].get("std"):
         sd = result_json["refinement"]["std"]
         lines += ["", "Standard deviations (Gauss–Newton): " + ", ".join(f"{k} {v:.3g}" for k, v in sd.items())]
-    lines += ["", *[f"- {n}" for n in result_json.get("notes", [])], "",
-              f"![residual histograms]({name}_residuals.png)", ""]
+    lines += [
+        "",
+        *[f"- {n}" for n in result_json.get("notes", [])],
+        "",
+        f"![residual histograms]({name}_residuals.png)",
+        "",
+    ]
     p = out / f"{name}.md"
     atomic_write_text(p, "\n".join(lines))
     return p
@@ -114,19 +130,26 @@ def sync_report(out: Path, sync_json: dict, coarse, fine: dict | None) -> Path:
     _fig_to_png(fig, out / "sync_traces.png")
     plt.close(fig)
     c = sync_json["coarse"]
-    lines = ["# Clock offset", "",
-             f"- **δ = {1e3 * sync_json['delta_s']:.2f} ms** (t_mocap = t_camera + δ), from {sync_json['method']}",
-             f"- coarse (cross-correlation of ‖ω‖, source: {sync_json['camera_signal']}): {1e3 * c['delta_s']:.2f} ms, "
-             f"peak r = {c['ncc_peak']:.3f}, best r outside the peak = {c['second_peak']:.3f}, "
-             f"confidence {c['confidence']:.2f}, curvature σ ≈ {1e3 * c['std_s']:.1f} ms"]
+    lines = [
+        "# Clock offset",
+        "",
+        f"- **δ = {1e3 * sync_json['delta_s']:.2f} ms** (t_mocap = t_camera + δ), from {sync_json['method']}",
+        f"- coarse (cross-correlation of ‖ω‖, source: {sync_json['camera_signal']}): {1e3 * c['delta_s']:.2f} ms, "
+        f"peak r = {c['ncc_peak']:.3f}, best r outside the peak = {c['second_peak']:.3f}, "
+        f"confidence {c['confidence']:.2f}, curvature σ ≈ {1e3 * c['std_s']:.1f} ms",
+    ]
     if fine:
-        lines.append(f"- fine (pose consistency, {fine['frames']} frames): {1e3 * fine['delta_s']:.2f} ms"
-                     + (" — **at the search-window edge: widen it**" if fine["at_window_edge"] else ""))
+        lines.append(
+            f"- fine (pose consistency, {fine['frames']} frames): {1e3 * fine['delta_s']:.2f} ms"
+            + (" — **at the search-window edge: widen it**" if fine["at_window_edge"] else "")
+        )
     if sync_json.get("trigger"):
         t = sync_json["trigger"]
-        lines.append(f"- trigger check: {t['events']} events, max |residual| {_fmt(t['max_abs_ms'])} ms, mean "
-                     f"{_fmt(t['mean_ms'])} ms, limit one frame = {t['frame_period_ms']:.1f} ms: "
-                     f"**{'PASS' if t['passed'] else 'FAIL'}**")
+        lines.append(
+            f"- trigger check: {t['events']} events, max |residual| {_fmt(t['max_abs_ms'])} ms, mean "
+            f"{_fmt(t['mean_ms'])} ms, limit one frame = {t['frame_period_ms']:.1f} ms: "
+            f"**{'PASS' if t['passed'] else 'FAIL'}**"
+        )
     lines += ["", "![cross-correlation](sync_xcorr.png)", "", "![aligned angular speeds](sync_traces.png)", ""]
     p = out / "sync.md"
     atomic_write_text(p, "\n".join(lines))

@@ -136,8 +136,9 @@ def T_P_O_at(t: np.ndarray, prm: dict, cfg: SimConfig) -> np.ndarray:
     b = s * (0.35 * w(3, 0.19) + 0.12 * w(4, 0.97))  # orbit about x_P
     r = s * (0.45 * w(5, 0.23) + 0.15 * w(6, 1.13))  # roll about the optical axis
     wig = s * 0.06 * w(7, 0.61)
-    R_orbit = rotvec_to_matrix(np.c_[np.zeros_like(t), a, np.zeros_like(t)]) @ \
-        rotvec_to_matrix(np.c_[b, np.zeros_like(t), np.zeros_like(t)])
+    R_orbit = rotvec_to_matrix(np.c_[np.zeros_like(t), a, np.zeros_like(t)]) @ rotvec_to_matrix(
+        np.c_[b, np.zeros_like(t), np.zeros_like(t)]
+    )
     R = R_orbit @ rotvec_to_matrix(np.c_[wig, -wig, r])
     p = centre + R_orbit[:, :, 2] * (-d)[:, None]
     return make_T(R, p)
@@ -150,9 +151,18 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
     ss = np.random.SeedSequence(cfg.seed)
     r_geo, r_moc, r_cam = (np.random.default_rng(s) for s in ss.spawn(3))
     Y = _random_T(r_geo, 0.1)  # the Motive body frame of the board is arbitrary
-    T_M_B = make_T(Rotation.from_euler("xyz", r_geo.uniform(-0.3, 0.3, 3)).as_matrix() @
-                   np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]]), r_geo.uniform(-1, 1, 3) + [0, 0, 1.0])
-    K = np.array([[cfg.fx * cfg.width / 960, 0, cfg.width / 2 - 0.5], [0, cfg.fx * cfg.width / 960, cfg.height / 2 - 0.5], [0, 0, 1.0]])
+    T_M_B = make_T(
+        Rotation.from_euler("xyz", r_geo.uniform(-0.3, 0.3, 3)).as_matrix()
+        @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]]),
+        r_geo.uniform(-1, 1, 3) + [0, 0, 1.0],
+    )
+    K = np.array(
+        [
+            [cfg.fx * cfg.width / 960, 0, cfg.width / 2 - 0.5],
+            [0, cfg.fx * cfg.width / 960, cfg.height / 2 - 0.5],
+            [0, 0, 1.0],
+        ]
+    )
     n_moc = int(round((cfg.duration_s + 1.0) * cfg.mocap_hz)) + 1
     tm = np.arange(n_moc) / cfg.mocap_hz
     cams, series = {}, {}
@@ -171,8 +181,9 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
         n_bad = int(round(cfg.corrupt_fraction * n))
         bad = np.sort(r_cam.choice(np.arange(5, n - 5), n_bad, replace=False)) if n_bad else np.zeros(0, int)
         T_P_O = T_P_O_at(t_true, prm, cfg)
-        cams[agent] = CameraTruth(agent, f"Cam{agent}", X, delta, K, stamps, t_true, invert_T(T_P_O), bad,
-                                  {"trajectory": prm})
+        cams[agent] = CameraTruth(
+            agent, f"Cam{agent}", X, delta, K, stamps, t_true, invert_T(T_P_O), bad, {"trajectory": prm}
+        )
         truth_T_M[f"Cam{agent}"] = T_M_B @ Y @ T_P_O_at(tm, prm, cfg) @ invert_T(X)
     truth_T_M["Board"] = np.repeat(T_M_B[None], n_moc, axis=0)
     keep = r_moc.random(n_moc) >= cfg.dropout_rate
@@ -185,7 +196,7 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
         if name.startswith("Cam"):
             for _ in range(cfg.occlusions):
                 i0 = int(r_moc.integers(50, n_moc - 50))
-                valid[i0:i0 + int(r_moc.integers(2, 12))] = False
+                valid[i0 : i0 + int(r_moc.integers(2, 12))] = False
         series[name] = (T_noisy, valid)
     mocap = {}
     for name, (T, valid) in series.items():
@@ -195,8 +206,9 @@ def make_capture(cfg: SimConfig) -> SyntheticCapture:
     return SyntheticCapture(cfg, Y, T_M_B, cams, mocap, tm[keep])
 
 
-def synthetic_detections(cap: SyntheticCapture, agent: str, noise_px: float, rng: np.random.Generator,
-                         flip_corrupted: bool = True) -> list[Detection | None]:
+def synthetic_detections(
+    cap: SyntheticCapture, agent: str, noise_px: float, rng: np.random.Generator, flip_corrupted: bool = True
+) -> list[Detection | None]:
     """Corner detections without rendering: true projections + Gaussian noise; corrupted frames
     (if `flip_corrupted`) get the 180°-reversed order a chessboard detector can return."""
     cam = cap.cameras[agent]
@@ -206,7 +218,9 @@ def synthetic_detections(cap: SyntheticCapture, agent: str, noise_px: float, rng
     bad = set(cam.corrupted.tolist()) if flip_corrupted else set()
     for i, T in enumerate(cam.T_O_P):
         uv = project_points(cam.K, transform_points(T, obj))
-        inside = (uv[:, 0] > 0) & (uv[:, 0] < cap.config.width - 1) & (uv[:, 1] > 0) & (uv[:, 1] < cap.config.height - 1)
+        inside = (
+            (uv[:, 0] > 0) & (uv[:, 0] < cap.config.width - 1) & (uv[:, 1] > 0) & (uv[:, 1] < cap.config.height - 1)
+        )
         if inside.sum() < 6:
             out.append(None)
             continue
@@ -228,21 +242,27 @@ def mocap_truth_json(cap: SyntheticCapture) -> dict:
         "format": "coquad-sim-truth/1",
         "Y_T_B_P": T_to_json(cap.Y),
         "T_M_B": T_to_json(cap.T_M_B),
-        "cameras": {a: {"body": c.body, "X_T_C_O": T_to_json(c.X), "delta_s": c.delta_s,
-                        "corrupted_frames": c.corrupted.tolist()} for a, c in cap.cameras.items()},
+        "cameras": {
+            a: {
+                "body": c.body,
+                "X_T_C_O": T_to_json(c.X),
+                "delta_s": c.delta_s,
+                "corrupted_frames": c.corrupted.tolist(),
+            }
+            for a, c in cap.cameras.items()
+        },
         "config": cap.config.to_json(),
     }
 
 
-def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True,
-                  progress: bool = False) -> Path:
+def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True, progress: bool = False) -> Path:
     """Write a capture folder as a real recording would look (and `truth.json` beside it):
 
-        capture.json             what is where (read by `coquad calibrate` / `coquad import`)
-        mocap.csv                Motive CSV, bodies Board and CamA (CamB)
-        board.json               the board
-        agent_<X>/rgb/NNNNNN.png agent_<X>/timestamps.txt agent_<X>/camera.json
-        truth.json               X, Y, δ and the settings (not part of a real capture)
+    capture.json             what is where (read by `coquad calibrate` / `coquad import`)
+    mocap.csv                Motive CSV, bodies Board and CamA (CamB)
+    board.json               the board
+    agent_<X>/rgb/NNNNNN.png agent_<X>/timestamps.txt agent_<X>/camera.json
+    truth.json               X, Y, δ and the settings (not part of a real capture)
     """
     from coquad.dataset import Camera
     from coquad.io import atomic_directory, atomic_write_json, atomic_write_text, write_png
@@ -251,8 +271,13 @@ def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True,
     cfg = cap.config
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 7]))
     with atomic_directory(out, overwrite=True) as tmp:
-        write_motive_csv(tmp / "mocap.csv", cap.mocap, units=cfg.units, rate_hz=cfg.mocap_hz,
-                         frames=np.rint(cap.mocap_stamps * cfg.mocap_hz).astype(int))
+        write_motive_csv(
+            tmp / "mocap.csv",
+            cap.mocap,
+            units=cfg.units,
+            rate_hz=cfg.mocap_hz,
+            frames=np.rint(cap.mocap_stamps * cfg.mocap_hz).astype(int),
+        )
         atomic_write_json(tmp / "board.json", cfg.board.to_json())
         atomic_write_json(tmp / "truth.json", mocap_truth_json(cap))
         board_img, S = render_board(cfg.board)
@@ -265,8 +290,10 @@ def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True,
                 # a wrong stamp that keeps the order (a glitching driver), 0.2–0.6 s off
                 stamps[i] = stamps[i] + rng.choice([-1, 1]) * rng.uniform(0.2, 0.6)
             names = [f"{i:06d}.png" for i in range(len(stamps))]
-            atomic_write_text(d / "timestamps.txt", "# image camera_time_s\n" +
-                              "".join(f"{n} {float(t)!r}\n" for n, t in zip(names, stamps)))
+            atomic_write_text(
+                d / "timestamps.txt",
+                "# image camera_time_s\n" + "".join(f"{n} {float(t)!r}\n" for n, t in zip(names, stamps)),
+            )
             if render:
                 it = range(len(stamps))
                 if progress:
@@ -274,15 +301,24 @@ def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True,
 
                     it = tqdm(it, desc=f"render {a}", unit="img", leave=False)
                 for i in it:
-                    img = render_view(board_img, S, cam.K, cam.T_O_P[i], cfg.width, cfg.height, rng,
-                                      cfg.image_noise_grey)
+                    img = render_view(
+                        board_img, S, cam.K, cam.T_O_P[i], cfg.width, cfg.height, rng, cfg.image_noise_grey
+                    )
                     write_png(d / "rgb" / names[i], img)
-            agents[a] = {"images": f"agent_{a}/rgb", "timestamps": f"agent_{a}/timestamps.txt",
-                         "intrinsics": f"agent_{a}/camera.json", "camera_body": cam.body}
-        atomic_write_json(tmp / "capture.json", {
-            "format": "coquad-capture/1",
-            "mocap": {"path": "mocap.csv", "format": "motive"},
-            "board": "board.json", "board_body": "Board",
-            "agents": agents,
-        })
+            agents[a] = {
+                "images": f"agent_{a}/rgb",
+                "timestamps": f"agent_{a}/timestamps.txt",
+                "intrinsics": f"agent_{a}/camera.json",
+                "camera_body": cam.body,
+            }
+        atomic_write_json(
+            tmp / "capture.json",
+            {
+                "format": "coquad-capture/1",
+                "mocap": {"path": "mocap.csv", "format": "motive"},
+                "board": "board.json",
+                "board_body": "Board",
+                "agents": agents,
+            },
+        )
     return out

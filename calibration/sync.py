@@ -27,7 +27,9 @@ class SyncError(CoquadError):
     """A clock offset that cannot be found (no motion, no overlap, flat correlation)."""
 
 
-def speed_from_rotations(stamps: np.ndarray, R: np.ndarray, max_step_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def speed_from_rotations(
+    stamps: np.ndarray, R: np.ndarray, max_step_s: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """‖ω‖ (rad/s) between consecutive rotations, at the interval midpoints; intervals longer
     than `max_step_s` (default 1.5 × the median period: dropped frames) are skipped."""
     t = np.asarray(stamps, dtype=np.float64)
@@ -104,13 +106,27 @@ class CoarseSync:
         return float(np.clip(self.ncc_peak - max(self.second_peak, 0.0), 0.0, 1.0))
 
     def to_json(self) -> dict:
-        return {"delta_s": self.delta_s, "ncc_peak": self.ncc_peak, "second_peak": self.second_peak,
-                "confidence": self.confidence, "std_s": self.std_s, "grid_s": self.grid_s}
+        return {
+            "delta_s": self.delta_s,
+            "ncc_peak": self.ncc_peak,
+            "second_peak": self.second_peak,
+            "confidence": self.confidence,
+            "std_s": self.std_s,
+            "grid_s": self.grid_s,
+        }
 
 
-def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span: tuple[float, float],
-                  h: float, grid_s: float = 0.002, max_lag_s: float | None = None,
-                  smooth_s: float = 0.05, min_overlap_frac: float = 0.5) -> CoarseSync:
+def coarse_offset(
+    t_cam: np.ndarray,
+    w_cam: np.ndarray,
+    mocap_speed,
+    mocap_span: tuple[float, float],
+    h: float,
+    grid_s: float = 0.002,
+    max_lag_s: float | None = None,
+    smooth_s: float = 0.05,
+    min_overlap_frac: float = 0.5,
+) -> CoarseSync:
     """δ maximising NCC(‖ω_cam‖(t), ‖ω_mocap‖(t + δ)), the coarse stage.
 
     Normalised cross-correlation (Pearson r per lag over the overlap, computed with FFTs and
@@ -134,8 +150,10 @@ def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span:
     gc = np.arange(t_cam[0], t_cam[-1], grid_s)
     a = np.interp(gc, t_cam, w_cam)
     # grid points farther than 1.5 periods from a camera sample are holes, not data
-    near = np.minimum(np.abs(gc - t_cam[np.clip(np.searchsorted(t_cam, gc), 0, t_cam.size - 1)]),
-                      np.abs(gc - t_cam[np.clip(np.searchsorted(t_cam, gc) - 1, 0, t_cam.size - 1)]))
+    near = np.minimum(
+        np.abs(gc - t_cam[np.clip(np.searchsorted(t_cam, gc), 0, t_cam.size - 1)]),
+        np.abs(gc - t_cam[np.clip(np.searchsorted(t_cam, gc) - 1, 0, t_cam.size - 1)]),
+    )
     ma = near <= 1.5 * h
     gm = np.arange(mocap_span[0] + h, mocap_span[1] - h, grid_s)
     b, mb = mocap_speed(gm)
@@ -144,22 +162,28 @@ def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span:
         b = gaussian_filter1d(np.where(mb, b, np.interp(gm, gm[mb], b[mb]) if mb.any() else 0.0), smooth_s / grid_s)
     sd_a = float(np.degrees(np.std(a[ma]))) if ma.any() else 0.0
     if sd_a < MIN_SPEED_STD_DEG_S:
-        raise SyncError(f"the camera hardly changes its rotation speed (std {sd_a:.2f}°/s < "
-                        f"{MIN_SPEED_STD_DEG_S}°/s): the clock offset is not observable; move the camera "
-                        "with varying, brisk rotations")
+        raise SyncError(
+            f"the camera hardly changes its rotation speed (std {sd_a:.2f}°/s < "
+            f"{MIN_SPEED_STD_DEG_S}°/s): the clock offset is not observable; move the camera "
+            "with varying, brisk rotations"
+        )
     min_ov = int(min_overlap_frac * ma.sum())
     lags, r, _ = _ncc_all_lags(a, ma, b, mb, max(min_ov, 10))
     deltas = gm[0] - gc[0] + lags * grid_s
     if max_lag_s is not None:
         r = np.where(np.abs(deltas) <= max_lag_s, r, np.nan)
     if not np.any(np.isfinite(r)):
-        raise SyncError("camera and MoCap recordings do not overlap enough in time for any offset "
-                        f"(camera {t_cam[0]:.3f}–{t_cam[-1]:.3f} s, MoCap {mocap_span[0]:.3f}–{mocap_span[1]:.3f} s)")
+        raise SyncError(
+            "camera and MoCap recordings do not overlap enough in time for any offset "
+            f"(camera {t_cam[0]:.3f}–{t_cam[-1]:.3f} s, MoCap {mocap_span[0]:.3f}–{mocap_span[1]:.3f} s)"
+        )
     k = int(np.nanargmax(r))
     peak = float(r[k])
     if peak < MIN_PEAK:
-        raise SyncError(f"no correlation peak (best r = {peak:.2f} < {MIN_PEAK}): the clock offset is not "
-                        "observable — is the camera moving, and are the recordings of the same motion?")
+        raise SyncError(
+            f"no correlation peak (best r = {peak:.2f} < {MIN_PEAK}): the clock offset is not "
+            "observable — is the camera moving, and are the recordings of the same motion?"
+        )
     off = 0.0
     std = math.inf
     if 0 < k < len(r) - 1 and np.isfinite(r[k - 1]) and np.isfinite(r[k + 1]):
@@ -168,7 +192,7 @@ def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span:
         if den < 0:
             off = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
             # r ≈ peak − ½ c (δ−δ*)²: width where r drops by 1 % of the peak
-            c = -den / grid_s ** 2
+            c = -den / grid_s**2
             std = float(math.sqrt(2 * 0.01 * max(peak, 1e-6) / c))
     delta = float(deltas[k] + off * grid_s)
     # second peak: best r outside the main lobe (where r first falls below half the peak)
@@ -179,12 +203,14 @@ def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span:
     j = k
     while j < len(r) - 1 and np.isfinite(r[j]) and r[j] > 0.5 * peak:
         j += 1
-    lobe[i:j + 1] = True
+    lobe[i : j + 1] = True
     rest = r[~lobe & np.isfinite(r)]
     second = float(rest.max()) if rest.size else float("nan")
     if math.isfinite(second) and peak - second < MIN_MARGIN:
-        raise SyncError(f"the correlation peak does not stand out (r = {peak:.2f}, elsewhere {second:.2f}): the "
-                        "clock offset is not observable — move the camera with varying, brisk rotations")
+        raise SyncError(
+            f"the correlation peak does not stand out (r = {peak:.2f}, elsewhere {second:.2f}): the "
+            "clock offset is not observable — move the camera with varying, brisk rotations"
+        )
     # keep the curve around the peak for the report (±0.5 s)
     win = np.abs(deltas - delta) <= 0.5
     bb = np.interp(gc + delta, gm, b)
@@ -192,8 +218,9 @@ def coarse_offset(t_cam: np.ndarray, w_cam: np.ndarray, mocap_speed, mocap_span:
     return CoarseSync(delta, peak, second, std, deltas[win], r[win], grid_s, traces)
 
 
-def camera_speed_from_poses(stamps: np.ndarray, T_P_O: np.ndarray, ok: np.ndarray,
-                            max_speed_rad_s: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+def camera_speed_from_poses(
+    stamps: np.ndarray, T_P_O: np.ndarray, ok: np.ndarray, max_speed_rad_s: float = 10.0
+) -> tuple[np.ndarray, np.ndarray]:
     """‖ω‖ from consecutive PnP rotations. A flipped board pose gives two huge finite
     differences (180° in one period), so speeds over `max_speed_rad_s` (570°/s, beyond
     hand-held motion) are dropped. No median filter: a filter on one side only biases the peak."""
@@ -210,8 +237,15 @@ def refine_delta(prob, *a, **kw) -> dict:
     return single_thread_blas(_refine_delta)(prob, *a, **kw)
 
 
-def _refine_delta(prob, delta0: float, frames: np.ndarray | None = None, X: np.ndarray | None = None,
-                 Y: np.ndarray | None = None, window_s: float = 0.02, frame_ok: np.ndarray | None = None) -> dict:
+def _refine_delta(
+    prob,
+    delta0: float,
+    frames: np.ndarray | None = None,
+    X: np.ndarray | None = None,
+    Y: np.ndarray | None = None,
+    window_s: float = 0.02,
+    frame_ok: np.ndarray | None = None,
+) -> dict:
     """Stage 2: δ minimising the Huber pose-consistency cost on [δ0 − w, δ0 + w] (Brent).
 
     `prob` is an `extrinsic.Problem`. With X, Y None they are re-solved (SHAH) at every δ,
@@ -253,8 +287,14 @@ def _refine_delta(prob, delta0: float, frames: np.ndarray | None = None, X: np.n
     curve_d = np.linspace(lo, hi, 41)
     curve = np.array([cost(x) for x in curve_d])
     at_edge = min(d - lo, hi - d) < 0.05 * window_s
-    return {"delta_s": d, "cost": float(res.fun), "frames": int(len(fr)), "at_window_edge": bool(at_edge),
-            "curve_delta_s": curve_d, "curve_cost": curve}
+    return {
+        "delta_s": d,
+        "cost": float(res.fun),
+        "frames": int(len(fr)),
+        "at_window_edge": bool(at_edge),
+        "curve_delta_s": curve_d,
+        "curve_cost": curve,
+    }
 
 
 # --------------------------------------------------------------------------- trigger check
@@ -277,15 +317,20 @@ class TriggerCheck:
 
     def to_json(self) -> dict:
         r = self.residuals_s
-        return {"events": int(r.size), "residuals_ms": (1e3 * r).tolist(),
-                "mean_ms": float(1e3 * r.mean()) if r.size else None,
-                "max_abs_ms": float(1e3 * self.max_abs_s) if r.size else None,
-                "frame_period_ms": 1e3 * self.frame_period_s, "passed": self.passed,
-                "unmatched_camera_events": self.unmatched_camera}
+        return {
+            "events": int(r.size),
+            "residuals_ms": (1e3 * r).tolist(),
+            "mean_ms": float(1e3 * r.mean()) if r.size else None,
+            "max_abs_ms": float(1e3 * self.max_abs_s) if r.size else None,
+            "frame_period_ms": 1e3 * self.frame_period_s,
+            "passed": self.passed,
+            "unmatched_camera_events": self.unmatched_camera,
+        }
 
 
-def trigger_check(t_camera_events: np.ndarray, t_mocap_events: np.ndarray, delta_s: float,
-                  frame_period_s: float = 1 / 30) -> TriggerCheck:
+def trigger_check(
+    t_camera_events: np.ndarray, t_mocap_events: np.ndarray, delta_s: float, frame_period_s: float = 1 / 30
+) -> TriggerCheck:
     """The paper's visual-trigger check (docs/CALIBRATION.md, Trigger check): each camera event (e.g. an LED onset seen
     in the images) is matched to the nearest MoCap event after correction; residual =
     `t_cam + δ − t_mocap`; passes when every |residual| is below one frame period (33 ms)."""
@@ -305,8 +350,9 @@ def trigger_check(t_camera_events: np.ndarray, t_mocap_events: np.ndarray, delta
     return TriggerCheck(np.asarray(res), matched, lost, float(frame_period_s))
 
 
-def detect_onsets(stamps: np.ndarray, signal: np.ndarray, threshold: float | None = None,
-                  min_separation_s: float = 0.5) -> np.ndarray:
+def detect_onsets(
+    stamps: np.ndarray, signal: np.ndarray, threshold: float | None = None, min_separation_s: float = 0.5
+) -> np.ndarray:
     """Rising-edge times of a 1-D signal (mean LED-patch brightness per frame, or a marker's
     height): first sample over `threshold` (default halfway between the 5th and 95th
     percentiles) after being below it, linearly interpolated between samples."""

@@ -26,10 +26,32 @@ GROUP_HELP = {
 }
 #: The order of `coquad --help` and of each group's help (the workflow's); commands not listed
 #: follow alphabetically.
-ORDER = ("demo", "generate", "show", "export", "check", "validate-submission", "evaluate", "leaderboard",
-         "run", "run.corefgs", "run.baseline", "train", "train.corefgs", "adapt",
-         "calibrate", "calibrate.extrinsic", "calibrate.sync", "calibrate.poses", "calibrate.simulate",
-         "import", "import.capture", "import.annotations", "toy", "reference-submission")
+ORDER = (
+    "demo",
+    "generate",
+    "show",
+    "export",
+    "check",
+    "validate-submission",
+    "evaluate",
+    "leaderboard",
+    "run",
+    "run.corefgs",
+    "run.baseline",
+    "train",
+    "train.corefgs",
+    "adapt",
+    "calibrate",
+    "calibrate.extrinsic",
+    "calibrate.sync",
+    "calibrate.poses",
+    "calibrate.simulate",
+    "import",
+    "import.capture",
+    "import.annotations",
+    "toy",
+    "reference-submission",
+)
 _RANK = {n: i for i, n in enumerate(ORDER)}
 
 
@@ -60,8 +82,10 @@ def load(ep) -> Command:
                 raise
         from coquad.errors import CoquadError
 
-        raise CoquadError(f"command {ep.name!r} ({ep.value}) cannot be loaded: {e}; if the command table in "
-                          "pyproject.toml changed, reinstall coquad (pip install -e .)") from None
+        raise CoquadError(
+            f"command {ep.name!r} ({ep.value}) cannot be loaded: {e}; if the command table in "
+            "pyproject.toml changed, reinstall coquad (pip install -e .)"
+        ) from None
     if not isinstance(obj, Command):
         from coquad.errors import CoquadError
 
@@ -81,8 +105,10 @@ def _help_of(entries: dict[str, object], top: str) -> str:
 def build_parser(table: dict | None = None) -> argparse.ArgumentParser:
     """The top-level parser: one sub-command per command or group (arguments parsed by each)."""
     table = command_table() if table is None else table
-    p = Parser(prog="coquad", description="CoQuad-Ref: cooperative referring scene understanding benchmark toolkit. "
-                                          "Each command has --help.")
+    p = Parser(
+        prog="coquad",
+        description="CoQuad-Ref: cooperative referring scene understanding benchmark toolkit. Each command has --help.",
+    )
     p.add_argument("--version", action="version", version=f"coquad {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for top, entries in table.items():
@@ -94,8 +120,9 @@ def build_parser(table: dict | None = None) -> argparse.ArgumentParser:
 def _group(top: str, entries: dict[str, object], rest: list[str]) -> int:
     names = list(entries)
     if rest and rest[0] in entries:
-        return guarded(f"coquad {top} {rest[0]}", lambda: run_command(load(entries[rest[0]]), rest[1:],
-                                                                       f"coquad {top} {rest[0]}"))
+        return guarded(
+            f"coquad {top} {rest[0]}", lambda: run_command(load(entries[rest[0]]), rest[1:], f"coquad {top} {rest[0]}")
+        )
     if not rest or rest[0] in ("-h", "--help"):
         lines = [f"usage: coquad {top} {{{','.join(names)}}} ...", "", GROUP_HELP.get(top, top), "", "commands:"]
         for n in names:
@@ -108,8 +135,9 @@ def _group(top: str, entries: dict[str, object], rest: list[str]) -> int:
         print("\n".join(lines))
         return 0 if rest else EXIT_BAD_INPUT  # no command given: the help, as a usage error
     got = f"'{rest[0]}'"
-    print(f"coquad {top}: error: expected one of {', '.join(names)}, got {got} (see coquad {top} --help)",
-          file=sys.stderr)
+    print(
+        f"coquad {top}: error: expected one of {', '.join(names)}, got {got} (see coquad {top} --help)", file=sys.stderr
+    )
     return EXIT_BAD_INPUT
 
 

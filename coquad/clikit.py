@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Callable, Iterable
 
 from coquad.errors import CoquadError
 
@@ -158,8 +158,9 @@ def split_list(s: str | None) -> list[str] | None:
     return out or None
 
 
-def resolve_scenes(available: Iterable[str], spec: str | Iterable[str] | None, where: str = "",
-                   option: str = "--scenes") -> list[str]:
+def resolve_scenes(
+    available: Iterable[str], spec: str | Iterable[str] | None, where: str = "", option: str = "--scenes"
+) -> list[str]:
     """The scene keys (`split/scene`) that `--scenes` names, in the order given, each once.
 
     `spec` is a comma-separated string or a list; each entry is a key (`sim/S1`) or a scene name
@@ -168,7 +169,9 @@ def resolve_scenes(available: Iterable[str], spec: str | Iterable[str] | None, w
     which argument it came from).
     """
     keys = list(available)
-    names = split_list(spec) if isinstance(spec, str) or spec is None else [str(x).strip() for x in spec if str(x).strip()]
+    names = (
+        split_list(spec) if isinstance(spec, str) or spec is None else [str(x).strip() for x in spec if str(x).strip()]
+    )
     if not names:
         return keys
     out: list[str] = []

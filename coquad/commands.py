@@ -34,9 +34,12 @@ def _check(args: argparse.Namespace) -> int:
 
 
 check = Command(
-    "verify a dataset's format and checksums", _check_arguments, _check,
+    "verify a dataset's format and checksums",
+    _check_arguments,
+    _check,
     description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest (presence, sha256) "
-                "and each scene's format. Exit 0 if clean, 1 if not.")
+    "and each scene's format. Exit 0 if clean, 1 if not.",
+)
 
 # --------------------------------------------------------------------------- validate-submission
 
@@ -59,19 +62,28 @@ def _validate(args: argparse.Namespace) -> int:
             print(p)
         miss = sum(rep.missing_predictions.values())
         if rep.ok:
-            print(f"OK: {args.submission}: method {sub.method.name!r}, track {sub.method.track}, "
-                  f"{len(sub.scenes)} scene(s), {rep.num_masks} mask(s) valid"
-                  + (f"; {miss} prediction(s) and {len(rep.missing_transforms)} transform(s) missing "
-                     "(they will score zero / as identity)" if miss or rep.missing_transforms else ""))
+            print(
+                f"OK: {args.submission}: method {sub.method.name!r}, track {sub.method.track}, "
+                f"{len(sub.scenes)} scene(s), {rep.num_masks} mask(s) valid"
+                + (
+                    f"; {miss} prediction(s) and {len(rep.missing_transforms)} transform(s) missing "
+                    "(they will score zero / as identity)"
+                    if miss or rep.missing_transforms
+                    else ""
+                )
+            )
             return 0
         print(f"FAILED: {len(rep.problems)} problem(s)", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 
 validate_submission = Command(
-    "report every problem of a submission", _validate_arguments, _validate,
+    "report every problem of a submission",
+    _validate_arguments,
+    _validate,
     description="Validate a submission (folder or .zip) against a dataset: unknown scenes or queries, wrong mask "
-                "sizes, NaN, non-orthonormal rotations, bad scales.")
+    "sizes, NaN, non-orthonormal rotations, bad scales.",
+)
 
 # --------------------------------------------------------------------------- evaluate
 
@@ -103,9 +115,12 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 evaluate = Command(
-    "score a submission: registration and referring metrics", _evaluate_arguments, _evaluate,
+    "score a submission: registration and referring metrics",
+    _evaluate_arguments,
+    _evaluate,
     description="Score a submission against a dataset's annotations; writes OUT/results.json (coquad-results/1) "
-                "and OUT/per_query.csv and prints a table.")
+    "and OUT/per_query.csv and prints a table.",
+)
 
 # --------------------------------------------------------------------------- show
 
@@ -129,9 +144,12 @@ def _show(args: argparse.Namespace) -> int:
 
 
 show = Command(
-    "draw a query (or a scene's gallery of queries) with its truth", _show_arguments, _show,
+    "draw a query (or a scene's gallery of queries) with its truth",
+    _show_arguments,
+    _show,
     description="Draw a query view with the text, the target's amodal outline, its visible part and the landmark; "
-                "without --query, an HTML gallery of the whole scene.")
+    "without --query, an HTML gallery of the whole scene.",
+)
 
 # --------------------------------------------------------------------------- toy
 
@@ -157,9 +175,12 @@ def _toy(args: argparse.Namespace) -> int:
 
 
 toy = Command(
-    "write the tiny analytic toy dataset (no renderer needed)", _toy_arguments, _toy,
+    "write the tiny analytic toy dataset (no renderer needed)",
+    _toy_arguments,
+    _toy,
     description="Ray-cast boxes seen by two agents into a dataset of format 1. For trying the format, the "
-                "evaluator and the CLI without MuJoCo.")
+    "evaluator and the CLI without MuJoCo.",
+)
 
 # --------------------------------------------------------------------------- reference-submission
 
@@ -180,6 +201,9 @@ def _reference(args: argparse.Namespace) -> int:
 
 
 reference_submission = Command(
-    "write an oracle / perturbed / empty submission from the truth", _reference_arguments, _reference,
+    "write an oracle / perturbed / empty submission from the truth",
+    _reference_arguments,
+    _reference,
     description="Submissions made from a dataset's annotations, to check an evaluation setup: oracle must score "
-                "0°/100%%, empty 0%%; perturbed lies between.")
+    "0°/100%%, empty 0%%; perturbed lies between.",
+)

@@ -3,7 +3,8 @@ settings."""
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from coquad.errors import CoquadError
 
@@ -14,8 +15,12 @@ class ConfError(CoquadError):
     """An unknown configuration name or setting."""
 
 
-def resolve_conf(confs: Mapping[str, Mapping[str, Any]], conf: str | Mapping[str, Any] | None = None,
-                 default: str = DEFAULT, what: str = "conf") -> dict:
+def resolve_conf(
+    confs: Mapping[str, Mapping[str, Any]],
+    conf: str | Mapping[str, Any] | None = None,
+    default: str = DEFAULT,
+    what: str = "conf",
+) -> dict:
     """The settings a conf argument means, as a new dict the caller may change.
 
     - None: the `default` conf;

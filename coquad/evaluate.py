@@ -19,18 +19,19 @@ import io as _io
 import math
 import os
 from collections import defaultdict
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from coquad import RESULTS_FORMAT, __version__
-from coquad.dataset import MASK_TYPES, Dataset, DatasetError, SceneTruth
+from coquad.dataset import MASK_TYPES, Dataset, SceneTruth
 from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3, umeyama_alignment
-from coquad.io import atomic_directory, atomic_write_json, atomic_write_text, dumps_json, rle_to_coco
+from coquad.io import atomic_directory, atomic_write_text, dumps_json, rle_to_coco
 from coquad.metrics import (
     ACC50_IOU_THRESHOLD,
     joint_ate,
@@ -43,7 +44,6 @@ from coquad.metrics import (
 from coquad.submission import (
     FUSED,
     Submission,
-    SubmissionError,
     associate,
     decode_mask,
     read_trajectory,
@@ -139,8 +139,9 @@ def _group_order(v: str) -> tuple:
 
 
 class Evaluator:
-    def __init__(self, dataset: Dataset, submission: Submission, scene_keys: list[str] | None = None,
-                 progress: bool = False):
+    def __init__(
+        self, dataset: Dataset, submission: Submission, scene_keys: list[str] | None = None, progress: bool = False
+    ):
         self.ds = dataset
         self.sub = submission
         self.progress = progress
@@ -158,11 +159,15 @@ class Evaluator:
 
     # ------------------------------------------------------------------ load
 
-    def load(self) -> "Evaluator":
+    def load(self) -> Evaluator:
         """Validate the submission against the dataset and read every scene's truth."""
         rep = validate_submission(self.sub, self.ds, self.scene_keys, check_masks=False)
         if not rep.ok:
-            more = f" (and {len(rep.problems) - 1} more; run `coquad validate-submission`)" if len(rep.problems) > 1 else ""
+            more = (
+                f" (and {len(rep.problems) - 1} more; run `coquad validate-submission`)"
+                if len(rep.problems) > 1
+                else ""
+            )
             raise EvaluationError(rep.problems[0] + more)
         for key in self.scene_keys:
             sc = self.ds.scene(key)
@@ -172,7 +177,7 @@ class Evaluator:
 
     # ------------------------------------------------------------------ evaluate
 
-    def evaluate(self) -> "Evaluator":
+    def evaluate(self) -> Evaluator:
         if not self._loaded:
             self.load()
         keys: Iterable[str] = self.scene_keys
@@ -222,10 +227,17 @@ class Evaluator:
         for a in T_est:
             T_gt = S_W_L_truth["A"].inverse() @ S_W_L_truth[a]
             e = registration_errors(T_est[a], T_gt)
-            per_agent.append(RegistrationRecord(
-                key, a, e.rot_deg, e.tdir_deg, e.scale_err,
-                registration_induced_rmse(local[a], T_est[a], T_gt), missing[a],
-            ))
+            per_agent.append(
+                RegistrationRecord(
+                    key,
+                    a,
+                    e.rot_deg,
+                    e.tdir_deg,
+                    e.scale_err,
+                    registration_induced_rmse(local[a], T_est[a], T_gt),
+                    missing[a],
+                )
+            )
         note = ""
         try:
             ate = joint_ate(local, world, T_est)
@@ -251,8 +263,10 @@ class Evaluator:
                 raise EvaluationError(f"{ann.dir / 'gt.json'}: no truth for query {q.query_id}")
             gt_raw = ann.query_masks_rle(q.query_id)
             # the dataset's own masks: their run lengths were verified by `coquad check`
-            gt = {m: rle_to_coco(gt_raw[m], f"{ann.dir}/masks/{q.query_id}.json: {m}", check_cover=False)
-                  for m in MASK_TYPES}
+            gt = {
+                m: rle_to_coco(gt_raw[m], f"{ann.dir}/masks/{q.query_id}.json: {m}", check_cover=False)
+                for m in MASK_TYPES
+            }
             gt_empty_visible = int(mask_utils.area(gt["visible"])) == 0
             if gt_empty_visible:
                 self.occluded_queries.append(f"{key}:{q.query_id}")
@@ -263,11 +277,27 @@ class Evaluator:
                     if m == "visible" and gt_empty_visible:
                         continue  # fully occluded target: scored amodally only (counted in results)
                     sc_ = rle_iou(pred, gt[m])
-                    out.append(QueryRecord(
-                        key, q.query_id, q.agent, q.view, s, m, sc_.iou, sc_.intersection, sc_.union,
-                        sc_.pred_area, sc_.gt_area, raw is None, qt.kind, qt.relation_type,
-                        qt.relation or "", qt.num_distractors, q.text,
-                    ))
+                    out.append(
+                        QueryRecord(
+                            key,
+                            q.query_id,
+                            q.agent,
+                            q.view,
+                            s,
+                            m,
+                            sc_.iou,
+                            sc_.intersection,
+                            sc_.union,
+                            sc_.pred_area,
+                            sc_.gt_area,
+                            raw is None,
+                            qt.kind,
+                            qt.relation_type,
+                            qt.relation or "",
+                            qt.num_distractors,
+                            q.text,
+                        )
+                    )
         return out
 
     # ------------------------------------------------------------------ accumulate
@@ -284,8 +314,10 @@ class Evaluator:
         for (scene, setting, mask), recs in groups.items():
             st = _seg_stats(recs)
             st["breakdown"] = {
-                name: {val: _seg_stats([r for r in recs if f(r) == val])
-                       for val in sorted({f(r) for r in recs}, key=_group_order)}
+                name: {
+                    val: _seg_stats([r for r in recs if f(r) == val])
+                    for val in sorted({f(r) for r in recs}, key=_group_order)
+                }
                 for name, f in BREAKDOWNS.items()
             }
             by_scene[scene]["referring"].setdefault(setting, {})[mask] = st
@@ -312,20 +344,31 @@ class Evaluator:
                 "manifest_sha256": self.ds.manifest_sha256,
                 "scenes": list(self.scene_keys),
             },
-            "units": {"rot_deg": "degrees", "tdir_deg": "degrees", "scale_err": "|log(s_e/s_g)|",
-                      "ate_rmse": "metres (world)", "mIoU": "fraction 0-1", "mAcc": "fraction 0-1, IoU > 0.25"},
+            "units": {
+                "rot_deg": "degrees",
+                "tdir_deg": "degrees",
+                "scale_err": "|log(s_e/s_g)|",
+                "ate_rmse": "metres (world)",
+                "mIoU": "fraction 0-1",
+                "mAcc": "fraction 0-1, IoU > 0.25",
+            },
             "official": {"mask": "amodal", "setting": FUSED},
             "scenes": by_scene,
             "splits": splits,
             "missing": {
-                "transforms": [f"{r.scene}:{p.agent}" for r in self.registration_records for p in r.per_agent if p.missing],
-                "frames_without_pose": {r.scene: r.frames_without_pose for r in self.registration_records
-                                        if r.frames_without_pose},
+                "transforms": [
+                    f"{r.scene}:{p.agent}" for r in self.registration_records for p in r.per_agent if p.missing
+                ],
+                "frames_without_pose": {
+                    r.scene: r.frames_without_pose for r in self.registration_records if r.frames_without_pose
+                },
                 "ate_undefined": [r.scene for r in self.registration_records if not math.isfinite(r.ate_rmse)],
                 "predictions": dict(missing_pred),
                 "occluded_targets_not_in_visible_scores": list(self.occluded_queries),
-                "queries_per_setting": {s: sum(1 for r in self.query_records if r.setting == s and r.mask == "amodal")
-                                        for s in sorted({r.setting for r in self.query_records})},
+                "queries_per_setting": {
+                    s: sum(1 for r in self.query_records if r.setting == s and r.mask == "amodal")
+                    for s in sorted({r.setting for r in self.query_records})
+                },
             },
         }
         return self.results
@@ -340,9 +383,16 @@ class Evaluator:
             "ate_num_poses": reg.ate_num_poses,
             "frames_without_pose": reg.frames_without_pose,
             "missing": any(p.missing for p in reg.per_agent),
-            "per_agent": {p.agent: {"rot_deg": p.rot_deg, "tdir_deg": p.tdir_deg, "scale_err": p.scale_err,
-                                    "registration_induced_rmse": p.induced_rmse, "missing": p.missing}
-                          for p in reg.per_agent},
+            "per_agent": {
+                p.agent: {
+                    "rot_deg": p.rot_deg,
+                    "tdir_deg": p.tdir_deg,
+                    "scale_err": p.scale_err,
+                    "registration_induced_rmse": p.induced_rmse,
+                    "missing": p.missing,
+                }
+                for p in reg.per_agent
+            },
             **({"note": reg.note} if reg.note else {}),
         }
 
@@ -351,14 +401,12 @@ class Evaluator:
         reg = {}
         for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse"):
             vals = [by_scene[k]["registration"][m] for k in keys]
-            reg[m] = {"mean": _mean(vals), "median": _median(vals),
-                      "num_undefined": sum(v is None for v in vals)}
+            reg[m] = {"mean": _mean(vals), "median": _median(vals), "num_undefined": sum(v is None for v in vals)}
         ref: dict[str, dict] = {}
         settings = sorted({s for (k, s, _) in groups if k in keys})
         for s in settings:
             for mask in MASK_TYPES:
-                per = [by_scene[k]["referring"][s][mask] for k in keys
-                       if mask in by_scene[k]["referring"].get(s, {})]
+                per = [by_scene[k]["referring"][s][mask] for k in keys if mask in by_scene[k]["referring"].get(s, {})]
                 pooled = _seg_stats([r for k in keys for r in groups.get((k, s, mask), [])])
                 entry = {
                     "mIoU": _mean(p["mIoU"] for p in per),
@@ -378,7 +426,9 @@ class Evaluator:
                             "mIoU": _mean(p["breakdown"][name][v]["mIoU"] for p in per if v in p["breakdown"][name]),
                             "mAcc": _mean(p["breakdown"][name][v]["mAcc"] for p in per if v in p["breakdown"][name]),
                             "num_scenes": sum(v in p["breakdown"][name] for p in per),
-                            "num_queries": sum(p["breakdown"][name][v]["num_queries"] for p in per if v in p["breakdown"][name]),
+                            "num_queries": sum(
+                                p["breakdown"][name][v]["num_queries"] for p in per if v in p["breakdown"][name]
+                            ),
                         }
                         for v in vals
                     }
@@ -454,8 +504,10 @@ def format_results_table(results: dict) -> str:
         lines.append(row)
     for split, sp in results["splits"].items():
         r = sp["registration"]
-        row = (f"{split + ' mean':<12} {_fmt(r['rot_deg']['mean']):>8} {_fmt(r['tdir_deg']['mean']):>8} "
-               f"{_fmt(r['ate_rmse']['mean']):>8}")
+        row = (
+            f"{split + ' mean':<12} {_fmt(r['rot_deg']['mean']):>8} {_fmt(r['tdir_deg']['mean']):>8} "
+            f"{_fmt(r['ate_rmse']['mean']):>8}"
+        )
         for st in settings:
             a = sp["referring"].get(st, {}).get("amodal")
             row += f" {_fmt(a and a['mIoU'], True):>11} {_fmt(a and a['mAcc'], True):>11}"
@@ -474,9 +526,13 @@ def format_results_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def evaluate(dataset_root: str | os.PathLike, submission_path: str | os.PathLike,
-             out_dir: str | os.PathLike | None = None, scene_keys: list[str] | None = None,
-             progress: bool = False) -> dict:
+def evaluate(
+    dataset_root: str | os.PathLike,
+    submission_path: str | os.PathLike,
+    out_dir: str | os.PathLike | None = None,
+    scene_keys: list[str] | None = None,
+    progress: bool = False,
+) -> dict:
     """Load, evaluate, accumulate and (if `out_dir`) write; returns the results dict."""
     from coquad.submission import load_submission
 

@@ -14,8 +14,9 @@ differentiable torch versions live in `methods/corefgs/rasterizer.py` under the 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -65,11 +66,14 @@ def quats_xyzw_to_matrices(q_xyzw: Any) -> np.ndarray:
     """
     q = np.asarray(q_xyzw, dtype=np.float64)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def quats_wxyz_to_matrices(q_wxyz: Any, normalise: bool = False) -> np.ndarray:
@@ -300,8 +304,15 @@ def pixel_grid(height: int, width: int, stride: int = 1, offset: int = 0) -> tup
     return np.mgrid[offset:height:stride, offset:width:stride]
 
 
-def backproject_depth(depth_m: np.ndarray, K: Any, T_F_C: Any = None, stride: int = 1, offset: int = 0,
-                      min_depth: float = 0.0, max_depth: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def backproject_depth(
+    depth_m: np.ndarray,
+    K: Any,
+    T_F_C: Any = None,
+    stride: int = 1,
+    offset: int = 0,
+    min_depth: float = 0.0,
+    max_depth: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
     """The valid pixels of a z-depth map (metres, NaN / 0 = none) as points in frame F.
 
     Every `stride`-th pixel from `offset` whose depth is finite and in (min_depth, max_depth] is
@@ -345,18 +356,18 @@ class SE3:
         object.__setattr__(self, "t", _vec3(self.t, "a translation"))
 
     @staticmethod
-    def identity() -> "SE3":
+    def identity() -> SE3:
         return SE3(np.eye(3), np.zeros(3))
 
     @staticmethod
-    def from_matrix(T: Any) -> "SE3":
+    def from_matrix(T: Any) -> SE3:
         T = np.asarray(T, dtype=np.float64)
         if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
             raise GeometryError("an SE3 matrix must be 4×4 with last row [0, 0, 0, 1]")
         return SE3(T[:3, :3], T[:3, 3])
 
     @staticmethod
-    def from_quat_xyzw(t: Any, q_xyzw: Any) -> "SE3":
+    def from_quat_xyzw(t: Any, q_xyzw: Any) -> SE3:
         return SE3(quat_xyzw_to_matrix(q_xyzw), t)
 
     def matrix(self) -> np.ndarray:
@@ -367,10 +378,10 @@ class SE3:
     def quat_xyzw(self) -> np.ndarray:
         return matrix_to_quat_xyzw(self.R)
 
-    def inverse(self) -> "SE3":
+    def inverse(self) -> SE3:
         return SE3(self.R.T, -self.R.T @ self.t)
 
-    def __matmul__(self, other: "SE3") -> "SE3":
+    def __matmul__(self, other: SE3) -> SE3:
         if isinstance(other, Sim3):
             return Sim3.from_se3(self) @ other  # type: ignore[return-value]
         return SE3(self.R @ other.R, self.R @ other.t + self.t)
@@ -401,15 +412,15 @@ class Sim3:
         object.__setattr__(self, "t", _vec3(self.t, "a translation"))
 
     @staticmethod
-    def identity() -> "Sim3":
+    def identity() -> Sim3:
         return Sim3(1.0, np.eye(3), np.zeros(3))
 
     @staticmethod
-    def from_se3(T: SE3) -> "Sim3":
+    def from_se3(T: SE3) -> Sim3:
         return Sim3(1.0, T.R, T.t)
 
     @staticmethod
-    def from_matrix(T: Any, tol: float = ORTHO_TOL) -> "Sim3":
+    def from_matrix(T: Any, tol: float = ORTHO_TOL) -> Sim3:
         """From a 4×4 `[[sR, t], [0, 1]]`; refuses a block that is not a scaled rotation."""
         T = np.asarray(T, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -426,17 +437,15 @@ class Sim3:
         T[:3, :3], T[:3, 3] = self.scale * self.R, self.t
         return T
 
-    def inverse(self) -> "Sim3":
+    def inverse(self) -> Sim3:
         s_inv = 1.0 / self.scale
         return Sim3(s_inv, self.R.T, -s_inv * (self.R.T @ self.t))
 
-    def __matmul__(self, other: "Sim3 | SE3") -> "Sim3":
+    def __matmul__(self, other: Sim3 | SE3) -> Sim3:
         """Composition `self ∘ other`: apply `other` first."""
         if isinstance(other, SE3):
             other = Sim3.from_se3(other)
-        return Sim3(
-            self.scale * other.scale, self.R @ other.R, self.scale * (self.R @ other.t) + self.t
-        )
+        return Sim3(self.scale * other.scale, self.R @ other.R, self.scale * (self.R @ other.t) + self.t)
 
     def apply(self, points: Any) -> np.ndarray:
         """Map points (…, 3) from frame b into frame a: `s R x + t`."""
@@ -459,7 +468,7 @@ class Sim3:
         }
 
     @staticmethod
-    def from_json(obj: Any) -> "Sim3":
+    def from_json(obj: Any) -> Sim3:
         """From `{"scale", "rotation_xyzw", "translation"}` or `{"matrix": 4×4}` (docs/FORMAT.md §1)."""
         if not isinstance(obj, Mapping):
             raise GeometryError("a Sim(3) must be a JSON object")
@@ -486,9 +495,7 @@ class Sim3:
 # --------------------------------------------------------------------------- alignment
 
 
-def umeyama_alignment(
-    src: np.ndarray, dst: np.ndarray, with_scale: bool = True
-) -> Sim3:
+def umeyama_alignment(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Sim3:
     """Least-squares similarity (or rigid) transform mapping `src` onto `dst` (both N×3).
 
     Umeyama, "Least-squares estimation of transformation parameters between two point
@@ -510,7 +517,7 @@ def umeyama_alignment(
     var_x = float(np.sum(xc * xc)) / n
     cov = yc.T @ xc / n
     U, D, Vt = np.linalg.svd(cov)
-    if np.count_nonzero(D > np.finfo(np.float64).eps * max(1.0, D[0])) < 2:
+    if np.count_nonzero(np.finfo(np.float64).eps * max(1.0, D[0]) < D) < 2:
         raise GeometryError("degenerate point set for alignment (collinear or coincident points)")
     S = np.eye(3)
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:

@@ -14,9 +14,10 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class Trajectory:
         return T
 
     @staticmethod
-    def from_poses(stamps: Any, poses: list[SE3]) -> "Trajectory":
+    def from_poses(stamps: Any, poses: list[SE3]) -> Trajectory:
         return Trajectory(
             np.asarray(stamps, dtype=np.float64),
             np.array([p.t for p in poses], dtype=np.float64).reshape(-1, 3),

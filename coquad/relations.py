@@ -81,9 +81,10 @@ footprint-intersection area × z-interval overlap.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -251,10 +252,16 @@ class Box:
         object.__setattr__(self, "yaw", float(self.yaw))
 
     @staticmethod
-    def from_instance(inst: "Instance | Any") -> "Box":
+    def from_instance(inst: Instance | Any) -> Box:
         """The box of a `coquad.dataset.Instance` (or anything with its fields)."""
-        return Box(int(inst.id), str(inst.category), np.asarray(inst.center), np.asarray(inst.size),
-                   float(inst.yaw), inst.support_parent)
+        return Box(
+            int(inst.id),
+            str(inst.category),
+            np.asarray(inst.center),
+            np.asarray(inst.size),
+            float(inst.yaw),
+            inst.support_parent,
+        )
 
     def __repr__(self) -> str:
         c = ", ".join(f"{v:.3g}" for v in self.center)
@@ -392,7 +399,7 @@ class ViewFrame:
     position: np.ndarray | None = None
 
     @staticmethod
-    def from_forward(forward_xy: Sequence[float], position: Sequence[float] | None = None) -> "ViewFrame":
+    def from_forward(forward_xy: Sequence[float], position: Sequence[float] | None = None) -> ViewFrame:
         """The frame of a viewer looking along a ground direction (its z part, if any, is dropped)."""
         f = np.asarray(forward_xy, dtype=np.float64).reshape(-1)
         if f.shape[0] not in (2, 3) or not np.all(np.isfinite(f)):
@@ -407,12 +414,12 @@ class ViewFrame:
         return ViewFrame(f, r, pos)
 
     @staticmethod
-    def from_yaw(yaw: float, position: Sequence[float] | None = None) -> "ViewFrame":
+    def from_yaw(yaw: float, position: Sequence[float] | None = None) -> ViewFrame:
         """A viewer looking along world heading `yaw` (radians from +x towards +y)."""
         return ViewFrame.from_forward([math.cos(yaw), math.sin(yaw)], position)
 
     @staticmethod
-    def from_pose(T_W_C: Any) -> "ViewFrame":
+    def from_pose(T_W_C: Any) -> ViewFrame:
         """From a 4×4 OpenCV camera-to-world pose (camera x right, y down, z forward).
 
         f is the camera z axis with its world-z part removed, normalised; raises RelationError if
@@ -430,7 +437,8 @@ class ViewFrame:
             raise RelationError(
                 "the camera looks straight down (or up): its view has no ground-projected forward "
                 f"direction (horizontal part of the optical axis {h:.3g} < {MIN_FORWARD_HORIZONTAL}), "
-                "so left/right/front/behind are undefined")
+                "so left/right/front/behind are undefined"
+            )
         return ViewFrame.from_forward(z_c[:2], T[:3, 3])
 
     def r_interval(self, b: Box) -> tuple[float, float]:
@@ -534,8 +542,7 @@ def _behind_m(t: Box, a: Box, view: ViewFrame) -> float:
 def on(t: Box, a: Box) -> bool:
     if t.parent is not None:
         return t.parent == a.id
-    return (abs(t.zmin - a.zmax) <= ON_CONTACT_M
-            and footprint_overlap(t, a) >= ON_OVERLAP_MIN * t.footprint_area)
+    return abs(t.zmin - a.zmax) <= ON_CONTACT_M and footprint_overlap(t, a) >= ON_OVERLAP_MIN * t.footprint_area
 
 
 def _on_m(t: Box, a: Box) -> float:
@@ -558,8 +565,7 @@ def above(t: Box, a: Box) -> bool:
 
 def _above_m(t: Box, a: Box) -> float:
     frac, small = _min_overlap_frac(t, a)
-    return min(t.zmin - a.zmax - VERTICAL_GAP_M, _overlap_clause_m(frac, ABOVE_OVERLAP_MIN, small, t, a),
-               -_on_m(t, a))
+    return min(t.zmin - a.zmax - VERTICAL_GAP_M, _overlap_clause_m(frac, ABOVE_OVERLAP_MIN, small, t, a), -_on_m(t, a))
 
 
 def _support_linked(t: Box, a: Box) -> bool:
@@ -591,8 +597,7 @@ def _beneath_m(t: Box, a: Box) -> float:
 
 # -- inside
 def inside(t: Box, a: Box) -> bool:
-    return (a.category in CONTAINER_CATEGORIES and t.parent == a.id
-            and shared_volume(t, a) >= INSIDE_MIN * t.volume)
+    return a.category in CONTAINER_CATEGORIES and t.parent == a.id and shared_volume(t, a) >= INSIDE_MIN * t.volume
 
 
 def _inside_m(t: Box, a: Box) -> float:
@@ -678,8 +683,8 @@ class Relation:
     phrases: tuple[str, ...]
     view_dependent: bool
     inverse: str | None
-    test: Callable[[Box, Box, "ViewFrame | None"], bool]
-    margin_fn: Callable[[Box, Box, "ViewFrame | None"], float]
+    test: Callable[[Box, Box, ViewFrame | None], bool]
+    margin_fn: Callable[[Box, Box, ViewFrame | None], float]
     unit: str = "m"
     distractor_margin: float = 0.1
     doc: str = ""
@@ -701,38 +706,142 @@ def _vi(f: Callable[[Box, Box], Any]) -> Callable[[Box, Box, Any], Any]:
 def _build() -> dict[str, Relation]:
     R = Relation
     rels = [
-        R("left_of", ("to the left of", "left of", "on the left side of"), True, "right_of",
-          left_of, _left_of_m, doc="max_r(t) < min_r(a) − δ"),
-        R("right_of", ("to the right of", "right of", "on the right side of"), True, "left_of",
-          right_of, _right_of_m, doc="min_r(t) > max_r(a) + δ"),
-        R("in_front_of", ("in front of", "on the near side of"), True, "behind",
-          in_front_of, _in_front_of_m, doc="max_f(t) < min_f(a) − δ_f, r-overlap ≥ 30 % of the narrower"),
-        R("behind", ("behind", "in back of", "on the far side of"), True, "in_front_of",
-          behind, _behind_m, doc="min_f(t) > max_f(a) + δ_f, r-overlap ≥ 30 % of the narrower"),
-        R("on", ("on", "on top of", "resting on"), False, None, _vi(on), _vi(_on_m),
-          distractor_margin=0.05, doc="support parent, else contact ≤ 0.02 m and overlap ≥ 0.3"),
-        R("above", ("above", "over"), False, "beneath", _vi(above), _vi(_above_m),
-          distractor_margin=0.05, doc="vertical gap > 0.06 m, overlap ≥ 0.2, not on"),
-        R("beneath", ("beneath", "under", "below", "underneath"), False, "above",
-          _vi(beneath), _vi(_beneath_m), distractor_margin=0.05,
-          doc="overlap ≥ 0.2, not support-linked, strictly below or under the anchor's top by > 0.06 m"),
-        R("inside", ("inside", "in"), False, None, _vi(inside), _vi(_inside_m),
-          distractor_margin=0.05, doc="support parent and ≥ 90 % of the volume inside"),
-        R("next_to", ("next to", "beside", "near", "close to"), False, "next_to",
-          _vi(next_to), _vi(_next_to_m), distractor_margin=0.15,
-          doc="box distance ≤ 0.5 m, not on/above/beneath/inside either way"),
-        R("far_from", ("far from", "far away from"), False, "far_from", _vi(far_from), _vi(_far_from_m),
-          distractor_margin=0.3, doc="footprint gap ≥ 2.0 m"),
-        R("higher_than", ("higher than", "higher up than"), False, "lower_than",
-          _vi(higher_than), _vi(_higher_than_m), doc="centre height > anchor's + 0.1 m"),
-        R("lower_than", ("lower than", "lower down than"), False, "higher_than",
-          _vi(lower_than), _vi(_lower_than_m), doc="centre height < anchor's − 0.1 m"),
-        R("bigger_than", ("bigger than", "larger than"), False, "smaller_than",
-          _vi(bigger_than), _vi(_bigger_than_m), unit="log-ratio", distractor_margin=0.2,
-          doc="volume ratio ≥ 1.5"),
-        R("smaller_than", ("smaller than",), False, "bigger_than",
-          _vi(smaller_than), _vi(_smaller_than_m), unit="log-ratio", distractor_margin=0.2,
-          doc="inverse volume ratio ≥ 1.5"),
+        R(
+            "left_of",
+            ("to the left of", "left of", "on the left side of"),
+            True,
+            "right_of",
+            left_of,
+            _left_of_m,
+            doc="max_r(t) < min_r(a) − δ",
+        ),
+        R(
+            "right_of",
+            ("to the right of", "right of", "on the right side of"),
+            True,
+            "left_of",
+            right_of,
+            _right_of_m,
+            doc="min_r(t) > max_r(a) + δ",
+        ),
+        R(
+            "in_front_of",
+            ("in front of", "on the near side of"),
+            True,
+            "behind",
+            in_front_of,
+            _in_front_of_m,
+            doc="max_f(t) < min_f(a) − δ_f, r-overlap ≥ 30 % of the narrower",
+        ),
+        R(
+            "behind",
+            ("behind", "in back of", "on the far side of"),
+            True,
+            "in_front_of",
+            behind,
+            _behind_m,
+            doc="min_f(t) > max_f(a) + δ_f, r-overlap ≥ 30 % of the narrower",
+        ),
+        R(
+            "on",
+            ("on", "on top of", "resting on"),
+            False,
+            None,
+            _vi(on),
+            _vi(_on_m),
+            distractor_margin=0.05,
+            doc="support parent, else contact ≤ 0.02 m and overlap ≥ 0.3",
+        ),
+        R(
+            "above",
+            ("above", "over"),
+            False,
+            "beneath",
+            _vi(above),
+            _vi(_above_m),
+            distractor_margin=0.05,
+            doc="vertical gap > 0.06 m, overlap ≥ 0.2, not on",
+        ),
+        R(
+            "beneath",
+            ("beneath", "under", "below", "underneath"),
+            False,
+            "above",
+            _vi(beneath),
+            _vi(_beneath_m),
+            distractor_margin=0.05,
+            doc="overlap ≥ 0.2, not support-linked, strictly below or under the anchor's top by > 0.06 m",
+        ),
+        R(
+            "inside",
+            ("inside", "in"),
+            False,
+            None,
+            _vi(inside),
+            _vi(_inside_m),
+            distractor_margin=0.05,
+            doc="support parent and ≥ 90 % of the volume inside",
+        ),
+        R(
+            "next_to",
+            ("next to", "beside", "near", "close to"),
+            False,
+            "next_to",
+            _vi(next_to),
+            _vi(_next_to_m),
+            distractor_margin=0.15,
+            doc="box distance ≤ 0.5 m, not on/above/beneath/inside either way",
+        ),
+        R(
+            "far_from",
+            ("far from", "far away from"),
+            False,
+            "far_from",
+            _vi(far_from),
+            _vi(_far_from_m),
+            distractor_margin=0.3,
+            doc="footprint gap ≥ 2.0 m",
+        ),
+        R(
+            "higher_than",
+            ("higher than", "higher up than"),
+            False,
+            "lower_than",
+            _vi(higher_than),
+            _vi(_higher_than_m),
+            doc="centre height > anchor's + 0.1 m",
+        ),
+        R(
+            "lower_than",
+            ("lower than", "lower down than"),
+            False,
+            "higher_than",
+            _vi(lower_than),
+            _vi(_lower_than_m),
+            doc="centre height < anchor's − 0.1 m",
+        ),
+        R(
+            "bigger_than",
+            ("bigger than", "larger than"),
+            False,
+            "smaller_than",
+            _vi(bigger_than),
+            _vi(_bigger_than_m),
+            unit="log-ratio",
+            distractor_margin=0.2,
+            doc="volume ratio ≥ 1.5",
+        ),
+        R(
+            "smaller_than",
+            ("smaller than",),
+            False,
+            "bigger_than",
+            _vi(smaller_than),
+            _vi(_smaller_than_m),
+            unit="log-ratio",
+            distractor_margin=0.2,
+            doc="inverse volume ratio ≥ 1.5",
+        ),
     ]
     return {r.name: r for r in rels}
 
@@ -740,9 +849,16 @@ def _build() -> dict[str, Relation]:
 #: The relation vocabulary, by name.
 RELATIONS: dict[str, Relation] = _build()
 #: Other names accepted by `holds`, `margin`, `get_relation`.
-ALIASES: dict[str, str] = {"under": "beneath", "below": "beneath", "underneath": "beneath",
-                           "in_front": "in_front_of", "beside": "next_to", "near": "next_to",
-                           "larger_than": "bigger_than", "in": "inside"}
+ALIASES: dict[str, str] = {
+    "under": "beneath",
+    "below": "beneath",
+    "underneath": "beneath",
+    "in_front": "in_front_of",
+    "beside": "next_to",
+    "near": "next_to",
+    "larger_than": "bigger_than",
+    "in": "inside",
+}
 #: The names of the view-dependent relations.
 VIEW_DEPENDENT: frozenset[str] = frozenset(n for n, r in RELATIONS.items() if r.view_dependent)
 #: The names of the view-independent relations.
@@ -768,24 +884,25 @@ def _prepare(name: str, t: Any, a: Any, view: ViewFrame | None) -> tuple[Relatio
     return rel, tb, ab
 
 
-def holds(name: str, t: "Box | Instance", a: "Box | Instance", view: ViewFrame | None = None) -> bool:
+def holds(name: str, t: Box | Instance, a: Box | Instance, view: ViewFrame | None = None) -> bool:
     """Does "the t <name> the a" hold (view: the querying camera, for view-dependent relations)?"""
     rel, tb, ab = _prepare(name, t, a, view)
     return bool(rel.test(tb, ab, view))
 
 
-def margin(name: str, t: "Box | Instance", a: "Box | Instance", view: ViewFrame | None = None) -> float:
+def margin(name: str, t: Box | Instance, a: Box | Instance, view: ViewFrame | None = None) -> float:
     """The signed margin of `holds(name, t, a, view)`: > 0 holds with that much to spare, < 0 fails
     by that much (metres; a log ratio for bigger/smaller)."""
     rel, tb, ab = _prepare(name, t, a, view)
     return float(rel.margin_fn(tb, ab, view))
 
 
-def holding(t: "Box | Instance", a: "Box | Instance", view: ViewFrame | None = None,
-            names: Iterable[str] | None = None) -> list[str]:
+def holding(
+    t: Box | Instance, a: Box | Instance, view: ViewFrame | None = None, names: Iterable[str] | None = None
+) -> list[str]:
     """The names of the relations that hold for (t, a); view-dependent ones only if `view` is given."""
     out = []
-    for n in (RELATIONS if names is None else names):
+    for n in RELATIONS if names is None else names:
         rel = get_relation(n)
         if rel.view_dependent and view is None:
             continue
@@ -794,9 +911,15 @@ def holding(t: "Box | Instance", a: "Box | Instance", view: ViewFrame | None = N
     return out
 
 
-def unique_referent(name: str, target_candidates: Sequence[Any], anchor: "Box | Instance",
-                    view: ViewFrame | None = None, margin_m: float | None = None, *,
-                    min_target_margin: float = 0.0) -> Any:
+def unique_referent(
+    name: str,
+    target_candidates: Sequence[Any],
+    anchor: Box | Instance,
+    view: ViewFrame | None = None,
+    margin_m: float | None = None,
+    *,
+    min_target_margin: float = 0.0,
+) -> Any:
     """The one candidate for which the relation holds while every other fails by ≥ `margin_m`;
     None if no candidate or several hold, or a distractor is borderline.
 
@@ -835,12 +958,59 @@ def unique_referent(name: str, target_candidates: Sequence[Any], anchor: "Box | 
 
 
 __all__ = [
-    "ABOVE_OVERLAP_MIN", "ALIASES", "Box", "FAR_FROM_M", "FRONT_OVERLAP_MIN", "HEIGHT_MARGIN_M", "INSIDE_MIN", "CONTAINER_CATEGORIES",
-    "MIN_FORWARD_HORIZONTAL", "NEXT_TO_M", "ON_CONTACT_M", "ON_OVERLAP_MIN", "PARENT_DECISION_MARGIN_M",
-    "RELATIONS", "Relation", "RelationError", "SEP_MARGIN_FRAC", "SEP_MARGIN_MIN_M", "SIZE_RATIO_MIN",
-    "VERTICAL_GAP_M", "VIEW_DEPENDENT", "VIEW_INDEPENDENT", "ViewFrame", "above", "as_box", "behind", "beneath",
-    "bigger_than", "box_gap", "clip_convex", "convex_gap", "convex_overlap_area", "depth_margin", "far_from",
-    "footprint_gap", "footprint_overlap", "get_relation", "higher_than", "holding", "holds", "in_front_of",
-    "inside", "lateral_margin", "left_of", "lower_than", "margin", "next_to", "on", "polygon_area", "right_of",
-    "shared_volume", "smaller_than", "under", "unique_referent", "vertical_gap",
+    "ABOVE_OVERLAP_MIN",
+    "ALIASES",
+    "Box",
+    "FAR_FROM_M",
+    "FRONT_OVERLAP_MIN",
+    "HEIGHT_MARGIN_M",
+    "INSIDE_MIN",
+    "CONTAINER_CATEGORIES",
+    "MIN_FORWARD_HORIZONTAL",
+    "NEXT_TO_M",
+    "ON_CONTACT_M",
+    "ON_OVERLAP_MIN",
+    "PARENT_DECISION_MARGIN_M",
+    "RELATIONS",
+    "Relation",
+    "RelationError",
+    "SEP_MARGIN_FRAC",
+    "SEP_MARGIN_MIN_M",
+    "SIZE_RATIO_MIN",
+    "VERTICAL_GAP_M",
+    "VIEW_DEPENDENT",
+    "VIEW_INDEPENDENT",
+    "ViewFrame",
+    "above",
+    "as_box",
+    "behind",
+    "beneath",
+    "bigger_than",
+    "box_gap",
+    "clip_convex",
+    "convex_gap",
+    "convex_overlap_area",
+    "depth_margin",
+    "far_from",
+    "footprint_gap",
+    "footprint_overlap",
+    "get_relation",
+    "higher_than",
+    "holding",
+    "holds",
+    "in_front_of",
+    "inside",
+    "lateral_margin",
+    "left_of",
+    "lower_than",
+    "margin",
+    "next_to",
+    "on",
+    "polygon_area",
+    "right_of",
+    "shared_volume",
+    "smaller_than",
+    "under",
+    "unique_referent",
+    "vertical_gap",
 ]

@@ -30,8 +30,9 @@ def _shift(mask: np.ndarray, dx: int, dy: int) -> np.ndarray:
     return out
 
 
-def reference_submission(data: str | Path, out: str | Path, kind: str = "oracle", seed: int = 0,
-                         rot_deg: float = 2.0, shift_px: int = 3) -> Path:
+def reference_submission(
+    data: str | Path, out: str | Path, kind: str = "oracle", seed: int = 0, rot_deg: float = 2.0, shift_px: int = 3
+) -> Path:
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}")
     ds = Dataset(data)
@@ -64,6 +65,10 @@ def reference_submission(data: str | Path, out: str | Path, kind: str = "oracle"
                 if truth.queries[q.query_id].kind == "local":
                     ref[q.agent][q.query_id] = shifted
         scenes[key] = {"registration": reg, "referring": ref}
-    method = MethodInfo(name=f"reference-{kind}", version="1", track="rgbd-posed",
-                        inputs=["annotations (evaluator check, not a method)"])
+    method = MethodInfo(
+        name=f"reference-{kind}",
+        version="1",
+        track="rgbd-posed",
+        inputs=["annotations (evaluator check, not a method)"],
+    )
     return write_submission(out, method, scenes, overwrite=True)  # a reference is rebuilt from the truth

@@ -30,7 +30,6 @@ def draw_outline(img: np.ndarray, mask: np.ndarray, rgb: tuple, thickness: int =
     cv2.drawContours(img, cs, -1, rgb, thickness)
 
 
-
 def jpeg_data_uri(img_rgb: np.ndarray, width: int, quality: int = 82) -> str:
     """A `data:` URL of an RGB image as a JPEG `width` pixels wide (for pages that need no files)."""
     import cv2
@@ -42,6 +41,7 @@ def jpeg_data_uri(img_rgb: np.ndarray, width: int, quality: int = 82) -> str:
     if not ok:
         raise ShowError("could not encode a JPEG thumbnail")
     return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode()
+
 
 def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray, dict]:
     """The annotated query view (uint8 RGB) and the query's record (text and truth)."""
@@ -68,10 +68,19 @@ def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray
     H, W = img.shape[:2]
     bar = np.full((34, W, 3), 20, np.uint8)
     cv2.putText(bar, q.text[:90], (6, 23), cv2.FONT_HERSHEY_SIMPLEX, 0.6 * W / 640, (255, 255, 255), 1, cv2.LINE_AA)
-    rec = {"query_id": q.query_id, "agent": q.agent, "view": q.view, "text": q.text, "kind": t.kind,
-           "relation": t.relation, "relation_type": t.relation_type, "target_id": t.target_id,
-           "landmark_id": t.landmark_id, "num_distractors": t.num_distractors,
-           "visible_fraction": t.visible_fraction}
+    rec = {
+        "query_id": q.query_id,
+        "agent": q.agent,
+        "view": q.view,
+        "text": q.text,
+        "kind": t.kind,
+        "relation": t.relation,
+        "relation_type": t.relation_type,
+        "target_id": t.target_id,
+        "landmark_id": t.landmark_id,
+        "num_distractors": t.num_distractors,
+        "visible_fraction": t.visible_fraction,
+    }
     return np.concatenate([bar, img], axis=0), rec
 
 
@@ -91,7 +100,6 @@ def show(data: str | Path, scene_key: str, out: str | Path, query_id: str | None
 
 def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) -> Path:
     """index.html with every query of the scene, images inlined as PNG data URLs."""
-    import cv2
 
     sc = ds.scene(scene_key)
     qs = sc.queries()
@@ -110,21 +118,29 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
             f'<figure class="{rec["kind"]} {rec["relation_type"]}"><img src="{uri}" alt="{html.escape(q.text)}">'
             f"<figcaption><b>{html.escape(q.text)}</b><br><small>{html.escape(q.query_id)} · {tags} · "
             f"{rec['num_distractors']} distractor(s) · visible {rec['visible_fraction']:.0%}</small>"
-            f"</figcaption></figure>")
+            f"</figcaption></figure>"
+        )
     st = sc.info.query_stats
-    head = (f"<h1>{html.escape(scene_key)}: {len(qs)} queries</h1><p>{html.escape(str(st))}</p>"
-            "<p>Yellow outline: the target's amodal mask (official truth); yellow fill: its visible part; "
-            "cyan: the landmark.</p>"
-            "<p>Show: <button onclick=\"f('')\">all</button> <button onclick=\"f('local')\">local</button> "
-            "<button onclick=\"f('cooperative')\">cooperative</button> <button onclick=\"f('view-dependent')\">"
-            "view-dependent</button> <button onclick=\"f('none')\">attribute-only</button></p>")
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>coquad queries " + html.escape(scene_key)
-            + "</title><style>body{font-family:sans-serif;margin:1em;background:#fafafa}figure{display:inline-block;"
-            "width:" + str(max_width) + "px;margin:6px;vertical-align:top;background:#fff;padding:4px;"
-            "box-shadow:0 1px 3px #aaa}img{width:100%}figcaption{font-size:13px}</style>"
-            "<script>function f(c){for(const e of document.querySelectorAll('figure'))"
-            "e.style.display=(!c||e.classList.contains(c))?'inline-block':'none'}</script></head><body>"
-            + head + "\n".join(cards) + "</body></html>\n")
+    head = (
+        f"<h1>{html.escape(scene_key)}: {len(qs)} queries</h1><p>{html.escape(str(st))}</p>"
+        "<p>Yellow outline: the target's amodal mask (official truth); yellow fill: its visible part; "
+        "cyan: the landmark.</p>"
+        "<p>Show: <button onclick=\"f('')\">all</button> <button onclick=\"f('local')\">local</button> "
+        "<button onclick=\"f('cooperative')\">cooperative</button> <button onclick=\"f('view-dependent')\">"
+        "view-dependent</button> <button onclick=\"f('none')\">attribute-only</button></p>"
+    )
+    page = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>coquad queries "
+        + html.escape(scene_key)
+        + "</title><style>body{font-family:sans-serif;margin:1em;background:#fafafa}figure{display:inline-block;"
+        "width:" + str(max_width) + "px;margin:6px;vertical-align:top;background:#fff;padding:4px;"
+        "box-shadow:0 1px 3px #aaa}img{width:100%}figcaption{font-size:13px}</style>"
+        "<script>function f(c){for(const e of document.querySelectorAll('figure'))"
+        "e.style.display=(!c||e.classList.contains(c))?'inline-block':'none'}</script></head><body>"
+        + head
+        + "\n".join(cards)
+        + "</body></html>\n"
+    )
     out_dir = Path(out_dir)
     if out_dir.suffix.lower() == ".html":
         target = out_dir

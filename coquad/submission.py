@@ -14,7 +14,6 @@ extracted only after every member is checked: no absolute path, no `..`, no link
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import shutil
@@ -28,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from coquad import SUBMISSION_FORMAT
-from coquad.dataset import AGENT_RE, Dataset, DatasetError, Scene
+from coquad.dataset import Dataset, DatasetError, Scene
 from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3
 from coquad.io import IOFormatError, Trajectory, read_mask_png, read_tum, rle_encode, rle_to_coco
@@ -55,8 +54,13 @@ class MethodInfo:
     inputs: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
-        return {"name": self.name, "version": self.version, "url": self.url, "track": self.track,
-                "inputs": list(self.inputs)}
+        return {
+            "name": self.name,
+            "version": self.version,
+            "url": self.url,
+            "track": self.track,
+            "inputs": list(self.inputs),
+        }
 
 
 @dataclass
@@ -78,7 +82,7 @@ class Submission:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
 
-    def __enter__(self) -> "Submission":
+    def __enter__(self) -> Submission:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -241,7 +245,9 @@ def decode_mask(sub: Submission, mask: Any, where: str, size: tuple[int, int]) -
         except IOFormatError as e:
             raise SubmissionError(str(e)) from None
     if tuple(coco["size"]) != tuple(size):
-        raise SubmissionError(f"{where}: mask is {coco['size'][0]}×{coco['size'][1]} (h×w), the view is {size[0]}×{size[1]}")
+        raise SubmissionError(
+            f"{where}: mask is {coco['size'][0]}×{coco['size'][1]} (h×w), the view is {size[0]}×{size[1]}"
+        )
     return coco
 
 
@@ -307,8 +313,9 @@ def _settings(scene: Scene) -> list[str]:
     return [FUSED] + scene.agents
 
 
-def validate_submission(sub: Submission, ds: Dataset, scene_keys: list[str] | None = None,
-                        check_masks: bool = True) -> ValidationReport:
+def validate_submission(
+    sub: Submission, ds: Dataset, scene_keys: list[str] | None = None, check_masks: bool = True
+) -> ValidationReport:
     """Every problem of a submission against a dataset, each with its location."""
     rep = ValidationReport()
     keys = scene_keys if scene_keys is not None else ds.scene_keys
@@ -337,7 +344,7 @@ def validate_submission(sub: Submission, ds: Dataset, scene_keys: list[str] | No
             except SubmissionError as e:
                 rep.problems.append(str(e))
         # trajectories are scored in the rgb track only; in rgbd-posed the dataset's poses are used
-        for a, rel in (ss.trajectories.items() if sub.method.track == "rgb" else ()):
+        for a, _rel in ss.trajectories.items() if sub.method.track == "rgb" else ():
             tw = f"{w}.registration.trajectories.{a}"
             if a not in sc.info.agents:
                 rep.problems.append(f"{tw}: scene has no agent {a}")
@@ -417,13 +424,19 @@ def _scene_json(body: dict) -> dict:
     body = dict(body)
     reg = body.get("registration")
     if isinstance(reg, dict):
-        body["registration"] = {k: (v.to_json() if k.startswith("T_") and isinstance(v, Sim3) else v)
-                                for k, v in reg.items()}
+        body["registration"] = {
+            k: (v.to_json() if k.startswith("T_") and isinstance(v, Sim3) else v) for k, v in reg.items()
+        }
     return body
 
 
-def write_submission(out: str | os.PathLike, method: MethodInfo | dict, scenes: dict[str, dict],
-                     merge: bool = False, overwrite: bool = False) -> Path:
+def write_submission(
+    out: str | os.PathLike,
+    method: MethodInfo | dict,
+    scenes: dict[str, dict],
+    merge: bool = False,
+    overwrite: bool = False,
+) -> Path:
     """Write `out/submission.json` atomically; `scenes` is the JSON body per scene (a
     `T_<X>_to_A` may be a Sim3). The one submission writer of coquad.
 
@@ -464,8 +477,9 @@ def write_submission(out: str | os.PathLike, method: MethodInfo | dict, scenes: 
     return out
 
 
-def read_transforms(path: str | os.PathLike, scene_keys: list[str] | None = None,
-                    option: str = "--init", track: str | None = None) -> dict[str, dict[str, Sim3]]:
+def read_transforms(
+    path: str | os.PathLike, scene_keys: list[str] | None = None, option: str = "--init", track: str | None = None
+) -> dict[str, dict[str, Sim3]]:
     """`T_<X>_to_A` per scene of a submission: {scene key: {agent: Sim3}} (scenes it lacks: {}).
 
     For the commands that start from another method's transforms (`--init`, `--transform`);
@@ -473,8 +487,9 @@ def read_transforms(path: str | os.PathLike, scene_keys: list[str] | None = None
     out: dict[str, dict[str, Sim3]] = {}
     with load_submission(path) as sub:
         if track is not None and sub.method.track != track:
-            raise SubmissionError(f"{option} {path}: a submission of the {sub.method.track!r} track; "
-                                  f"this needs the {track!r} track")
+            raise SubmissionError(
+                f"{option} {path}: a submission of the {sub.method.track!r} track; this needs the {track!r} track"
+            )
         keys = list(sub.scenes) if scene_keys is None else scene_keys
         for k in keys:
             out[k] = {}

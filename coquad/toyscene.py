@@ -143,8 +143,9 @@ def _arc_poses(n: int, a0: float, a1: float, radius: float, height: float, rng: 
     return out
 
 
-def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed: int = 0,
-                   config: ToyConfig = ToyConfig()) -> None:
+def make_toy_scene(
+    root: str | Path, split: str = "sim", scene: str = "T0", seed: int = 0, config: ToyConfig = ToyConfig()
+) -> None:
     """Write one toy scene (public part and annotations) under `root`."""
     ss = np.random.SeedSequence([seed, sum(map(ord, scene))])
     rng_paths, rng_frames, rng_queries = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -181,7 +182,8 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
             turned = qv_W[-1]
             qv_W[-1] = _look_at(turned.t, turned.t + np.array([turned.t[0], turned.t[1], -0.6]))
             w.write_query_view_poses(
-                a, Trajectory.from_poses(qstamps, [L_from_W.apply_to_pose(p) for p in qv_W]),
+                a,
+                Trajectory.from_poses(qstamps, [L_from_W.apply_to_pose(p) for p in qv_W]),
                 Trajectory.from_poses(qstamps, qv_W),
             )
             for v, T_W_C in enumerate(qv_W):
@@ -202,7 +204,12 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
                     text, rel, lm, rtype = f"the {col} {inst.category}", None, None, "none"
                 elif inst.support_parent:
                     parent = next(o for o in instances if o.id == inst.support_parent)
-                    text, rel, lm, rtype = f"the {inst.category} on the {parent.category}", "on", parent.id, "view-independent"
+                    text, rel, lm, rtype = (
+                        f"the {inst.category} on the {parent.category}",
+                        "on",
+                        parent.id,
+                        "view-independent",
+                    )
                 elif same:
                     text, rel, lm, rtype = f"the {col} {inst.category}", None, None, "none"
                 else:
@@ -210,7 +217,12 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
                     table = next(o for o in instances if o.category == "table")
                     r = T_W_C.R[:, 0]
                     side = "left" if (np.asarray(inst.center) - np.asarray(table.center)) @ r < 0 else "right"
-                    text, rel, lm, rtype = f"the {inst.category} to the {side} of the table", f"{side} of", table.id, "view-dependent"
+                    text, rel, lm, rtype = (
+                        f"the {inst.category} to the {side} of the table",
+                        f"{side} of",
+                        table.id,
+                        "view-dependent",
+                    )
                 qid = f"{a}-{view_name(v)}-{inst.id:02d}"
                 lm_ids = {inst.id} | ({lm} if lm else set())
                 kind = "local" if lm_ids <= seen[a] else "cooperative"
@@ -218,9 +230,19 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
                     continue
                 queries.append(Query(qid, a, view_name(v), text))
                 truths[qid] = QueryTruth(
-                    qid, inst.id, kind, rtype, rel, lm, len(same), float(visible.sum() / amodal.sum()),
-                    {"target": inst.category, "relation": rel, "landmark": None if lm is None else
-                     next(o.category for o in instances if o.id == lm)},
+                    qid,
+                    inst.id,
+                    kind,
+                    rtype,
+                    rel,
+                    lm,
+                    len(same),
+                    float(visible.sum() / amodal.sum()),
+                    {
+                        "target": inst.category,
+                        "relation": rel,
+                        "landmark": None if lm is None else next(o.category for o in instances if o.id == lm),
+                    },
                 )
                 w.write_query_masks(qid, amodal, visible)
         w.write_queries(queries)
@@ -232,15 +254,26 @@ def make_toy_scene(root: str | Path, split: str = "sim", scene: str = "T0", seed
             "attribute_only": sum(t.relation_type == "none" for t in truths.values()),
         }
         info = SceneInfo(
-            split, scene, "sim", W, H,
+            split,
+            scene,
+            "sim",
+            W,
+            H,
             {a: AgentInfo(config.frames, config.query_views) for a in arcs},
-            fps=fps, query_stats=counts, extra={"generator": "coquad.toyscene"},
+            fps=fps,
+            query_stats=counts,
+            extra={"generator": "coquad.toyscene"},
         )
         w.close(info)
 
 
-def make_toy_dataset(root: str | Path, scenes: tuple[str, ...] = ("T0", "T1"), split: str = "sim",
-                     seed: int = 0, config: ToyConfig = ToyConfig()) -> Path:
+def make_toy_dataset(
+    root: str | Path,
+    scenes: tuple[str, ...] = ("T0", "T1"),
+    split: str = "sim",
+    seed: int = 0,
+    config: ToyConfig = ToyConfig(),
+) -> Path:
     """A toy dataset of a few scenes with its manifest; returns the root."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)

@@ -16,8 +16,10 @@ def _one_scene(dataset: str | os.PathLike, spec: str | None) -> str:
     keys = ds.scene_keys
     if spec is None:
         if len(keys) != 1:
-            raise UsageError(f"--scene is needed: {ds.root} has {len(keys)} scenes "
-                             f"({', '.join(keys[:6])}{' …' if len(keys) > 6 else ''})")
+            raise UsageError(
+                f"--scene is needed: {ds.root} has {len(keys)} scenes "
+                f"({', '.join(keys[:6])}{' …' if len(keys) > 6 else ''})"
+            )
         return keys[0]
     hits = resolve_scenes(keys, spec, str(ds.root), option="--scene")
     if len(hits) != 1:
@@ -36,29 +38,39 @@ def _export_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agent", required=True, help="agent letter, e.g. A")
     p.add_argument("--format", required=True, choices=list(FORMATS))
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
-    p.add_argument("--query-views", action="store_true",
-                   help="also write the evaluation cameras of the query views answered with this agent's map "
-                        "(query_views/: frame_<n:05d> images, query_views.json, view_order.txt; COLMAP: "
-                        "query_views/sparse/0, nerfstudio: the val/test split of transforms.json)")
-    p.add_argument("--transform", metavar="SUBMISSION",
-                   help="with --query-views: a coquad submission (rgbd-posed) whose T_<X>_to_A place the other "
-                        "agents' query views in this agent's frame (export A with it for the fused setting too)")
+    p.add_argument(
+        "--query-views",
+        action="store_true",
+        help="also write the evaluation cameras of the query views answered with this agent's map "
+        "(query_views/: frame_<n:05d> images, query_views.json, view_order.txt; COLMAP: "
+        "query_views/sparse/0, nerfstudio: the val/test split of transforms.json)",
+    )
+    p.add_argument(
+        "--transform",
+        metavar="SUBMISSION",
+        help="with --query-views: a coquad submission (rgbd-posed) whose T_<X>_to_A place the other "
+        "agents' query views in this agent's frame (export A with it for the fused setting too)",
+    )
 
 
 def _export(args: argparse.Namespace) -> int:
     from interop.export import main
 
     key = _one_scene(args.dataset, args.scene)
-    res = main(args.dataset, key, args.agent, args.format, args.out, query_views=args.query_views,
-               transform=args.transform)
+    res = main(
+        args.dataset, key, args.agent, args.format, args.out, query_views=args.query_views, transform=args.transform
+    )
     print(res.summary())
     return 0
 
 
 export = Command(
-    "export one agent of a scene for 3DGS tools (COLMAP or nerfstudio)", _export_arguments, _export,
+    "export one agent of a scene for 3DGS tools (COLMAP or nerfstudio)",
+    _export_arguments,
+    _export,
     description="Write one agent's public images, depth and local poses as a COLMAP text model (sparse/0) or a "
-                "nerfstudio transforms.json, in the agent's local frame.")
+    "nerfstudio transforms.json, in the agent's local frame.",
+)
 
 # --------------------------------------------------------------------------- adapt
 
@@ -66,10 +78,14 @@ export = Command(
 def _common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root (public part read)")
     p.add_argument("--out", required=True, help="submission folder to write")
-    p.add_argument("--scene", help="split/scene the output belongs to, e.g. sim/S1 or S1 "
-                                   "(default: the dataset's only scene)")
-    p.add_argument("--merge", action="store_true",
-                   help="add to an existing submission in --out (e.g. RegGS's transform + LangSplat's masks)")
+    p.add_argument(
+        "--scene", help="split/scene the output belongs to, e.g. sim/S1 or S1 (default: the dataset's only scene)"
+    )
+    p.add_argument(
+        "--merge",
+        action="store_true",
+        help="add to an existing submission in --out (e.g. RegGS's transform + LangSplat's masks)",
+    )
 
 
 def _adapt_arguments(p: argparse.ArgumentParser) -> None:
@@ -101,6 +117,9 @@ def _adapt(args: argparse.Namespace) -> int:
 
 
 adapt = Command(
-    "turn a published method's native output into a submission", _adapt_arguments, _adapt,
+    "turn a published method's native output into a submission",
+    _adapt_arguments,
+    _adapt,
     description="Turn a published method's native output into a coquad submission "
-                "(one scene per call; --merge to collect scenes and parts).")
+    "(one scene per call; --merge to collect scenes and parts).",
+)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from coquad.dataset import Camera, Dataset, DatasetError, Query, Scene, frame_na
 from coquad.errors import CoquadError
 from coquad.geometry import Sim3, matrix_to_quat_wxyz, quats_wxyz_to_matrices, transform_points, unproject
 from coquad.io import IOFormatError, atomic_directory, dumps_json, read_png, sha256_file, write_depth_mm
-
 from interop.query_views import (
     QUERY_VIEWS_DIR,
     QUERY_VIEWS_FORMAT,
@@ -78,8 +77,19 @@ def export_colmap(
     `view_order.txt`. `T_to_A` (agent → `T_<Y>_to_A`, e.g. from `load_transforms`) brings in the
     other agents' views; `transform_source` names where it came from, for the manifest.
     """
-    return _export("colmap", scene, agent, out, points_per_frame, rng_seed, hardlink, command,
-                   query_views, T_to_A, transform_source).path
+    return _export(
+        "colmap",
+        scene,
+        agent,
+        out,
+        points_per_frame,
+        rng_seed,
+        hardlink,
+        command,
+        query_views,
+        T_to_A,
+        transform_source,
+    ).path
 
 
 def export_nerfstudio(
@@ -109,8 +119,19 @@ def export_nerfstudio(
     `query_views/images/`, all-zero depth in `query_views/depth/`, and `query_views.json`,
     `view_order.txt` beside them; `T_to_A` as for `export_colmap`.
     """
-    return _export("nerfstudio", scene, agent, out, points_per_frame, rng_seed, hardlink, command,
-                   query_views, T_to_A, transform_source).path
+    return _export(
+        "nerfstudio",
+        scene,
+        agent,
+        out,
+        points_per_frame,
+        rng_seed,
+        hardlink,
+        command,
+        query_views,
+        T_to_A,
+        transform_source,
+    ).path
 
 
 def load_transforms(submission: str | os.PathLike, scene: Scene) -> dict[str, Sim3]:
@@ -127,7 +148,8 @@ def load_transforms(submission: str | os.PathLike, scene: Scene) -> dict[str, Si
             if sub.method.track != "rgbd-posed":
                 raise ExportError(
                     f"{submission}: track {sub.method.track!r}; only an rgbd-posed submission's transforms "
-                    "relate the local frames of poses.txt")
+                    "relate the local frames of poses.txt"
+                )
             if scene.key not in sub.scenes:
                 have = ", ".join(sub.scenes) or "none"
                 raise ExportError(f"{submission}: no scene {scene.key} (it has: {have})")
@@ -139,8 +161,9 @@ def load_transforms(submission: str | os.PathLike, scene: Scene) -> dict[str, Si
         if a == "A":
             continue
         if a not in given:
-            raise ExportError(f"{submission}: scenes.{scene.key}.registration: no T_{a}_to_A, needed to place "
-                              f"agent {a}'s query views")
+            raise ExportError(
+                f"{submission}: scenes.{scene.key}.registration: no T_{a}_to_A, needed to place agent {a}'s query views"
+            )
         out[a] = given[a]
     return out
 
@@ -164,14 +187,25 @@ class ExportResult:
         """The one line `coquad export` prints."""
         qv = ""
         if self.query_views:
-            qv = (f", {self.num_query_views} query-view camera(s) for {self.num_queries_covered}/"
-                  f"{self.num_queries} queries in {self.path / QUERY_VIEWS_DIR}")
-        return (f"wrote {self.fmt} export of {self.scene_key} agent {self.agent} to {self.path} "
-                f"({self.num_frames} frames, {self.num_points} points, frame L{self.agent}, metres{qv})")
+            qv = (
+                f", {self.num_query_views} query-view camera(s) for {self.num_queries_covered}/"
+                f"{self.num_queries} queries in {self.path / QUERY_VIEWS_DIR}"
+            )
+        return (
+            f"wrote {self.fmt} export of {self.scene_key} agent {self.agent} to {self.path} "
+            f"({self.num_frames} frames, {self.num_points} points, frame L{self.agent}, metres{qv})"
+        )
 
 
-def main(dataset: str | os.PathLike, scene_key: str, agent: str, fmt: str, out: str | os.PathLike,
-         query_views: bool = False, transform: str | os.PathLike | None = None) -> ExportResult:
+def main(
+    dataset: str | os.PathLike,
+    scene_key: str,
+    agent: str,
+    fmt: str,
+    out: str | os.PathLike,
+    query_views: bool = False,
+    transform: str | os.PathLike | None = None,
+) -> ExportResult:
     """`coquad export DATASET --scene KEY --agent X --format colmap|nerfstudio --out DIR
     [--query-views [--transform SUBMISSION]]` as a function: export `scene_key` (split/scene)
     and return what was written.
@@ -193,8 +227,18 @@ def main(dataset: str | os.PathLike, scene_key: str, agent: str, fmt: str, out: 
         command += " --query-views" + (f" --transform {transform}" if transform is not None else "")
     source = None if transform is None else str(transform)
     res = _export(fmt, scene, agent, Path(out), 2000, 0, False, command, query_views, T_to_A, source)
-    return ExportResult(res.path, fmt, scene.key, agent, res.num_frames, res.num_points, query_views,
-                        res.num_query_views, res.num_queries_covered, len(scene.queries()))
+    return ExportResult(
+        res.path,
+        fmt,
+        scene.key,
+        agent,
+        res.num_frames,
+        res.num_points,
+        query_views,
+        res.num_query_views,
+        res.num_queries_covered,
+        len(scene.queries()),
+    )
 
 
 # --------------------------------------------------------------------------- internals
@@ -209,26 +253,39 @@ class _Result:
     num_queries_covered: int = 0
 
 
-def _export(fmt: str, scene: Scene, agent: str, out: Path, points_per_frame: int, rng_seed: int,
-            hardlink: bool, command: str | None, query_views: bool = False,
-            T_to_A: dict[str, Sim3] | None = None, transform_source: str | None = None) -> _Result:
+def _export(
+    fmt: str,
+    scene: Scene,
+    agent: str,
+    out: Path,
+    points_per_frame: int,
+    rng_seed: int,
+    hardlink: bool,
+    command: str | None,
+    query_views: bool = False,
+    T_to_A: dict[str, Sim3] | None = None,
+    transform_source: str | None = None,
+) -> _Result:
     out = Path(out)
-    if isinstance(points_per_frame, bool) or not isinstance(points_per_frame, (int, np.integer)) \
-            or points_per_frame < 1:
+    if (
+        isinstance(points_per_frame, bool)
+        or not isinstance(points_per_frame, (int, np.integer))
+        or points_per_frame < 1
+    ):
         raise ExportError(f"points_per_frame must be a positive integer, got {points_per_frame!r}")
     if T_to_A is not None and not query_views:
         raise ExportError("a transform places the other agents' query views: it needs query_views=True")
     try:
         cam = _check_inputs(scene, agent)
-        qv = _QueryViews(*query_view_cameras(scene, agent, T_to_A), T_to_A, transform_source) \
-            if query_views else None
+        qv = _QueryViews(*query_view_cameras(scene, agent, T_to_A), T_to_A, transform_source) if query_views else None
         if qv is not None:
             _check_query_views(scene, agent, qv)
         _check_out(out)
         # built in a hidden sibling and renamed into place only on success (an empty `out` is replaced)
         with atomic_directory(out, overwrite=True) as tmp:
-            n_frames, n_points = _write(fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed,
-                                        hardlink, command, qv)
+            n_frames, n_points = _write(
+                fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed, hardlink, command, qv
+            )
     except (DatasetError, IOFormatError, QueryViewError) as e:
         raise ExportError(str(e)) from None
     except OSError as e:
@@ -258,8 +315,9 @@ def _check_query_views(scene: Scene, agent: str, qv: _QueryViews) -> None:
         src = query_view_source(scene, c.agent, c.view)
         img = read_png(src)  # decoded once to check that it is an image of the camera's size
         if img.shape[:2] != (c.camera.height, c.camera.width):
-            raise ExportError(f"{src}: is {img.shape[1]}×{img.shape[0]}, the camera is "
-                              f"{c.camera.width}×{c.camera.height}")
+            raise ExportError(
+                f"{src}: is {img.shape[1]}×{img.shape[0]}, the camera is {c.camera.width}×{c.camera.height}"
+            )
 
 
 def _check_inputs(scene: Scene, agent: str) -> Camera:
@@ -321,8 +379,9 @@ def _colmap_poses(T_L_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q_wxyz, -np.einsum("nij,nj->ni", R_C_L, T_L_C[:, :3, 3])
 
 
-def _backproject(scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_per_frame: int,
-                 rng_seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _backproject(
+    scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_per_frame: int, rng_seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """(N×3 float64 points in L, N×3 uint8 colours): a random subsample of each frame's valid depth."""
     rng = np.random.default_rng(rng_seed)
     W, H = cam.width, cam.height
@@ -349,9 +408,18 @@ def _backproject(scene: Scene, agent: str, cam: Camera, T: np.ndarray, points_pe
     return np.concatenate(xyz), np.concatenate(rgb).astype(np.uint8)
 
 
-def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_per_frame: int,
-           rng_seed: int, hardlink: bool, command: str | None, qv: _QueryViews | None = None
-           ) -> tuple[int, int]:
+def _write(
+    fmt: str,
+    scene: Scene,
+    agent: str,
+    cam: Camera,
+    tmp: Path,
+    points_per_frame: int,
+    rng_seed: int,
+    hardlink: bool,
+    command: str | None,
+    qv: _QueryViews | None = None,
+) -> tuple[int, int]:
     traj = scene.poses(agent)
     stamps = scene.timestamps(agent)
     T = traj.matrices()
@@ -386,26 +454,38 @@ def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_pe
         _write_ply(tmp / "sparse_pc.ply", xyz, rgb)
         frames = []
         for i, name in enumerate(names):
-            frames.append({
-                "file_path": f"images/{name}.png",
-                "transform_matrix": (T[i] @ CV_TO_GL).tolist(),
-                "depth_file_path": f"depth/{name}.png",
-                # Not `mask_path`: nerfstudio reads that as a binary keep-mask (0 = ignore the
-                # pixel), and these are segment ids with 0 = no segment. Ignored by nerfstudio.
-                "masks2d_path": f"masks2d/{name}.png",
-                "timestamp": float(stamps[i]),
-                "coquad_frame": name,
-            })
+            frames.append(
+                {
+                    "file_path": f"images/{name}.png",
+                    "transform_matrix": (T[i] @ CV_TO_GL).tolist(),
+                    "depth_file_path": f"depth/{name}.png",
+                    # Not `mask_path`: nerfstudio reads that as a binary keep-mask (0 = ignore the
+                    # pixel), and these are segment ids with 0 = no segment. Ignored by nerfstudio.
+                    "masks2d_path": f"masks2d/{name}.png",
+                    "timestamp": float(stamps[i]),
+                    "coquad_frame": name,
+                }
+            )
         meta = {
             "camera_model": "OPENCV",
-            "fl_x": fx, "fl_y": fy, "cx": cx, "cy": cy,
-            "w": int(cam.width), "h": int(cam.height),
-            "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0,
+            "fl_x": fx,
+            "fl_y": fy,
+            "cx": cx,
+            "cy": cy,
+            "w": int(cam.width),
+            "h": int(cam.height),
+            "k1": 0.0,
+            "k2": 0.0,
+            "p1": 0.0,
+            "p2": 0.0,
             "depth_unit_scale_factor": 0.001,
             "ply_file_path": "sparse_pc.ply",
             "frames": frames,
             "coquad": {
-                "scene": scene.key, "agent": agent, "frame": f"L{agent}", "units": "metres",
+                "scene": scene.key,
+                "agent": agent,
+                "frame": f"L{agent}",
+                "units": "metres",
                 "camera_convention": "OpenGL camera-to-world (x right, y up, z back) = T_L_C · diag(1,-1,-1,1)",
                 "pixel_convention": "pixel centres at +0.5 (cx = cx_opencv + 0.5)",
                 "K_opencv": np.asarray(cam.K, dtype=float).tolist(),
@@ -430,8 +510,7 @@ def _write(fmt: str, scene: Scene, agent: str, cam: Camera, tmp: Path, points_pe
 def _pinhole(cam: Camera) -> tuple[float, float, float, float]:
     """fx, fy, cx, cy with the centre of the top-left pixel at (0.5, 0.5) (COLMAP, nerfstudio)."""
     K = np.asarray(cam.K, dtype=np.float64)
-    return (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]) + PIXEL_CENTRE_SHIFT,
-            float(K[1, 2]) + PIXEL_CENTRE_SHIFT)
+    return (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]) + PIXEL_CENTRE_SHIFT, float(K[1, 2]) + PIXEL_CENTRE_SHIFT)
 
 
 def _same_camera(a: Camera, b: Camera) -> bool:
@@ -457,24 +536,30 @@ def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, har
             "submission": qv.source,
             "note": "S_<Y>_to_<X> = T_<X>_to_A^-1 o T_<Y>_to_A; a camera of Y: centre s R c + t, rotation R R_C",
             **{f"T_{a}_to_A": qv.T_to_A[a].to_json() for a in scene.agents if a != "A" and a in qv.T_to_A},
-            **{f"S_{a}_to_{agent}": transform_between(scene, qv.T_to_A, a, agent).to_json()
-               for a in scene.agents if a != agent},
+            **{
+                f"S_{a}_to_{agent}": transform_between(scene, qv.T_to_A, a, agent).to_json()
+                for a in scene.agents
+                if a != agent
+            },
         }
     cameras = []
     for c in qv.cameras:
-        cameras.append({
-            "name": c.name,
-            "image": f"images/{c.name}.png",
-            "index": c.index,
-            "agent": c.agent,
-            "view": c.view,
-            "source": query_view_source(scene, c.agent, c.view).relative_to(scene.root).as_posix(),
-            "T_L_C": c.T_L_C.matrix().tolist(),
-            "moved_by_transform": c.moved,
-            "K_opencv": np.asarray(c.camera.K, dtype=float).tolist(),
-            "width": int(c.camera.width), "height": int(c.camera.height),
-            "queries": [{"query_id": q.query_id, "text": q.text} for q in c.queries],
-        })
+        cameras.append(
+            {
+                "name": c.name,
+                "image": f"images/{c.name}.png",
+                "index": c.index,
+                "agent": c.agent,
+                "view": c.view,
+                "source": query_view_source(scene, c.agent, c.view).relative_to(scene.root).as_posix(),
+                "T_L_C": c.T_L_C.matrix().tolist(),
+                "moved_by_transform": c.moved,
+                "K_opencv": np.asarray(c.camera.K, dtype=float).tolist(),
+                "width": int(c.camera.width),
+                "height": int(c.camera.height),
+                "queries": [{"query_id": q.query_id, "text": q.text} for q in c.queries],
+            }
+        )
     manifest = {
         "format": QUERY_VIEWS_FORMAT,
         "scene": scene.key,
@@ -489,8 +574,13 @@ def _write_query_views(tmp: Path, scene: Scene, agent: str, qv: _QueryViews, har
         "transform": transform,
         "cameras": cameras,
         "queries_without_camera": [
-            {"query_id": q.query_id, "agent": q.agent, "view": q.view, "text": q.text,
-             "reason": f"agent {q.agent}'s views need a transform into L{agent} (--transform)"}
+            {
+                "query_id": q.query_id,
+                "agent": q.agent,
+                "view": q.view,
+                "text": q.text,
+                "reason": f"agent {q.agent}'s views need a transform into L{agent} (--transform)",
+            }
             for q in qv.left_out
         ],
         "coquad_version": __version__,
@@ -533,8 +623,11 @@ def _write_query_views_colmap(tmp: Path, qv: _QueryViews) -> None:
     ]
     quats, ts = _colmap_poses(np.stack([c.T_L_C.matrix() for c in qv.cameras]))
     for c, cid, q, t in zip(qv.cameras, ids, quats, ts):
-        lines.append(" ".join([str(c.index + 1), *(r(float(v)) for v in q), *(r(float(v)) for v in t),
-                               str(cid), f"{c.name}.png"]))
+        lines.append(
+            " ".join(
+                [str(c.index + 1), *(r(float(v)) for v in q), *(r(float(v)) for v in t), str(cid), f"{c.name}.png"]
+            )
+        )
         lines.append("")
     (sp / "images.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     _place(tmp / "sparse" / "0" / "points3D.txt", sp / "points3D.txt", hardlink=True)
@@ -565,18 +658,20 @@ def _add_query_views_nerfstudio(tmp: Path, meta: dict, qv: _QueryViews) -> None:
         meta["frames"].append(fr)
         evals.append(fr["file_path"])
     K_map = meta["coquad"]["K_opencv"]
-    if any(not np.array_equal(np.asarray(c.camera.K, dtype=float), np.asarray(K_map))
-           or (c.camera.width, c.camera.height) != (meta["w"], meta["h"]) for c in qv.cameras):
+    if any(
+        not np.array_equal(np.asarray(c.camera.K, dtype=float), np.asarray(K_map))
+        or (c.camera.width, c.camera.height) != (meta["w"], meta["h"])
+        for c in qv.cameras
+    ):
         shared = {k: meta.pop(k) for k in ("fl_x", "fl_y", "cx", "cy", "w", "h")}
-        per_view = {fr["file_path"]: c.camera for fr, c in zip(meta["frames"][len(train):], qv.cameras)}
+        per_view = {fr["file_path"]: c.camera for fr, c in zip(meta["frames"][len(train) :], qv.cameras)}
         for fr in meta["frames"]:
             cm = per_view.get(fr["file_path"])
             if cm is None:
                 fr.update(shared)
             else:
                 fx, fy, cx, cy = _pinhole(cm)
-                fr.update({"fl_x": fx, "fl_y": fy, "cx": cx, "cy": cy,
-                           "w": int(cm.width), "h": int(cm.height)})
+                fr.update({"fl_x": fx, "fl_y": fy, "cx": cx, "cy": cy, "w": int(cm.width), "h": int(cm.height)})
     meta["train_filenames"] = train
     meta["val_filenames"] = evals
     meta["test_filenames"] = list(evals)
@@ -586,32 +681,50 @@ def _add_query_views_nerfstudio(tmp: Path, meta: dict, qv: _QueryViews) -> None:
 def _readme_query_views(fmt: str, scene: Scene, agent: str, qv: _QueryViews) -> str:
     served = _settings_served(scene, agent, qv)
     agents = sorted({c.agent for c in qv.cameras})
-    how = (f"the other agents' views moved with the T_<Y>_to_A of\n{qv.source}: S_Y->{agent} = "
-           f"T_{agent}_to_A^-1 o T_Y_to_A, camera centre s R c + t, orientation R R_C"
-           if qv.T_to_A is not None else "no transform given: only its own views")
-    where = ("query_views/sparse/0 (COLMAP text, same conventions as sparse/0, points3D.txt = the map's);\n"
-             "render a model trained on this export at them with `render.py -m MODEL -s <this folder>/query_views`"
-             if fmt == "colmap" else
-             "transforms.json as the val and test split (train_filenames = the mapping frames), images\n"
-             "query_views/images/, depth query_views/depth/ all 0 (invalid: query views have no public depth)")
-    left = (f"\n{len(qv.left_out)} queries have no camera here (views of agents not placed in L{agent}; "
-            "give --transform).\n" if qv.left_out else "")
+    how = (
+        f"the other agents' views moved with the T_<Y>_to_A of\n{qv.source}: S_Y->{agent} = "
+        f"T_{agent}_to_A^-1 o T_Y_to_A, camera centre s R c + t, orientation R R_C"
+        if qv.T_to_A is not None
+        else "no transform given: only its own views"
+    )
+    where = (
+        "query_views/sparse/0 (COLMAP text, same conventions as sparse/0, points3D.txt = the map's);\n"
+        "render a model trained on this export at them with `render.py -m MODEL -s <this folder>/query_views`"
+        if fmt == "colmap"
+        else "transforms.json as the val and test split (train_filenames = the mapping frames), images\n"
+        "query_views/images/, depth query_views/depth/ all 0 (invalid: query views have no public depth)"
+    )
+    left = (
+        f"\n{len(qv.left_out)} queries have no camera here (views of agents not placed in L{agent}; "
+        "give --transform).\n"
+        if qv.left_out
+        else ""
+    )
     return f"""
 Query views (--query-views): {len(qv.cameras)} evaluation cameras, the query views of agent(s)
-{', '.join(agents)} answered with agent {agent}'s map, posed in L{agent} ({how}).
+{", ".join(agents)} answered with agent {agent}'s map, posed in L{agent} ({how}).
 Names frame_00001, frame_00002, ... (j + 1, in the order A's v000, v001, ..., then B's), images
 query_views/images/frame_NNNNN.png (copies of agent_<Y>/query_views/rgb/vNNN.png). Cameras in
 {where}.
 query_views/query_views.json: each camera's name, agent, view, pose T_L_C and the queries asked
 there (ids and texts); query_views/view_order.txt: its 'AGENT VIEW' per camera, for
-`coquad adapt METHOD OUT --data DATA --scene {scene.key} --setting {'|'.join(served)} --view-order
-query_views/view_order.txt`. Map settings served: {', '.join(served)}.{left}
+`coquad adapt METHOD OUT --data DATA --scene {scene.key} --setting {"|".join(served)} --view-order
+query_views/view_order.txt`. Map settings served: {", ".join(served)}.{left}
 """
 
 
-def _write_colmap_text(sp: Path, cam: Camera, fx: float, fy: float, cx: float, cy: float,
-                       T: np.ndarray, names: list[str], xyz: np.ndarray,
-                       rgb: np.ndarray) -> None:
+def _write_colmap_text(
+    sp: Path,
+    cam: Camera,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    T: np.ndarray,
+    names: list[str],
+    xyz: np.ndarray,
+    rgb: np.ndarray,
+) -> None:
     r = repr
     (sp / "cameras.txt").write_text(
         "# Camera list with one line of data per camera:\n"
@@ -644,15 +757,16 @@ def _write_colmap_text(sp: Path, cam: Camera, fx: float, fy: float, cx: float, c
             f.writelines(
                 f"{k} {x:.9g} {y:.9g} {z:.9g} {cr} {cg} {cb} 0\n"
                 for k, (x, y, z), (cr, cg, cb) in zip(
-                    ids[s:s + chunk].tolist(), xyz[s:s + chunk].tolist(), rgb[s:s + chunk].tolist()
+                    ids[s : s + chunk].tolist(), xyz[s : s + chunk].tolist(), rgb[s : s + chunk].tolist()
                 )
             )
 
 
 def _write_ply(path: Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
     """Binary little-endian PLY, x y z float32 + red green blue uchar (what nerfstudio/open3d read)."""
-    v = np.empty(len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                  ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    v = np.empty(
+        len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    )
     v["x"], v["y"], v["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     v["red"], v["green"], v["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
     header = (
@@ -667,15 +781,30 @@ def _write_ply(path: Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
         f.write(v.tobytes())
 
 
-def _readme(fmt: str, scene: Scene, agent: str, cam: Camera, fx: float, fy: float, cx: float, cy: float,
-            n_frames: int, n_points: int, points_per_frame: int, rng_seed: int, command: str | None) -> str:
+def _readme(
+    fmt: str,
+    scene: Scene,
+    agent: str,
+    cam: Camera,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    n_frames: int,
+    n_points: int,
+    points_per_frame: int,
+    rng_seed: int,
+    command: str | None,
+) -> str:
     manifest = scene.root / "coquad.json"
     sha = sha256_file(manifest) if manifest.is_file() else "(no manifest)"
     K = np.asarray(cam.K, dtype=float)
     if command is None:
         fn = "export_colmap" if fmt == "colmap" else "export_nerfstudio"
-        command = (f"interop.export.{fn}(Scene({str(scene.root)!r}, {scene.split!r}, {scene.name!r}), "
-                   f"{agent!r}, out, points_per_frame={points_per_frame}, rng_seed={rng_seed})")
+        command = (
+            f"interop.export.{fn}(Scene({str(scene.root)!r}, {scene.split!r}, {scene.name!r}), "
+            f"{agent!r}, out, points_per_frame={points_per_frame}, rng_seed={rng_seed})"
+        )
     common = f"""CoQuad-Ref export ({fmt}) of scene {scene.key}, agent {agent}
 
 Produced by: {command}
@@ -709,7 +838,9 @@ Points: {n_points} points, up to {points_per_frame} valid depth pixels per frame
 (seed {rng_seed}), back-projected into L{agent} and coloured from the RGB.
 """
     if fmt == "colmap":
-        return common + """
+        return (
+            common
+            + """
 COLMAP text model: sparse/0/cameras.txt (one PINHOLE camera: fx fy cx cy as above),
 sparse/0/images.txt (IMAGE_ID = frame index + 1, world-to-camera QW QX QY QZ TX TY TZ, i.e. the
 inverse of T_L_C, camera centre = -R^T t; the POINTS2D line of every image is empty),
@@ -718,7 +849,10 @@ Images are in images/, as COLMAP's and 3DGS's loaders expect (`-s <this folder>`
 Note: the original 3DGS reads only the focal lengths of a PINHOLE camera and assumes the principal
 point at the image centre; on first use it writes sparse/0/points3D.ply next to points3D.txt.
 """
-    return common + """
+        )
+    return (
+        common
+        + """
 nerfstudio: transforms.json with shared intrinsics (camera_model OPENCV, zero distortion, fl_x fl_y
 cx cy w h as above) and per frame file_path, depth_file_path and transform_matrix = camera-to-L in
 the OpenGL/Blender camera axes (x right, y up, z back) = T_L_C * diag(1, -1, -1, 1). No
@@ -727,3 +861,4 @@ from its dataparser option --depth-unit-scale-factor, whose default is 0.001 (mi
 sparse_pc.ply (ply_file_path) holds the points for splatfacto's initialisation. masks2d are listed
 as masks2d_path, not mask_path: nerfstudio would read mask_path as a binary keep-mask.
 """
+    )

@@ -81,8 +81,9 @@ def transform_between(scene: Scene, T_to_A: dict[str, Sim3], src: str, dst: str)
     return T_to_A[dst].inverse() @ T_to_A[src]
 
 
-def query_view_cameras(scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None = None
-                       ) -> tuple[list[QueryViewCamera], list[Query]]:
+def query_view_cameras(
+    scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None = None
+) -> tuple[list[QueryViewCamera], list[Query]]:
     """The evaluation cameras of the query views answered with `agent`'s map, and the queries
     left without one.
 
@@ -106,14 +107,25 @@ def query_view_cameras(scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None 
             view = view_name(v)
             T = traj.pose(v)
             S = S_to_X.get(a)
-            cams.append(QueryViewCamera(len(cams), a, view, T if S is None else S.apply_to_pose(T),
-                                        scene.camera(a), tuple(by_view.pop((a, view), ())), S is not None))
+            cams.append(
+                QueryViewCamera(
+                    len(cams),
+                    a,
+                    view,
+                    T if S is None else S.apply_to_pose(T),
+                    scene.camera(a),
+                    tuple(by_view.pop((a, view), ())),
+                    S is not None,
+                )
+            )
     left = [q for q in scene.queries() if (q.agent, q.view) in by_view]
     for q in left:
         if q.agent in agents:  # a view the scene does not have: a broken queries.json
             n = scene.info.agents[q.agent].num_query_views
-            raise QueryViewError(f"{scene.dir / 'queries.json'}: query {q.query_id!r} asks from view "
-                                 f"{q.view!r} of agent {q.agent}, which has {n} query view(s)")
+            raise QueryViewError(
+                f"{scene.dir / 'queries.json'}: query {q.query_id!r} asks from view "
+                f"{q.view!r} of agent {q.agent}, which has {n} query view(s)"
+            )
     return cams, left
 
 
@@ -122,9 +134,10 @@ def query_view_cameras(scene: Scene, agent: str, T_to_A: dict[str, Sim3] | None 
 
 def format_view_order(scene_key: str, views: list[tuple[str, str]]) -> str:
     """The text of `view_order.txt`: a comment, then one `AGENT VIEW` per camera, in camera order."""
-    return (f"# query views of {scene_key} in the order of the cameras frame_00001, frame_00002, ... of this "
-            "export\n# (coquad adapt ... --view-order this file)\n"
-            + "".join(f"{a} {v}\n" for a, v in views))
+    return (
+        f"# query views of {scene_key} in the order of the cameras frame_00001, frame_00002, ... of this "
+        "export\n# (coquad adapt ... --view-order this file)\n" + "".join(f"{a} {v}\n" for a, v in views)
+    )
 
 
 def write_view_order(path: str | Path, scene_key: str, views: list[tuple[str, str]]) -> Path:

@@ -1,4 +1,5 @@
 """`coquad leaderboard [RESULTS...] [--reported] --format md|latex|csv|html [--out FILE] [--plots DIR]`."""
+
 from __future__ import annotations
 
 import argparse
@@ -26,7 +27,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 leaderboard = Command(
-    "the paper's tables from results.json files and the published numbers", _arguments, _run,
+    "the paper's tables from results.json files and the published numbers",
+    _arguments,
+    _run,
     description="Tables like the CoRef-GS paper's (registration, referring per scene, local vs fused, breakdowns) "
-                "from results.json files, beside the published numbers (--reported), in Markdown, LaTeX "
-                "(booktabs), tidy CSV or a standalone HTML page.")
+    "from results.json files, beside the published numbers (--reported), in Markdown, LaTeX "
+    "(booktabs), tidy CSV or a standalone HTML page.",
+)

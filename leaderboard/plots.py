@@ -1,6 +1,7 @@
 """Matplotlib bar charts of the leaderboard tables, drawn by one function (`bar_chart`): per-scene
 bars per method (the referring tables) and the cooperative gain; PNG files for `--plots`, inline
 SVG for the HTML page."""
+
 from __future__ import annotations
 
 import html
@@ -17,8 +18,9 @@ if TYPE_CHECKING:
 GAIN_TITLE = "Cooperative gain: Fused - max(Local A, Local B)"
 
 
-def bar_chart(title: str, categories: list[str], series: list[tuple[str, list]], ylabel: str,
-              rotate: bool = False) -> Figure:
+def bar_chart(
+    title: str, categories: list[str], series: list[tuple[str, list]], ylabel: str, rotate: bool = False
+) -> Figure:
     """Grouped bars: one group per category, one bar per series (name, a value per category; None
     draws no bar), a line at zero, the legend below. A Figure of its own (no pyplot state)."""
     import textwrap
@@ -59,7 +61,7 @@ def figure_svg(fig: Figure, label: str = "", ids: str = "") -> str:
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "coquad-leaderboard"}):
         fig.savefig(buf, format="svg", metadata={"Date": None})
     text = buf.getvalue()
-    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text[text.index("<svg"):], flags=re.S)
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text[text.index("<svg") :], flags=re.S)
     if ids:
         text = re.sub(r'(\bid="|xlink:href="#|url\(#)', lambda m: m.group(1) + ids, text)
     if label:
@@ -74,15 +76,24 @@ def _save_png(fig: Figure, out: str | Path) -> Path:
 
 
 def _per_scene(table: Table, title: str, rows: list[tuple[str, Row]], metric: str) -> Figure:
-    return bar_chart(title, [c.name for c in table.columns], [(name, [c.value for c in r.cells]) for name, r in rows],
-                     f"{metric} (%)")
+    return bar_chart(
+        title,
+        [c.name for c in table.columns],
+        [(name, [c.value for c in r.cells]) for name, r in rows],
+        f"{metric} (%)",
+    )
 
 
 def _gain(table: Table) -> Figure:
     rows = [r for _, r in table.rows()]
     names = [" / ".join(x for x in r.labels[:2] if x != "–") for r in rows]
-    return bar_chart(GAIN_TITLE, names, [("mIoU gain", [r.cells[6].value for r in rows]),
-                                         ("mAcc gain", [r.cells[7].value for r in rows])], "points", rotate=True)
+    return bar_chart(
+        GAIN_TITLE,
+        names,
+        [("mIoU gain", [r.cells[6].value for r in rows]), ("mAcc gain", [r.cells[7].value for r in rows])],
+        "points",
+        rotate=True,
+    )
 
 
 def page_charts(table: Table) -> list[str]:
@@ -106,8 +117,12 @@ def page_charts(table: Table) -> list[str]:
 def plot_per_scene(table: Table, out: str | Path, metric: str = "mIoU") -> Path:
     """Grouped bars: one group per scene column (and Mean), one bar per method, for `metric`
     (published rows marked "(paper)")."""
-    rows = [(r.labels[0] + ("" if sec.source == REPRODUCED else " (paper)"), r)
-            for sec in table.sections for r in sec.rows if r.labels[1] == metric]
+    rows = [
+        (r.labels[0] + ("" if sec.source == REPRODUCED else " (paper)"), r)
+        for sec in table.sections
+        for r in sec.rows
+        if r.labels[1] == metric
+    ]
     return _save_png(_per_scene(table, f"{table.title}: {metric} per scene", rows, metric), out)
 
 

@@ -1,6 +1,7 @@
 """The leaderboard in four formats, each table's DataFrame rendered by pandas: Markdown
 (`DataFrame.to_markdown`), LaTeX and HTML (`Styler.to_latex`, `Styler.to_html`), tidy CSV
 (`DataFrame.to_csv`); and `render` / `write`, the library functions of `coquad leaderboard`."""
+
 from __future__ import annotations
 
 import html
@@ -30,8 +31,9 @@ def _label_columns(frame: pd.DataFrame, names: list[str]) -> pd.DataFrame:
     import pandas as pd
 
     grouped = frame.columns.nlevels > 1
-    labels = pd.DataFrame({("", n) if grouped else n: frame.index.get_level_values(n) for n in names},
-                          index=frame.index)
+    labels = pd.DataFrame(
+        {("", n) if grouped else n: frame.index.get_level_values(n) for n in names}, index=frame.index
+    )
     return pd.concat([labels, frame], axis=1)
 
 
@@ -42,11 +44,10 @@ def _styler(t: Table, frame: pd.DataFrame, n_labels: int, na_rep: str, **kw) -> 
     from pandas.io.formats.style import Styler
 
     st = Styler(frame, **kw)
-    dec = t.decimals().to_numpy()        # rows in the order of `frame`, whatever its index levels
+    dec = t.decimals().to_numpy()  # rows in the order of `frame`, whatever its index levels
     for j in range(dec.shape[1]):
         for d in sorted(set(dec[:, j])):
-            st.format(f"{{:.{d}f}}", subset=(frame.index[dec[:, j] == d], [frame.columns[n_labels + j]]),
-                      na_rep=na_rep)
+            st.format(f"{{:.{d}f}}", subset=(frame.index[dec[:, j] == d], [frame.columns[n_labels + j]]), na_rep=na_rep)
     best = t.best().to_numpy()
     css = [[""] * n_labels + [BOLD if b else "" for b in row] for row in best]
     st.apply(lambda df: pd.DataFrame(css, index=df.index, columns=df.columns), axis=None)
@@ -54,6 +55,7 @@ def _styler(t: Table, frame: pd.DataFrame, n_labels: int, na_rep: str, **kw) -> 
 
 
 # ------------------------------------------------------------------ Markdown
+
 
 def _markdown_table(t: Table) -> str:
     """The table by DataFrame.to_markdown (tabulate's pipe table): labels left, values right,
@@ -67,8 +69,12 @@ def _markdown_table(t: Table) -> str:
     shown = shown.reset_index()
     for n in t.label_names:
         shown[n] = shown[n].str.replace("|", "\\|", regex=False)
-    return shown.to_markdown(index=False, tablefmt="pipe", disable_numparse=True,
-                             colalign=["left"] * len(t.label_names) + ["right"] * len(t.columns))
+    return shown.to_markdown(
+        index=False,
+        tablefmt="pipe",
+        disable_numparse=True,
+        colalign=["left"] * len(t.label_names) + ["right"] * len(t.columns),
+    )
 
 
 def to_markdown(tables: list[Table], notes: list[str] = ()) -> str:
@@ -84,8 +90,19 @@ def to_markdown(tables: list[Table], notes: list[str] = ()) -> str:
 
 # for pdflatex without extra packages: what Styler's escape="latex" leaves alone (OT1 prints < > as ¡ ¿)
 _TEX_UNICODE = {"–": "--", DOWN: r"$\downarrow$", "×": r"$\times$", "<": r"$<$", ">": r"$>$"}
-_TEX = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-        "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}", **_TEX_UNICODE}
+_TEX = {
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "\\": r"\textbackslash{}",
+    **_TEX_UNICODE,
+}
 
 
 def tex_escape(s: str) -> str:
@@ -105,39 +122,67 @@ def _latex_table(t: Table) -> str:
     frame = t.frame()
     frame = _label_columns(frame, rest).reorder_levels(groups + rest)
     st = _styler(t, frame, len(rest), _tex_unicode(MISSING))
-    st.format(escape="latex", formatter=_tex_unicode, subset=list(frame.columns[:len(rest)]))
+    st.format(escape="latex", formatter=_tex_unicode, subset=list(frame.columns[: len(rest)]))
     st.format_index(escape="latex", formatter=_tex_unicode, axis="index")
     st.format_index(escape="latex", formatter=_tex_unicode, axis="columns")
     st.map_index(lambda v: BOLD, axis="columns")
     st.map_index(lambda v: "font-style: italic;", axis="index", level=0)
     st.hide(axis="index", names=True)
     st.hide(axis="index", level=list(range(len(groups), frame.index.nlevels)))
-    tex = st.to_latex(hrules=True, column_format="l" * (len(groups) + len(rest)) + "|" + "c" * len(t.columns),
-                      multicol_align="c", multirow_align="naive", clines="all;data", convert_css=True)
+    tex = st.to_latex(
+        hrules=True,
+        column_format="l" * (len(groups) + len(rest)) + "|" + "c" * len(t.columns),
+        multicol_align="c",
+        multirow_align="naive",
+        clines="all;data",
+        convert_css=True,
+    )
     # pandas also rules off the last group, which would double the bottom rule
     return re.sub(r"\n\\cline[^\n]*(?=\n\\bottomrule)", "", tex)
 
 
 def to_latex(tables: list[Table], notes: list[str] = ()) -> str:
     """A file to \\input into a paper: needs \\usepackage{booktabs} (and graphicx for \\resizebox)."""
-    out = ["% CoQuad-Ref leaderboard, generated by `coquad leaderboard --format latex`.",
-           "% Requires \\usepackage{booktabs} and \\usepackage{graphicx} in the preamble.",
-           "% Rows under 'reproduced with coquad' were computed by coquad from results.json files;",
-           "% rows under 'reported in the CoRef-GS paper' are the paper's published numbers."]
+    out = [
+        "% CoQuad-Ref leaderboard, generated by `coquad leaderboard --format latex`.",
+        "% Requires \\usepackage{booktabs} and \\usepackage{graphicx} in the preamble.",
+        "% Rows under 'reproduced with coquad' were computed by coquad from results.json files;",
+        "% rows under 'reported in the CoRef-GS paper' are the paper's published numbers.",
+    ]
     out += [f"% disagreement in the published numbers: {n}" for n in notes]
     for t in tables:
         # the float around pandas' tabular: scaled to the text width, caption and label below
-        out += ["", r"\begin{table}[t]", r"\centering", r"\scriptsize", r"\resizebox{\linewidth}{!}{%",
-                _latex_table(t).rstrip("\n") + "%", "}",
-                r"\caption{\textbf{%s.} %s}" % (tex_escape(t.title), tex_escape(t.caption)),
-                r"\label{tab:coquad-%s}" % t.key.replace("_", "-"), r"\end{table}"]
+        out += [
+            "",
+            r"\begin{table}[t]",
+            r"\centering",
+            r"\scriptsize",
+            r"\resizebox{\linewidth}{!}{%",
+            _latex_table(t).rstrip("\n") + "%",
+            "}",
+            rf"\caption{{\textbf{{{tex_escape(t.title)}.}} {tex_escape(t.caption)}}}",
+            r"\label{{tab:coquad-{}}}".format(t.key.replace("_", "-")),
+            r"\end{table}",
+        ]
     return "\n".join(out) + "\n"
 
 
 # ------------------------------------------------------------------ CSV (tidy)
 
-CSV_COLUMNS = ["source", "table", "method", "split", "scene", "setting", "mask", "group", "metric",
-               "value", "unit", "provenance"]
+CSV_COLUMNS = [
+    "source",
+    "table",
+    "method",
+    "split",
+    "scene",
+    "setting",
+    "mask",
+    "group",
+    "metric",
+    "value",
+    "unit",
+    "provenance",
+]
 _REG_UNITS = {"rot_deg": "deg", "tdir_deg": "deg", "scale_err": "|log scale ratio|", "ate_rmse": "m"}
 
 
@@ -145,17 +190,45 @@ def tidy_rows(results: list[Result], reported: list[dict] | None) -> list[dict]:
     """One row per method x split x scene x metric (scene 'mean' = split level); percent values."""
     rows = []
     for r in reported or []:
-        rows.append({"source": "reported", "table": r["table"], "method": r["method"], "split": r["split"],
-                     "scene": r["scene"], "setting": "", "mask": "", "group": "", "metric": r["metric"],
-                     "value": r["value"], "unit": r["unit"], "provenance": r["provenance"]})
+        rows.append(
+            {
+                "source": "reported",
+                "table": r["table"],
+                "method": r["method"],
+                "split": r["split"],
+                "scene": r["scene"],
+                "setting": "",
+                "mask": "",
+                "group": "",
+                "metric": r["metric"],
+                "value": r["value"],
+                "unit": r["unit"],
+                "provenance": r["provenance"],
+            }
+        )
     for res in results:
-        base = {"source": "reproduced", "table": "", "method": res.name,
-                "provenance": f"reproduced with coquad from {res.path}"}
+        base = {
+            "source": "reproduced",
+            "table": "",
+            "method": res.name,
+            "provenance": f"reproduced with coquad from {res.path}",
+        }
 
         def add(split, scene, metric, value, unit, setting="", mask="", group=""):
             if value is not None:
-                rows.append({**base, "split": split, "scene": scene, "setting": setting, "mask": mask,
-                             "group": group, "metric": metric, "value": value, "unit": unit})
+                rows.append(
+                    {
+                        **base,
+                        "split": split,
+                        "scene": scene,
+                        "setting": setting,
+                        "mask": mask,
+                        "group": group,
+                        "metric": metric,
+                        "value": value,
+                        "unit": unit,
+                    }
+                )
 
         def add_ref(split, scene, ref):
             for setting, masks in (ref or {}).items():
@@ -228,11 +301,17 @@ def _html_table(t: Table) -> str:
     st = _styler(t, frame, nl, MISSING, uuid=t.key, cell_ids=False)
     st.format(escape="html", subset=list(frame.columns[:nl]))
     st.format_index(escape="html", axis="columns")
-    st.map_index(lambda v: "text-align: left;" if v in t.label_names else "", axis="columns",
-                 level=frame.columns.nlevels - 1)
+    st.map_index(
+        lambda v: "text-align: left;" if v in t.label_names else "", axis="columns", level=frame.columns.nlevels - 1
+    )
     secs = [(i, sec.source) for i, sec in enumerate(t.sections) for _ in sec.rows]
-    st.set_td_classes(pd.DataFrame([[f"sec{i}" + (" lab" if j < nl else "") for j in range(frame.shape[1])]
-                                    for i, _ in secs], index=frame.index, columns=frame.columns))
+    st.set_td_classes(
+        pd.DataFrame(
+            [[f"sec{i}" + (" lab" if j < nl else "") for j in range(frame.shape[1])] for i, _ in secs],
+            index=frame.index,
+            columns=frame.columns,
+        )
+    )
     green = [[_REPRODUCED_CSS if src == REPRODUCED else ""] * frame.shape[1] for _, src in secs]
     st.apply(lambda df: pd.DataFrame(green, index=df.index, columns=df.columns), axis=None)
     st.hide(axis="index")
@@ -245,13 +324,24 @@ def to_html(tables: list[Table], notes: list[str] = ()) -> str:
     from .plots import page_charts
 
     e = html.escape
-    out = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
-           "<title>CoQuad-Ref leaderboard</title>", f"<style>{_STYLE}</style>",
-           f"<script>{_SCRIPT}</script>", "</head>", "<body>", "<h1>CoQuad-Ref leaderboard</h1>",
-           ("<p>Rows marked <em>reproduced with coquad</em> (green) were computed by coquad from "
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        "<title>CoQuad-Ref leaderboard</title>",
+        f"<style>{_STYLE}</style>",
+        f"<script>{_SCRIPT}</script>",
+        "</head>",
+        "<body>",
+        "<h1>CoQuad-Ref leaderboard</h1>",
+        (
+            "<p>Rows marked <em>reproduced with coquad</em> (green) were computed by coquad from "
             "results.json files; rows marked <em>reported in the CoRef-GS paper</em> are the published "
             "numbers. Click a column header to sort (each block sorts on its own). Bold: best of the "
-            f"column within its block; {DOWN}: lower is better.</p>")]
+            f"column within its block; {DOWN}: lower is better.</p>"
+        ),
+    ]
     for t in tables:
         out.append(f'<h2 id="{e(t.key)}">{e(t.title)}</h2>')
         out.append(_html_table(t).strip())
@@ -259,13 +349,15 @@ def to_html(tables: list[Table], notes: list[str] = ()) -> str:
         if charts:
             out.append(f'<div class="charts">{"".join(charts)}</div>')
     if notes:
-        out.append("<h2>Published numbers that disagree</h2><ul>"
-                   + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>")
+        out.append(
+            "<h2>Published numbers that disagree</h2><ul>" + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>"
+        )
     out += ["</body>", "</html>"]
     return "\n".join(out) + "\n"
 
 
 # ------------------------------------------------------------------ the library functions
+
 
 def _inputs(results: list[str], reported: bool) -> tuple[list[Result], list[dict] | None]:
     res = load_results(list(results or []))
@@ -298,8 +390,9 @@ def render(results: list[str], reported: bool, fmt: str) -> str:
     return _render(*_inputs(results, reported), fmt)
 
 
-def write(results: list[str], reported: bool, fmt: str, out: str | Path | None = None,
-          plots: str | Path | None = None) -> list[Path]:
+def write(
+    results: list[str], reported: bool, fmt: str, out: str | Path | None = None, plots: str | Path | None = None
+) -> list[Path]:
     """Write the leaderboard in format `fmt` to the file `out` (atomically) if given, and the
     matplotlib plots (per-scene bars per method, the cooperative gain, PNG) into the folder `plots`
     if given. Returns the files written, the leaderboard first. Raises LeaderboardError."""

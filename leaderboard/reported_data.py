@@ -13,6 +13,7 @@ published digits (read it as text to know how many decimals the paper printed). 
 ``S1``… for per-scene values and ``mean`` for split-level numbers; ``split`` is empty where the
 paper does not say.
 """
+
 from __future__ import annotations
 
 import csv
@@ -25,10 +26,16 @@ from coquad.errors import CoquadError
 
 REPORTED_CSV = Path(__file__).with_name("reported") / "paper_reported.csv"
 COLUMNS = ["table", "split", "method", "scene", "metric", "value", "unit", "provenance"]
-_UNIT = {"mIoU": "%", "mAcc": "%", "rot_deg": "deg", "tdir_deg": "deg", "ate_rmse": "scene units",
-         "relative_percent": "%"}
+_UNIT = {
+    "mIoU": "%",
+    "mAcc": "%",
+    "rot_deg": "deg",
+    "tdir_deg": "deg",
+    "ate_rmse": "scene units",
+    "relative_percent": "%",
+}
 _TABLE_NO = {"1": "1", "2": "2", "3a": "3", "3b": "3", "4a": "4", "4b": "4"}
-_ABL_SPLIT = {"4a": "sim"}   # Table 4a: "on the simulation split"; 3a/3b/4b do not say
+_ABL_SPLIT = {"4a": "sim"}  # Table 4a: "on the simulation split"; 3a/3b/4b do not say
 
 
 class LeaderboardError(CoquadError):
@@ -41,9 +48,16 @@ def _read(path: Path) -> list[dict]:
 
 
 def _row(table, split, method, scene, metric, value):
-    return {"table": table, "split": split, "method": method, "scene": scene, "metric": metric,
-            "value": value.strip(), "unit": _UNIT[metric],
-            "provenance": f"reported in the CoRef-GS paper, Table {_TABLE_NO[table]}"}
+    return {
+        "table": table,
+        "split": split,
+        "method": method,
+        "scene": scene,
+        "metric": metric,
+        "value": value.strip(),
+        "unit": _UNIT[metric],
+        "provenance": f"reported in the CoRef-GS paper, Table {_TABLE_NO[table]}",
+    }
 
 
 def build_reported(src_dir: str | Path, out: str | Path = REPORTED_CSV) -> Path:
@@ -90,14 +104,17 @@ def load_reported(path: str | Path = REPORTED_CSV) -> list[dict]:
 @dataclass
 class Disagreement:
     """Published numbers that do not agree beyond rounding."""
+
     what: str
     published: float
     expected: float
     tolerance: float
 
     def __str__(self) -> str:
-        return (f"{self.what}: published {self.published:g}, expected {self.expected:.4g} "
-                f"(|diff| {abs(self.published - self.expected):.4g} > rounding {self.tolerance:.3g})")
+        return (
+            f"{self.what}: published {self.published:g}, expected {self.expected:.4g} "
+            f"(|diff| {abs(self.published - self.expected):.4g} > rounding {self.tolerance:.3g})"
+        )
 
 
 def _half_ulp(decimals: int) -> float:
@@ -122,8 +139,11 @@ def check_reported(rows: list[dict] | None = None) -> list[Disagreement]:
         calc = sum(c["value"] for c in scenes) / len(scenes)
         tol = _half_ulp(mean["decimals"]) + _half_ulp(min(c["decimals"] for c in scenes)) + 1e-9
         if abs(calc - mean["value"]) > tol:
-            out.append(Disagreement(f"Table 2 {split} {method} {metric} Mean vs mean of S1..S{len(scenes)}",
-                                    mean["value"], calc, tol))
+            out.append(
+                Disagreement(
+                    f"Table 2 {split} {method} {metric} Mean vs mean of S1..S{len(scenes)}", mean["value"], calc, tol
+                )
+            )
 
     def get(table, method, metric):
         for r in rows:
@@ -131,13 +151,27 @@ def check_reported(rows: list[dict] | None = None) -> list[Disagreement]:
                 return r
         return None
 
-    pairs = [(("1", "CoRef-GS", m), ("4a", "w/ PO", m), f"Table 1 CoRef-GS sim {m} vs Table 4a w/ PO {m}")
-             for m in ("rot_deg", "tdir_deg", "ate_rmse")]
-    pairs += [(("3b", "Cooperative aligned map", m), ("4b", "full", m),
-               f"Table 3b cooperative {m} vs Table 4b full {m}") for m in ("mIoU", "mAcc")]
+    pairs = [
+        (("1", "CoRef-GS", m), ("4a", "w/ PO", m), f"Table 1 CoRef-GS sim {m} vs Table 4a w/ PO {m}")
+        for m in ("rot_deg", "tdir_deg", "ate_rmse")
+    ]
+    pairs += [
+        (("3b", "Cooperative aligned map", m), ("4b", "full", m), f"Table 3b cooperative {m} vs Table 4b full {m}")
+        for m in ("mIoU", "mAcc")
+    ]
     for a, b, what in pairs:
-        ra = get(*a) if a[0] != "1" else next((r for r in rows if r["table"] == "1" and r["split"] == "sim"
-                                                and r["method"] == a[1] and r["metric"] == a[2]), None)
+        ra = (
+            get(*a)
+            if a[0] != "1"
+            else next(
+                (
+                    r
+                    for r in rows
+                    if r["table"] == "1" and r["split"] == "sim" and r["method"] == a[1] and r["metric"] == a[2]
+                ),
+                None,
+            )
+        )
         rb = get(*b)
         if ra is None or rb is None:
             continue
@@ -147,7 +181,7 @@ def check_reported(rows: list[dict] | None = None) -> list[Disagreement]:
     return out
 
 
-if __name__ == "__main__":   # pragma: no cover
+if __name__ == "__main__":  # pragma: no cover
     if len(sys.argv) < 2:
         sys.exit("usage: python -m leaderboard.reported_data SRC_DIR [OUT_CSV]")
     p = build_reported(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else REPORTED_CSV)

@@ -6,6 +6,7 @@ value of each column is marked within each section. `Table.frame()` is its DataF
 `leaderboard.render` turns into each format. Percent cells are 100 x the fractions in
 results.json; registration cells are degrees and ATE (metres for coquad, scene units in the paper).
 """
+
 from __future__ import annotations
 
 import math
@@ -21,13 +22,16 @@ if TYPE_CHECKING:
     import pandas as pd
 
 REPRODUCED = "reproduced with coquad"
-SETTING, MASK = "fused", "amodal"     # the official headline numbers (results.json `official`)
+SETTING, MASK = "fused", "amodal"  # the official headline numbers (results.json `official`)
 REG_METRICS = [("rot_deg", "Rot."), ("tdir_deg", "T-dir"), ("ate_rmse", "ATE")]
 SPLIT_NAMES = {"sim": "Simulation", "real": "Real-world"}
-BREAKDOWN = [("kind", "local", "Local"), ("kind", "cooperative", "Cooperative"),
-             ("relation_type", "view-dependent", "View-dep."),
-             ("relation_type", "view-independent", "View-indep."),
-             ("relation_type", "none", "Attribute-only")]
+BREAKDOWN = [
+    ("kind", "local", "Local"),
+    ("kind", "cooperative", "Cooperative"),
+    ("relation_type", "view-dependent", "View-dep."),
+    ("relation_type", "view-independent", "View-indep."),
+    ("relation_type", "none", "Attribute-only"),
+]
 
 
 DOWN = "↓"
@@ -37,7 +41,7 @@ DOWN = "↓"
 class Column:
     name: str
     group: str = ""
-    lower_better: bool | None = False   # None: not ranked (no bold)
+    lower_better: bool | None = False  # None: not ranked (no bold)
 
     @property
     def header(self) -> str:
@@ -59,13 +63,13 @@ class Cell:
 
 @dataclass
 class Row:
-    labels: list[str]          # the label columns' texts (e.g. method, source)
+    labels: list[str]  # the label columns' texts (e.g. method, source)
     cells: list[Cell]
 
 
 @dataclass
 class Section:
-    source: str                # "reported in the CoRef-GS paper, Table N" or REPRODUCED
+    source: str  # "reported in the CoRef-GS paper, Table N" or REPRODUCED
     rows: list[Row] = field(default_factory=list)
 
 
@@ -130,9 +134,11 @@ class Table:
 
 # ------------------------------------------------------------------ inputs
 
+
 @dataclass
 class Result:
     """One results.json: `name` is the row label (method.name, made unique)."""
+
     name: str
     path: str
     data: dict
@@ -186,14 +192,14 @@ def load_results(paths: list[str]) -> list[Result]:
     seen: dict[str, int] = {}
     for r in out:
         seen[r.name] = seen.get(r.name, 0) + 1
-    for r in out:                      # same method name twice: tell them apart by their folder
+    for r in out:  # same method name twice: tell them apart by their folder
         if seen[r.name] > 1:
             r.name = f"{r.name} [{Path(r.path).parent.name}]"
     counts: dict[str, int] = {}
     for r in out:
         counts[r.name] = counts.get(r.name, 0) + 1
     numbered: dict[str, int] = {}
-    for r in out:                      # the same folder name too: a table row needs a unique label
+    for r in out:  # the same folder name too: a table row needs a unique label
         if counts[r.name] > 1:
             numbered[r.name] = numbered.get(r.name, 0) + 1
             r.name = f"{r.name} ({numbered[r.name]})"
@@ -218,6 +224,7 @@ def _rcell(idx, key):
 
 # ------------------------------------------------------------------ builders
 
+
 def registration_table(results: list[Result], reported: list[dict] | None) -> Table:
     splits = []
     if reported:
@@ -231,21 +238,30 @@ def registration_table(results: list[Result], reported: list[dict] | None) -> Ta
         idx, order = _reported_index(reported)
         sec = Section("reported in the CoRef-GS paper, Table 1")
         for m in order.get("1", []):
-            sec.rows.append(Row([m, sec.source], [_rcell(idx, ("1", s, m, "mean", k))
-                                                  for s in splits for k, _ in REG_METRICS]))
+            sec.rows.append(
+                Row([m, sec.source], [_rcell(idx, ("1", s, m, "mean", k)) for s in splits for k, _ in REG_METRICS])
+            )
         sections.append(sec)
     if results:
         sec = Section(REPRODUCED)
         for res in results:
-            sec.rows.append(Row([res.name, REPRODUCED],
-                                [Cell(_get(res.split(s), "registration", k, "mean"), 3)
-                                 for s in splits for k, _ in REG_METRICS]))
+            sec.rows.append(
+                Row(
+                    [res.name, REPRODUCED],
+                    [Cell(_get(res.split(s), "registration", k, "mean"), 3) for s in splits for k, _ in REG_METRICS],
+                )
+            )
         sections.append(sec)
-    return Table("registration", "Gaussian map registration",
-                 "Rot. and T-dir in degrees, ATE RMSE (paper: scene units; coquad: metres); "
-                 "mean over the split's scenes; lower is better. Best per column in bold, "
-                 "within published and within reproduced rows separately.",
-                 ["Method", "Source"], cols, sections).mark_best()
+    return Table(
+        "registration",
+        "Gaussian map registration",
+        "Rot. and T-dir in degrees, ATE RMSE (paper: scene units; coquad: metres); "
+        "mean over the split's scenes; lower is better. Best per column in bold, "
+        "within published and within reproduced rows separately.",
+        ["Method", "Source"],
+        cols,
+        sections,
+    ).mark_best()
 
 
 def referring_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
@@ -261,15 +277,22 @@ def referring_tables(results: list[Result], reported: list[dict] | None) -> list
         pub = None
         if reported:
             idx, order = _reported_index(reported)
-            scenes = list(dict.fromkeys(r["scene"] for r in reported
-                                        if r["table"] == "2" and r["split"] == split and r["scene"] != "mean"))
+            scenes = list(
+                dict.fromkeys(
+                    r["scene"] for r in reported if r["table"] == "2" and r["split"] == split and r["scene"] != "mean"
+                )
+            )
             if scenes:
                 sec = Section("reported in the CoRef-GS paper, Table 2")
                 for metric in ("mIoU", "mAcc"):
                     for m in order.get("2", []):
                         if ("2", split, m, "mean", metric) in idx:
-                            sec.rows.append(Row([m, metric, sec.source],
-                                                [_rcell(idx, ("2", split, m, s, metric)) for s in scenes + ["mean"]]))
+                            sec.rows.append(
+                                Row(
+                                    [m, metric, sec.source],
+                                    [_rcell(idx, ("2", split, m, s, metric)) for s in scenes + ["mean"]],
+                                )
+                            )
                 pub = (scenes, sec)
         rep = None
         scenes_r = list(dict.fromkeys(s for res in results for s in res.scenes_of(split)))
@@ -285,9 +308,11 @@ def referring_tables(results: list[Result], reported: list[dict] | None) -> list
                     sec.rows.append(Row([res.name, metric, REPRODUCED], cells))
             rep = ([_scene_label(s) for s in scenes_r], sec)
         name = SPLIT_NAMES.get(split, split)
-        cap = (f"Referring segmentation per scene, {name.lower()} split: mIoU and mAcc (IoU > 0.25) in %, "
-               f"higher is better; Mean = unweighted mean over scenes. coquad rows: {SETTING} setting, "
-               f"{MASK} masks. Best per column in bold within each block.")
+        cap = (
+            f"Referring segmentation per scene, {name.lower()} split: mIoU and mAcc (IoU > 0.25) in %, "
+            f"higher is better; Mean = unweighted mean over scenes. coquad rows: {SETTING} setting, "
+            f"{MASK} masks. Best per column in bold within each block."
+        )
         # bold within each metric block: split sections by metric
         parts = [p for p in (pub, rep) if p]
         if len(parts) == 2 and parts[0][0] == parts[1][0]:
@@ -305,9 +330,17 @@ def referring_tables(results: list[Result], reported: list[dict] | None) -> list
             published = secs[0].source != REPRODUCED
             suffix = "" if len(groups) == 1 else (" (published)" if published else " (reproduced)")
             key = "" if len(groups) == 1 else ("_reported" if published else "_reproduced")
-            tables.append(Table(f"referring_{split}{key}", f"Referring segmentation, {name}{suffix}", cap,
-                                ["Method", "Metric", "Source"], cols, split_secs,
-                                ("Source", "Metric")).mark_best())
+            tables.append(
+                Table(
+                    f"referring_{split}{key}",
+                    f"Referring segmentation, {name}{suffix}",
+                    cap,
+                    ["Method", "Metric", "Source"],
+                    cols,
+                    split_secs,
+                    ("Source", "Metric"),
+                ).mark_best()
+            )
     return tables
 
 
@@ -332,24 +365,44 @@ def cooperation_table(results: list[Result], reported: list[dict] | None) -> Tab
         g = lambda m, k: (idx.get(("3b", "", m, "mean", k)) or {}).get("value")
         if g("Cooperative aligned map", "mIoU") is not None:
             src = "reported in the CoRef-GS paper, Table 3"
-            sections.append(Section(src, [row(["CoRef-GS", "–", src],
-                                              [g("Agent A local map", "mIoU"), g("Agent A local map", "mAcc")],
-                                              [g("Agent B local map", "mIoU"), g("Agent B local map", "mAcc")],
-                                              [g("Cooperative aligned map", "mIoU"),
-                                               g("Cooperative aligned map", "mAcc")], 2)]))
+            sections.append(
+                Section(
+                    src,
+                    [
+                        row(
+                            ["CoRef-GS", "–", src],
+                            [g("Agent A local map", "mIoU"), g("Agent A local map", "mAcc")],
+                            [g("Agent B local map", "mIoU"), g("Agent B local map", "mAcc")],
+                            [g("Cooperative aligned map", "mIoU"), g("Cooperative aligned map", "mAcc")],
+                            2,
+                        )
+                    ],
+                )
+            )
     if results:
         sec = Section(REPRODUCED)
         for res in results:
             for split in res.splits():
                 ref = lambda st, k: _pct(_get(res.split(split), "referring", st, MASK, k))
-                sec.rows.append(row([res.name, split, REPRODUCED], [ref("A", "mIoU"), ref("A", "mAcc")],
-                                    [ref("B", "mIoU"), ref("B", "mAcc")],
-                                    [ref(SETTING, "mIoU"), ref(SETTING, "mAcc")], 1))
+                sec.rows.append(
+                    row(
+                        [res.name, split, REPRODUCED],
+                        [ref("A", "mIoU"), ref("A", "mAcc")],
+                        [ref("B", "mIoU"), ref("B", "mAcc")],
+                        [ref(SETTING, "mIoU"), ref(SETTING, "mAcc")],
+                        1,
+                    )
+                )
         sections.append(sec)
-    return Table("cooperation", "Local maps vs cooperative (fused) map",
-                 "mIoU / mAcc in %, higher is better; Gain = Fused - max(Local A, Local B), in points. "
-                 f"coquad rows: {MASK} masks, split mean over scenes.",
-                 ["Method", "Split", "Source"], cols, sections).mark_best()
+    return Table(
+        "cooperation",
+        "Local maps vs cooperative (fused) map",
+        "mIoU / mAcc in %, higher is better; Gain = Fused - max(Local A, Local B), in points. "
+        f"coquad rows: {MASK} masks, split mean over scenes.",
+        ["Method", "Split", "Source"],
+        cols,
+        sections,
+    ).mark_best()
 
 
 def breakdown_table(results: list[Result]) -> Table:
@@ -360,14 +413,26 @@ def breakdown_table(results: list[Result]) -> Table:
     for res in results:
         for split in res.splits():
             bd = (res.split(split).get("referring", {}).get(SETTING, {}).get(MASK, {}) or {}).get("breakdown", {})
-            sec.rows.append(Row([res.name, split, REPRODUCED],
-                                [Cell(_pct(_get(bd, grp, val, metric)))
-                                 for metric in ("mIoU", "mAcc") for grp, val, _ in BREAKDOWN]))
-    return Table("breakdown", "Breakdown by query kind and relation type",
-                 "mIoU / mAcc in %, higher is better; mean over the scenes that have such queries "
-                 f"({SETTING} setting, {MASK} masks). Attribute-only = no spatial relation. "
-                 "'–': no such query in the split.",
-                 ["Method", "Split", "Source"], cols, [sec] if results else []).mark_best()
+            sec.rows.append(
+                Row(
+                    [res.name, split, REPRODUCED],
+                    [
+                        Cell(_pct(_get(bd, grp, val, metric)))
+                        for metric in ("mIoU", "mAcc")
+                        for grp, val, _ in BREAKDOWN
+                    ],
+                )
+            )
+    return Table(
+        "breakdown",
+        "Breakdown by query kind and relation type",
+        "mIoU / mAcc in %, higher is better; mean over the scenes that have such queries "
+        f"({SETTING} setting, {MASK} masks). Attribute-only = no spatial relation. "
+        "'–': no such query in the split.",
+        ["Method", "Split", "Source"],
+        cols,
+        [sec] if results else [],
+    ).mark_best()
 
 
 def ablation_tables(reported: list[dict]) -> list[Table]:
@@ -375,25 +440,44 @@ def ablation_tables(reported: list[dict]) -> list[Table]:
     idx, order = _reported_index(reported)
     out = []
     src = "reported in the CoRef-GS paper, Table 4"
-    rows = [Row([m, src], [_rcell(idx, ("4a", "sim", m, "mean", k)) for k, _ in REG_METRICS])
-            for m in order.get("4a", [])]
+    rows = [
+        Row([m, src], [_rcell(idx, ("4a", "sim", m, "mean", k)) for k, _ in REG_METRICS]) for m in order.get("4a", [])
+    ]
     if rows:
-        out.append(Table("ablation_po", "Ablation: photometric optimisation (simulation)",
-                         "Rot./T-dir in degrees, ATE in scene units; lower is better.", ["Setting", "Source"],
-                         [Column(lab, "", True) for _, lab in REG_METRICS], [Section(src, rows)]).mark_best())
-    rows = [Row([m, src], [_rcell(idx, ("4b", "", m, "mean", k)) for k in ("mIoU", "mAcc")])
-            for m in order.get("4b", [])]
+        out.append(
+            Table(
+                "ablation_po",
+                "Ablation: photometric optimisation (simulation)",
+                "Rot./T-dir in degrees, ATE in scene units; lower is better.",
+                ["Setting", "Source"],
+                [Column(lab, "", True) for _, lab in REG_METRICS],
+                [Section(src, rows)],
+            ).mark_best()
+        )
+    rows = [
+        Row([m, src], [_rcell(idx, ("4b", "", m, "mean", k)) for k in ("mIoU", "mAcc")]) for m in order.get("4b", [])
+    ]
     if rows:
-        out.append(Table("ablation_fusion", "Ablation: instance fusion",
-                         "mIoU / mAcc in %, higher is better.", ["Setting", "Source"],
-                         [Column("mIoU"), Column("mAcc")], [Section(src, rows)]).mark_best())
+        out.append(
+            Table(
+                "ablation_fusion",
+                "Ablation: instance fusion",
+                "mIoU / mAcc in %, higher is better.",
+                ["Setting", "Source"],
+                [Column("mIoU"), Column("mAcc")],
+                [Section(src, rows)],
+            ).mark_best()
+        )
     return out
 
 
 def build_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
     """All tables for the given inputs, in the paper's order; empty tables are left out."""
-    tables = [registration_table(results, reported), *referring_tables(results, reported),
-              cooperation_table(results, reported)]
+    tables = [
+        registration_table(results, reported),
+        *referring_tables(results, reported),
+        cooperation_table(results, reported),
+    ]
     if results:
         tables.append(breakdown_table(results))
     if reported:

@@ -26,8 +26,12 @@ def _slug(path: Path, used: set[str]) -> str:
     return name
 
 
-def evaluate_all(dataset_root: str | os.PathLike, submissions: list[str | os.PathLike],
-                 out_dir: str | os.PathLike, scene_keys: list[str] | None = None) -> list[Path]:
+def evaluate_all(
+    dataset_root: str | os.PathLike,
+    submissions: list[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    scene_keys: list[str] | None = None,
+) -> list[Path]:
     """`coquad evaluate` of each submission into `out_dir/<name>/`; returns the results.json paths."""
     from coquad.evaluate import evaluate
 
@@ -41,9 +45,13 @@ def evaluate_all(dataset_root: str | os.PathLike, submissions: list[str | os.Pat
     return paths
 
 
-def leaderboard(dataset_root: str | os.PathLike, submissions: list[str | os.PathLike],
-                out_dir: str | os.PathLike, scene_keys: list[str] | None = None,
-                reported: bool = True) -> Path:
+def leaderboard(
+    dataset_root: str | os.PathLike,
+    submissions: list[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    scene_keys: list[str] | None = None,
+    reported: bool = True,
+) -> Path:
     """Evaluate `submissions` and write `out_dir/leaderboard.md` (with the paper's published
     numbers beside them when `reported`); returns the Markdown path."""
     from leaderboard import render

@@ -20,6 +20,9 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 demo = Command(
-    "run the whole benchmark on a small built-in scene and print the tables", _demo_arguments, _demo,
+    "run the whole benchmark on a small built-in scene and print the tables",
+    _demo_arguments,
+    _demo,
     description="Generate a small scene, check and draw it, run CoRef-GS and the baselines, evaluate them beside "
-                "reference submissions, print the tables and write a leaderboard and an HTML report.")
+    "reference submissions, print the tables and write a leaderboard and an HTML report.",
+)

@@ -48,18 +48,26 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
         from sim_scenes.sheet import contact_sheet
 
         print("[1/4] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
-        gcfg = GenerateConfig(frames=24 if fast else 60, query_views=6 if fast else 10, width=320, height=240,
-                              motion="kinematic" if fast else "physics")
+        gcfg = GenerateConfig(
+            frames=24 if fast else 60,
+            query_views=6 if fast else 10,
+            width=320,
+            height=240,
+            motion="kinematic" if fast else "physics",
+        )
         for line in generate("sim", str(data), ["S1"], gcfg, progress=True).summary_lines():
             print(line)
         contact_sheet(data, "sim/S1", out / "sim_S1_contact_sheet.png")
         done.append(f"contact sheet {out / 'sim_S1_contact_sheet.png'}")
         done.append(f"query gallery {show(data, 'sim/S1', out / 'queries')}")
     else:
-        print("[1/4] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install \"coquad[sim]\")")
-        make_toy_dataset(data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8,
-                                                                                  query_views=3))
-        skipped.append('MuJoCo scene, CoRef-GS and the baselines (they need a rendered scene): pip install "coquad[sim]"')
+        print('[1/4] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
+        make_toy_dataset(
+            data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8, query_views=3)
+        )
+        skipped.append(
+            'MuJoCo scene, CoRef-GS and the baselines (they need a rendered scene): pip install "coquad[sim]"'
+        )
     done.append(f"dataset      {data}")
 
     print("[2/4] check: manifest and format")
@@ -69,26 +77,39 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
         raise CoquadError("the demo dataset failed its own check")
 
     print("[3/4] submissions: evaluator reference submissions (oracle, perturbed, empty)")
-    subs = {kind: reference_submission(data, out / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")}
+    subs = {
+        kind: reference_submission(data, out / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
+    }
     if with_method:
         from baselines import run_baseline
         from methods.corefgs.run import RunConfig
         from methods.corefgs.run import main as corefgs
 
-        print("      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement, referring "
-              "(leaf semantics, instance fusion, relation graph) for the settings A, B and fused")
+        print(
+            "      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement, referring "
+            "(leaf semantics, instance fusion, relation graph) for the settings A, B and fused"
+        )
         sub = out / "submissions" / "CoRef-GS"
         # default maps even with --fast: the refinement needs dense maps (sparse ones bias L_CAA)
-        run = corefgs(str(data), str(sub), None, RunConfig(stage="full", mapping="default", refine="fast",
-                                                          referring="fast" if fast else "default"), progress=True)
+        run = corefgs(
+            str(data),
+            str(sub),
+            None,
+            RunConfig(stage="full", mapping="default", refine="fast", referring="fast" if fast else "default"),
+            progress=True,
+        )
         print("      " + run.summary())
         subs["CoRef-GS"] = sub
-        print("      baselines: identity; point-to-plane ICP from CoRef-GS's estimate; semantic-only referring "
-              "(CoRef-GS's maps and candidates, no relation reasoning)")
+        print(
+            "      baselines: identity; point-to-plane ICP from CoRef-GS's estimate; semantic-only referring "
+            "(CoRef-GS's maps and candidates, no relation reasoning)"
+        )
         init = str(subs["CoRef-GS"])
-        for label, name, kw in (("identity", "identity", {}),
-                                ("icp (CoRef-GS init)", "icp", {"init": init}),
-                                ("semantic-only", "semantic-only", {"init": init, "conf": "fast" if fast else None})):
+        for label, name, kw in (
+            ("identity", "identity", {}),
+            ("icp (CoRef-GS init)", "icp", {"init": init}),
+            ("semantic-only", "semantic-only", {"init": init, "conf": "fast" if fast else None}),
+        ):
             subs[label] = run_baseline(name, str(data), str(out / "submissions" / _slug(label)), **kw).path
     elif on_sim:
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
@@ -114,7 +135,9 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
     write_leaderboard(paths, False, "md", str(out / "leaderboard.md"))
     print()
     print((out / "leaderboard.md").read_text())
-    done.append(f"leaderboard  {out / 'leaderboard.html'} (with the paper's published numbers), {out / 'leaderboard.md'}")
+    done.append(
+        f"leaderboard  {out / 'leaderboard.html'} (with the paper's published numbers), {out / 'leaderboard.md'}"
+    )
 
     from pipelines.report import write_report
 
@@ -132,8 +155,10 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
 
 def comparison(results: dict[str, dict]) -> str:
     """One line per submission: split means of registration and fused referring."""
-    lines = [f"{'submission':<22} {'Rot°':>7} {'T-dir°':>7} {'ATE m':>7} {'fused mIoU':>11} {'fused mAcc':>11} "
-             f"{'A mIoU':>7} {'B mIoU':>7}"]
+    lines = [
+        f"{'submission':<22} {'Rot°':>7} {'T-dir°':>7} {'ATE m':>7} {'fused mIoU':>11} {'fused mAcc':>11} "
+        f"{'A mIoU':>7} {'B mIoU':>7}"
+    ]
 
     def p(x):
         return "—" if x is None else f"{100 * x:.1f}"
@@ -147,7 +172,9 @@ def comparison(results: dict[str, dict]) -> str:
             f = sp["referring"].get("fused", {}).get("amodal", {})
             a = sp["referring"].get("A", {}).get("amodal", {})
             b = sp["referring"].get("B", {}).get("amodal", {})
-            lines.append(f"{name + ' (' + split + ')':<22} {g(r['rot_deg']['mean']):>7} {g(r['tdir_deg']['mean']):>7} "
-                         f"{g(r['ate_rmse']['mean']):>7} {p(f.get('mIoU')):>11} {p(f.get('mAcc')):>11} "
-                         f"{p(a.get('mIoU')):>7} {p(b.get('mIoU')):>7}")
+            lines.append(
+                f"{name + ' (' + split + ')':<22} {g(r['rot_deg']['mean']):>7} {g(r['tdir_deg']['mean']):>7} "
+                f"{g(r['ate_rmse']['mean']):>7} {p(f.get('mIoU')):>11} {p(f.get('mAcc')):>11} "
+                f"{p(a.get('mIoU')):>7} {p(b.get('mIoU')):>7}"
+            )
     return "\n".join(lines)

@@ -156,22 +156,29 @@ def scene_section(sc: Scene, ann: SceneAnnotations, per_agent: int = 4, width: i
     # one depth scale for the whole scene, so both robots' maps compare
     far_m = float(np.percentile(finite, 99)) if finite.size else 1.0
     far_m = max(far_m, 1e-3)
-    parts = [f"<p>{len(sc.agents)} robots, {sc.info.width}×{sc.info.height} px. Rows: RGB; depth "
-             f"(turbo colour map, red = near, blue ≥ {far_m:.1f} m, black = no depth); instance ids from the "
-             "annotations (one colour per object, shared by both robots; black = background).</p>"]
+    parts = [
+        f"<p>{len(sc.agents)} robots, {sc.info.width}×{sc.info.height} px. Rows: RGB; depth "
+        f"(turbo colour map, red = near, blue ≥ {far_m:.1f} m, black = no depth); instance ids from the "
+        "annotations (one colour per object, shared by both robots; black = background).</p>"
+    ]
     for a in sc.agents:
         frames = sorted(i for (b, i) in depths if b == a)
         rows = []
-        for label, get in (("RGB", lambda i: sc.rgb(a, i)),
-                           ("depth", lambda i: colour_depth(depths[(a, i)], far_m)),
-                           ("instances", lambda i: colour_ids(ann.instance_map(a, i)))):
+        for label, get in (
+            ("RGB", lambda i: sc.rgb(a, i)),
+            ("depth", lambda i: colour_depth(depths[(a, i)], far_m)),
+            ("instances", lambda i: colour_ids(ann.instance_map(a, i))),
+        ):
             cells = "".join(
                 f"<td>{_img(jpeg_data_uri(get(i), width, 90), f'robot {a} frame {i} {label}', width=str(width))}</td>"
-                for i in frames)
+                for i in frames
+            )
             rows.append(f'<tr><th class="lab">{label}</th>{cells}</tr>')
         head = "".join(f"<th>frame {i}</th>" for i in frames)
-        parts.append(f'<h3>Robot {_e(a)} ({sc.info.agents[a].num_frames} frames)</h3>'
-                     f'<table class="tiles"><tr><th></th>{head}</tr>{"".join(rows)}</table>')
+        parts.append(
+            f"<h3>Robot {_e(a)} ({sc.info.agents[a].num_frames} frames)</h3>"
+            f'<table class="tiles"><tr><th></th>{head}</tr>{"".join(rows)}</table>'
+        )
     return "\n".join(parts)
 
 
@@ -198,8 +205,9 @@ def trajectory_plot(sc: Scene, ann: SceneAnnotations, methods: list[_Method]) ->
     for k, a in enumerate(x for x in sc.agents if x != "A"):
         ls = styles[k % len(styles)]
         pb = sc.poses(a).positions
-        ax.plot(pb[:, 0], pb[:, 1], ls, color="0.55", marker="x", ms=3, lw=1,
-                label=f"{a} before alignment (T = identity)")
+        ax.plot(
+            pb[:, 0], pb[:, 1], ls, color="0.55", marker="x", ms=3, lw=1, label=f"{a} before alignment (T = identity)"
+        )
         pt = truth.T_to_A(a).apply(pb)
         ax.plot(pt[:, 0], pt[:, 1], ls, color="tab:green", lw=5, alpha=0.45, label=f"{a} truth (gt T_{a}_to_A)")
         for j, m in enumerate(methods):
@@ -208,8 +216,16 @@ def trajectory_plot(sc: Scene, ann: SceneAnnotations, methods: list[_Method]) ->
             if T is None:
                 continue
             p = T.apply(pb)
-            ax.plot(p[:, 0], p[:, 1], ls, color=METHOD_COLOURS[j % len(METHOD_COLOURS)], marker=".", ms=4, lw=1.3,
-                    label=f"{a} aligned by {m.name}")
+            ax.plot(
+                p[:, 0],
+                p[:, 1],
+                ls,
+                color=METHOD_COLOURS[j % len(METHOD_COLOURS)],
+                marker=".",
+                ms=4,
+                lw=1.3,
+                label=f"{a} aligned by {m.name}",
+            )
         ax.plot(*pt[0, :2], "o", color="tab:green", ms=7)
     ax.plot(*pa[0, :2], "o", color="k", ms=7)
     ax.set_aspect("equal", adjustable="datalim")
@@ -227,33 +243,43 @@ def trajectory_plot(sc: Scene, ann: SceneAnnotations, methods: list[_Method]) ->
 
 def _registration_table(methods: list[_Method], scene_key: str, agents: list[str]) -> str:
     others = [a for a in agents if a != "A"]
-    head = "<tr><th class='lab'>method</th><th class='lab'>agent</th><th>Rot ° ↓</th><th>T-dir ° ↓</th>" \
-           "<th>scale err ↓</th><th>ATE m ↓</th><th>reg.-induced RMSE m ↓</th><th class='lab'>note</th></tr>"
+    head = (
+        "<tr><th class='lab'>method</th><th class='lab'>agent</th><th>Rot ° ↓</th><th>T-dir ° ↓</th>"
+        "<th>scale err ↓</th><th>ATE m ↓</th><th>reg.-induced RMSE m ↓</th><th class='lab'>note</th></tr>"
+    )
     rows = []
     for m in methods:
         reg = (m.results or {}).get("scenes", {}).get(scene_key, {}).get("registration") if m.results else None
         if reg is None:
-            rows.append(f"<tr><td class='lab'>{_e(m.name)}</td><td class='lab'></td>"
-                        + "<td>—</td>" * 5 + "<td class='lab'>no results.json</td></tr>")
+            rows.append(
+                f"<tr><td class='lab'>{_e(m.name)}</td><td class='lab'></td>"
+                + "<td>—</td>" * 5
+                + "<td class='lab'>no results.json</td></tr>"
+            )
             continue
         for a in others:
             pa = reg.get("per_agent", {}).get(a, {})
             note = "T missing: scored as identity" if pa.get("missing") else reg.get("note", "")
-            rows.append(f"<tr data-method='{_e(m.name)}'><td class='lab'>{_e(m.name)}</td><td class='lab'>{_e(a)}</td>"
-                        f"<td>{_fmt(pa.get('rot_deg'))}</td><td>{_fmt(pa.get('tdir_deg'))}</td>"
-                        f"<td>{_fmt(pa.get('scale_err'), 4)}</td><td>{_fmt(reg.get('ate_rmse'), 3)}</td>"
-                        f"<td>{_fmt(pa.get('registration_induced_rmse'), 3)}</td><td class='lab'>{_e(note)}</td></tr>")
-    return (f"<table id='registration-table'><caption>Registration errors of {_e(scene_key)} from each results.json: "
-            "rotation and translation-direction errors of T_X_to_A (degrees), |log scale ratio|, the joint aligned ATE "
-            "RMSE (metres, world) and the RMSE of X's centres mapped by the estimate vs the truth.</caption>"
-            f"{head}{''.join(rows)}</table>")
+            rows.append(
+                f"<tr data-method='{_e(m.name)}'><td class='lab'>{_e(m.name)}</td><td class='lab'>{_e(a)}</td>"
+                f"<td>{_fmt(pa.get('rot_deg'))}</td><td>{_fmt(pa.get('tdir_deg'))}</td>"
+                f"<td>{_fmt(pa.get('scale_err'), 4)}</td><td>{_fmt(reg.get('ate_rmse'), 3)}</td>"
+                f"<td>{_fmt(pa.get('registration_induced_rmse'), 3)}</td><td class='lab'>{_e(note)}</td></tr>"
+            )
+    return (
+        f"<table id='registration-table'><caption>Registration errors of {_e(scene_key)} from each results.json: "
+        "rotation and translation-direction errors of T_X_to_A (degrees), |log scale ratio|, the joint aligned ATE "
+        "RMSE (metres, world) and the RMSE of X's centres mapped by the estimate vs the truth.</caption>"
+        f"{head}{''.join(rows)}</table>"
+    )
 
 
 def trajectories_section(sc: Scene, ann: SceneAnnotations, methods: list[_Method]) -> str:
     png = trajectory_plot(sc, ann, methods)
     uri = "data:image/png;base64," + base64.b64encode(png).decode()
-    return (f"<p>{_img(uri, 'trajectory plot', id='trajectory-plot', class_='plot')}</p>"
-            + _registration_table(methods, sc.key, sc.agents))
+    return f"<p>{_img(uri, 'trajectory plot', id='trajectory-plot', class_='plot')}</p>" + _registration_table(
+        methods, sc.key, sc.agents
+    )
 
 
 def pick_queries(sc: Scene, ann: SceneAnnotations, n: int) -> list:
@@ -285,8 +311,9 @@ def _prediction_overlay(view: np.ndarray, pred: np.ndarray, amodal: np.ndarray) 
     return img
 
 
-def queries_section(ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list[_Method], max_queries: int,
-                    width: int = 230) -> str:
+def queries_section(
+    ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list[_Method], max_queries: int, width: int = 230
+) -> str:
     from pycocotools import mask as mask_utils
 
     setting = FUSED
@@ -299,21 +326,26 @@ def queries_section(ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list
         except (ShowError, DatasetError) as e:
             raise ReportError(str(e)) from None
         view = sc.query_view_rgb(q.agent, q.view)
-        truth_img = truth_img[truth_img.shape[0] - view.shape[0]:]  # drop show's text bar: the caption has it
+        truth_img = truth_img[truth_img.shape[0] - view.shape[0] :]  # drop show's text bar: the caption has it
         amodal = rle_decode(ann.query_masks_rle(q.query_id)["amodal"])
-        figs = [f"<figure{fw}>{_img(jpeg_data_uri(view, width, 85), 'query view', width=str(width))}"
-                f"<figcaption>query view {_e(q.agent)}/{_e(q.view)}</figcaption></figure>",
-                f"<figure class='truth'{fw}>{_img(jpeg_data_uri(truth_img, width, 85), 'ground truth', width=str(width))}"
-                "<figcaption>truth: amodal outline, visible part filled"
-                + (", landmark cyan" if rec["landmark_id"] is not None else "") + "</figcaption></figure>"]
+        figs = [
+            f"<figure{fw}>{_img(jpeg_data_uri(view, width, 85), 'query view', width=str(width))}"
+            f"<figcaption>query view {_e(q.agent)}/{_e(q.view)}</figcaption></figure>",
+            f"<figure class='truth'{fw}>{_img(jpeg_data_uri(truth_img, width, 85), 'ground truth', width=str(width))}"
+            "<figcaption>truth: amodal outline, visible part filled"
+            + (", landmark cyan" if rec["landmark_id"] is not None else "")
+            + "</figcaption></figure>",
+        ]
         for m in methods:
             ss = m.submission.scenes.get(sc.key) if m.submission is not None else None
             raw = ss.referring.get(setting, {}).get(q.query_id) if ss is not None else None
             if raw is None:
                 why = "no submission given" if m.submission is None else "no prediction"
-                figs.append(f"<figure class='pred missing' data-method='{_e(m.name)}'{fw}>"
-                            f"<div class='none' style='width:{width}px'>{why}</div>"
-                            f"<figcaption><b>{_e(m.name)}</b>: {why} (IoU 0 when scored)</figcaption></figure>")
+                figs.append(
+                    f"<figure class='pred missing' data-method='{_e(m.name)}'{fw}>"
+                    f"<div class='none' style='width:{width}px'>{why}</div>"
+                    f"<figcaption><b>{_e(m.name)}</b>: {why} (IoU 0 when scored)</figcaption></figure>"
+                )
                 continue
             try:
                 coco = decode_mask(m.submission, raw, f"{m.name}: {setting}.{q.query_id}", size)
@@ -322,18 +354,25 @@ def queries_section(ds: Dataset, sc: Scene, ann: SceneAnnotations, methods: list
                 raise ReportError(f"submission of {m.name!r}: {e}") from None
             iou = mask_iou(pred, amodal).iou
             uri = jpeg_data_uri(_prediction_overlay(view, pred, amodal), width, 85)
-            figs.append(f"<figure class='pred' data-method='{_e(m.name)}' data-iou='{iou:.6f}'{fw}>"
-                        f"{_img(uri, m.name + ' prediction', width=str(width))}"
-                        f"<figcaption><b>{_e(m.name)}</b>: IoU {iou:.3f}</figcaption></figure>")
+            figs.append(
+                f"<figure class='pred' data-method='{_e(m.name)}' data-iou='{iou:.6f}'{fw}>"
+                f"{_img(uri, m.name + ' prediction', width=str(width))}"
+                f"<figcaption><b>{_e(m.name)}</b>: IoU {iou:.3f}</figcaption></figure>"
+            )
         tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rec['relation']}" if rec["relation"] else "")
-        blocks.append(f"<div class='query' data-query-id='{_e(q.query_id)}'><h3>“{_e(q.text)}”</h3>"
-                      f"<p class='tags'>{_e(q.query_id)} · asked by {_e(q.agent)} · {_e(tags)} · "
-                      f"{rec['num_distractors']} distractor(s) · target visible {rec['visible_fraction']:.0%}</p>"
-                      + "".join(figs) + "</div>")
+        blocks.append(
+            f"<div class='query' data-query-id='{_e(q.query_id)}'><h3>“{_e(q.text)}”</h3>"
+            f"<p class='tags'>{_e(q.query_id)} · asked by {_e(q.agent)} · {_e(tags)} · "
+            f"{rec['num_distractors']} distractor(s) · target visible {rec['visible_fraction']:.0%}</p>"
+            + "".join(figs)
+            + "</div>"
+        )
     n_all = len(sc.queries())
-    intro = (f"<p>{len(blocks)} of {n_all} queries, chosen to cover the kinds (cooperative, view-dependent, "
-             f"view-independent, attribute-only). Predictions are each method's <b>{setting}</b> masks (magenta); the "
-             "yellow outline is the amodal truth, against which the IoU is computed (the official mask).</p>")
+    intro = (
+        f"<p>{len(blocks)} of {n_all} queries, chosen to cover the kinds (cooperative, view-dependent, "
+        f"view-independent, attribute-only). Predictions are each method's <b>{setting}</b> masks (magenta); the "
+        "yellow outline is the amodal truth, against which the IoU is computed (the official mask).</p>"
+    )
     return intro + "\n".join(blocks)
 
 
@@ -355,19 +394,29 @@ def _summary_rows(methods: list[_Method], get, agents: list[str]) -> str:
             return f"<td>{_fmt(v, nd)}</td>"
 
         fused = ref.get(FUSED, {}).get("amodal", {})
-        rows.append(f"<tr data-method='{_e(m.name)}'><td class='lab'>{_e(m.name)}</td>"
-                    f"<td class='lab'>{_e(m.results.get('method', {}).get('track', ''))}</td>"
-                    + r("rot_deg", 2) + r("tdir_deg", 2) + r("scale_err", 4) + r("ate_rmse", 3)
-                    + cell(FUSED, "mIoU") + cell(FUSED, "mAcc") + cell(FUSED, "acc50")
-                    + "".join(cell(a, "mIoU") for a in agents)
-                    + f"<td>{fused.get('num_missing', '—')}/{fused.get('num_queries', '—')}</td></tr>")
+        rows.append(
+            f"<tr data-method='{_e(m.name)}'><td class='lab'>{_e(m.name)}</td>"
+            f"<td class='lab'>{_e(m.results.get('method', {}).get('track', ''))}</td>"
+            + r("rot_deg", 2)
+            + r("tdir_deg", 2)
+            + r("scale_err", 4)
+            + r("ate_rmse", 3)
+            + cell(FUSED, "mIoU")
+            + cell(FUSED, "mAcc")
+            + cell(FUSED, "acc50")
+            + "".join(cell(a, "mIoU") for a in agents)
+            + f"<td>{fused.get('num_missing', '—')}/{fused.get('num_queries', '—')}</td></tr>"
+        )
     return "".join(rows)
 
 
 def _summary_table(methods: list[_Method], get, agents: list[str], caption: str, tid: str) -> str:
-    head = ("<tr><th class='lab'>method</th><th class='lab'>track</th><th>Rot ° ↓</th><th>T-dir ° ↓</th>"
-            "<th>scale err ↓</th><th>ATE m ↓</th><th>fused mIoU %</th><th>fused mAcc %</th><th>fused Acc@0.5 %</th>"
-            + "".join(f"<th>{_e(a)} only mIoU %</th>" for a in agents) + "<th>fused missing</th></tr>")
+    head = (
+        "<tr><th class='lab'>method</th><th class='lab'>track</th><th>Rot ° ↓</th><th>T-dir ° ↓</th>"
+        "<th>scale err ↓</th><th>ATE m ↓</th><th>fused mIoU %</th><th>fused mAcc %</th><th>fused Acc@0.5 %</th>"
+        + "".join(f"<th>{_e(a)} only mIoU %</th>" for a in agents)
+        + "<th>fused missing</th></tr>"
+    )
     rows = _summary_rows(methods, get, agents)
     if not rows:
         return ""
@@ -377,8 +426,15 @@ def _summary_table(methods: list[_Method], get, agents: list[str], caption: str,
 def _breakdown_table(methods: list[_Method], scene_key: str) -> str:
     groups: list[tuple[str, str]] = []
     for m in methods:
-        bd = (m.results or {}).get("scenes", {}).get(scene_key, {}).get("referring", {}).get(FUSED, {}) \
-            .get("amodal", {}).get("breakdown", {})
+        bd = (
+            (m.results or {})
+            .get("scenes", {})
+            .get(scene_key, {})
+            .get("referring", {})
+            .get(FUSED, {})
+            .get("amodal", {})
+            .get("breakdown", {})
+        )
         for name in ("kind", "relation_type"):
             for v in bd.get(name, {}):
                 if (name, v) not in groups:
@@ -391,12 +447,17 @@ def _breakdown_table(methods: list[_Method], scene_key: str) -> str:
         if not m.results:
             continue
         bd = m.results["scenes"][scene_key].get("referring", {}).get(FUSED, {}).get("amodal", {}).get("breakdown", {})
-        cells = "".join(f"<td>{_fmt(bd.get(n, {}).get(v, {}).get('mIoU'), pct=True)} "
-                        f"<small>({bd.get(n, {}).get(v, {}).get('num_queries', 0)})</small></td>" for n, v in groups)
+        cells = "".join(
+            f"<td>{_fmt(bd.get(n, {}).get(v, {}).get('mIoU'), pct=True)} "
+            f"<small>({bd.get(n, {}).get(v, {}).get('num_queries', 0)})</small></td>"
+            for n, v in groups
+        )
         rows.append(f"<tr><td class='lab'>{_e(m.name)}</td>{cells}</tr>")
-    return (f"<table id='breakdown-table'><caption>Fused amodal mIoU (%) of {_e(scene_key)} by query kind and relation "
-            f"type (number of queries in brackets).</caption>{head}"
-            f"<tbody class='reproduced'>{''.join(rows)}</tbody></table>")
+    return (
+        f"<table id='breakdown-table'><caption>Fused amodal mIoU (%) of {_e(scene_key)} by query kind and relation "
+        f"type (number of queries in brackets).</caption>{head}"
+        f"<tbody class='reproduced'>{''.join(rows)}</tbody></table>"
+    )
 
 
 def _leaderboard_fragment(path: Path) -> str:
@@ -416,8 +477,9 @@ def _leaderboard_fragment(path: Path) -> str:
     body = re.sub(r"<h1.*?</h1>", "", body, flags=re.S | re.I)
     body = re.sub(r"\son\w+=\"[^\"]*\"", "", body)  # no script in this page: drop the sort handlers
     body = re.sub(r"\son\w+='[^']*'", "", body)
-    body = re.sub(r"<h2(\s[^>]*)?>", lambda mm: "<h3" + (mm.group(1) or "").replace('id="', 'id="lb-') + ">", body,
-                  flags=re.I)
+    body = re.sub(
+        r"<h2(\s[^>]*)?>", lambda mm: "<h3" + (mm.group(1) or "").replace('id="', 'id="lb-') + ">", body, flags=re.I
+    )
     body = re.sub(r"</h2>", "</h3>", body, flags=re.I)
     body = body.replace("Click a column header to sort (each block sorts on its own). ", "")
     return f"<div class='leaderboard'>{body}</div>"
@@ -425,22 +487,41 @@ def _leaderboard_fragment(path: Path) -> str:
 
 def leaderboard_section(methods: list[_Method], sc: Scene, leaderboard_html: Path | None) -> str:
     split = sc.split
-    parts = [_summary_table(methods, lambda r: r["scenes"][sc.key], sc.agents,
-                            f"{sc.key}: registration and referring (amodal masks) from each results.json. "
-                            "mIoU: mean IoU; mAcc: fraction of queries with IoU > 0.25; Acc@0.5: IoU > 0.5.",
-                            "scene-table"),
-             _breakdown_table(methods, sc.key),
-             _summary_table(methods, lambda r: r.get("splits", {}).get(split), sc.agents,
-                            f"split {split!r}: registration means and referring macro means over the evaluated "
-                            "scenes of the split (the number of scenes may differ per results.json).", "split-table")]
+    parts = [
+        _summary_table(
+            methods,
+            lambda r: r["scenes"][sc.key],
+            sc.agents,
+            f"{sc.key}: registration and referring (amodal masks) from each results.json. "
+            "mIoU: mean IoU; mAcc: fraction of queries with IoU > 0.25; Acc@0.5: IoU > 0.5.",
+            "scene-table",
+        ),
+        _breakdown_table(methods, sc.key),
+        _summary_table(
+            methods,
+            lambda r: r.get("splits", {}).get(split),
+            sc.agents,
+            f"split {split!r}: registration means and referring macro means over the evaluated "
+            "scenes of the split (the number of scenes may differ per results.json).",
+            "split-table",
+        ),
+    ]
     if leaderboard_html is not None:
-        parts.append(f"<h3>Leaderboard page</h3><p>From {_e(leaderboard_html)}.</p>"
-                     + _leaderboard_fragment(leaderboard_html))
+        parts.append(
+            f"<h3>Leaderboard page</h3><p>From {_e(leaderboard_html)}.</p>" + _leaderboard_fragment(leaderboard_html)
+        )
     return "\n".join(p for p in parts if p)
 
 
-def header_section(out_html: Path, data_root: Path, ds: Dataset, sc: Scene, methods: list[_Method],
-                   leaderboard_html: Path | None, now: str) -> str:
+def header_section(
+    out_html: Path,
+    data_root: Path,
+    ds: Dataset,
+    sc: Scene,
+    methods: list[_Method],
+    leaderboard_html: Path | None,
+    now: str,
+) -> str:
     base = out_html.parent
     rows = []
     sha = ds.manifest_sha256
@@ -451,25 +532,33 @@ def header_section(out_html: Path, data_root: Path, ds: Dataset, sc: Scene, meth
         warn = ""
         if res and res.get("dataset", {}).get("manifest_sha256") not in (None, sha):
             warn = " <span class='warn'>evaluated on a different dataset (manifest differs)</span>"
-        rows.append(f"<tr><td class='lab'><b>{_e(m.name)}</b></td><td class='lab'>{_e(meth.get('name', ''))} "
-                    f"{_e(meth.get('version', ''))}</td><td class='lab'>{_e(meth.get('track', ''))}</td>"
-                    f"<td class='lab'>{_link(m.submission_path, base)}</td>"
-                    f"<td class='lab'>{_link(m.results_path, base)}"
-                    + (f"<br>{_link(per_query, base)}" if per_query is not None and per_query.is_file() else "")
-                    + f"{warn}</td><td class='lab'>{_e(res.get('evaluated_at', '—'))}</td></tr>")
-    stats = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sc.info.query_stats.items()
-                      if isinstance(v, int) and not isinstance(v, bool))
+        rows.append(
+            f"<tr><td class='lab'><b>{_e(m.name)}</b></td><td class='lab'>{_e(meth.get('name', ''))} "
+            f"{_e(meth.get('version', ''))}</td><td class='lab'>{_e(meth.get('track', ''))}</td>"
+            f"<td class='lab'>{_link(m.submission_path, base)}</td>"
+            f"<td class='lab'>{_link(m.results_path, base)}"
+            + (f"<br>{_link(per_query, base)}" if per_query is not None and per_query.is_file() else "")
+            + f"{warn}</td><td class='lab'>{_e(res.get('evaluated_at', '—'))}</td></tr>"
+        )
+    stats = ", ".join(
+        f"{k.replace('_', ' ')} {v}"
+        for k, v in sc.info.query_stats.items()
+        if isinstance(v, int) and not isinstance(v, bool)
+    )
     gen = (ds.manifest.get("generator") or {}).get("name")
     lb = f"<li>leaderboard page: {_link(leaderboard_html, base)}</li>" if leaderboard_html is not None else ""
-    return (f"<ul><li>scene <b>{_e(sc.key)}</b> ({_e(sc.info.source)}; robots {', '.join(sc.agents)}; "
-            f"{len(sc.queries())} queries{'; ' + _e(stats) if stats else ''})</li>"
-            f"<li>dataset {_link(data_root, base)} (manifest sha256 <code>{sha[:12]}…</code>"
-            f"{', generator ' + _e(gen) if gen else ''})</li>"
-            f"<li>report written {now} by coquad {__version__}</li>{lb}</ul>"
-            "<table id='runs'><caption>What was run: each method's submission and its evaluation.</caption>"
-            "<tr><th class='lab'>label</th><th class='lab'>method</th><th class='lab'>track</th>"
-            "<th class='lab'>submission</th><th class='lab'>results</th><th class='lab'>evaluated (UTC)</th></tr>"
-            + "".join(rows) + "</table>")
+    return (
+        f"<ul><li>scene <b>{_e(sc.key)}</b> ({_e(sc.info.source)}; robots {', '.join(sc.agents)}; "
+        f"{len(sc.queries())} queries{'; ' + _e(stats) if stats else ''})</li>"
+        f"<li>dataset {_link(data_root, base)} (manifest sha256 <code>{sha[:12]}…</code>"
+        f"{', generator ' + _e(gen) if gen else ''})</li>"
+        f"<li>report written {now} by coquad {__version__}</li>{lb}</ul>"
+        "<table id='runs'><caption>What was run: each method's submission and its evaluation.</caption>"
+        "<tr><th class='lab'>label</th><th class='lab'>method</th><th class='lab'>track</th>"
+        "<th class='lab'>submission</th><th class='lab'>results</th><th class='lab'>evaluated (UTC)</th></tr>"
+        + "".join(rows)
+        + "</table>"
+    )
 
 
 _STYLE = """body{font-family:system-ui,sans-serif;margin:1.5em;color:#222;background:#fafafa;max-width:1500px}
@@ -490,11 +579,16 @@ code{font-size:12px}.leaderboard svg{margin:4px}"""
 # --------------------------------------------------------------------------- the page
 
 
-def write_report(out_html: str | Path, data_root: str | Path, scene_key: str,
-                 submissions: dict[str, str | Path],
-                 results: dict[str, str | Path],
-                 leaderboard_html: str | Path | None = None,
-                 max_queries: int = 6, title: str = "coquad demo report") -> Path:
+def write_report(
+    out_html: str | Path,
+    data_root: str | Path,
+    scene_key: str,
+    submissions: dict[str, str | Path],
+    results: dict[str, str | Path],
+    leaderboard_html: str | Path | None = None,
+    max_queries: int = 6,
+    title: str = "coquad demo report",
+) -> Path:
     """Write the report page of `scene_key` atomically to `out_html` and return its path.
 
     `submissions` and `results` map a method label to its submission (folder, .zip or
@@ -540,9 +634,11 @@ def write_report(out_html: str | Path, data_root: str | Path, scene_key: str,
                 m.submission.close()
     toc = " · ".join(f'<a href="#{sid}">{_e(name)}</a>' for sid, name, _ in sections)
     body = "\n".join(f'<h2 id="{sid}">{_e(name)}</h2>\n{content}' for sid, name, content in sections)
-    page = ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-            f"<title>{_e(title)}: {_e(scene_key)}</title><style>{_STYLE}</style></head><body>"
-            f"<h1>{_e(title)}</h1><p>{_e(scene_key)} · {len(methods)} method(s) · {toc}</p>\n"
-            f"{body}\n</body></html>\n")
+    page = (
+        "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+        f"<title>{_e(title)}: {_e(scene_key)}</title><style>{_STYLE}</style></head><body>"
+        f"<h1>{_e(title)}</h1><p>{_e(scene_key)} · {len(methods)} method(s) · {toc}</p>\n"
+        f"{body}\n</body></html>\n"
+    )
     atomic_write_text(out_html, page)
     return out_html

@@ -88,13 +88,23 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
     ppm = min(TEXTURE_PX_PER_M, MAX_TEXTURE_PX / max(fw, fd))
     _add_texture(spec, "floor_tex", textures.floor(rng, (round(fd * ppm), round(fw * ppm)), metres=(fd, fw)))
     _add_material(spec, "floor_mat", "floor_tex")
-    wb.add_geom(name="room/floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[cx, cy, 0],
-                size=[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.1], material="floor_mat")
+    wb.add_geom(
+        name="room/floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[cx, cy, 0],
+        size=[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.1],
+        material="floor_mat",
+    )
     _add_texture(spec, "ceiling_tex", textures.wallpaper(rng, 512, family="plaster"))
     _add_material(spec, "ceiling_mat", "ceiling_tex", rgba=(0.95, 0.95, 0.95, 1), texrepeat=(2, 2))
-    wb.add_geom(name="room/ceiling", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[cx, cy, room.height],
-                size=[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.1], material="ceiling_mat",
-                quat=_quat_of_axes([1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]))
+    wb.add_geom(
+        name="room/ceiling",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[cx, cy, room.height],
+        size=[(xmax - xmin) / 2, (ymax - ymin) / 2, 0.1],
+        material="ceiling_mat",
+        quat=_quat_of_axes([1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]),
+    )
     # walls: plane normal (local z) = inward normal, local x = −(wall direction), local y = up
     walls = room.walls()
     lengths = [float(np.linalg.norm(b - a)) for a, b, _ in walls]
@@ -110,29 +120,53 @@ def build_scene(layout: Layout, rng: np.random.Generator, width: int = 640, heig
         _add_texture(spec, f"wall{i}_tex", wall_images[i])
         _add_material(spec, f"wall{i}_mat", f"wall{i}_tex")
         mid = (a + b) / 2
-        wb.add_geom(name=f"room/wall{i}", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                    pos=[mid[0], mid[1], room.height / 2], size=[L / 2, room.height / 2, 0.1],
-                    material=f"wall{i}_mat", quat=_quat_of_axes(-d, [0, 0, 1.0], np.r_[n, 0.0]))
+        wb.add_geom(
+            name=f"room/wall{i}",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            pos=[mid[0], mid[1], room.height / 2],
+            size=[L / 2, room.height / 2, 0.1],
+            material=f"wall{i}_mat",
+            quat=_quat_of_axes(-d, [0, 0, 1.0], np.r_[n, 0.0]),
+        )
     # partition walls: thin boxes with a wallpaper of their own (a cube texture: a 2-D one on a
     # box would be stretched into stripes)
     for k, (x0, x1, y0, y1, h) in enumerate(room.partitions):
         _add_texture(spec, f"partition{k}_tex", textures.wallpaper(rng, 512), kind="cube")
         _add_material(spec, f"partition{k}_mat", f"partition{k}_tex")
-        wb.add_geom(name=f"room/partition{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[(x0 + x1) / 2, (y0 + y1) / 2, h / 2], size=[(x1 - x0) / 2, (y1 - y0) / 2, h / 2],
-                    material=f"partition{k}_mat")
+        wb.add_geom(
+            name=f"room/partition{k}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[(x0 + x1) / 2, (y0 + y1) / 2, h / 2],
+            size=[(x1 - x0) / 2, (y1 - y0) / 2, h / 2],
+            material=f"partition{k}_mat",
+        )
     # lights: one shadow-casting key light, two fill lights
-    wb.add_light(name="key", pos=[cx, cy, room.height - 0.1], dir=[0.2, 0.1, -1], castshadow=True,
-                 diffuse=[0.55, 0.55, 0.5], specular=[0.1, 0.1, 0.1], cutoff=80, exponent=2)
+    wb.add_light(
+        name="key",
+        pos=[cx, cy, room.height - 0.1],
+        dir=[0.2, 0.1, -1],
+        castshadow=True,
+        diffuse=[0.55, 0.55, 0.5],
+        specular=[0.1, 0.1, 0.1],
+        cutoff=80,
+        exponent=2,
+    )
     for k, (fx, fy) in enumerate(((0.25, 0.25), (0.75, 0.75))):
-        wb.add_light(name=f"fill{k}", pos=[xmin + fx * (xmax - xmin), ymin + fy * (ymax - ymin), room.height - 0.2],
-                     dir=[0, 0, -1], castshadow=False, diffuse=[0.25, 0.25, 0.25], specular=[0, 0, 0],
-                     cutoff=90)
+        wb.add_light(
+            name=f"fill{k}",
+            pos=[xmin + fx * (xmax - xmin), ymin + fy * (ymax - ymin), room.height - 0.2],
+            dir=[0, 0, -1],
+            castshadow=False,
+            diffuse=[0.25, 0.25, 0.25],
+            specular=[0, 0, 0],
+            cutoff=90,
+        )
     # objects
     names_to_instance: dict[str, int] = {}
     for o in layout.objects:
-        body = wb.add_body(name=f"obj{o.id}", pos=o.pos.tolist(),
-                           quat=axis_angle_to_quat_wxyz([0.0, 0.0, 1.0], o.yaw).tolist())
+        body = wb.add_body(
+            name=f"obj{o.id}", pos=o.pos.tolist(), quat=axis_angle_to_quat_wxyz([0.0, 0.0, 1.0], o.yaw).tolist()
+        )
         for gname in add_asset_to_body(spec, body, o.asset, f"obj{o.id}"):
             names_to_instance[gname] = o.id
     wb.add_camera(name="render_cam", pos=[cx, cy, 0.3], fovy=60.0)

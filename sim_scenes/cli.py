@@ -20,13 +20,18 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
     p.add_argument("--query-views", type=int, default=10, help="held-out query views per agent (default: 10)")
     p.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT (default: 640x480)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)")
+    p.add_argument(
+        "--workers", type=int, default=1, help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)"
+    )
     p.add_argument("--shard", help="i/n: generate every n-th scene starting at i (for cluster schedulers)")
     p.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
     p.add_argument("--seed", type=int, default=0, help="global seed mixed into every scene's seed (default: 0)")
-    p.add_argument("--motion", choices=["physics", "kinematic"], default="physics",
-                   help="physics: trot controller in MuJoCo (default); kinematic: faster path + gait motion")
+    p.add_argument(
+        "--motion",
+        choices=["physics", "kinematic"],
+        default="physics",
+        help="physics: trot controller in MuJoCo (default); kinematic: faster path + gait motion",
+    )
     add_quiet_argument(p)
 
 
@@ -38,8 +43,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.frames < 2 or args.query_views < 1:
         raise UsageError("--frames must be ≥ 2 and --query-views ≥ 1")
     keys = resolve_scenes([d.key for d in SPLITS[args.split]], args.scenes, f"split {args.split}")
-    cfg = GenerateConfig(frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion,
-                         seed=args.seed)
+    cfg = GenerateConfig(
+        frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion, seed=args.seed
+    )
     p = plan(args.split, args.out, keys if args.scenes else None, parse_shard(args.shard), args.resume)
     print(p.describe(cfg), flush=True)
     result = run(p, cfg, workers=args.workers, progress=not args.quiet)
@@ -50,7 +56,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 generate = Command(
-    "generate the simulated split (MuJoCo scenes, two quadrupeds)", _arguments, _run,
+    "generate the simulated split (MuJoCo scenes, two quadrupeds)",
+    _arguments,
+    _run,
     description="Procedural rooms, two Go2-sized robots walking complementary paths, "
-                "RGB / depth / instances / poses, written as dataset format 1 with its manifest.",
-    needs=("mujoco",))
+    "RGB / depth / instances / poses, written as dataset format 1 with its manifest.",
+    needs=("mujoco",),
+)

@@ -86,7 +86,7 @@ def stage_rngs(scene: SceneDef, seed: int, attempt: int = 0) -> dict[str, np.ran
     ss = np.random.SeedSequence([int(seed), int(scene.seed)])
     rngs = {name: np.random.default_rng(child) for name, child in zip(STAGES, ss.spawn(len(STAGES)))}
     if attempt:
-        later = STAGES[STAGES.index("paths"):]
+        later = STAGES[STAGES.index("paths") :]
         ss2 = np.random.SeedSequence([int(seed), int(scene.seed), int(attempt)])
         rngs.update({name: np.random.default_rng(child) for name, child in zip(later, ss2.spawn(len(later)))})
     return rngs
@@ -171,8 +171,10 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     px_scale = (W * H) / (640 * 480)
     with SceneRenderer(built.model, W, H, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
         cam = Camera(rend.K, W, H)
-        with SceneWriter(root, scene.split, scene.name, overwrite=True) as wr, \
-                ThreadPoolExecutor(max_workers=1) as writer:
+        with (
+            SceneWriter(root, scene.split, scene.name, overwrite=True) as wr,
+            ThreadPoolExecutor(max_workers=1) as writer,
+        ):
             seen_px: dict[str, dict[int, list]] = {}
             mapping_idx: dict[str, np.ndarray] = {}
             for a in agents:
@@ -185,8 +187,11 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                 L_from_W = S_W_L[a].inverse()
                 T_W = [SE3.from_matrix(w.T_W_C[i]) for i in idx]
                 stamps = w.times[idx]
-                wr.write_poses(a, Trajectory.from_poses(stamps, [L_from_W.apply_to_pose(p) for p in T_W]),
-                               Trajectory.from_poses(stamps, T_W))
+                wr.write_poses(
+                    a,
+                    Trajectory.from_poses(stamps, [L_from_W.apply_to_pose(p) for p in T_W]),
+                    Trajectory.from_poses(stamps, T_W),
+                )
                 seen_px[a] = {}
                 it = range(len(idx))
                 if progress:
@@ -198,7 +203,9 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     rend.set_pose(w.T_W_C[idx[k]])
                     rgb, depth, ids = rend.rgb(), rend.depth_m(), rend.instances()
                     # PNG encoding releases the GIL: it overlaps with the next frame's rendering
-                    pending.append(writer.submit(wr.write_frame, a, k, rgb, depth, shuffled_segments(ids, rngs["frames"]), ids))
+                    pending.append(
+                        writer.submit(wr.write_frame, a, k, rgb, depth, shuffled_segments(ids, rngs["frames"]), ids)
+                    )
                     for i, c in zip(*np.unique(ids[ids > 0], return_counts=True)):
                         seen_px[a].setdefault(int(i), []).append((int(idx[k]), int(c)))
                     if len(pending) > 8:
@@ -216,8 +223,10 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                 }
             # in a robot's map: seen clearly in several of its frames, not glimpsed through a doorway
             min_frames = max(1, math.ceil(SEEN_MIN_FRAME_FRACTION * cfg.frames))
-            seen = {a: {i for i, v in seen_px[a].items() if sum(c >= SEEN_MIN_PX * px_scale for _, c in v) >= min_frames}
-                    for a in agents}
+            seen = {
+                a: {i for i, v in seen_px[a].items() if sum(c >= SEEN_MIN_PX * px_scale for _, c in v) >= min_frames}
+                for a in agents
+            }
             # held-out query views, between mapping frames: half as walked, half turned on the spot
             # towards an object only the other robot mapped (what cooperative queries are about)
             query_views: dict[str, list[np.ndarray]] = {}
@@ -238,8 +247,11 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                 L_from_W = S_W_L[a].inverse()
                 qstamps = w.times[pick] + 1e-3  # distinct from every mapping frame's stamp
                 q_W = [SE3.from_matrix(T) for T in qT]
-                wr.write_query_view_poses(a, Trajectory.from_poses(qstamps, [L_from_W.apply_to_pose(p) for p in q_W]),
-                                          Trajectory.from_poses(qstamps, q_W))
+                wr.write_query_view_poses(
+                    a,
+                    Trajectory.from_poses(qstamps, [L_from_W.apply_to_pose(p) for p in q_W]),
+                    Trajectory.from_poses(qstamps, q_W),
+                )
                 for v, T in enumerate(qT):
                     rend.set_pose(T)
                     wr.write_query_view(a, v, rend.rgb())
@@ -259,39 +271,68 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                 max_angles.append(widest_view_angle_deg(xy[0], xy[1], c))
             n_wide = int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG))
             if n_wide < MIN_WIDE_SHARED:
-                raise _ViewRuleMissed(f"attempt {attempt}: {n_wide} of {len(shared)} shared objects seen "
-                                      f"≥ {WIDE_VIEW_DEG:.0f}° apart, {MIN_WIDE_SHARED} needed")
+                raise _ViewRuleMissed(
+                    f"attempt {attempt}: {n_wide} of {len(shared)} shared objects seen "
+                    f"≥ {WIDE_VIEW_DEG:.0f}° apart, {MIN_WIDE_SHARED} needed"
+                )
             instances = []
             for o in layout.objects:
                 c, s, yaw = o.obb()
-                instances.append(Instance(o.id, o.category, dict(o.asset.attributes), tuple(map(float, c)),
-                                          tuple(map(float, s)), float(yaw), o.parent))
-            qstats = _write_queries(wr, layout, agents, query_views, query_instance_maps, seen, rend,
-                                    rngs["queries"], W * H)
+                instances.append(
+                    Instance(
+                        o.id,
+                        o.category,
+                        dict(o.asset.attributes),
+                        tuple(map(float, c)),
+                        tuple(map(float, s)),
+                        float(yaw),
+                        o.parent,
+                    )
+                )
+            qstats = _write_queries(
+                wr, layout, agents, query_views, query_instance_maps, seen, rend, rngs["queries"], W * H
+            )
             wr.write_truth(SceneTruth(S_W_L, instances, qstats.pop("_truths")))
             summary["queries"] = qstats
-            summary.update({
-                "room_type": scene.room_type, "room": layout.room.to_json(),
-                "num_objects": len(layout.objects), "category_counts": layout.category_counts(),
-                "overlap_fraction": plan.overlap_fraction,
-                "seen_objects": {a: len(seen[a]) for a in agents},
-                "shared_objects": len(shared),
-                "shared_view_angle_deg": {
-                    "mean_directions_median": float(np.median(angles)) if angles else None,
-                    "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
-                    "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90)) if max_angles else None,
-                    "count_widest_pair_ge_90": n_wide,
-                    "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)}},
-                "gl_backend": backend,
-            })
+            summary.update(
+                {
+                    "room_type": scene.room_type,
+                    "room": layout.room.to_json(),
+                    "num_objects": len(layout.objects),
+                    "category_counts": layout.category_counts(),
+                    "overlap_fraction": plan.overlap_fraction,
+                    "seen_objects": {a: len(seen[a]) for a in agents},
+                    "shared_objects": len(shared),
+                    "shared_view_angle_deg": {
+                        "mean_directions_median": float(np.median(angles)) if angles else None,
+                        "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
+                        "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90))
+                        if max_angles
+                        else None,
+                        "count_widest_pair_ge_90": n_wide,
+                        "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)},
+                    },
+                    "gl_backend": backend,
+                }
+            )
             info = SceneInfo(
-                scene.split, scene.name, "sim", W, H,
+                scene.split,
+                scene.name,
+                "sim",
+                W,
+                H,
                 {a: AgentInfo(cfg.frames, cfg.query_views) for a in agents},
                 fps=float(30.0 * cfg.frames / max(1, len(walks[agents[0]].times))),
                 query_stats=summary["queries"],
-                extra={"generator": GENERATOR_NAME, "coquad_version": __version__, "config": cfg.to_json(),
-                       "scene_seed": scene.seed, "summary": summary,
-                       "layout": [o.to_json() for o in layout.objects], "paths": plan.to_json()},
+                extra={
+                    "generator": GENERATOR_NAME,
+                    "coquad_version": __version__,
+                    "config": cfg.to_json(),
+                    "scene_seed": scene.seed,
+                    "summary": summary,
+                    "layout": [o.to_json() for o in layout.objects],
+                    "paths": plan.to_json(),
+                },
             )
             wr.close(info)
         summary["render_calls"] = dict(rend.calls)
@@ -348,8 +389,17 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
         parse["template"] = c.template
         if c.paired_with is not None and c.paired_with in by_key:
             parse["paired_with"] = by_key[c.paired_with].qid
-        truths[c.qid] = QueryTruth(c.qid, c.target, c.kind, c.relation_type, c.relation, c.landmark,
-                                   c.num_distractors, float(vis.sum() / max(1, am.sum())), parse)
+        truths[c.qid] = QueryTruth(
+            c.qid,
+            c.target,
+            c.kind,
+            c.relation_type,
+            c.relation,
+            c.landmark,
+            c.num_distractors,
+            float(vis.sum() / max(1, am.sum())),
+            parse,
+        )
     queries.sort(key=lambda q: q.query_id)
     wr.write_queries(queries)
     rep = balance_report(chosen)
@@ -373,8 +423,12 @@ def _box_in_frustum(b, T_W_C: np.ndarray, K: np.ndarray, W: int, H: int) -> bool
 def _versions() -> dict:
     import mujoco
 
-    return {"coquad": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
+    return {
+        "coquad": __version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def _worker(args):
@@ -408,10 +462,11 @@ class GeneratePlan:
     def describe(self, cfg: GenerateConfig) -> str:
         """The one line said before the work starts."""
         n_skip = len(self.skipped)
-        return (f"generating {len(self.todo)} scene(s) of split {self.split} into {self.root} "
-                f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
-                f"{cfg.motion} motion, GL {self.gl_backend})"
-                + (f"; {n_skip} already done (--resume)" if n_skip else ""))
+        return (
+            f"generating {len(self.todo)} scene(s) of split {self.split} into {self.root} "
+            f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
+            f"{cfg.motion} motion, GL {self.gl_backend})" + (f"; {n_skip} already done (--resume)" if n_skip else "")
+        )
 
 
 @dataclass
@@ -437,21 +492,31 @@ class GenerateResult:
             lines.append(
                 f"  {r['scene']}: {r['room_type']}, {r['num_objects']} objects, overlap {r['overlap_fraction']:.2f}, "
                 f"shared {r['shared_objects']} ({wide:.0%} seen ≥ 90° apart), "
-                + ", ".join(f"{k} walked {v['path_length_m']:.1f} m "
-                            f"(max tracking err {v['tracking_error_max_m']:.2f} m)" for k, v in r["agents"].items())
-                + f", {r['seconds']:.0f} s")
+                + ", ".join(
+                    f"{k} walked {v['path_length_m']:.1f} m (max tracking err {v['tracking_error_max_m']:.2f} m)"
+                    for k, v in r["agents"].items()
+                )
+                + f", {r['seconds']:.0f} s"
+            )
             q = r.get("queries", {})
             if q.get("num_queries"):
-                lines.append(f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
-                             f"{q['fraction_view_dependent']:.0%} view-dependent, "
-                             f"{q['fraction_attribute_only']:.0%} attribute-only, {q['paired']} in A/B pairs)")
+                lines.append(
+                    f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
+                    f"{q['fraction_view_dependent']:.0%} view-dependent, "
+                    f"{q['fraction_attribute_only']:.0%} attribute-only, {q['paired']} in A/B pairs)"
+                )
             else:
                 lines.append("      queries: none")
         return lines
 
 
-def plan(split: str, out: str | Path, scenes: list[str] | None = None, shard: str | tuple[int, int] | None = None,
-         resume: bool = False) -> GeneratePlan:
+def plan(
+    split: str,
+    out: str | Path,
+    scenes: list[str] | None = None,
+    shard: str | tuple[int, int] | None = None,
+    resume: bool = False,
+) -> GeneratePlan:
     """Resolve the scenes (names `S1` or keys `sim/S1`; None: the whole split), take every n-th
     from the i-th (`shard`), choose the GL backend (failing early and clearly, before any work),
     create the root and set aside the finished scenes (`resume`, `coquad.dataset.is_finished_scene`)."""
@@ -468,8 +533,9 @@ def plan(split: str, out: str | Path, scenes: list[str] | None = None, shard: st
     return GeneratePlan(split, root, [d for d in defs if d not in done], done, backend)
 
 
-def run(p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 1,
-        progress: bool = True) -> GenerateResult:
+def run(
+    p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 1, progress: bool = True
+) -> GenerateResult:
     """Generate the scenes of a plan (`workers` > 1: scenes in parallel processes), then rewrite
     the manifest over every finished scene in the root (other shards' too), under a lock."""
     root = p.root
@@ -481,8 +547,13 @@ def run(p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 
         from tqdm import tqdm
 
         with mp.get_context("spawn").Pool(min(workers, len(p.todo)), maxtasksperchild=1) as pool:
-            for r in tqdm(pool.imap_unordered(_worker, [(str(root), d, cfg) for d in p.todo]), total=len(p.todo),
-                          desc="scenes", unit="scene", disable=not progress):
+            for r in tqdm(
+                pool.imap_unordered(_worker, [(str(root), d, cfg) for d in p.todo]),
+                total=len(p.todo),
+                desc="scenes",
+                unit="scene",
+                disable=not progress,
+            ):
                 results.append(r)
     else:
         from tqdm import tqdm
@@ -491,18 +562,37 @@ def run(p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 
             results.append(generate_scene(root, d, cfg, progress=progress))
     with open(root / ".manifest.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        write_manifest(root, generator={"name": GENERATOR_NAME, "versions": _versions(),
-                                                   "config": cfg.to_json(),
-                                                   "split_seeds": {d.key: d.seed for d in scenes_of(p.split)}})
+        write_manifest(
+            root,
+            generator={
+                "name": GENERATOR_NAME,
+                "versions": _versions(),
+                "config": cfg.to_json(),
+                "split_seeds": {d.key: d.seed for d in scenes_of(p.split)},
+            },
+        )
     summaries = {r["scene"]: r for r in results}
-    return GenerateResult(root, [d.key for d in p.todo if d.key in summaries], [d.key for d in p.skipped],
-                          summaries, root / MANIFEST, p.gl_backend,
-                          time.time() - t0)
+    return GenerateResult(
+        root,
+        [d.key for d in p.todo if d.key in summaries],
+        [d.key for d in p.skipped],
+        summaries,
+        root / MANIFEST,
+        p.gl_backend,
+        time.time() - t0,
+    )
 
 
-def main(split: str, out: str | Path, scenes: list[str] | None = None, cfg: GenerateConfig = GenerateConfig(),
-         workers: int = 1, shard: str | tuple[int, int] | None = None, resume: bool = False,
-         progress: bool = True) -> GenerateResult:
+def main(
+    split: str,
+    out: str | Path,
+    scenes: list[str] | None = None,
+    cfg: GenerateConfig = GenerateConfig(),
+    workers: int = 1,
+    shard: str | tuple[int, int] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> GenerateResult:
     """Generate scenes of a split into the dataset root `out` (the library entry of `coquad generate`).
 
     `scenes`: names (`S1`) or keys (`sim/S1`), None for the whole split; `shard` `"i/n"` or (i, n):

@@ -55,31 +55,132 @@ class RoomType:
 
 
 ROOM_TYPES: dict[str, RoomType] = {
-    "living": RoomType("living", "rect", (5.5, 8.0), ("sofa", "rug", "tv", "clock"),
-                       {"chair": (2, 4), "floor_lamp": (2, 3), "plant": (2, 4), "pillow": (2, 4), "vase": (2, 3),
-                        "book": (2, 4), "picture": (2, 4), "box": (2, 3), "table": (2, 2)},
-                       (("table", "chair", 2),)),
-    "bedroom": RoomType("bedroom", "rect", (4.5, 6.5), ("bed", "rug", "desk", "clock", "wardrobe"),
-                        {"nightstand": (2, 2), "table_lamp": (2, 2), "cabinet": (2, 3), "floor_lamp": (2, 3), "pillow": (2, 4), "book": (2, 5), "picture": (2, 3),
-                         "mug": (2, 3), "plant": (2, 3), "bin": (2, 2), "box": (2, 3)}),
-    "office": RoomType("office", "rect", (6.0, 9.0), ("shelf", "rug", "clock", "sofa"),
-                       {"desk": (2, 3), "chair": (3, 5), "monitor": (2, 3), "mug": (2, 4), "bin": (2, 3),
-                        "plant": (2, 3), "book": (2, 5), "box": (2, 3), "picture": (2, 3)},
-                       (("desk", "chair", 1),)),
-    "dining": RoomType("dining", "L", (6.0, 9.0), ("shelf", "rug", "clock"),
-                       {"table": (2, 3), "chair": (4, 6), "vase": (2, 3), "mug": (2, 4), "bottle": (2, 4),
-                        "plant": (2, 4), "cabinet": (2, 3), "picture": (2, 3), "floor_lamp": (2, 2)},
-                       (("table", "chair", 2),)),
-    "study": RoomType("study", "rect", (4.5, 7.0), ("desk", "armchair", "rug", "clock"),
-                      {"shelf": (2, 3), "book": (3, 6), "floor_lamp": (2, 3), "stool": (2, 3), "box": (2, 4),
-                       "vase": (2, 3), "picture": (2, 3), "plant": (2, 3), "mug": (2, 3)}),
-    "lounge": RoomType("lounge", "L", (7.0, 10.0), ("tv", "rug", "clock", "bed"),
-                       {"sofa": (2, 3), "armchair": (2, 3), "table": (2, 3), "floor_lamp": (2, 4), "plant": (2, 4),
-                        "pillow": (2, 5), "picture": (2, 4), "bin": (2, 3), "vase": (2, 3)}),
-    "studio": RoomType("studio", "L", (6.0, 8.5), ("bed", "sofa", "rug", "clock"),
-                       {"table": (2, 2), "chair": (2, 4), "cabinet": (2, 3), "stool": (2, 3), "floor_lamp": (2, 3),
-                        "plant": (2, 3), "mug": (2, 4), "book": (2, 4), "box": (2, 3), "picture": (2, 3)},
-                       (("table", "chair", 2),)),
+    "living": RoomType(
+        "living",
+        "rect",
+        (5.5, 8.0),
+        ("sofa", "rug", "tv", "clock"),
+        {
+            "chair": (2, 4),
+            "floor_lamp": (2, 3),
+            "plant": (2, 4),
+            "pillow": (2, 4),
+            "vase": (2, 3),
+            "book": (2, 4),
+            "picture": (2, 4),
+            "box": (2, 3),
+            "table": (2, 2),
+        },
+        (("table", "chair", 2),),
+    ),
+    "bedroom": RoomType(
+        "bedroom",
+        "rect",
+        (4.5, 6.5),
+        ("bed", "rug", "desk", "clock", "wardrobe"),
+        {
+            "nightstand": (2, 2),
+            "table_lamp": (2, 2),
+            "cabinet": (2, 3),
+            "floor_lamp": (2, 3),
+            "pillow": (2, 4),
+            "book": (2, 5),
+            "picture": (2, 3),
+            "mug": (2, 3),
+            "plant": (2, 3),
+            "bin": (2, 2),
+            "box": (2, 3),
+        },
+    ),
+    "office": RoomType(
+        "office",
+        "rect",
+        (6.0, 9.0),
+        ("shelf", "rug", "clock", "sofa"),
+        {
+            "desk": (2, 3),
+            "chair": (3, 5),
+            "monitor": (2, 3),
+            "mug": (2, 4),
+            "bin": (2, 3),
+            "plant": (2, 3),
+            "book": (2, 5),
+            "box": (2, 3),
+            "picture": (2, 3),
+        },
+        (("desk", "chair", 1),),
+    ),
+    "dining": RoomType(
+        "dining",
+        "L",
+        (6.0, 9.0),
+        ("shelf", "rug", "clock"),
+        {
+            "table": (2, 3),
+            "chair": (4, 6),
+            "vase": (2, 3),
+            "mug": (2, 4),
+            "bottle": (2, 4),
+            "plant": (2, 4),
+            "cabinet": (2, 3),
+            "picture": (2, 3),
+            "floor_lamp": (2, 2),
+        },
+        (("table", "chair", 2),),
+    ),
+    "study": RoomType(
+        "study",
+        "rect",
+        (4.5, 7.0),
+        ("desk", "armchair", "rug", "clock"),
+        {
+            "shelf": (2, 3),
+            "book": (3, 6),
+            "floor_lamp": (2, 3),
+            "stool": (2, 3),
+            "box": (2, 4),
+            "vase": (2, 3),
+            "picture": (2, 3),
+            "plant": (2, 3),
+            "mug": (2, 3),
+        },
+    ),
+    "lounge": RoomType(
+        "lounge",
+        "L",
+        (7.0, 10.0),
+        ("tv", "rug", "clock", "bed"),
+        {
+            "sofa": (2, 3),
+            "armchair": (2, 3),
+            "table": (2, 3),
+            "floor_lamp": (2, 4),
+            "plant": (2, 4),
+            "pillow": (2, 5),
+            "picture": (2, 4),
+            "bin": (2, 3),
+            "vase": (2, 3),
+        },
+    ),
+    "studio": RoomType(
+        "studio",
+        "L",
+        (6.0, 8.5),
+        ("bed", "sofa", "rug", "clock"),
+        {
+            "table": (2, 2),
+            "chair": (2, 4),
+            "cabinet": (2, 3),
+            "stool": (2, 3),
+            "floor_lamp": (2, 3),
+            "plant": (2, 3),
+            "mug": (2, 4),
+            "book": (2, 4),
+            "box": (2, 3),
+            "picture": (2, 3),
+        },
+        (("table", "chair", 2),),
+    ),
 }
 
 
@@ -99,8 +200,12 @@ class Room:
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
-        return (float(self.outline[:, 0].min()), float(self.outline[:, 0].max()),
-                float(self.outline[:, 1].min()), float(self.outline[:, 1].max()))
+        return (
+            float(self.outline[:, 0].min()),
+            float(self.outline[:, 0].max()),
+            float(self.outline[:, 1].min()),
+            float(self.outline[:, 1].max()),
+        )
 
     def walls(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """(start, end, inward normal) of each wall segment."""
@@ -130,9 +235,13 @@ class Room:
         return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "outline": self.outline.tolist(), "height": self.height,
-                "partitions": [list(map(float, p)) for p in self.partitions],
-                "split_axis": None if self.split_axis is None else self.split_axis.tolist()}
+        return {
+            "kind": self.kind,
+            "outline": self.outline.tolist(),
+            "height": self.height,
+            "partitions": [list(map(float, p)) for p in self.partitions],
+            "split_axis": None if self.split_axis is None else self.split_axis.tolist(),
+        }
 
 
 @dataclass
@@ -169,9 +278,18 @@ class PlacedObject:
 
     def to_json(self) -> dict:
         c, s, yaw = self.obb()
-        return {"id": self.id, "category": self.category, "attributes": dict(self.asset.attributes),
-                "anchor": self.anchor, "pos": self.pos.tolist(), "yaw_rad": yaw, "obb_center": c.tolist(),
-                "obb_size": s.tolist(), "parent": self.parent, "group": self.group}
+        return {
+            "id": self.id,
+            "category": self.category,
+            "attributes": dict(self.asset.attributes),
+            "anchor": self.anchor,
+            "pos": self.pos.tolist(),
+            "yaw_rad": yaw,
+            "obb_center": c.tolist(),
+            "obb_size": s.tolist(),
+            "parent": self.parent,
+            "group": self.group,
+        }
 
 
 @dataclass
@@ -201,7 +319,7 @@ class Layout:
         pts = np.c_[X.ravel(), Y.ravel()]
         free = self.room.contains(pts).reshape(X.shape)
         # keep `inflate` from the walls
-        for a, b, n in self.room.walls():
+        for a, b, _n in self.room.walls():
             d = b - a
             L = np.linalg.norm(d)
             t = np.clip(((pts - a) @ d) / (L * L), 0, 1)
@@ -294,17 +412,20 @@ class _Placer:
 
     # -- floor
     def _fits_floor(self, fp: tuple, anchor: str, wall: int | None, group: int | None) -> bool:
-        corners = np.array([[fp[0], fp[2]], [fp[1], fp[2]], [fp[0], fp[3]], [fp[1], fp[3]],
-                            [(fp[0] + fp[1]) / 2, (fp[2] + fp[3]) / 2]])
+        corners = np.array(
+            [[fp[0], fp[2]], [fp[1], fp[2]], [fp[0], fp[3]], [fp[1], fp[3]], [(fp[0] + fp[1]) / 2, (fp[2] + fp[3]) / 2]]
+        )
         inner = corners.copy()
         inner[:4] += np.sign(inner[4] - inner[:4]) * 0.01  # tolerate exact wall contact
         if not self.room.contains(inner).all():
             return False
         for p in self.room.partitions:
             pfp = (p[0], p[1], p[2], p[3])
-            if _overlap(fp, pfp) or _gap(fp, pfp) < (WALL_NEIGHBOUR_GAP_M if anchor in ("wall", "corner") else CORRIDOR_M):
+            if _overlap(fp, pfp) or _gap(fp, pfp) < (
+                WALL_NEIGHBOUR_GAP_M if anchor in ("wall", "corner") else CORRIDOR_M
+            ):
                 return False
-        for a, b, n in self.room.walls():
+        for a, b, _n in self.room.walls():
             # an L's inner corner can poke into a footprint while all its corners are inside
             for p in (a, b):
                 if fp[0] + 0.01 < p[0] < fp[1] - 0.01 and fp[2] + 0.01 < p[1] < fp[3] - 0.01:
@@ -358,8 +479,9 @@ class _Placer:
                 return self.add(asset, probe.pos, yaw, "corner" if corner else "wall", wall=wi)
         return None
 
-    def place_free(self, asset: Asset, anchor: str, tries: int = 80, near: PlacedObject | None = None,
-                   group: int | None = None) -> PlacedObject | None:
+    def place_free(
+        self, asset: Asset, anchor: str, tries: int = 80, near: PlacedObject | None = None, group: int | None = None
+    ) -> PlacedObject | None:
         xmin, xmax, ymin, ymax = self.room.bounds
         for _ in range(tries):
             if near is not None:
@@ -373,8 +495,12 @@ class _Placer:
                 cx = float(self.rng.uniform(nx0 + e[0], max(nx0 + e[0], nx1 - e[0])))
                 cy = float(self.rng.uniform(ny0 + e[1], max(ny0 + e[1], ny1 - e[1])))
                 # front (−y of the asset) towards the anchor
-                xy = {0: (cx, ny1 + gap + e[1]), 1: (cx, ny0 - gap - e[1]),
-                      2: (nx0 - gap - e[0], cy), 3: (nx1 + gap + e[0], cy)}[side]
+                xy = {
+                    0: (cx, ny1 + gap + e[1]),
+                    1: (cx, ny0 - gap - e[1]),
+                    2: (nx0 - gap - e[0], cy),
+                    3: (nx1 + gap + e[0], cy),
+                }[side]
                 yaw = {0: 0.0, 1: math.pi, 2: -math.pi / 2, 3: math.pi / 2}[side]
                 probe.yaw = yaw
                 probe.pos = np.array([xy[0], xy[1], 0.0])
@@ -413,15 +539,16 @@ class _Placer:
             cy, sy = math.cos(p.yaw), math.sin(p.yaw)
             wx = p.pos[0] + cy * lx - sy * ly
             wy = p.pos[1] + sy * lx + cy * ly
-            probe = PlacedObject(0, asset, np.array([wx, wy, p.pos[2] + surf.z]), p.yaw + yaw_local, "support",
-                                 parent=p.id)
+            probe = PlacedObject(
+                0, asset, np.array([wx, wy, p.pos[2] + surf.z]), p.yaw + yaw_local, "support", parent=p.id
+            )
             fp = probe.footprint()
             clash = False
             for o in self.objects:
-                if o.anchor == "support" and o.parent == p.id and abs(o.pos[2] - probe.pos[2]) < 1e-6:
-                    if _overlap(fp, o.footprint()) or _gap(fp, o.footprint()) < SUPPORT_GAP_M:
-                        clash = True
-                        break
+                same_level = o.anchor == "support" and o.parent == p.id and abs(o.pos[2] - probe.pos[2]) < 1e-6
+                if same_level and (_overlap(fp, o.footprint()) or _gap(fp, o.footprint()) < SUPPORT_GAP_M):
+                    clash = True
+                    break
             if not clash:
                 return self.add(asset, probe.pos, probe.yaw, "support", parent=p.id)
         return None
@@ -475,11 +602,13 @@ class _Placer:
 
 def _placement_order(cat_asset: Asset) -> int:
     return {"rug": 0, "wall": 1, "corner": 1, "middle": 2, "floor": 3, "wall_hanging": 4, "support": 5}.get(
-        cat_asset.placement, 3)
+        cat_asset.placement, 3
+    )
 
 
-def make_layout(rng: np.random.Generator, room_type: str, max_restarts: int = 30,
-                n_objects: tuple[int, int] = (20, 40)) -> Layout:
+def make_layout(
+    rng: np.random.Generator, room_type: str, max_restarts: int = 30, n_objects: tuple[int, int] = (20, 40)
+) -> Layout:
     """A layout of the given room type (see ROOM_TYPES) that satisfies every rule above."""
     rt = ROOM_TYPES[room_type]
     last = "no attempt"
@@ -540,7 +669,7 @@ def make_layout(rng: np.random.Generator, room_type: str, max_restarts: int = 30
             last = "no free floor"
             continue
         sizes = np.bincount(lab.ravel())[1:]
-        if sizes.max() < 0.97 * sizes.sum() or sizes.max() * GRID_M ** 2 < MIN_FREE_FRACTION * room.area():
+        if sizes.max() < 0.97 * sizes.sum() or sizes.max() * GRID_M**2 < MIN_FREE_FRACTION * room.area():
             last = "free floor not connected or too small"
             continue
         return lay

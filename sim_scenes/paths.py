@@ -55,9 +55,12 @@ class PairedPlan:
         return np.floor((xy - self.origin) / self.res).astype(int)[:, ::-1]
 
     def to_json(self) -> dict:
-        return {"waypoints": {a: w.tolist() for a, w in self.waypoints.items()},
-                "overlap_fraction": self.overlap_fraction, "split_dir": self.split_dir.tolist(),
-                "grid_res_m": self.res}
+        return {
+            "waypoints": {a: w.tolist() for a, w in self.waypoints.items()},
+            "overlap_fraction": self.overlap_fraction,
+            "split_dir": self.split_dir.tolist(),
+            "grid_res_m": self.res,
+        }
 
 
 def astar(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]] | None:
@@ -70,7 +73,16 @@ def astar(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> li
     if not (free[start] and free[goal]):
         return None
     sq2 = math.sqrt(2.0)
-    nbrs = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0), (-1, -1, sq2), (-1, 1, sq2), (1, -1, sq2), (1, 1, sq2)]
+    nbrs = [
+        (-1, 0, 1.0),
+        (1, 0, 1.0),
+        (0, -1, 1.0),
+        (0, 1, 1.0),
+        (-1, -1, sq2),
+        (-1, 1, sq2),
+        (1, -1, sq2),
+        (1, 1, sq2),
+    ]
 
     def h(p):
         dr, dc = abs(p[0] - goal[0]), abs(p[1] - goal[1])
@@ -161,13 +173,18 @@ def _tour(points: np.ndarray) -> list[int]:
                 a, b = points[order[i - 1]], points[order[i]]
                 c, d = points[order[j]], points[order[(j + 1) % n]]
                 if np.linalg.norm(a - c) + np.linalg.norm(b - d) < np.linalg.norm(a - b) + np.linalg.norm(c - d) - 1e-9:
-                    order[i:j + 1] = order[i:j + 1][::-1]
+                    order[i : j + 1] = order[i : j + 1][::-1]
                     improved = True
     return order
 
 
-def plan_paired_paths(layout: Layout, rng: np.random.Generator, agents: tuple[str, ...] = ("A", "B"),
-                      n_waypoints: int = 6, tries: int = 20) -> PairedPlan:
+def plan_paired_paths(
+    layout: Layout,
+    rng: np.random.Generator,
+    agents: tuple[str, ...] = ("A", "B"),
+    n_waypoints: int = 6,
+    tries: int = 20,
+) -> PairedPlan:
     """Regions and loop paths for two agents (see the module docstring)."""
     if len(agents) != 2:
         raise PathError("paired paths are planned for exactly two agents")
@@ -242,8 +259,7 @@ def plan_paired_paths(layout: Layout, rng: np.random.Generator, agents: tuple[st
             short: list[tuple[int, int]] = []
             for a, b in zip(cells[:-1], cells[1:]):
                 # prefer paths with room to spare (the camera is 0.34 m ahead of the trunk centre)
-                seg = (astar(region & comfort, a, b) or astar(comfort, a, b) or astar(region, a, b)
-                       or astar(free, a, b))
+                seg = astar(region & comfort, a, b) or astar(comfort, a, b) or astar(region, a, b) or astar(free, a, b)
                 if seg is None:
                     ok, last = False, "waypoints not connected"
                     break

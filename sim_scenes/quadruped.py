@@ -31,6 +31,7 @@ Measured with the defaults (one core; see tests/test_quadruped.py):
 * kinematic: tracking error < 0.01 m, thousands × real time; bounce 6.0 mm, roll 1.8°, pitch 0.8°,
   yaw 1.3° (the defaults are fitted to the physics numbers).
 """
+
 from __future__ import annotations
 
 import math
@@ -46,39 +47,50 @@ if TYPE_CHECKING:
     import mujoco
 
 __all__ = [
-    "WalkConfig", "Walk", "walk_path", "build_go2_spec", "leg_ik", "camera_mount", "camera_motion_stats",
-    "LEG_NAMES", "TRUNK_SIZE", "THIGH_LENGTH", "CALF_LENGTH", "FOOT_RADIUS", "TORQUE_LIMITS",
+    "WalkConfig",
+    "Walk",
+    "walk_path",
+    "build_go2_spec",
+    "leg_ik",
+    "camera_mount",
+    "camera_motion_stats",
+    "LEG_NAMES",
+    "TRUNK_SIZE",
+    "THIGH_LENGTH",
+    "CALF_LENGTH",
+    "FOOT_RADIUS",
+    "TORQUE_LIMITS",
 ]
 
 # ----------------------------------------------------------------------------------------------
 # Go2 numbers (docs/GENERATION.md "The robot"; numbers only, no files copied)
 # ----------------------------------------------------------------------------------------------
-TRUNK_SIZE = (0.3762, 0.0935, 0.114)          # full box extents, m
-TRUNK_MASS = 6.921                              # kg, includes the head geoms
-HIP_X, HIP_Y = 0.1934, 0.0465                   # abduction joints at (±HIP_X, ±HIP_Y, 0)
-HIP_OFFSET = 0.0955                             # thigh plane offset from the abduction joint, lateral
+TRUNK_SIZE = (0.3762, 0.0935, 0.114)  # full box extents, m
+TRUNK_MASS = 6.921  # kg, includes the head geoms
+HIP_X, HIP_Y = 0.1934, 0.0465  # abduction joints at (±HIP_X, ±HIP_Y, 0)
+HIP_OFFSET = 0.0955  # thigh plane offset from the abduction joint, lateral
 THIGH_LENGTH = 0.213
 CALF_LENGTH = 0.213
 FOOT_RADIUS = 0.022
 HIP_MASS, THIGH_MASS, CALF_MASS, FOOT_MASS = 0.678, 1.152, 0.211, 0.030
-TORQUE_LIMITS = (23.7, 23.7, 45.43)             # Nm: abduction, hip, knee
-ABD_RANGE = (-1.0472, 1.0472)                   # rad
+TORQUE_LIMITS = (23.7, 23.7, 45.43)  # Nm: abduction, hip, knee
+ABD_RANGE = (-1.0472, 1.0472)  # rad
 HIP_RANGE_FRONT = (-1.5708, 3.4907)
 HIP_RANGE_REAR = (-0.5236, 4.5379)
 KNEE_RANGE = (-2.7227, -0.83776)
 
-LEG_NAMES = ("FR", "FL", "RR", "RL")            # actuator / qpos order, 3 joints each
-_LEG_SX = np.array([1.0, 1.0, -1.0, -1.0])      # front / rear
-_LEG_SY = np.array([-1.0, 1.0, -1.0, 1.0])      # right / left
-_HIP_POS = np.stack([_LEG_SX * HIP_X, _LEG_SY * HIP_Y, np.zeros(4)], axis=1)   # (4,3) in trunk frame
-_L1 = _LEG_SY * HIP_OFFSET                      # signed lateral offset per leg
-_GAIT_OFFSET = np.array([0.5, 0.0, 0.0, 0.5])   # trot: FL+RR, then FR+RL half a cycle later
+LEG_NAMES = ("FR", "FL", "RR", "RL")  # actuator / qpos order, 3 joints each
+_LEG_SX = np.array([1.0, 1.0, -1.0, -1.0])  # front / rear
+_LEG_SY = np.array([-1.0, 1.0, -1.0, 1.0])  # right / left
+_HIP_POS = np.stack([_LEG_SX * HIP_X, _LEG_SY * HIP_Y, np.zeros(4)], axis=1)  # (4,3) in trunk frame
+_L1 = _LEG_SY * HIP_OFFSET  # signed lateral offset per leg
+_GAIT_OFFSET = np.array([0.5, 0.0, 0.0, 0.5])  # trot: FL+RR, then FR+RL half a cycle later
 
 # Default head-camera mount on the trunk (front of the head, a little above the trunk centre).
 CAMERA_MOUNT_XYZ = (0.34, 0.0, 0.02)
 
 _CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
-_KIN_SAG = 0.0165   # trunk sag under load in physics mode (kp 200), used for the kinematic trunk height
+_KIN_SAG = 0.0165  # trunk sag under load in physics mode (kp 200), used for the kinematic trunk height
 
 
 # ----------------------------------------------------------------------------------------------
@@ -86,84 +98,94 @@ _KIN_SAG = 0.0165   # trunk sag under load in physics mode (kp 200), used for th
 # ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class WalkConfig:
-    mode: str = "physics"          # "physics" (trot controller in MuJoCo) or "kinematic" (no physics, fast)
-    speed_mps: float = 0.35        # cruise speed on straight segments
-    fps: float = 10.0              # camera sampling rate of the returned trajectory
-    timestep: float = 0.002        # physics step, s
+    mode: str = "physics"  # "physics" (trot controller in MuJoCo) or "kinematic" (no physics, fast)
+    speed_mps: float = 0.35  # cruise speed on straight segments
+    fps: float = 10.0  # camera sampling rate of the returned trajectory
+    timestep: float = 0.002  # physics step, s
     camera_pitch_deg: float = 0.0  # positive looks up
-    camera_height_offset: float = 0.0   # extra mast height above the default head mount, m
+    camera_height_offset: float = 0.0  # extra mast height above the default head mount, m
     camera_forward_offset: float = 0.0  # extra forward offset of the camera, m
     # gait
-    gait_freq_hz: float = 2.0      # stride frequency (one full trot cycle per 1/f)
-    clearance_m: float = 0.06      # swing-foot lift
-    stand_height_m: float = 0.27   # nominal foot depth below the hip joints
-    ramp_s: float = 1.0            # gait amplitude ramp-in after standing
-    settle_s: float = 0.5          # physics: standing time before t = 0 (not recorded)
-    attitude_gain: float = 0.0     # physics: stance-leg height correction per rad of roll/pitch (m/m/rad);
-                                   # 0 = off; 1 cuts roll sway ~20 %, 3 tips the robot over
+    gait_freq_hz: float = 2.0  # stride frequency (one full trot cycle per 1/f)
+    clearance_m: float = 0.06  # swing-foot lift
+    stand_height_m: float = 0.27  # nominal foot depth below the hip joints
+    ramp_s: float = 1.0  # gait amplitude ramp-in after standing
+    settle_s: float = 0.5  # physics: standing time before t = 0 (not recorded)
+    attitude_gain: float = 0.0  # physics: stance-leg height correction per rad of roll/pitch (m/m/rad);
+    # 0 = off; 1 cuts roll sway ~20 %, 3 tips the robot over
     # actuators
-    kp: float = 200.0              # position-actuator stiffness, Nm/rad
-    kv: float = 5.0                # position-actuator damping, Nm·s/rad
-    control_dt: float = 0.01       # physics: gait / follower update period
+    kp: float = 200.0  # position-actuator stiffness, Nm/rad
+    kv: float = 5.0  # position-actuator damping, Nm·s/rad
+    control_dt: float = 0.01  # physics: gait / follower update period
     # waypoint follower
-    accel_mps2: float = 0.5        # forward acceleration / deceleration limit
-    max_yaw_rate: float = 0.8      # rad/s
-    yaw_accel: float = 3.0         # rad/s², yaw-rate command slew limit
-    yaw_gain: float = 2.5          # 1/s, yaw rate per rad of heading error
+    accel_mps2: float = 0.5  # forward acceleration / deceleration limit
+    max_yaw_rate: float = 0.8  # rad/s
+    yaw_accel: float = 3.0  # rad/s², yaw-rate command slew limit
+    yaw_gain: float = 2.5  # 1/s, yaw rate per rad of heading error
     cross_track_gain: float = 1.5  # rad of heading correction per m of lateral error (atan, clipped)
     max_cross_track_angle_deg: float = 25.0
-    lateral_gain: float = 1.0      # body lateral velocity per m of lateral error, 1/s
+    lateral_gain: float = 1.0  # body lateral velocity per m of lateral error, 1/s
     max_lateral_speed: float = 0.08
-    turn_in_place_deg: float = 50.0   # heading error (physics) / corner angle (kinematic) to turn on the spot
-    switch_distance_m: float = 0.05   # physics: go to the next segment this far before its end
+    turn_in_place_deg: float = 50.0  # heading error (physics) / corner angle (kinematic) to turn on the spot
+    switch_distance_m: float = 0.05  # physics: go to the next segment this far before its end
     goal_tolerance_m: float = 0.05
-    simplify_tolerance_m: float = 0.01   # the controller follows a Douglas–Peucker copy of the path (dense
-                                         # planner output, staircases); errors are measured on the original
-    creep_speed_mps: float = 0.08     # physics: minimum approach speed to a corner / the goal (never stalls)
+    simplify_tolerance_m: float = 0.01  # the controller follows a Douglas–Peucker copy of the path (dense
+    # planner output, staircases); errors are measured on the original
+    creep_speed_mps: float = 0.08  # physics: minimum approach speed to a corner / the goal (never stalls)
     speed_adapt_gain: float = 2.0  # physics: integral gain (1/m) scaling the stride so the trunk reaches speed_mps
     # kinematic mode: gait-like motion (amplitudes are means; each walk draws ×U(0.8, 1.2))
-    corner_max_deviation_m: float = 0.01   # fillet size at gentle corners
-    kin_height_m: float | None = None      # trunk height; None: stand height + foot radius − typical sag
-    bounce_amp_m: float = 0.0055           # sine amplitude at 2× stride frequency
-    roll_amp_deg: float = 2.7              # at stride frequency
+    corner_max_deviation_m: float = 0.01  # fillet size at gentle corners
+    kin_height_m: float | None = None  # trunk height; None: stand height + foot radius − typical sag
+    bounce_amp_m: float = 0.0055  # sine amplitude at 2× stride frequency
+    roll_amp_deg: float = 2.7  # at stride frequency
     pitch_amp_deg: float = 1.1
     yaw_jitter_deg: float = 1.75
     lateral_sway_m: float = 0.004
-    noise_frac: float = 0.25               # band-limited random part, relative to each amplitude
+    noise_frac: float = 0.25  # band-limited random part, relative to each amplitude
 
 
 @dataclass
 class Walk:
-    times: np.ndarray              # (N,) seconds, starting at 0, spacing 1/fps
-    T_W_C: np.ndarray              # (N,4,4) camera-to-world, OpenCV camera axes, world z up, metres
-    base_xyz: np.ndarray           # (N,3) trunk position
-    base_yaw: np.ndarray           # (N,) rad
-    path_xy: np.ndarray            # the waypoints it was asked to follow
-    fell: bool                     # trunk up-axis z < 0.5 at any time, or trunk height < 0.15 m
-    tracking_error_m: np.ndarray   # (N,) distance from the trunk's xy to the polyline of the path
+    times: np.ndarray  # (N,) seconds, starting at 0, spacing 1/fps
+    T_W_C: np.ndarray  # (N,4,4) camera-to-world, OpenCV camera axes, world z up, metres
+    base_xyz: np.ndarray  # (N,3) trunk position
+    base_yaw: np.ndarray  # (N,) rad
+    path_xy: np.ndarray  # the waypoints it was asked to follow
+    fell: bool  # trunk up-axis z < 0.5 at any time, or trunk height < 0.15 m
+    tracking_error_m: np.ndarray  # (N,) distance from the trunk's xy to the polyline of the path
     reached_end: bool
-    qpos: np.ndarray | None = None         # (N,19) robot qpos (free joint xyz+quat wxyz, 12 joints) for rendering
-    sim_time_s: float = 0.0                # simulated duration (physics) or trajectory duration (kinematic)
+    qpos: np.ndarray | None = None  # (N,19) robot qpos (free joint xyz+quat wxyz, 12 joints) for rendering
+    sim_time_s: float = 0.0  # simulated duration (physics) or trajectory duration (kinematic)
 
 
 # ----------------------------------------------------------------------------------------------
 # model
 # ----------------------------------------------------------------------------------------------
-def camera_mount(camera_pitch_deg: float = 0.0, camera_height_offset: float = 0.0,
-                 camera_forward_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def camera_mount(
+    camera_pitch_deg: float = 0.0, camera_height_offset: float = 0.0, camera_forward_offset: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(position, R) of the MuJoCo head camera in the trunk frame (camera looks along its −z, y up)."""
     p = math.radians(camera_pitch_deg)
     fwd = np.array([math.cos(p), 0.0, math.sin(p)])
     up = np.array([-math.sin(p), 0.0, math.cos(p)])
-    right = np.cross(fwd, up)                      # = −y_trunk
-    R = np.stack([right, up, -fwd], axis=1)        # columns: camera x, y, z in trunk frame
+    right = np.cross(fwd, up)  # = −y_trunk
+    R = np.stack([right, up, -fwd], axis=1)  # columns: camera x, y, z in trunk frame
     pos = np.array(CAMERA_MOUNT_XYZ, float) + np.array([camera_forward_offset, 0.0, camera_height_offset])
     return pos, R
 
 
-def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 200.0, kv: float = 5.0,
-                   timestep: float = 0.002, camera_pitch_deg: float = 0.0, camera_height_offset: float = 0.0,
-                   camera_forward_offset: float = 0.0, floor: bool = True) -> mujoco.MjSpec:
+def build_go2_spec(
+    name: str = "go2",
+    camera_name: str = "head",
+    *,
+    kp: float = 200.0,
+    kv: float = 5.0,
+    timestep: float = 0.002,
+    camera_pitch_deg: float = 0.0,
+    camera_height_offset: float = 0.0,
+    camera_forward_offset: float = 0.0,
+    floor: bool = True,
+) -> mujoco.MjSpec:
     """A Go2-sized quadruped (free-floating trunk named ``name``) on a floor plane, with a head camera.
 
     Bodies/joints/actuators are named ``{name}_{leg}_{hip|thigh|calf}`` with legs FR, FL, RR, RL; the
@@ -173,7 +195,7 @@ def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 
     mujoco = mujoco_module(render=False)
     spec = mujoco.MjSpec()
     spec.modelname = name
-    spec.compiler.degree = False                   # MjSpec / MJCF default is degrees
+    spec.compiler.degree = False  # MjSpec / MJCF default is degrees
     spec.compiler.autolimits = True
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -181,24 +203,51 @@ def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 
 
     world = spec.worldbody
     if floor:
-        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                       friction=[0.9, 0.005, 0.0001], contype=1, conaffinity=1, rgba=[0.6, 0.6, 0.6, 1])
+        world.add_geom(
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0, 0, 0.05],
+            friction=[0.9, 0.005, 0.0001],
+            contype=1,
+            conaffinity=1,
+            rgba=[0.6, 0.6, 0.6, 1],
+        )
         world.add_light(name="sun", pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
 
-    robot_collide = dict(contype=2, conaffinity=1)     # collide with the world, never with itself
+    robot_collide = dict(contype=2, conaffinity=1)  # collide with the world, never with itself
     visual = dict(contype=0, conaffinity=0, group=1)
 
     trunk = world.add_body(name=name, pos=[0, 0, 0.36])
     trunk.add_freejoint(name=f"{name}_root")
     hx, hy, hz = (0.5 * s for s in TRUNK_SIZE)
-    trunk.add_geom(name=f"{name}_trunk", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], mass=TRUNK_MASS - 0.6,
-                   rgba=[0.15, 0.15, 0.17, 1], **robot_collide)
+    trunk.add_geom(
+        name=f"{name}_trunk",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[hx, hy, hz],
+        mass=TRUNK_MASS - 0.6,
+        rgba=[0.15, 0.15, 0.17, 1],
+        **robot_collide,
+    )
     # head: a cylinder across the front, plus a chin sphere (visual / inertial only)
-    trunk.add_geom(name=f"{name}_head", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.05, 0.045, 0],
-                   pos=[0.285, 0, 0.01], quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0], mass=0.4,
-                   rgba=[0.2, 0.2, 0.22, 1], **visual)
-    trunk.add_geom(name=f"{name}_chin", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.047, 0, 0],
-                   pos=[0.293, 0, -0.06], mass=0.2, rgba=[0.2, 0.2, 0.22, 1], **visual)
+    trunk.add_geom(
+        name=f"{name}_head",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.05, 0.045, 0],
+        pos=[0.285, 0, 0.01],
+        quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0],
+        mass=0.4,
+        rgba=[0.2, 0.2, 0.22, 1],
+        **visual,
+    )
+    trunk.add_geom(
+        name=f"{name}_chin",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.047, 0, 0],
+        pos=[0.293, 0, -0.06],
+        mass=0.2,
+        rgba=[0.2, 0.2, 0.22, 1],
+        **visual,
+    )
     cpos, cR = camera_mount(camera_pitch_deg, camera_height_offset, camera_forward_offset)
     trunk.add_camera(name=camera_name, pos=cpos.tolist(), quat=matrix_to_quat_wxyz(cR).tolist(), fovy=70.0)
     trunk.add_site(name=f"{name}_imu", pos=[0, 0, 0])
@@ -206,29 +255,75 @@ def build_go2_spec(name: str = "go2", camera_name: str = "head", *, kp: float = 
     for i, leg in enumerate(LEG_NAMES):
         sx, sy = _LEG_SX[i], _LEG_SY[i]
         hip = trunk.add_body(name=f"{name}_{leg}_hip", pos=[sx * HIP_X, sy * HIP_Y, 0.0])
-        hip.add_joint(name=f"{name}_{leg}_hip", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0],
-                      range=list(ABD_RANGE), damping=1.0, armature=0.01)
-        hip.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.046, 0.02, 0], pos=[0, sy * 0.055, 0],
-                     quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0], mass=HIP_MASS, rgba=[0.3, 0.3, 0.32, 1], **visual)
+        hip.add_joint(
+            name=f"{name}_{leg}_hip",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[1, 0, 0],
+            range=list(ABD_RANGE),
+            damping=1.0,
+            armature=0.01,
+        )
+        hip.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[0.046, 0.02, 0],
+            pos=[0, sy * 0.055, 0],
+            quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0],
+            mass=HIP_MASS,
+            rgba=[0.3, 0.3, 0.32, 1],
+            **visual,
+        )
         thigh = hip.add_body(name=f"{name}_{leg}_thigh", pos=[0.0, sy * HIP_OFFSET, 0.0])
-        thigh.add_joint(name=f"{name}_{leg}_thigh", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
-                        range=list(HIP_RANGE_FRONT if sx > 0 else HIP_RANGE_REAR), damping=1.0, armature=0.01)
-        thigh.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, 0, 0, -THIGH_LENGTH], size=[0.022, 0, 0],
-                       mass=THIGH_MASS, rgba=[0.25, 0.25, 0.27, 1], **visual)
+        thigh.add_joint(
+            name=f"{name}_{leg}_thigh",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0, 1, 0],
+            range=list(HIP_RANGE_FRONT if sx > 0 else HIP_RANGE_REAR),
+            damping=1.0,
+            armature=0.01,
+        )
+        thigh.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0, 0, 0, -THIGH_LENGTH],
+            size=[0.022, 0, 0],
+            mass=THIGH_MASS,
+            rgba=[0.25, 0.25, 0.27, 1],
+            **visual,
+        )
         calf = thigh.add_body(name=f"{name}_{leg}_calf", pos=[0.0, 0.0, -THIGH_LENGTH])
-        calf.add_joint(name=f"{name}_{leg}_calf", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
-                       range=list(KNEE_RANGE), damping=1.0, armature=0.01)
-        calf.add_geom(name=f"{name}_{leg}_shin", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                      fromto=[0, 0, -0.03, 0, 0, -(CALF_LENGTH - 0.035)], size=[0.012, 0, 0], mass=CALF_MASS,
-                      rgba=[0.35, 0.35, 0.37, 1], **robot_collide)
-        calf.add_geom(name=f"{name}_{leg}_foot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[FOOT_RADIUS, 0, 0],
-                      pos=[0, 0, -CALF_LENGTH], mass=FOOT_MASS, friction=[0.9, 0.02, 0.01], condim=3,
-                      rgba=[0.1, 0.1, 0.1, 1], **robot_collide)
+        calf.add_joint(
+            name=f"{name}_{leg}_calf",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0, 1, 0],
+            range=list(KNEE_RANGE),
+            damping=1.0,
+            armature=0.01,
+        )
+        calf.add_geom(
+            name=f"{name}_{leg}_shin",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, -0.03, 0, 0, -(CALF_LENGTH - 0.035)],
+            size=[0.012, 0, 0],
+            mass=CALF_MASS,
+            rgba=[0.35, 0.35, 0.37, 1],
+            **robot_collide,
+        )
+        calf.add_geom(
+            name=f"{name}_{leg}_foot",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[FOOT_RADIUS, 0, 0],
+            pos=[0, 0, -CALF_LENGTH],
+            mass=FOOT_MASS,
+            friction=[0.9, 0.02, 0.01],
+            condim=3,
+            rgba=[0.1, 0.1, 0.1, 1],
+            **robot_collide,
+        )
 
-    for i, leg in enumerate(LEG_NAMES):
+    for leg in LEG_NAMES:
         for j, part in enumerate(("hip", "thigh", "calf")):
-            act = spec.add_actuator(name=f"{name}_{leg}_{part}", target=f"{name}_{leg}_{part}",
-                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act = spec.add_actuator(
+                name=f"{name}_{leg}_{part}", target=f"{name}_{leg}_{part}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+            )
             act.set_to_position(kp=kp, kv=kv)
             act.forcelimited = True
             act.forcerange = [-TORQUE_LIMITS[j], TORQUE_LIMITS[j]]
@@ -252,7 +347,7 @@ def leg_ik(p_hip: np.ndarray, legs: np.ndarray | None = None) -> np.ndarray:
     q1 = np.arctan2(z, y) - np.arctan2(zp, l1)
     q1 = (q1 + np.pi) % (2 * np.pi) - np.pi
     r2 = x * x + zp * zp
-    c3 = np.clip((r2 - THIGH_LENGTH ** 2 - CALF_LENGTH ** 2) / (2 * THIGH_LENGTH * CALF_LENGTH), -1.0, 1.0)
+    c3 = np.clip((r2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH), -1.0, 1.0)
     q3 = -np.arccos(c3)
     q2 = np.arctan2(-x, -zp) - np.arctan2(CALF_LENGTH * np.sin(q3), THIGH_LENGTH + CALF_LENGTH * np.cos(q3))
     return np.stack([q1, q2, q3], axis=-1)
@@ -283,18 +378,17 @@ class _Trot:
         self.feet = self.nom.copy()
         self.lift = self.nom[:, :2].copy()
         self.phase = phase0
-        self.t_stance = 0.5 / cfg.gait_freq_hz       # duty 0.5
+        self.t_stance = 0.5 / cfg.gait_freq_hz  # duty 0.5
         self.was_stance = np.ones(4, bool)
 
-    def step(self, dt: float, vx: float, vy: float, wz: float, amp: float,
-             dz: np.ndarray | None = None) -> np.ndarray:
+    def step(self, dt: float, vx: float, vy: float, wz: float, amp: float, dz: np.ndarray | None = None) -> np.ndarray:
         """Advance the gait by ``dt``; ``amp`` ∈ [0, 1] scales the clearance (ramp-in). Returns foot targets."""
         cfg = self.cfg
         self.phase = (self.phase + cfg.gait_freq_hz * dt) % 1.0
         u = (self.phase + _GAIT_OFFSET) % 1.0
         stance = u < 0.5
-        r = _HIP_POS[:, :2] + self.feet[:, :2]                      # foot xy relative to the trunk centre
-        vel = np.stack([vx - wz * r[:, 1], vy + wz * r[:, 0]], axis=1)   # body motion seen at each foot
+        r = _HIP_POS[:, :2] + self.feet[:, :2]  # foot xy relative to the trunk centre
+        vel = np.stack([vx - wz * r[:, 1], vy + wz * r[:, 0]], axis=1)  # body motion seen at each foot
         rn = _HIP_POS[:, :2] + self.nom[:, :2]
         vel_n = np.stack([vx - wz * rn[:, 1], vy + wz * rn[:, 0]], axis=1)
         # stance: the foot stays on the ground, so it moves backwards in the body frame
@@ -316,15 +410,17 @@ class _Trot:
         return out
 
 
-def _steady_gait_feet(cfg: WalkConfig, phase: np.ndarray, v_body: np.ndarray, wz: np.ndarray,
-                      amp: np.ndarray) -> np.ndarray:
+def _steady_gait_feet(
+    cfg: WalkConfig, phase: np.ndarray, v_body: np.ndarray, wz: np.ndarray, amp: np.ndarray
+) -> np.ndarray:
     """Closed-form steady-state version of :class:`_Trot` (vectorised over time, for kinematic mode)."""
     nom = _nominal_feet(cfg.stand_height_m)
     ts = 0.5 / cfg.gait_freq_hz
-    u = (phase[:, None] + _GAIT_OFFSET[None, :]) % 1.0                   # (N,4)
+    u = (phase[:, None] + _GAIT_OFFSET[None, :]) % 1.0  # (N,4)
     rn = _HIP_POS[None, :, :2] + nom[None, :, :2]
-    vel = np.stack([v_body[:, None, 0] - wz[:, None] * rn[..., 1],
-                    v_body[:, None, 1] + wz[:, None] * rn[..., 0]], axis=-1)   # (N,4,2)
+    vel = np.stack(
+        [v_body[:, None, 0] - wz[:, None] * rn[..., 1], v_body[:, None, 1] + wz[:, None] * rn[..., 0]], axis=-1
+    )  # (N,4,2)
     stance = u < 0.5
     s_st = u / 0.5
     s_sw = (u - 0.5) / 0.5
@@ -369,7 +465,7 @@ def simplify_polyline(wp: np.ndarray, tol: float) -> np.ndarray:
         a, b = wp[i], wp[j]
         ab = b - a
         L2 = float(ab @ ab)
-        rel = wp[i + 1:j] - a
+        rel = wp[i + 1 : j] - a
         if L2 < 1e-12:
             dist = np.linalg.norm(rel, axis=1)
         else:
@@ -454,7 +550,7 @@ class _Follower:
             break
         i = self.seg
         u = self.u[i]
-        e = float(u[0] * rel[1] - u[1] * rel[0])           # signed lateral error, left positive
+        e = float(u[0] * rel[1] - u[1] * rel[0])  # signed lateral error, left positive
         remaining = self.L[i] - s
         if i == n - 1:
             dist_goal = float(np.linalg.norm(xy - self.wp[-1]))
@@ -497,12 +593,20 @@ class _Follower:
         return self.v, self.vy, self.w
 
 
-def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, start_yaw: float,
-                  max_time_s: float) -> Walk:
+def _walk_physics(
+    wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, start_yaw: float, max_time_s: float
+) -> Walk:
     mujoco = mujoco_module(render=False)
-    spec = build_go2_spec("go2", "head", kp=cfg.kp, kv=cfg.kv, timestep=cfg.timestep,
-                          camera_pitch_deg=cfg.camera_pitch_deg, camera_height_offset=cfg.camera_height_offset,
-                          camera_forward_offset=cfg.camera_forward_offset)
+    spec = build_go2_spec(
+        "go2",
+        "head",
+        kp=cfg.kp,
+        kv=cfg.kv,
+        timestep=cfg.timestep,
+        camera_pitch_deg=cfg.camera_pitch_deg,
+        camera_height_offset=cfg.camera_height_offset,
+        camera_forward_offset=cfg.camera_forward_offset,
+    )
     m = spec.compile()
     d = mujoco.MjData(m)
     dt = m.opt.timestep
@@ -525,9 +629,9 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
     frame_dt = 1.0 / cfg.fps
     n_max = int(math.floor(max_time_s * cfg.fps + 1e-9)) + 1
     qpos_rec = np.zeros((n_max, m.nq))
-    fell = bool(quats_wxyz_to_matrices(d.qpos[3:7])[2, 2] < 0.5 or d.qpos[2] < 0.15)   # collapsed standing
+    fell = bool(quats_wxyz_to_matrices(d.qpos[3:7])[2, 2] < 0.5 or d.qpos[2] < 0.15)  # collapsed standing
     k_frame = 0
-    k_step = 0                      # physics steps since t = 0
+    k_step = 0  # physics steps since t = 0
     next_ctrl = 0
     stop_after_frame = False
     n_frames = 0
@@ -580,9 +684,18 @@ def _walk_physics(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, sta
     R_raw = quats_wxyz_to_matrices(qpos_rec[:, 3:7])
     yaw = np.arctan2(R_raw[:, 1, 0], R_raw[:, 0, 0])
     times = np.arange(n_frames) * frame_dt
-    return Walk(times=times, T_W_C=_camera_poses(base, R, cfg), base_xyz=base, base_yaw=yaw, path_xy=wp.copy(),
-                fell=fell, tracking_error_m=polyline_distance(base[:, :2], wp),
-                reached_end=bool(follower.reached and not fell), qpos=qpos_rec, sim_time_s=k_step * dt)
+    return Walk(
+        times=times,
+        T_W_C=_camera_poses(base, R, cfg),
+        base_xyz=base,
+        base_yaw=yaw,
+        path_xy=wp.copy(),
+        fell=fell,
+        tracking_error_m=polyline_distance(base[:, :2], wp),
+        reached_end=bool(follower.reached and not fell),
+        qpos=qpos_rec,
+        sim_time_s=k_step * dt,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -592,7 +705,7 @@ def _turn_profile(dyaw: float, wmax: float, alpha: float, dt: float) -> tuple[np
     """Yaw-on-the-spot profile with rate ≤ ``wmax`` and acceleration ≤ ``alpha`` (trapezoidal rate).
     Returns sample times (excluding 0) and yaw increments reaching ``dyaw`` at the end."""
     A = abs(dyaw)
-    if A >= wmax * wmax / alpha:
+    if wmax * wmax / alpha <= A:
         ta = wmax / alpha
         T = A / wmax + ta
     else:
@@ -601,8 +714,11 @@ def _turn_profile(dyaw: float, wmax: float, alpha: float, dt: float) -> tuple[np
     wp = alpha * ta
     n = max(2, int(math.ceil(T / dt)))
     t = np.arange(1, n + 1) * (T / n)
-    ang = np.where(t < ta, 0.5 * alpha * t * t,
-                   np.where(t <= T - ta, 0.5 * alpha * ta * ta + wp * (t - ta), A - 0.5 * alpha * (T - t) ** 2))
+    ang = np.where(
+        t < ta,
+        0.5 * alpha * t * t,
+        np.where(t <= T - ta, 0.5 * alpha * ta * ta + wp * (t - ta), A - 0.5 * alpha * (T - t) ** 2),
+    )
     ang[-1] = A
     return t, math.copysign(1.0, dyaw) * ang
 
@@ -614,8 +730,15 @@ def _point_at(wp: np.ndarray, cum: np.ndarray, s: float) -> np.ndarray:
     return wp[i] + (wp[i + 1] - wp[i]) * f
 
 
-def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: float = 0.005, dt_turn: float = 0.01,
-                     yaw_window_m: float = 0.1, corner_chord_m: float = 0.15):
+def _kinematic_track(
+    wp: np.ndarray,
+    cfg: WalkConfig,
+    start_yaw: float,
+    ds: float = 0.005,
+    dt_turn: float = 0.01,
+    yaw_window_m: float = 0.1,
+    corner_chord_m: float = 0.15,
+):
     """Time-parameterised base track (t, x, y, yaw unwrapped) that follows the polyline exactly apart
     from small fillets (≤ ``corner_max_deviation_m``) at gentle corners; at sharp corners (the path's
     direction over ±``corner_chord_m`` turns by more than ``turn_in_place_deg``) it stops and turns
@@ -630,9 +753,9 @@ def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: floa
     nseg = len(L)
     turn = _wrap(np.diff(psi)) if nseg > 1 else np.zeros(0)
     tip = math.radians(cfg.turn_in_place_deg)
-    tl = np.zeros(nseg + 1)            # fillet tangent length at each vertex (0: none)
+    tl = np.zeros(nseg + 1)  # fillet tangent length at each vertex (0: none)
     radius = np.zeros(nseg + 1)
-    sharp = np.zeros(nseg + 1, bool)   # stop and turn on the spot at this vertex
+    sharp = np.zeros(nseg + 1, bool)  # stop and turn on the spot at this vertex
     for j in range(1, nseg):
         ad = abs(float(turn[j - 1]))
         if ad < 1e-6:
@@ -646,22 +769,24 @@ def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: floa
             continue
         r = cfg.corner_max_deviation_m / (1.0 - math.cos(ad / 2)) if ad < math.pi - 1e-6 else 0.0
         r = min(r, 0.45 * min(L[j - 1], L[j]) / math.tan(ad / 2), 2.0)
-        if r < 1e-3:                   # a spike the fillet cannot round: stop and turn instead
+        if r < 1e-3:  # a spike the fillet cannot round: stop and turn instead
             sharp[j] = True
             continue
         radius[j] = r
         tl[j] = r * math.tan(ad / 2)
 
     xs, ys, hs, vl = [wp[0, 0]], [wp[0, 1]], [psi[0]], [0.0]
-    stop_idx = [0]                      # sample indices where it may turn on the spot (start, sharp corners)
+    stop_idx = [0]  # sample indices where it may turn on the spot (start, sharp corners)
     for i in range(nseg):
         u = d[i] / L[i]
         p0 = wp[i] + u * tl[i]
         p1 = wp[i + 1] - u * tl[i + 1]
         n = max(1, int(math.ceil(float(np.linalg.norm(p1 - p0)) / ds)))
         f = np.arange(1, n + 1) / n
-        xs.extend(p0[0] + (p1[0] - p0[0]) * f); ys.extend(p0[1] + (p1[1] - p0[1]) * f)
-        hs.extend([psi[i]] * n); vl.extend([v_cruise] * n)
+        xs.extend(p0[0] + (p1[0] - p0[0]) * f)
+        ys.extend(p0[1] + (p1[1] - p0[1]) * f)
+        hs.extend([psi[i]] * n)
+        vl.extend([v_cruise] * n)
         j = i + 1
         if j >= nseg:
             break
@@ -673,8 +798,10 @@ def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: floa
             na = max(2, int(math.ceil(abs(dj) * r / ds)))
             h = psi[i] + dj * np.arange(1, na + 1) / na
             ang = h - sgn * math.pi / 2
-            xs.extend(c[0] + r * np.cos(ang)); ys.extend(c[1] + r * np.sin(ang))
-            hs.extend(h); vl.extend([v_cruise] * na)
+            xs.extend(c[0] + r * np.cos(ang))
+            ys.extend(c[1] + r * np.sin(ang))
+            hs.extend(h)
+            vl.extend([v_cruise] * na)
         elif sharp[j]:
             vl[-1] = 0.0
             stop_idx.append(len(xs) - 1)
@@ -691,9 +818,9 @@ def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: floa
     bounds = sorted(set(stop_idx))
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         lo = k0 + 1 if k0 in stop_idx[1:-1] else k0
-        span = hs[lo:k1 + 1]
+        span = hs[lo : k1 + 1]
         if len(span) > 2:
-            hsm[lo:k1 + 1] = np.convolve(np.pad(span, half, mode="edge"), ker, mode="valid")
+            hsm[lo : k1 + 1] = np.convolve(np.pad(span, half, mode="edge"), ker, mode="valid")
     dpsi = np.abs(np.diff(hsm))
     same_span = np.ones(len(dpsi), bool)
     for k in stop_idx[1:-1]:
@@ -723,11 +850,16 @@ def _kinematic_track(wp: np.ndarray, cfg: WalkConfig, start_yaw: float, ds: floa
         if k > 0:
             t += dts[k - 1]
             cur = hsm[k]
-        T.append(t); X.append(xs[k]); Y.append(ys[k]); H.append(cur)
+        T.append(t)
+        X.append(xs[k])
+        Y.append(ys[k])
+        H.append(cur)
         dyaw = turns.get(k, 0.0)
         if abs(dyaw) > 1e-4:
             tq, aq = _turn_profile(dyaw, wmax, cfg.yaw_accel, dt_turn)
-            T.extend(t + tq); X.extend([xs[k]] * len(tq)); Y.extend([ys[k]] * len(tq))
+            T.extend(t + tq)
+            X.extend([xs[k]] * len(tq))
+            Y.extend([ys[k]] * len(tq))
             H.extend(cur + aq)
             t += float(tq[-1])
     return np.array(T), np.array(X), np.array(Y), np.array(H)
@@ -749,8 +881,9 @@ def _smooth_noise(rng: np.random.Generator, n: int, dt: float, tau: float) -> np
     return x / s if s > 0 else x
 
 
-def _walk_kinematic(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, start_yaw: float,
-                    max_time_s: float) -> Walk:
+def _walk_kinematic(
+    wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, start_yaw: float, max_time_s: float
+) -> Walk:
     tt, tx, ty, th = _kinematic_track(wp, cfg, start_yaw)
     t_end = float(tt[-1])
     reached = t_end <= max_time_s + 1e-9
@@ -801,16 +934,30 @@ def _walk_kinematic(wp: np.ndarray, rng: np.random.Generator, cfg: WalkConfig, s
     feet = _steady_gait_feet(cfg, phase, v_body, wz, amp)
     qj = leg_ik(feet).reshape(n, 12)
     qpos = np.concatenate([base, matrix_to_quat_wxyz(R), qj], axis=1)
-    return Walk(times=times, T_W_C=_camera_poses(base, R, cfg), base_xyz=base, base_yaw=_wrap(yaw), path_xy=wp.copy(),
-                fell=False, tracking_error_m=polyline_distance(base[:, :2], wp), reached_end=bool(reached),
-                qpos=qpos, sim_time_s=float(times[-1]))
+    return Walk(
+        times=times,
+        T_W_C=_camera_poses(base, R, cfg),
+        base_xyz=base,
+        base_yaw=_wrap(yaw),
+        path_xy=wp.copy(),
+        fell=False,
+        tracking_error_m=polyline_distance(base[:, :2], wp),
+        reached_end=bool(reached),
+        qpos=qpos,
+        sim_time_s=float(times[-1]),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # public entry point
 # ----------------------------------------------------------------------------------------------
-def walk_path(waypoints_xy: np.ndarray, rng: np.random.Generator, config: WalkConfig = WalkConfig(),
-              start_yaw: float | None = None, max_time_s: float | None = None) -> Walk:
+def walk_path(
+    waypoints_xy: np.ndarray,
+    rng: np.random.Generator,
+    config: WalkConfig = WalkConfig(),
+    start_yaw: float | None = None,
+    max_time_s: float | None = None,
+) -> Walk:
     """Walk the robot along the polyline ``waypoints_xy`` (M,2) starting at its first point.
 
     ``start_yaw`` defaults to the direction of the first segment. ``max_time_s`` defaults to
@@ -864,7 +1011,12 @@ def camera_motion_stats(walk: Walk, gait_freq_hz: float = 2.0, skip_s: float = 1
         return x - np.convolve(pad, ker, mode="valid")
 
     zs, rs, ps, ys = hp(z), hp(roll), hp(pitch), hp(yaw)
-    return {"height_mean_m": float(z[k0:].mean()) if len(z) > k0 else float("nan"),
-            "bounce_std_m": float(zs.std()), "roll_std_deg": float(rs.std()), "pitch_std_deg": float(ps.std()),
-            "yaw_jitter_std_deg": float(ys.std()),
-            "roll_mean_deg": float(roll[k0:].mean()), "pitch_mean_deg": float(pitch[k0:].mean())}
+    return {
+        "height_mean_m": float(z[k0:].mean()) if len(z) > k0 else float("nan"),
+        "bounce_std_m": float(zs.std()),
+        "roll_std_deg": float(rs.std()),
+        "pitch_std_deg": float(ps.std()),
+        "yaw_jitter_std_deg": float(ys.std()),
+        "roll_mean_deg": float(roll[k0:].mean()),
+        "pitch_mean_deg": float(pitch[k0:].mean()),
+    }

@@ -22,8 +22,8 @@ and ≥ 15 % attribute-only queries.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -34,8 +34,7 @@ SEEN_MIN_PX = 400
 MAX_PER_VIEW = 8
 MIN_DISTRACTORS, MAX_DISTRACTORS = 1, 5
 #: The relational vocabulary used in generated queries (a subset of coquad.relations).
-QUERY_RELATIONS = ("left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath", "next_to",
-                   "far_from")
+QUERY_RELATIONS = ("left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath", "next_to", "far_from")
 QUOTAS = {"cooperative": 0.30, "view-dependent": 0.40, "none": 0.15}
 #: The balancing never trims a scene below this many queries.
 MIN_QUERIES = 60
@@ -49,8 +48,13 @@ TEMPLATES_REL = (
 TEMPLATES_REL_VIEW = ("from here, the {t} {r} the {a}", "looking from this view, the {t} {r} the {a}")
 TEMPLATES_ATTR = ("the {c} {t}", "the {t} that is {c}", "the {c} one among the {t}s")
 
-CATEGORY_WORDS = {"floor_lamp": "floor lamp", "table_lamp": "table lamp", "plant_small": "small plant",
-                  "tv_stand": "tv stand", "tv": "tv"}
+CATEGORY_WORDS = {
+    "floor_lamp": "floor lamp",
+    "table_lamp": "table lamp",
+    "plant_small": "small plant",
+    "tv_stand": "tv stand",
+    "tv": "tv",
+}
 
 
 def category_word(c: str) -> str:
@@ -98,9 +102,15 @@ def _landmark_phrase(a: Box, boxes: list[Box], attrs: dict[int, dict]) -> str | 
     return None
 
 
-def generate_candidates(boxes: list[Box], attrs: dict[int, dict], views: list[QueryView],
-                        seen: dict[str, set[int]], amodal: Callable[[QueryView, int], np.ndarray],
-                        rng: np.random.Generator, image_px: int = 640 * 480) -> list[Candidate]:
+def generate_candidates(
+    boxes: list[Box],
+    attrs: dict[int, dict],
+    views: list[QueryView],
+    seen: dict[str, set[int]],
+    amodal: Callable[[QueryView, int], np.ndarray],
+    rng: np.random.Generator,
+    image_px: int = 640 * 480,
+) -> list[Candidate]:
     """Every acceptable query of every view (before balancing)."""
     scale = image_px / (640 * 480)
     min_px = MIN_AMODAL_PX * scale
@@ -140,10 +150,23 @@ def generate_candidates(boxes: list[Box], attrs: dict[int, dict], views: list[Qu
                 k = kind_of({t.id})
                 if k:
                     tpl = TEMPLATES_ATTR[int(rng.integers(len(TEMPLATES_ATTR)))]
-                    out.append(Candidate(qv.agent, qv.view, t.id, None, None, "none", k,
-                                         tpl.format(c=col, t=tw), tpl, {"target": tw, "attribute": col,
-                                                                          "relation": None, "landmark": None},
-                                         nd, *areas[t.id], key=(qv.agent, qv.view, t.id, None, None)))
+                    out.append(
+                        Candidate(
+                            qv.agent,
+                            qv.view,
+                            t.id,
+                            None,
+                            None,
+                            "none",
+                            k,
+                            tpl.format(c=col, t=tw),
+                            tpl,
+                            {"target": tw, "attribute": col, "relation": None, "landmark": None},
+                            nd,
+                            *areas[t.id],
+                            key=(qv.agent, qv.view, t.id, None, None),
+                        )
+                    )
             # relational
             for a in in_view:
                 if a.category == t.category:
@@ -161,12 +184,23 @@ def generate_candidates(boxes: list[Box], attrs: dict[int, dict], views: list[Qu
                     phrase = rel.phrases[int(rng.integers(len(rel.phrases)))]
                     pool = TEMPLATES_REL + (TEMPLATES_REL_VIEW if rel.view_dependent else ())
                     tpl = pool[int(rng.integers(len(pool)))]
-                    out.append(Candidate(
-                        qv.agent, qv.view, t.id, a.id, rname,
-                        "view-dependent" if rel.view_dependent else "view-independent", k,
-                        tpl.format(t=tw, r=phrase, a=lp), tpl,
-                        {"target": tw, "relation": phrase, "landmark": lp, "attribute": None}, nd, *areas[t.id],
-                        key=(qv.agent, qv.view, t.id, a.id, rname)))
+                    out.append(
+                        Candidate(
+                            qv.agent,
+                            qv.view,
+                            t.id,
+                            a.id,
+                            rname,
+                            "view-dependent" if rel.view_dependent else "view-independent",
+                            k,
+                            tpl.format(t=tw, r=phrase, a=lp),
+                            tpl,
+                            {"target": tw, "relation": phrase, "landmark": lp, "attribute": None},
+                            nd,
+                            *areas[t.id],
+                            key=(qv.agent, qv.view, t.id, a.id, rname),
+                        )
+                    )
     _pair(out)
     return out
 
@@ -211,9 +245,13 @@ def select(cands: list[Candidate], rng: np.random.Generator, max_per_view: int =
 
     # passes, each with its own per-view allowance so that no group crowds out the others:
     # A/B pairs, cooperative, attribute-only, view-dependent, then anything left
-    passes = [(lambda c: c.paired_with is not None, 2), (lambda c: c.kind == "cooperative", 3),
-              (lambda c: c.relation_type == "none", 2), (lambda c: c.relation_type == "view-dependent", 3),
-              (lambda c: True, max_per_view)]
+    passes = [
+        (lambda c: c.paired_with is not None, 2),
+        (lambda c: c.kind == "cooperative", 3),
+        (lambda c: c.relation_type == "none", 2),
+        (lambda c: c.relation_type == "view-dependent", 3),
+        (lambda c: True, max_per_view),
+    ]
     for p, allowance in passes:
         taken_here: dict[tuple, int] = {}
         for i in order:
@@ -239,8 +277,11 @@ def _trim_to_quotas(chosen: list[Candidate], min_queries: int = MIN_QUERIES) -> 
     def frac(lst, f):
         return sum(f(c) for c in lst) / max(1, len(lst))
 
-    order = [lambda c: c.relation_type == "view-independent", lambda c: c.relation_type == "none",
-             lambda c: c.relation_type == "view-dependent"]
+    order = [
+        lambda c: c.relation_type == "view-independent",
+        lambda c: c.relation_type == "none",
+        lambda c: c.relation_type == "view-dependent",
+    ]
     while frac(out, lambda c: c.kind == "cooperative") < QUOTAS["cooperative"] and len(out) > min_queries:
         removed = False
         for pref in order:

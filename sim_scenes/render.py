@@ -36,7 +36,7 @@ class RenderError(CoquadError):
 
 _PROBE = (
     "import mujoco, numpy as np\n"
-    "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type=\"box\" size=\"1 1 1\"/></worldbody></mujoco>')\n"
+    'm = mujoco.MjModel.from_xml_string(\'<mujoco><worldbody><geom type="box" size="1 1 1"/></worldbody></mujoco>\')\n'
     "r = mujoco.Renderer(m, 8, 8); d = mujoco.MjData(m); mujoco.mj_forward(m, d); r.update_scene(d)\n"
     "assert r.render().shape == (8, 8, 3); r.close()\n"
 )
@@ -96,8 +96,16 @@ class SceneRenderer:
     `instance_of_geom[g]` is the global instance id of geom g (0 for room structure and robots).
     """
 
-    def __init__(self, model, width: int, height: int, fovy_deg: float, instance_of_geom: np.ndarray,
-                 camera: str = "render_cam", shadows: bool = True):
+    def __init__(
+        self,
+        model,
+        width: int,
+        height: int,
+        fovy_deg: float,
+        instance_of_geom: np.ndarray,
+        camera: str = "render_cam",
+        shadows: bool = True,
+    ):
         mujoco = mujoco_module()
         self.mujoco = mujoco
         self.model = model
@@ -133,7 +141,7 @@ class SceneRenderer:
             self.r.close()
             self.r = None
 
-    def __enter__(self) -> "SceneRenderer":
+    def __enter__(self) -> SceneRenderer:
         return self
 
     def __exit__(self, *exc) -> None:

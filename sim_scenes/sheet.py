@@ -41,7 +41,9 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
     for ai, a in enumerate(agents):
         n = sc.info.agents[a].num_frames
         for k, i in enumerate(np.linspace(0, n - 1, per_agent).astype(int)):
-            for row, img in enumerate((sc.rgb(a, i), _colour_depth(sc.depth_m(a, i)), _colour_ids(ann.instance_map(a, i)))):
+            for row, img in enumerate(
+                (sc.rgb(a, i), _colour_depth(sc.depth_m(a, i)), _colour_ids(ann.instance_map(a, i)))
+            ):
                 ax = fig.add_subplot(gs[3 * ai + row, k])
                 ax.imshow(img)
                 ax.set_xticks([])
@@ -59,8 +61,11 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
     for o in extra["layout"]:
         c = np.array(o["obb_center"])
         fp = Box(o["id"], o["category"], c, o["obb_size"], o["yaw_rad"]).footprint
-        ax.fill(*np.r_[fp, fp[:1]].T, alpha=0.25 if o["anchor"] != "support" else 0.6,
-                color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(o["anchor"], "grey"))
+        ax.fill(
+            *np.r_[fp, fp[:1]].T,
+            alpha=0.25 if o["anchor"] != "support" else 0.6,
+            color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(o["anchor"], "grey"),
+        )
         if o["anchor"] not in ("support",):
             ax.text(c[0], c[1], o["category"], fontsize=6, ha="center", va="center")
     for a, col in zip(agents, ("tab:red", "tab:blue", "tab:green")):
@@ -69,9 +74,11 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
         ax.plot(P[0, 0], P[0, 1], "o", color=col)
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"{scene_key}: {extra['summary']['room_type']} room, "
-                 f"{extra['summary']['num_objects']} objects, overlap {extra['summary']['overlap_fraction']:.0%}",
-                 fontsize=9)
+    ax.set_title(
+        f"{scene_key}: {extra['summary']['room_type']} room, "
+        f"{extra['summary']['num_objects']} objects, overlap {extra['summary']['overlap_fraction']:.0%}",
+        fontsize=9,
+    )
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

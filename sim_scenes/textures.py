@@ -24,17 +24,44 @@ marble, carpet, checker), `metal`, `plastic`, `ceramic`, `terracotta`, `soil`, `
 `marble`, `cardboard_faces`, `book_faces`, `screen`, `keyboard`, `clock_dial`, `label`.
 Colours: `colour_names()` and `tint()`.
 """
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
 __all__ = [
-    "WALLPAPER_FAMILIES", "FLOOR_FAMILIES", "FABRIC_WEAVES", "WOOD_SPECIES",
-    "value_noise", "colour_names", "colour_rgb", "tint", "fit_square", "cube_faces",
-    "wood_grain", "fabric_weave", "leather", "poster", "patterned_rug", "wallpaper",
-    "distinct_wall_textures", "floor", "metal", "plastic", "ceramic", "terracotta", "soil", "leaf",
-    "marble", "cardboard_faces", "book_faces", "screen", "keyboard", "clock_dial", "label",
+    "WALLPAPER_FAMILIES",
+    "FLOOR_FAMILIES",
+    "FABRIC_WEAVES",
+    "WOOD_SPECIES",
+    "value_noise",
+    "colour_names",
+    "colour_rgb",
+    "tint",
+    "fit_square",
+    "cube_faces",
+    "wood_grain",
+    "fabric_weave",
+    "leather",
+    "poster",
+    "patterned_rug",
+    "wallpaper",
+    "distinct_wall_textures",
+    "floor",
+    "metal",
+    "plastic",
+    "ceramic",
+    "terracotta",
+    "soil",
+    "leaf",
+    "marble",
+    "cardboard_faces",
+    "book_faces",
+    "screen",
+    "keyboard",
+    "clock_dial",
+    "label",
 ]
 
 WALLPAPER_FAMILIES = ("damask", "stripes", "tiles", "brick", "plaster", "floral", "wainscot")
@@ -66,8 +93,13 @@ _COLOURS = {
 }
 
 _GLYPHS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
-_FONTS = (cv2.FONT_HERSHEY_SIMPLEX, cv2.FONT_HERSHEY_DUPLEX, cv2.FONT_HERSHEY_COMPLEX,
-          cv2.FONT_HERSHEY_TRIPLEX, cv2.FONT_HERSHEY_PLAIN)
+_FONTS = (
+    cv2.FONT_HERSHEY_SIMPLEX,
+    cv2.FONT_HERSHEY_DUPLEX,
+    cv2.FONT_HERSHEY_COMPLEX,
+    cv2.FONT_HERSHEY_TRIPLEX,
+    cv2.FONT_HERSHEY_PLAIN,
+)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -116,8 +148,9 @@ def _palette(rng: np.random.Generator, n: int) -> list[tuple[int, int, int]]:
     return out
 
 
-def value_noise(rng: np.random.Generator, size, cells=4, octaves: int = 4, persistence: float = 0.5,
-                lacunarity: float = 2.0) -> np.ndarray:
+def value_noise(
+    rng: np.random.Generator, size, cells=4, octaves: int = 4, persistence: float = 0.5, lacunarity: float = 2.0
+) -> np.ndarray:
     """Multi-octave value noise, float32 (H, W) rescaled to [0, 1].
 
     `cells` is the number of lattice cells of the first octave across the image, an int or
@@ -134,8 +167,8 @@ def value_noise(rng: np.random.Generator, size, cells=4, octaves: int = 4, persi
     total = np.zeros((h, w), np.float32)
     amp, norm = 1.0, 0.0
     for o in range(octaves):
-        gy = int(min(h, max(1, round(cy * lacunarity ** o))))
-        gx = int(min(w, max(1, round(cx * lacunarity ** o))))
+        gy = int(min(h, max(1, round(cy * lacunarity**o))))
+        gx = int(min(w, max(1, round(cx * lacunarity**o))))
         grid = rng.random((gy + 1, gx + 1), dtype=np.float32)
         if gy + 1 >= h and gx + 1 >= w:
             layer = grid[:h, :w]
@@ -169,20 +202,23 @@ def _random_text(rng: np.random.Generator, lo: int, hi: int, spaces: bool = True
     return "".join(chars).strip() or "A"
 
 
-def _put_text_fit(img: np.ndarray, text: str, x: int, y: int, width: int, height: int, colour, font,
-                  thickness: int = 1) -> None:
+def _put_text_fit(
+    img: np.ndarray, text: str, x: int, y: int, width: int, height: int, colour, font, thickness: int = 1
+) -> None:
     """Draw text scaled to fit a width×height box whose top-left is (x, y)."""
     (tw, th), base = cv2.getTextSize(text, font, 1.0, thickness)
     scale = min(width / max(tw, 1), height / max(th + base, 1))
     if scale <= 0.05:
         return
     thick = max(1, int(round(thickness * scale)))
-    cv2.putText(img, text, (int(x), int(y + th * scale)), font, scale, tuple(int(c) for c in colour), thick,
-                cv2.LINE_AA)
+    cv2.putText(
+        img, text, (int(x), int(y + th * scale)), font, scale, tuple(int(c) for c in colour), thick, cv2.LINE_AA
+    )
 
 
-def _glyph_rows(img: np.ndarray, rng: np.random.Generator, x0: int, y0: int, x1: int, y1: int, colour,
-                rows: int | None = None) -> None:
+def _glyph_rows(
+    img: np.ndarray, rng: np.random.Generator, x0: int, y0: int, x1: int, y1: int, colour, rows: int | None = None
+) -> None:
     """Fill a rectangle with rows of text-like glyphs (a title row, then smaller lines)."""
     bw, bh = x1 - x0, y1 - y0
     if bw < 8 or bh < 6:
@@ -195,8 +231,9 @@ def _glyph_rows(img: np.ndarray, rng: np.random.Generator, x0: int, y0: int, x1:
             break
         line_w = int(bw * (rng.uniform(0.55, 1.0) if r else rng.uniform(0.7, 1.0)))
         font = _FONTS[int(rng.integers(len(_FONTS)))]
-        _put_text_fit(img, _random_text(rng, 4, 16), x0, int(y), line_w, int(lh * 0.8), colour, font,
-                      thickness=2 if r == 0 else 1)
+        _put_text_fit(
+            img, _random_text(rng, 4, 16), x0, int(y), line_w, int(lh * 0.8), colour, font, thickness=2 if r == 0 else 1
+        )
         y += lh
 
 
@@ -211,8 +248,9 @@ def fit_square(img: np.ndarray, n: int | None = None) -> np.ndarray:
     return np.ascontiguousarray(cv2.resize(img, (n, n), interpolation=cv2.INTER_AREA))
 
 
-def cube_faces(px: np.ndarray, nx: np.ndarray, py: np.ndarray, ny: np.ndarray, pz: np.ndarray,
-               nz: np.ndarray) -> np.ndarray:
+def cube_faces(
+    px: np.ndarray, nx: np.ndarray, py: np.ndarray, ny: np.ndarray, pz: np.ndarray, nz: np.ndarray
+) -> np.ndarray:
     """Stack six face images into MuJoCo's 6W×W cube strip (faces +x, −x, +y, −y, +z, −z).
 
     Each image is given as it should be seen from outside the geom: the four side faces
@@ -222,10 +260,18 @@ def cube_faces(px: np.ndarray, nx: np.ndarray, py: np.ndarray, ny: np.ndarray, p
     and cylinders) are undone here; faces are resized to the first image's size.
     """
     n = px.shape[0]
-    faces = [f if f.shape[:2] == (n, n) else cv2.resize(f, (n, n), interpolation=cv2.INTER_AREA)
-             for f in (px, nx, py, ny, pz, nz)]
-    mapped = [np.rot90(faces[0], 1), np.rot90(faces[1], -1), np.rot90(faces[2], 2), faces[3], faces[4],
-              np.rot90(faces[5], 2)]
+    faces = [
+        f if f.shape[:2] == (n, n) else cv2.resize(f, (n, n), interpolation=cv2.INTER_AREA)
+        for f in (px, nx, py, ny, pz, nz)
+    ]
+    mapped = [
+        np.rot90(faces[0], 1),
+        np.rot90(faces[1], -1),
+        np.rot90(faces[2], 2),
+        faces[3],
+        faces[4],
+        np.rot90(faces[5], 2),
+    ]
     return np.ascontiguousarray(np.concatenate(mapped, axis=0))
 
 
@@ -268,8 +314,15 @@ def tint(texture: np.ndarray, colour: str | tuple[int, int, int], strength: floa
 
 
 # --------------------------------------------------------------------------- wood, fabric, leather
-def _grain_value(rng: np.random.Generator, h: int, w: int, along: str, ring_freq: float,
-                 phase: np.ndarray | float = 0.0, knots: int = 0) -> np.ndarray:
+def _grain_value(
+    rng: np.random.Generator,
+    h: int,
+    w: int,
+    along: str,
+    ring_freq: float,
+    phase: np.ndarray | float = 0.0,
+    knots: int = 0,
+) -> np.ndarray:
     """Wood ring profile in [0, 1] (H, W): rings run along the x (`along="x"`) or y axis."""
     if along == "x":
         across = np.linspace(0, 1, h, dtype=np.float32)[:, None]
@@ -288,7 +341,7 @@ def _grain_value(rng: np.random.Generator, h: int, w: int, along: str, ring_freq
             sy, sx = (s_across, s_along) if along == "x" else (s_along, s_across)
             v = v + rng.uniform(0.8, 2.0) * np.exp(-(((xx - kx) / sx) ** 2 + ((yy - ky) / sy) ** 2))
     ring = v - np.floor(v)
-    return ring ** 2.5
+    return ring**2.5
 
 
 def _fibre_noise(rng: np.random.Generator, h: int, w: int, along: str) -> np.ndarray:
@@ -298,8 +351,9 @@ def _fibre_noise(rng: np.random.Generator, h: int, w: int, along: str) -> np.nda
     return value_noise(rng, (h, w), cells=(3, max(4, w // 3)), octaves=2, persistence=0.5)
 
 
-def wood_grain(rng: np.random.Generator, size=256, species: str | None = None, along: str = "x",
-               planks: int = 0) -> np.ndarray:
+def wood_grain(
+    rng: np.random.Generator, size=256, species: str | None = None, along: str = "x", planks: int = 0
+) -> np.ndarray:
     """Wood: warped growth rings, fibres along the grain, a few knots; optional planks.
 
     `along` is the image axis the grain runs along ("x" = horizontal). With `planks > 0` the
@@ -361,8 +415,8 @@ def fabric_weave(rng: np.random.Generator, size=256, weave: str | None = None, c
     prof_y = (0.75 + 0.25 * np.sin(np.pi * ((y % p) + 0.5) / p)).astype(np.float32)
     slub_x = rng.normal(1.0, 0.05, tx.max() + 1).astype(np.float32)[tx]
     slub_y = rng.normal(1.0, 0.05, ty.max() + 1).astype(np.float32)[ty]
-    warp_shade = (prof_y[:, None] * slub_x[None, :])  # warp threads run along y
-    weft_shade = (prof_x[None, :] * slub_y[:, None])
+    warp_shade = prof_y[:, None] * slub_x[None, :]  # warp threads run along y
+    weft_shade = prof_x[None, :] * slub_y[:, None]
     shade = np.where(over, warp_shade, weft_shade * 0.93)
     if weave == "plaid":
         cols = [base] + [np.asarray(c, np.float32) for c in _palette(rng, int(rng.integers(2, 4)))]
@@ -396,11 +450,18 @@ def fabric_weave(rng: np.random.Generator, size=256, weave: str | None = None, c
             elif kind == 1:
                 for k in range(5):
                     a = 2 * np.pi * k / 5
-                    cv2.circle(over_img, (int(cx + r * np.cos(a)), int(cy + r * np.sin(a))), max(1, r // 2), col, -1,
-                               cv2.LINE_AA)
+                    cv2.circle(
+                        over_img,
+                        (int(cx + r * np.cos(a)), int(cy + r * np.sin(a))),
+                        max(1, r // 2),
+                        col,
+                        -1,
+                        cv2.LINE_AA,
+                    )
             else:
-                cv2.ellipse(over_img, (cx, cy), (r, max(1, r // 3)), float(rng.uniform(0, 180)), 0, 360, col, -1,
-                            cv2.LINE_AA)
+                cv2.ellipse(
+                    over_img, (cx, cy), (r, max(1, r // 3)), float(rng.uniform(0, 180)), 0, 360, col, -1, cv2.LINE_AA
+                )
         img = over_img.astype(np.float32) * (0.85 + 0.15 * shade[..., None])
     mottle = value_noise(rng, (h, w), cells=6, octaves=3)
     img = img * (0.86 + 0.28 * mottle)[..., None] + _pixel_noise(rng, h, w, 4.0)
@@ -438,8 +499,14 @@ def poster(rng: np.random.Generator, size=256) -> np.ndarray:
             col = _jitter_colour(rng, cols[2 + k % 3], 0.2) * (0.9 - 0.15 * k)
             img = np.where((yy > level[None, :])[..., None], col, img)
         img = _u8(img + _pixel_noise(rng, h, w, 3.0))
-        cv2.circle(img, (int(rng.uniform(0.1, 0.9) * w), int(rng.uniform(0.1, 0.35) * h)),
-                   int(rng.uniform(0.05, 0.12) * min(h, w)), tuple(int(c) for c in cols[4]), -1, cv2.LINE_AA)
+        cv2.circle(
+            img,
+            (int(rng.uniform(0.1, 0.9) * w), int(rng.uniform(0.1, 0.35) * h)),
+            int(rng.uniform(0.05, 0.12) * min(h, w)),
+            tuple(int(c) for c in cols[4]),
+            -1,
+            cv2.LINE_AA,
+        )
     else:  # abstract: gradient + blobs
         ang = rng.uniform(0, 2 * np.pi)
         t = np.clip((xx * np.cos(ang) + yy * np.sin(ang)) * 0.7 + 0.15, 0, 1)
@@ -462,8 +529,13 @@ def poster(rng: np.random.Generator, size=256) -> np.ndarray:
         elif kind == 2:
             n = int(rng.integers(3, 7))
             ang0 = rng.uniform(0, 2 * np.pi)
-            pts = np.array([[cx + r * np.cos(ang0 + 2 * np.pi * i / n), cy + r * np.sin(ang0 + 2 * np.pi * i / n)]
-                            for i in range(n)], np.int32)
+            pts = np.array(
+                [
+                    [cx + r * np.cos(ang0 + 2 * np.pi * i / n), cy + r * np.sin(ang0 + 2 * np.pi * i / n)]
+                    for i in range(n)
+                ],
+                np.int32,
+            )
             if fill < 0:
                 cv2.fillPoly(img, [pts], col, cv2.LINE_AA)
             else:
@@ -553,7 +625,7 @@ def patterned_rug(rng: np.random.Generator, size=256) -> np.ndarray:
         cu, cv_ = (fu * n) % 1 - 0.5, (fv * n) % 1 - 0.5
         offset = (np.floor(fv * n) % 2) * 0.5
         cu = (fu * n + offset) % 1 - 0.5
-        rr = np.sqrt(cu ** 2 + cv_ ** 2)
+        rr = np.sqrt(cu**2 + cv_**2)
         img[rr < 0.22] = acc1
         img[rr < 0.1] = light
     # borders (drawn over the field)
@@ -598,8 +670,9 @@ def _stains_and_marks(rng: np.random.Generator, img: np.ndarray, amount: float =
         L = rng.uniform(0.01, 0.05) * s
         a = rng.uniform(-0.5, 0.5)
         col = tuple(int(c) for c in (np.asarray(out[int(min(y, h - 1)), int(min(x, w - 1))], np.float32) * 0.7))
-        cv2.line(out, (int(x), int(y)), (int(x + L * np.cos(a)), int(y + L * np.sin(a))), col,
-                 max(1, s // 400), cv2.LINE_AA)
+        cv2.line(
+            out, (int(x), int(y)), (int(x + L * np.cos(a)), int(y + L * np.sin(a))), col, max(1, s // 400), cv2.LINE_AA
+        )
     for _ in range(int(rng.integers(1, 4) * amount)):  # hairline cracks: random walks
         p = np.array([rng.uniform(0, w), rng.uniform(0, h)])
         ang = rng.uniform(0, 2 * np.pi)
@@ -633,7 +706,7 @@ def _sprigs(rng: np.random.Generator, img: np.ndarray, ppm: float, spacing_m: fl
     h, w = img.shape[:2]
     spacing = max(4.0, spacing_m * ppm)
     kind = int(rng.integers(4))
-    for _ in range(int(h * w / spacing ** 2)):
+    for _ in range(int(h * w / spacing**2)):
         cx, cy = rng.uniform(0, w), rng.uniform(0, h)
         r = max(1.5, rng.uniform(0.12, 0.22) * spacing)
         col = tuple(int(c) for c in colours[int(rng.integers(len(colours)))])
@@ -641,11 +714,21 @@ def _sprigs(rng: np.random.Generator, img: np.ndarray, ppm: float, spacing_m: fl
         if kind == 0:
             for k in range(5):
                 t = a + 2 * np.pi * k / 5
-                cv2.circle(img, (int(cx + r * np.cos(t)), int(cy + r * np.sin(t))), max(1, int(r * 0.55)), col, -1,
-                           cv2.LINE_AA)
+                cv2.circle(
+                    img, (int(cx + r * np.cos(t)), int(cy + r * np.sin(t))), max(1, int(r * 0.55)), col, -1, cv2.LINE_AA
+                )
         elif kind == 1:
-            cv2.ellipse(img, (int(cx), int(cy)), (max(1, int(r * 1.4)), max(1, int(r * 0.5))), float(np.degrees(a)),
-                        0, 360, col, -1, cv2.LINE_AA)
+            cv2.ellipse(
+                img,
+                (int(cx), int(cy)),
+                (max(1, int(r * 1.4)), max(1, int(r * 0.5))),
+                float(np.degrees(a)),
+                0,
+                360,
+                col,
+                -1,
+                cv2.LINE_AA,
+            )
         elif kind == 2:
             cv2.circle(img, (int(cx), int(cy)), max(1, int(r)), col, -1, cv2.LINE_AA)
         else:
@@ -682,20 +765,20 @@ def _damask_motif(rng: np.random.Generator, th: int, tw: int) -> np.ndarray:
     a finial above and paired dots at the sides."""
     yy = np.linspace(-1, 1, th, dtype=np.float32)[:, None]
     xx = np.linspace(-1, 1, tw, dtype=np.float32)[None, :]
-    r = np.sqrt(xx ** 2 + yy ** 2)
+    r = np.sqrt(xx**2 + yy**2)
     ang = np.arctan2(np.abs(xx), -yy)  # 0 at the top, symmetric in x
 
     def lobes(scale: float) -> np.ndarray:
         radius = np.full_like(ang, 1.0)
         for k in range(1, 7):
-            radius = radius + rng.uniform(-0.18, 0.18) / k ** 0.3 * np.cos(k * ang)
+            radius = radius + rng.uniform(-0.18, 0.18) / k**0.3 * np.cos(k * ang)
         return scale * radius
 
     outer = r < lobes(rng.uniform(0.5, 0.62))
     inner = r < lobes(rng.uniform(0.2, 0.32))
     ring_band = np.abs(r - rng.uniform(0.36, 0.44)) < 0.03
     motif = (outer & ~inner) | (inner & (r < 0.1)) | (ring_band & outer)
-    finial = ((np.abs(xx) * 3 + (yy + 0.82) ** 2 * 8) < 0.25)
+    finial = (np.abs(xx) * 3 + (yy + 0.82) ** 2 * 8) < 0.25
     side = ((np.abs(xx) - 0.8) ** 2 + (yy - 0.55) ** 2) < 0.012
     return (motif | finial | side).astype(np.float32)
 
@@ -717,10 +800,10 @@ def _wall_damask(rng, h, w, ppm):
         for j in range(reps_y):
             k = int(rng.choice(3, p=[0.6, 0.2, 0.2]))
             y0 = j * T + off
-            sheet[y0:y0 + T, i * tw:(i + 1) * tw] = motifs[k]
-            inkmap[y0:y0 + T, i * tw:(i + 1) * tw] = rng.uniform(0.8, 1.2)
-    t = sheet[T // 2:T // 2 + h, :w]
-    ink_px = ink[None, None, :] * inkmap[T // 2:T // 2 + h, :w, None]
+            sheet[y0 : y0 + T, i * tw : (i + 1) * tw] = motifs[k]
+            inkmap[y0 : y0 + T, i * tw : (i + 1) * tw] = rng.uniform(0.8, 1.2)
+    t = sheet[T // 2 : T // 2 + h, :w]
+    ink_px = ink[None, None, :] * inkmap[T // 2 : T // 2 + h, :w, None]
     img = _paper(rng, h, w, ground) * (1 - t[..., None]) + ink_px * t[..., None]
     img = img * _sponge(rng, h, w, ppm, 0.03)[..., None]
     return _weathering(rng, img, 0.07)
@@ -777,7 +860,7 @@ def _wall_tiles(rng, h, w, ppm):
     deco_ids = rng.random(n_ids) < rng.uniform(0.05, 0.2)
     ly = cell_y / size_px - 0.5
     lx = cell_x / size_px - 0.5
-    shape = (np.abs(lx) + np.abs(ly)) < 0.3 if rng.random() < 0.5 else (lx ** 2 + ly ** 2) < 0.08
+    shape = (np.abs(lx) + np.abs(ly)) < 0.3 if rng.random() < 0.5 else (lx**2 + ly**2) < 0.08
     m = deco_ids[ids] & shape
     img[m] = deco_col
     grout_col = base * 0.62 if base.mean() > 110 else np.minimum(base * 1.6 + 40, 255)
@@ -816,8 +899,8 @@ def _wall_plaster(rng, h, w, ppm):
     for _ in range(int(rng.integers(2, 6))):  # repainted patches
         x0, y0 = int(rng.uniform(0, w)), int(rng.uniform(0, h))
         pw, ph = int(rng.uniform(0.1, 0.5) * ppm), int(rng.uniform(0.1, 0.4) * ppm)
-        patch = out[y0:y0 + ph, x0:x0 + pw].astype(np.float32) * rng.uniform(0.93, 1.06)
-        out[y0:y0 + ph, x0:x0 + pw] = _u8(patch)
+        patch = out[y0 : y0 + ph, x0 : x0 + pw].astype(np.float32) * rng.uniform(0.93, 1.06)
+        out[y0 : y0 + ph, x0 : x0 + pw] = _u8(patch)
     return out.astype(np.float32)
 
 
@@ -828,22 +911,36 @@ def _wall_floral(rng, h, w, ppm):
     cols = _palette(rng, 3)
     leaf_col = tuple(int(c) for c in _jitter_colour(rng, (70, 120, 60), 0.2))
     spacing = rng.uniform(0.08, 0.18) * ppm
-    n = int(h * w / spacing ** 2)
+    n = int(h * w / spacing**2)
     for _ in range(n):
         cx, cy = rng.uniform(0, w), rng.uniform(0, h)
         r = rng.uniform(0.2, 0.4) * spacing
         a0 = rng.uniform(0, 2 * np.pi)
         for k in range(2):
             a = a0 + np.pi * k + rng.normal(0, 0.3)
-            cv2.ellipse(img, (int(cx + 1.3 * r * np.cos(a)), int(cy + 1.3 * r * np.sin(a))),
-                        (max(1, int(r * 0.7)), max(1, int(r * 0.25))), float(np.degrees(a)), 0, 360, leaf_col, -1,
-                        cv2.LINE_AA)
+            cv2.ellipse(
+                img,
+                (int(cx + 1.3 * r * np.cos(a)), int(cy + 1.3 * r * np.sin(a))),
+                (max(1, int(r * 0.7)), max(1, int(r * 0.25))),
+                float(np.degrees(a)),
+                0,
+                360,
+                leaf_col,
+                -1,
+                cv2.LINE_AA,
+            )
         col = cols[int(rng.integers(3))]
         petals = int(rng.integers(4, 8))
         for k in range(petals):
             a = a0 + 2 * np.pi * k / petals
-            cv2.circle(img, (int(cx + 0.6 * r * np.cos(a)), int(cy + 0.6 * r * np.sin(a))), max(1, int(r * 0.45)),
-                       col, -1, cv2.LINE_AA)
+            cv2.circle(
+                img,
+                (int(cx + 0.6 * r * np.cos(a)), int(cy + 0.6 * r * np.sin(a))),
+                max(1, int(r * 0.45)),
+                col,
+                -1,
+                cv2.LINE_AA,
+            )
         cv2.circle(img, (int(cx), int(cy)), max(1, int(r * 0.3)), (230, 200, 80), -1, cv2.LINE_AA)
     return _weathering(rng, img.astype(np.float32), 0.06)
 
@@ -869,14 +966,19 @@ def _wall_wainscot(rng, h, w, ppm):
     dado[bevel_light] = np.minimum(dado[bevel_light] * 1.2, 255)
     img[top:] = dado
     rail = max(2, int(0.04 * ppm))
-    img[max(0, top - rail):top] = panel_col * 0.85
+    img[max(0, top - rail) : top] = panel_col * 0.85
     img[max(0, top - rail)] = panel_col * 1.15
     return img
 
 
 _WALL_BUILDERS = {
-    "damask": _wall_damask, "stripes": _wall_stripes, "tiles": _wall_tiles, "brick": _wall_brick,
-    "plaster": _wall_plaster, "floral": _wall_floral, "wainscot": _wall_wainscot,
+    "damask": _wall_damask,
+    "stripes": _wall_stripes,
+    "tiles": _wall_tiles,
+    "brick": _wall_brick,
+    "plaster": _wall_plaster,
+    "floral": _wall_floral,
+    "wainscot": _wall_wainscot,
 }
 
 
@@ -1038,9 +1140,12 @@ def _floor_checker(rng, h, w, ppm):
 
 
 _FLOOR_BUILDERS = {
-    "parquet": _floor_parquet, "blocks": _floor_blocks, "tiles": _floor_tiles,
+    "parquet": _floor_parquet,
+    "blocks": _floor_blocks,
+    "tiles": _floor_tiles,
     "marble": lambda rng, h, w, ppm: marble(rng, (h, w)).astype(np.float32),
-    "carpet": _floor_carpet, "checker": _floor_checker,
+    "carpet": _floor_carpet,
+    "checker": _floor_checker,
 }
 
 
@@ -1072,8 +1177,9 @@ def metal(rng: np.random.Generator, size=256, colour=None, brushed: bool = True)
         a = rng.uniform(0, np.pi)
         L = rng.uniform(0.05, 0.3) * min(h, w)
         col = tuple(int(c) for c in np.clip(base * rng.choice([0.7, 1.25]), 0, 255))
-        cv2.line(out, (int(p[0]), int(p[1])), (int(p[0] + L * np.cos(a)), int(p[1] + L * np.sin(a))), col, 1,
-                 cv2.LINE_AA)
+        cv2.line(
+            out, (int(p[0]), int(p[1])), (int(p[0] + L * np.cos(a)), int(p[1] + L * np.sin(a))), col, 1, cv2.LINE_AA
+        )
     return out
 
 
@@ -1107,11 +1213,10 @@ def ceramic(rng: np.random.Generator, size=256, colour=None, decorated: bool | N
                     cv2.circle(img, (xx, yy), max(1, step // 5), ink, -1, cv2.LINE_AA)
         else:
             xs = np.arange(w)
-            for k in range(int(rng.integers(1, 3))):
+            for _k in range(int(rng.integers(1, 3))):
                 yc = rng.uniform(0.3, 0.7) * h
                 ys = yc + 0.06 * h * np.sin(xs / w * 2 * np.pi * int(rng.integers(2, 6)) + rng.uniform(0, 6))
-                cv2.polylines(img, [np.stack([xs, ys], 1).astype(np.int32)], False, ink, max(1, h // 60),
-                              cv2.LINE_AA)
+                cv2.polylines(img, [np.stack([xs, ys], 1).astype(np.int32)], False, ink, max(1, h // 60), cv2.LINE_AA)
     return img
 
 
@@ -1145,7 +1250,7 @@ def leaf(rng: np.random.Generator, size=256, colour=None) -> np.ndarray:
     xx = np.linspace(-1, 1, w, dtype=np.float32)[None, :]
     mott = value_noise(rng, (h, w), cells=5, octaves=4)
     img = base * (0.75 + 0.45 * mott)[..., None]
-    mid = np.exp(-(xx / 0.03) ** 2)
+    mid = np.exp(-((xx / 0.03) ** 2))
     k = rng.uniform(5, 10)
     lateral = np.abs(np.sin((yy - np.abs(xx) * rng.uniform(0.6, 1.2)) * k * np.pi))
     veins = np.clip(1 - lateral * 8, 0, 1) * (np.abs(xx) < 0.95)
@@ -1167,8 +1272,7 @@ def cardboard_faces(rng: np.random.Generator, face: int = 128, aspect_xyz=(1.0, 
     """
     ex, ey, ez = (float(a) for a in aspect_xyz)
     kraft = np.asarray(_jitter_colour(rng, (186, 142, 96), 0.07), np.float32)
-    tape = np.asarray(_jitter_colour(rng, (200, 170, 120), 0.05) if rng.random() < 0.6 else (225, 220, 205),
-                      np.float32)
+    tape = np.asarray(_jitter_colour(rng, (200, 170, 120), 0.05) if rng.random() < 0.6 else (225, 220, 205), np.float32)
     ink = _random_colour(rng, (0.5, 1.0), (0.15, 0.5)) if rng.random() < 0.5 else (40, 36, 32)
 
     def board(fw: float, fh: float, taped: bool, printed: bool) -> np.ndarray:
@@ -1179,7 +1283,7 @@ def cardboard_faces(rng: np.random.Generator, face: int = 128, aspect_xyz=(1.0, 
         if taped:
             tw = max(2, int(0.05 * H / max(fh, 1e-3)))
             c = H // 2
-            img[c - tw // 2:c + tw // 2] = tape * (0.97 + 0.06 * fib[c - tw // 2:c + tw // 2, :, None])
+            img[c - tw // 2 : c + tw // 2] = tape * (0.97 + 0.06 * fib[c - tw // 2 : c + tw // 2, :, None])
         out = _u8(img)
         if printed:
             s = min(W, H)
@@ -1199,9 +1303,14 @@ def cardboard_faces(rng: np.random.Generator, face: int = 128, aspect_xyz=(1.0, 
             _glyph_rows(out, rng, int(W * 0.08), int(H * 0.78), int(W * 0.9), int(H * 0.94), ink, rows=1)
         return fit_square(out, face)
 
-    return cube_faces(board(ey, ez, False, rng.random() < 0.6), board(ey, ez, False, True),
-                      board(ex, ez, False, rng.random() < 0.5), board(ex, ez, False, True),
-                      board(ex, ey, True, False), board(ex, ey, True, False))
+    return cube_faces(
+        board(ey, ez, False, rng.random() < 0.6),
+        board(ey, ez, False, True),
+        board(ex, ez, False, rng.random() < 0.5),
+        board(ex, ez, False, True),
+        board(ex, ey, True, False),
+        board(ex, ey, True, False),
+    )
 
 
 def book_faces(rng: np.random.Generator, face: int = 128, cover=None, extents_xyz=(0.03, 0.16, 0.23)) -> np.ndarray:
@@ -1228,19 +1337,32 @@ def book_faces(rng: np.random.Generator, face: int = 128, cover=None, extents_xy
     sw, sh = max(8, int(ex * scale)), max(8, int(ez * scale))
     spine = cloth(sw, sh)
     rot = np.ascontiguousarray(np.rot90(spine, 1))  # title space: height sh → width
-    _glyph_rows(rot, rng, int(rot.shape[1] * 0.12), int(rot.shape[0] * 0.15), int(rot.shape[1] * 0.85),
-                int(rot.shape[0] * 0.85), ink, rows=1)
+    _glyph_rows(
+        rot,
+        rng,
+        int(rot.shape[1] * 0.12),
+        int(rot.shape[0] * 0.15),
+        int(rot.shape[1] * 0.85),
+        int(rot.shape[0] * 0.85),
+        ink,
+        rows=1,
+    )
     spine = np.ascontiguousarray(np.rot90(rot, -1))
     band = max(1, sh // 25)
     for y0 in (int(sh * 0.06), int(sh * 0.9)):
-        spine[y0:y0 + band] = accent
+        spine[y0 : y0 + band] = accent
     cw, ch = max(8, int(ey * scale)), max(8, int(ez * scale))
     front_cover = cloth(cw, ch)
     _glyph_rows(front_cover, rng, int(cw * 0.12), int(ch * 0.1), int(cw * 0.88), int(ch * 0.4), ink, rows=2)
     back_cover = cloth(cw, ch)
-    return cube_faces(fit_square(front_cover, face), fit_square(back_cover, face),
-                      fit_square(pages(sw, sh, False), face), fit_square(spine, face),
-                      fit_square(pages(sw, cw, False), face), fit_square(pages(sw, cw, False), face))
+    return cube_faces(
+        fit_square(front_cover, face),
+        fit_square(back_cover, face),
+        fit_square(pages(sw, sh, False), face),
+        fit_square(spine, face),
+        fit_square(pages(sw, cw, False), face),
+        fit_square(pages(sw, cw, False), face),
+    )
 
 
 def screen(rng: np.random.Generator, size=(144, 256), mode: str | None = None) -> np.ndarray:
@@ -1252,8 +1374,9 @@ def screen(rng: np.random.Generator, size=(144, 256), mode: str | None = None) -
         img = poster(rng, (h, w))
         img = _u8(img.astype(np.float32) * 0.85)
         cv2.rectangle(img, (int(w * 0.05), int(h * 0.92)), (int(w * 0.95), int(h * 0.94)), (90, 90, 90), -1)
-        cv2.rectangle(img, (int(w * 0.05), int(h * 0.92)), (int(w * rng.uniform(0.1, 0.9)), int(h * 0.94)),
-                      (220, 40, 40), -1)
+        cv2.rectangle(
+            img, (int(w * 0.05), int(h * 0.92)), (int(w * rng.uniform(0.1, 0.9)), int(h * 0.94)), (220, 40, 40), -1
+        )
         return img
     c0, c1 = _palette(rng, 2)
     yy = np.linspace(0, 1, h, dtype=np.float32)[:, None]
@@ -1291,8 +1414,13 @@ def keyboard(rng: np.random.Generator, size=(96, 160), colour=None) -> np.ndarra
             if x + kw * 0.85 > kx1:
                 continue
             cv2.rectangle(img, (int(x), int(y)), (int(x + kw * 0.85), int(y + kh * 0.8)), key_col, -1)
-    cv2.rectangle(img, (int(0.35 * w), int(0.67 * h)), (int(0.65 * w), int(0.95 * h)),
-                  tuple(int(c) for c in np.clip(base * 1.15, 0, 255)), -1)
+    cv2.rectangle(
+        img,
+        (int(0.35 * w), int(0.67 * h)),
+        (int(0.65 * w), int(0.95 * h)),
+        tuple(int(c) for c in np.clip(base * 1.15, 0, 255)),
+        -1,
+    )
     return img
 
 
@@ -1333,8 +1461,16 @@ def clock_dial(rng: np.random.Generator, size=256) -> np.ndarray:
         rr = R * (0.97 - hour_len * 1.3 - 0.14)
         x, y = c + rr * np.sin(a) - tw / 2, c - rr * np.cos(a) + th / 2
         cv2.putText(img, text, (int(x), int(y)), font, scale, ink, max(1, n // 160), cv2.LINE_AA)
-    _put_text_fit(img, _random_text(rng, 4, 8, spaces=False), int(c - R * 0.22), int(c - R * 0.42), int(R * 0.44),
-                  int(R * 0.12), ink, font)
+    _put_text_fit(
+        img,
+        _random_text(rng, 4, 8, spaces=False),
+        int(c - R * 0.22),
+        int(c - R * 0.42),
+        int(R * 0.44),
+        int(R * 0.12),
+        ink,
+        font,
+    )
     return img
 
 

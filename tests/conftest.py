@@ -35,18 +35,35 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 def chromium_screenshot(page: Path, shot: Path, profile: Path, size: str = "1280,2000") -> subprocess.CompletedProcess:
     """Render a local HTML page with headless Chromium (Debian's `chromium`) to a PNG screenshot."""
-    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                           f"--user-data-dir={profile}", f"--window-size={size}", f"--screenshot={shot}",
-                           page.as_uri()], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={profile}",
+            f"--window-size={size}",
+            f"--screenshot={shot}",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def run_cli(*args, cwd=None):
     """Run `python -m coquad ARGS` as a user would; returns the CompletedProcess."""
     env = dict(os.environ)
     env.pop("PYTHONWARNINGS", None)
-    return subprocess.run([sys.executable, "-m", "coquad", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "coquad", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=300
+    )
 
 
 # a small generated MuJoCo scene, shared by the simulation and query tests

@@ -70,14 +70,53 @@ def test_reggs_malformed_inputs_are_one_line(toy_root, tmp_path, capsys):
     bad = tmp_path / "bad"
     bad.mkdir()
     torch.save(torch.zeros(5, 3, 3), bad / "estimated_c2w.ckpt")
-    assert _adapt("reggs", bad, "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s1",
-                  "--frames", native / "coquad_frames.txt") == 2
+    assert (
+        _adapt(
+            "reggs",
+            bad,
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "s1",
+            "--frames",
+            native / "coquad_frames.txt",
+        )
+        == 2
+    )
     (tmp_path / "short.txt").write_text("A 000000\nB 000001\n")
-    assert _adapt("reggs", native, "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s2",
-                  "--frames", tmp_path / "short.txt") == 2
+    assert (
+        _adapt(
+            "reggs",
+            native,
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "s2",
+            "--frames",
+            tmp_path / "short.txt",
+        )
+        == 2
+    )
     (tmp_path / "junk.ckpt").write_bytes(b"not a torch file")
-    assert _adapt("reggs", tmp_path / "junk.ckpt", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s3",
-                  "--frames", native / "coquad_frames.txt") == 2
+    assert (
+        _adapt(
+            "reggs",
+            tmp_path / "junk.ckpt",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "s3",
+            "--frames",
+            native / "coquad_frames.txt",
+        )
+        == 2
+    )
     assert _adapt("reggs", native, "--data", toy_root, "--out", tmp_path / "s4") == 2  # two scenes: --scene
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(e.startswith("coquad adapt: error:") for e in err)
@@ -93,10 +132,20 @@ def _checkpoint(xyz: np.ndarray, path, iteration: int):
     nn.Parameter and a real Adam state_dict, as GaussianModel.capture() returns them."""
     n = len(xyz)
     P = lambda a: torch.nn.Parameter(torch.tensor(a, dtype=torch.float32))  # noqa: E731
-    params = [P(xyz), P(np.zeros((n, 1, 3))), P(np.zeros((n, 15, 3))), P(np.full((n, 3), -4.0)),
-              P(np.tile([1.0, 0, 0, 0], (n, 1))), P(np.zeros((n, 1)))]
-    opt = torch.optim.Adam([{"params": [p], "lr": 1e-3, "name": nm} for p, nm in
-                            zip(params, ["xyz", "f_dc", "f_rest", "scaling", "rotation", "opacity"])])
+    params = [
+        P(xyz),
+        P(np.zeros((n, 1, 3))),
+        P(np.zeros((n, 15, 3))),
+        P(np.full((n, 3), -4.0)),
+        P(np.tile([1.0, 0, 0, 0], (n, 1))),
+        P(np.zeros((n, 1))),
+    ]
+    opt = torch.optim.Adam(
+        [
+            {"params": [p], "lr": 1e-3, "name": nm}
+            for p, nm in zip(params, ["xyz", "f_dc", "f_rest", "scaling", "rotation", "opacity"])
+        ]
+    )
     sum(p.sum() for p in params).backward()
     opt.step()
     capture = (3, *params, torch.zeros(n), torch.zeros(n, 1), torch.zeros(n, 1), opt.state_dict(), 4.2)
@@ -112,33 +161,94 @@ def test_photoreg_recovers_the_transform(toy_root, tmp_path):
     _checkpoint(g1, tmp_path / "chkpnt30000.pth", 30000)
     _checkpoint(g2, tmp_path / "chkpnt30000_b.pth", 30000)
     _checkpoint(np.concatenate([S1.apply(g1), S2.apply(g2)]), tmp_path / "gnew.pth", 10000)
-    assert _adapt("photoreg", tmp_path / "gnew.pth", "--source1", tmp_path / "chkpnt30000.pth",
-                  "--source2", tmp_path / "chkpnt30000_b.pth", "--data", toy_root, "--scene", KEY,
-                  "--out", tmp_path / "sub") == 0
+    assert (
+        _adapt(
+            "photoreg",
+            tmp_path / "gnew.pth",
+            "--source1",
+            tmp_path / "chkpnt30000.pth",
+            "--source2",
+            tmp_path / "chkpnt30000_b.pth",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "sub",
+        )
+        == 0
+    )
     reg = _reg(toy_root, tmp_path / "sub")
     assert reg["rot_deg"] < 1e-3 and reg["tdir_deg"] < 1e-3 and reg["scale_err"] < 1e-5
     # PhotoReg run with B's map as the first source: gnew = cat(S2(g2), S1(g1)), --agent1 B
     _checkpoint(np.concatenate([S2.apply(g2), S1.apply(g1)]), tmp_path / "gnew_ba.pth", 10000)
-    assert _adapt("photoreg", tmp_path / "gnew_ba.pth", "--source1", tmp_path / "chkpnt30000_b.pth",
-                  "--source2", tmp_path / "chkpnt30000.pth", "--agent1", "B", "--agent2", "A",
-                  "--data", toy_root, "--scene", KEY, "--out", tmp_path / "sub2") == 0
+    assert (
+        _adapt(
+            "photoreg",
+            tmp_path / "gnew_ba.pth",
+            "--source1",
+            tmp_path / "chkpnt30000_b.pth",
+            "--source2",
+            tmp_path / "chkpnt30000.pth",
+            "--agent1",
+            "B",
+            "--agent2",
+            "A",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "sub2",
+        )
+        == 0
+    )
     reg2 = _reg(toy_root, tmp_path / "sub2")
     assert reg2["rot_deg"] < 1e-3 and reg2["tdir_deg"] < 1e-3 and reg2["scale_err"] < 1e-5
     # an imperfect PhotoReg (its Sscale off by 1.25): the adapter reports what PhotoReg did
     T_off = T_gt @ Sim3(1.25, np.eye(3), [0.1, 0.0, 0.0])
     _checkpoint(np.concatenate([S1.apply(g1), (S1 @ T_off).apply(g2)]), tmp_path / "gnew_off.pth", 10000)
-    assert _adapt("photoreg", tmp_path / "gnew_off.pth", "--source1", tmp_path / "chkpnt30000.pth",
-                  "--source2", tmp_path / "chkpnt30000_b.pth", "--data", toy_root, "--scene", KEY,
-                  "--out", tmp_path / "sub_off") == 0
-    got = Sim3.from_json(json.loads((tmp_path / "sub_off" / "submission.json").read_text())
-                         ["scenes"][KEY]["registration"]["T_B_to_A"])
+    assert (
+        _adapt(
+            "photoreg",
+            tmp_path / "gnew_off.pth",
+            "--source1",
+            tmp_path / "chkpnt30000.pth",
+            "--source2",
+            tmp_path / "chkpnt30000_b.pth",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "sub_off",
+        )
+        == 0
+    )
+    got = Sim3.from_json(
+        json.loads((tmp_path / "sub_off" / "submission.json").read_text())["scenes"][KEY]["registration"]["T_B_to_A"]
+    )
     assert got.scale == pytest.approx(1.25, abs=1e-6) and np.allclose(got.R, T_off.R, atol=1e-5)
     assert np.allclose(got.t, T_off.t, atol=5e-3)  # float32 means ~10 m from the origin
     # a gnew.pth from other sources is refused with one line
     _checkpoint(g1[:10], tmp_path / "small.pth", 1)
-    assert _adapt("photoreg", tmp_path / "gnew.pth", "--source1", tmp_path / "small.pth",
-                  "--source2", tmp_path / "chkpnt30000_b.pth", "--data", toy_root, "--scene", KEY,
-                  "--out", tmp_path / "sub3") == 2
+    assert (
+        _adapt(
+            "photoreg",
+            tmp_path / "gnew.pth",
+            "--source1",
+            tmp_path / "small.pth",
+            "--source2",
+            tmp_path / "chkpnt30000_b.pth",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--out",
+            tmp_path / "sub3",
+        )
+        == 2
+    )
 
 
 # --------------------------------------------------------------------------- masks
@@ -183,8 +293,9 @@ def _write_native(method, root_dir, sc, masks, picks):
         cv2.imwrite(str(p), u8)
 
 
-@pytest.mark.parametrize("method", ["opengaussian", "langsplat", "langsplatv2", "refersplat", "reasongrounder",
-                                    "relags"])
+@pytest.mark.parametrize(
+    "method", ["opengaussian", "langsplat", "langsplatv2", "refersplat", "reasongrounder", "relags"]
+)
 def test_mask_adapters_bring_known_masks_through_the_evaluator(toy_root, tmp_path, method, capsys):
     sc, masks = _truth_masks(toy_root)
     qids = [q.query_id for q in sc.queries()]
@@ -216,16 +327,18 @@ def test_mask_adapter_merges_and_resizes(toy_root, tmp_path, capsys):
     n = query_view_index(sc)[(q.agent, q.view)] + 1
     native = tmp_path / "ls"
     (native / f"{n:05d}").mkdir(parents=True)
-    big = cv2.resize(np.where(masks[q.query_id], 255, 0).astype(np.uint8), None, fx=2, fy=2,
-                     interpolation=cv2.INTER_NEAREST)
+    big = cv2.resize(
+        np.where(masks[q.query_id], 255, 0).astype(np.uint8), None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST
+    )
     cv2.imwrite(str(native / f"{n:05d}" / f"chosen_{q.query_id}.png"), big)
     sub = tmp_path / "sub"
     G = Sim3(1.0, np.eye(3), [0, 0, 0])
     native_r = _reggs_output(toy_root, tmp_path / "r", G)
     assert _adapt("reggs", native_r, "--data", toy_root, "--scene", KEY, "--out", sub) == 0
     assert _adapt("langsplat", native, "--data", toy_root, "--scene", KEY, "--setting", "B", "--out", sub) == 2
-    assert _adapt("langsplat", native, "--data", toy_root, "--scene", KEY, "--setting", "B", "--out", sub,
-                  "--merge") == 0
+    assert (
+        _adapt("langsplat", native, "--data", toy_root, "--scene", KEY, "--setting", "B", "--out", sub, "--merge") == 0
+    )
     assert "1 mask(s) resized" in capsys.readouterr().out
     body = json.loads((sub / "submission.json").read_text())["scenes"][KEY]
     assert "T_B_to_A" in body["registration"] and list(body["referring"]) == ["B"]
@@ -246,8 +359,21 @@ def test_malformed_mask_files_are_one_line(toy_root, tmp_path, capsys):
     assert _adapt("opengaussian", tmp_path / "og", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s1") == 2
     assert _adapt("refersplat", tmp_path / "rs", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s2") == 2
     assert _adapt("langsplat", tmp_path / "empty", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s3") == 2
-    assert _adapt("langsplat", tmp_path / "empty", "--data", toy_root, "--scene", KEY, "--setting", "C",
-                  "--out", tmp_path / "s4") == 2
+    assert (
+        _adapt(
+            "langsplat",
+            tmp_path / "empty",
+            "--data",
+            toy_root,
+            "--scene",
+            KEY,
+            "--setting",
+            "C",
+            "--out",
+            tmp_path / "s4",
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(e.startswith("coquad adapt: error:") for e in err)
     assert "not a readable image" in err[0] and "H×W×1" in err[1] and "no LangSplat mask files" in err[2]

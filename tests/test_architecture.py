@@ -8,10 +8,10 @@ imports inside functions (the lazy ones) count, and so does `importlib.import_mo
 from __future__ import annotations
 
 import ast
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("coquad", "sim_scenes", "calibration", "methods", "baselines", "interop", "leaderboard", "pipelines")
@@ -69,8 +69,13 @@ def _imports(mod: str, path: Path) -> set[str]:
             else:
                 prefix = node.module or ""
             names = [f"{prefix}.{a.name}" if f"{prefix}.{a.name}" in MODULES else prefix for a in node.names]
-        elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             names = [node.args[0].value]
         for n in names:
             r = _resolve(n)

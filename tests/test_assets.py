@@ -6,6 +6,7 @@ room textures carry enough distinctive detail for feature-based registration. Th
 render runs in a subprocess so the OpenGL backend (egl, else osmesa) is chosen before mujoco is
 imported there.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,7 +25,14 @@ cv2 = pytest.importorskip("cv2")
 from coquad.geometry import quat_multiply_wxyz  # noqa: E402
 from sim_scenes import textures as tx  # noqa: E402
 from sim_scenes.assets import (  # noqa: E402
-    CATEGORIES, PLACEMENTS, Asset, add_asset_to_body, asset_bounds, lathe_mesh, make_asset, part_bounds,
+    CATEGORIES,
+    PLACEMENTS,
+    Asset,
+    add_asset_to_body,
+    asset_bounds,
+    lathe_mesh,
+    make_asset,
+    part_bounds,
     torus_mesh,
 )
 
@@ -47,8 +55,28 @@ def assets_by_seed() -> dict[int, dict[str, Asset]]:
 def test_category_list():
     assert len(CATEGORIES) >= 20
     assert len(set(CATEGORIES)) == len(CATEGORIES)
-    required = {"table", "chair", "sofa", "bed", "cabinet", "shelf", "desk", "floor_lamp", "plant", "box", "monitor",
-                "mug", "book", "vase", "bin", "stool", "rug", "picture", "clock", "pillow"}
+    required = {
+        "table",
+        "chair",
+        "sofa",
+        "bed",
+        "cabinet",
+        "shelf",
+        "desk",
+        "floor_lamp",
+        "plant",
+        "box",
+        "monitor",
+        "mug",
+        "book",
+        "vase",
+        "bin",
+        "stool",
+        "rug",
+        "picture",
+        "clock",
+        "pillow",
+    }
     assert required <= set(CATEGORIES)
 
 
@@ -113,7 +141,8 @@ def test_supported_by_refers_to_supports(assets_by_seed):
 
 def test_support_surfaces_are_part_tops(assets_by_seed):
     """Each surface lies inside the box, on the top faces of parts that cover its rectangle
-    (up to the seams between cushions), with nothing intruding into the space above it (up to its clearance, at most 0.3 m)."""
+    (up to the seams between cushions), with nothing intruding into the space above it (up to its
+    clearance, at most 0.3 m)."""
     n_checked = 0
     for seed in SEEDS:
         for cat, a in assets_by_seed[seed].items():
@@ -131,8 +160,9 @@ def test_support_surfaces_are_part_tops(assets_by_seed):
                 gap = 0.012  # seams between seat cushions (1 cm) may cross the rectangle
                 for x in np.linspace(x0, x1, 7):
                     for y in np.linspace(y0, y1, 7):
-                        assert any(lo[0] - gap <= x <= hi[0] + gap and lo[1] - gap <= y <= hi[1] + gap
-                                   for lo, hi in tops), (cat, surf.name, x, y)
+                        assert any(
+                            lo[0] - gap <= x <= hi[0] + gap and lo[1] - gap <= y <= hi[1] + gap for lo, hi in tops
+                        ), (cat, surf.name, x, y)
                 z_top = surf.z + min(surf.clearance, 0.3)
                 for lo, hi in bounds:
                     overlap_xy = lo[0] < x1 - TOL and hi[0] > x0 + TOL and lo[1] < y1 - TOL and hi[1] > y0 + TOL
@@ -207,8 +237,9 @@ def test_lathe_and_torus_meshes_are_closed_and_outward():
     for v, f in (solid, ring, torus, arc):
         assert _closed_manifold(f)
         assert _volume(v, f) > 0
-    np.testing.assert_allclose(_volume(*torus_mesh(0.1, 0.01, major_segments=96, minor_segments=32)),
-                               2 * math.pi ** 2 * 0.1 * 0.01 ** 2, rtol=0.02)
+    np.testing.assert_allclose(
+        _volume(*torus_mesh(0.1, 0.01, major_segments=96, minor_segments=32)), 2 * math.pi**2 * 0.1 * 0.01**2, rtol=0.02
+    )
 
 
 # --------------------------------------------------------------------------- MuJoCo
@@ -222,7 +253,7 @@ def _world_bounds(model, data, g: int) -> tuple[np.ndarray, np.ndarray]:
     if t == G.mjGEOM_MESH:
         mid = model.geom_dataid[g]
         adr, num = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-        pts = model.mesh_vert[adr:adr + num] @ R.T + p
+        pts = model.mesh_vert[adr : adr + num] @ R.T + p
         return pts.min(0), pts.max(0)
     if t == G.mjGEOM_BOX:
         e = np.abs(R) @ s
@@ -280,17 +311,26 @@ def _room_spec(seed: int, n_assets: int = 30):
     spec.compiler.degree = False
     walls = tx.distinct_wall_textures(rng, 4, (512, 1024), metres=(2.8, 5.6))
     for i, img in enumerate([tx.floor(rng, 1024)] + walls):
-        t = spec.add_texture(name=f"room_tex{i}", type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1],
-                             height=img.shape[0], nchannel=3)
+        t = spec.add_texture(
+            name=f"room_tex{i}",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=img.shape[1],
+            height=img.shape[0],
+            nchannel=3,
+        )
         t.data = img.tobytes()
         m = spec.add_material(name=f"room_mat{i}")
         m.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"room_tex{i}"
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], material="room_mat0")
     for i, (x, y, qz) in enumerate(((0, 3, 0), (0, -3, math.pi), (3, 0, -math.pi / 2), (-3, 0, math.pi / 2))):
         q = [math.cos(qz / 2), 0, 0, math.sin(qz / 2)]
-        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[x, y, 1.4], size=[3, 1.4, 0.1],
-                                quat=quat_multiply_wxyz(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]).tolist(),
-                                material=f"room_mat{i + 1}")
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            pos=[x, y, 1.4],
+            size=[3, 1.4, 0.1],
+            quat=quat_multiply_wxyz(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]).tolist(),
+            material=f"room_mat{i + 1}",
+        )
     cats = [CATEGORIES[int(k)] for k in rng.integers(0, len(CATEGORIES), n_assets)]
     for k, cat in enumerate(cats):
         body = spec.worldbody.add_body(name=f"obj{k}", pos=[float(v) for v in rng.uniform(-2.5, 2.5, 2)] + [0.0])
@@ -352,15 +392,24 @@ def test_room_textures_register_with_sift(family):
 
 def test_texture_shapes_determinism_and_variety():
     gens = {
-        "wood_grain": lambda r: tx.wood_grain(r, 256), "fabric_weave": lambda r: tx.fabric_weave(r, 256),
-        "leather": lambda r: tx.leather(r, 256), "poster": lambda r: tx.poster(r, (180, 256)),
-        "patterned_rug": lambda r: tx.patterned_rug(r, (200, 256)), "metal": lambda r: tx.metal(r, 256),
-        "plastic": lambda r: tx.plastic(r, 256), "ceramic": lambda r: tx.ceramic(r, 256),
-        "terracotta": lambda r: tx.terracotta(r, 256), "leaf": lambda r: tx.leaf(r, 256),
-        "marble": lambda r: tx.marble(r, 256), "screen": lambda r: tx.screen(r, (144, 256)),
-        "keyboard": lambda r: tx.keyboard(r), "clock_dial": lambda r: tx.clock_dial(r, 256),
-        "label": lambda r: tx.label(r), "cardboard": lambda r: tx.cardboard_faces(r, 64, (0.5, 0.4, 0.3)),
-        "book": lambda r: tx.book_faces(r, 64), "wallpaper": lambda r: tx.wallpaper(r, (256, 384)),
+        "wood_grain": lambda r: tx.wood_grain(r, 256),
+        "fabric_weave": lambda r: tx.fabric_weave(r, 256),
+        "leather": lambda r: tx.leather(r, 256),
+        "poster": lambda r: tx.poster(r, (180, 256)),
+        "patterned_rug": lambda r: tx.patterned_rug(r, (200, 256)),
+        "metal": lambda r: tx.metal(r, 256),
+        "plastic": lambda r: tx.plastic(r, 256),
+        "ceramic": lambda r: tx.ceramic(r, 256),
+        "terracotta": lambda r: tx.terracotta(r, 256),
+        "leaf": lambda r: tx.leaf(r, 256),
+        "marble": lambda r: tx.marble(r, 256),
+        "screen": lambda r: tx.screen(r, (144, 256)),
+        "keyboard": lambda r: tx.keyboard(r),
+        "clock_dial": lambda r: tx.clock_dial(r, 256),
+        "label": lambda r: tx.label(r),
+        "cardboard": lambda r: tx.cardboard_faces(r, 64, (0.5, 0.4, 0.3)),
+        "book": lambda r: tx.book_faces(r, 64),
+        "wallpaper": lambda r: tx.wallpaper(r, (256, 384)),
         "floor": lambda r: tx.floor(r, (256, 320)),
     }
     for name, g in gens.items():
@@ -419,9 +468,14 @@ def test_texture_speed():
 def _render_gallery(out: Path) -> subprocess.CompletedProcess | None:
     for backend in ("egl", "osmesa"):
         env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-        res = subprocess.run([sys.executable, "-m", "sim_scenes.assets", "--gallery", str(out), "--seed", "0",
-                              "--tile", "160"], capture_output=True, text=True, env=env, timeout=300,
-                             cwd=Path(__file__).resolve().parents[1])
+        res = subprocess.run(
+            [sys.executable, "-m", "sim_scenes.assets", "--gallery", str(out), "--seed", "0", "--tile", "160"],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+            cwd=Path(__file__).resolve().parents[1],
+        )
         if res.returncode == 0 and out.exists():
             return res
     return None
@@ -437,5 +491,5 @@ def test_gallery_renders(tmp_path):
     assert img.shape[:2] == (rows * 160, cols * 160)
     for k, cat in enumerate(CATEGORIES):
         r, c = divmod(k, cols)
-        tile = img[r * 160 + 30:(r + 1) * 160, c * 160:(c + 1) * 160].astype(float)
+        tile = img[r * 160 + 30 : (r + 1) * 160, c * 160 : (c + 1) * 160].astype(float)
         assert tile.std() > 12, (cat, "tile looks empty")

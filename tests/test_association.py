@@ -123,11 +123,16 @@ def test_weights_used_as_published():
 def _brute_force(LA, LB, S, lam=(0.45, 0.30, 0.15), sigma=0.5, ts=0.45, tc=0.75, tb=0.01):
     """Independent: per-pair loops, explicit corner enumeration, and greedy as "repeatedly take
     the best admissible pair among free leaves"."""
+
     def score(a, b):
         cb = S.scale * S.R @ b.centroid + S.t
         d = float(np.linalg.norm(a.centroid - cb))
-        corners = np.array([[(b.box_min, b.box_max)[k][ax] for ax, k in enumerate(bits)]
-                            for bits in itertools.product((0, 1), repeat=3)])
+        corners = np.array(
+            [
+                [(b.box_min, b.box_max)[k][ax] for ax, k in enumerate(bits)]
+                for bits in itertools.product((0, 1), repeat=3)
+            ]
+        )
         moved = np.array([S.scale * S.R @ p + S.t for p in corners])
         blo, bhi = moved.min(0), moved.max(0)
         ov = np.prod([max(0.0, min(a.box_max[k], bhi[k]) - max(a.box_min[k], blo[k])) for k in range(3)])
@@ -139,8 +144,11 @@ def _brute_force(LA, LB, S, lam=(0.45, 0.30, 0.15), sigma=0.5, ts=0.45, tc=0.75,
     table = {(i, j): score(a, b) for (i, a), (j, b) in itertools.product(enumerate(LA), enumerate(LB))}
     freeA, freeB, out = set(range(len(LA))), set(range(len(LB))), []
     while True:
-        adm = [(s, -i, -j) for (i, j), (s, d, iou) in table.items()
-               if i in freeA and j in freeB and s >= ts and (d <= tc or iou >= tb)]
+        adm = [
+            (s, -i, -j)
+            for (i, j), (s, d, iou) in table.items()
+            if i in freeA and j in freeB and s >= ts and (d <= tc or iou >= tb)
+        ]
         if not adm:
             return out
         s, i, j = max(adm)
@@ -162,8 +170,15 @@ def test_greedy_matches_brute_force_on_random_inputs():
 
         S = Sim3(rng.uniform(0.5, 2.0), random_rotation(rng), rng.normal(size=3)) if trial % 2 else Sim3.identity()
         S_inv = S.inverse()
-        LA = [leaf(k, rng.uniform(-2, 2, size=3), rng.uniform(0.1, 0.8, size=3),
-                   protos[rng.integers(3)] + 0.3 * rng.normal(size=D)) for k in range(nA)]
+        LA = [
+            leaf(
+                k,
+                rng.uniform(-2, 2, size=3),
+                rng.uniform(0.1, 0.8, size=3),
+                protos[rng.integers(3)] + 0.3 * rng.normal(size=D),
+            )
+            for k in range(nA)
+        ]
         LB = []
         for k in range(nB):
             if rng.random() < 0.6:  # a noisy copy of one of A's leaves, expressed in B's frame

@@ -31,9 +31,15 @@ def _truth(root, key="sim/T0"):
 
 def _write_init(path, key, T: Sim3):
     path.mkdir()
-    (path / "submission.json").write_text(json.dumps({
-        "format": "coquad-submission/1", "method": {"name": "init"},
-        "scenes": {key: {"registration": {"T_B_to_A": T.to_json()}}}}))
+    (path / "submission.json").write_text(
+        json.dumps(
+            {
+                "format": "coquad-submission/1",
+                "method": {"name": "init"},
+                "scenes": {key: {"registration": {"T_B_to_A": T.to_json()}}},
+            }
+        )
+    )
 
 
 def test_identity_scores_what_the_truth_says(toy_root, tmp_path):
@@ -56,12 +62,17 @@ def test_icp_recovers_a_small_perturbation_of_the_truth(icp_toy, tmp_path):
     P = Sim3(1.0, axis_angle_rotation(rng.normal(size=3), 3.0), rng.normal(size=3) * 0.05)
     _write_init(tmp_path / "init", "sim/T0", P @ T_gt)
     out = tmp_path / "icp"
-    assert coquad_main(["run", "baseline", "icp", str(icp_toy), "--out", str(out), "--init", str(tmp_path / "init"),
-                        "--quiet"]) == 0
+    assert (
+        coquad_main(
+            ["run", "baseline", "icp", str(icp_toy), "--out", str(out), "--init", str(tmp_path / "init"), "--quiet"]
+        )
+        == 0
+    )
     before = evaluate(icp_toy, tmp_path / "init")["scenes"]["sim/T0"]["registration"]
     after = evaluate(icp_toy, out)["scenes"]["sim/T0"]["registration"]
     T_est = Sim3.from_json(
-        json.loads((out / "submission.json").read_text())["scenes"]["sim/T0"]["registration"]["T_B_to_A"])
+        json.loads((out / "submission.json").read_text())["scenes"]["sim/T0"]["registration"]["T_B_to_A"]
+    )
     assert before["rot_deg"] == pytest.approx(3.0, abs=1e-6)
     assert after["rot_deg"] < 0.5
     assert np.linalg.norm(T_est.t - T_gt.t) < 0.02  # metres, |t_gt| ≈ 10 m
@@ -107,8 +118,24 @@ def test_fpfh_ransac_finds_a_large_rigid_transform_of_a_scene_cloud(icp_toy):
 
 def test_fpfh_ransac_baseline_writes_a_valid_submission(toy_root, tmp_path):
     out = tmp_path / "f"
-    assert coquad_main(["run", "baseline", "fpfh-ransac", str(toy_root), "--out", str(out), "--scenes", "T0",
-                        "--set", "ransac_hypotheses=1000", "--quiet"]) == 0
+    assert (
+        coquad_main(
+            [
+                "run",
+                "baseline",
+                "fpfh-ransac",
+                str(toy_root),
+                "--out",
+                str(out),
+                "--scenes",
+                "T0",
+                "--set",
+                "ransac_hypotheses=1000",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert coquad_main(["validate-submission", str(out), "--data", str(toy_root), "--scenes", "sim/T0"]) == 0
     body = json.loads((out / "submission.json").read_text())
     assert set(body["scenes"]) == {"sim/T0"} and "T_B_to_A" in body["scenes"]["sim/T0"]["registration"]

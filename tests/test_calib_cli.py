@@ -23,18 +23,88 @@ def import_main(argv):
 def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("e2e")
     cap = d / "cap"
-    assert calibrate_main(["simulate", "--out", str(cap), "--duration", "5", "--cameras", "2", "--delta-ms", "37.3",
-                           "--resolution", "480x270", "--seed", "2", "--quiet"]) == 0
+    assert (
+        calibrate_main(
+            [
+                "simulate",
+                "--out",
+                str(cap),
+                "--duration",
+                "5",
+                "--cameras",
+                "2",
+                "--delta-ms",
+                "37.3",
+                "--resolution",
+                "480x270",
+                "--seed",
+                "2",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     for a in "AB":
         assert calibrate_main(["extrinsic", "--capture", str(cap), "--agent", a, "--out", str(d / a), "--quiet"]) == 0
     (d / "ev_cam.txt").write_text("1.0\n2.5\n")
     (d / "ev_moc.txt").write_text("1.0373\n2.5473\n")
-    assert calibrate_main(["sync", "--capture", str(cap), "--agent", "A", "--out", str(d / "A"), "--quiet",
-                           "--events-camera", str(d / "ev_cam.txt"), "--events-mocap", str(d / "ev_moc.txt")]) == 0
-    assert calibrate_main(["poses", "--capture", str(cap), "--agent", "A", "--extrinsic", str(d / "A" / "extrinsic.json"),
-                           "--sync", str(d / "A" / "sync.json"), "--out", str(d / "A")]) == 0
-    assert import_main(["capture", str(cap), "--calib", f"A={d / 'A'}", "--calib", f"B={d / 'B'}",
-                        "--out", str(d / "ds"), "--scene", "R01", "--query-every", "8", "--quiet"]) == 0
+    assert (
+        calibrate_main(
+            [
+                "sync",
+                "--capture",
+                str(cap),
+                "--agent",
+                "A",
+                "--out",
+                str(d / "A"),
+                "--quiet",
+                "--events-camera",
+                str(d / "ev_cam.txt"),
+                "--events-mocap",
+                str(d / "ev_moc.txt"),
+            ]
+        )
+        == 0
+    )
+    assert (
+        calibrate_main(
+            [
+                "poses",
+                "--capture",
+                str(cap),
+                "--agent",
+                "A",
+                "--extrinsic",
+                str(d / "A" / "extrinsic.json"),
+                "--sync",
+                str(d / "A" / "sync.json"),
+                "--out",
+                str(d / "A"),
+            ]
+        )
+        == 0
+    )
+    assert (
+        import_main(
+            [
+                "capture",
+                str(cap),
+                "--calib",
+                f"A={d / 'A'}",
+                "--calib",
+                f"B={d / 'B'}",
+                "--out",
+                str(d / "ds"),
+                "--scene",
+                "R01",
+                "--query-every",
+                "8",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return d
 
 
@@ -54,7 +124,9 @@ def test_calibration_outputs_match_truth(run):
         assert (run / "A" / f).stat().st_size > 100
     poses = (run / "A" / "poses.txt").read_text().splitlines()
     val = (run / "A" / "poses_validity.csv").read_text().splitlines()
-    assert len(val) == 151 and len([p for p in poses if not p.startswith("#")]) == sum(l.split(",")[2] == "1" for l in val[1:])
+    assert len(val) == 151 and len([p for p in poses if not p.startswith("#")]) == sum(
+        l.split(",")[2] == "1" for l in val[1:]
+    )
 
 
 def test_imported_scene_checks_and_matches_mocap(run):
@@ -67,24 +139,47 @@ def test_imported_scene_checks_and_matches_mocap(run):
     # world poses = reference poses of `calibrate poses` at the same stamps
     ann = Dataset(run / "ds").annotations("real/R01")
     W = ann.world_poses("A")
-    ref = {float(l.split()[0]): np.array(l.split()[1:4], float)
-           for l in (run / "A" / "poses.txt").read_text().splitlines() if not l.startswith("#")}
+    ref = {
+        float(l.split()[0]): np.array(l.split()[1:4], float)
+        for l in (run / "A" / "poses.txt").read_text().splitlines()
+        if not l.startswith("#")
+    }
     for t, p in zip(W.stamps, W.positions):
         assert np.allclose(ref[float(t)], p, atol=1e-4)  # extrinsic vs sync δ differ by < 1 ms
 
 
 def test_import_annotations_from_coco(run):
     ds = run / "ds"
-    coco = {"images": [{"id": 1, "file_name": "agent_A/query_views/rgb/v000.png", "width": 480, "height": 270},
-                       {"id": 2, "file_name": "B_v001.png", "width": 480, "height": 270}],
-            "categories": [{"id": 3, "name": "board"}],
-            "annotations": [
-                {"id": 10, "image_id": 1, "category_id": 3, "segmentation": [[100, 50, 300, 50, 300, 200, 100, 200]],
-                 "attributes": {"text": "the calibration board", "query_id": "A-q1", "instance_id": 1}},
-                {"id": 11, "image_id": 1, "category_id": 3, "segmentation": [[100, 50, 200, 50, 200, 200, 100, 200]],
-                 "attributes": {"query_id": "A-q1", "mask": "visible", "instance_id": 1}},
-                {"id": 12, "image_id": 2, "category_id": 3, "segmentation": [[10, 10, 60, 10, 60, 60]],
-                 "attributes": {"text": "the board", "kind": "cooperative", "instance_id": 1}}]}
+    coco = {
+        "images": [
+            {"id": 1, "file_name": "agent_A/query_views/rgb/v000.png", "width": 480, "height": 270},
+            {"id": 2, "file_name": "B_v001.png", "width": 480, "height": 270},
+        ],
+        "categories": [{"id": 3, "name": "board"}],
+        "annotations": [
+            {
+                "id": 10,
+                "image_id": 1,
+                "category_id": 3,
+                "segmentation": [[100, 50, 300, 50, 300, 200, 100, 200]],
+                "attributes": {"text": "the calibration board", "query_id": "A-q1", "instance_id": 1},
+            },
+            {
+                "id": 11,
+                "image_id": 1,
+                "category_id": 3,
+                "segmentation": [[100, 50, 200, 50, 200, 200, 100, 200]],
+                "attributes": {"query_id": "A-q1", "mask": "visible", "instance_id": 1},
+            },
+            {
+                "id": 12,
+                "image_id": 2,
+                "category_id": 3,
+                "segmentation": [[10, 10, 60, 10, 60, 60]],
+                "attributes": {"text": "the board", "kind": "cooperative", "instance_id": 1},
+            },
+        ],
+    }
     (run / "coco.json").write_text(json.dumps(coco))
     assert import_main(["annotations", str(ds), "--scene", "real/R01", "--coco", str(run / "coco.json")]) == 0
     assert check_dataset(ds).ok
@@ -104,7 +199,8 @@ def test_import_annotations_from_coco(run):
     from calibration.importer import CaptureImportError
 
     args = import_annotations.parser("coquad import annotations").parse_args(
-        [str(ds), "--scene", "real/R01", "--coco", str(run / "coco.json")])
+        [str(ds), "--scene", "real/R01", "--coco", str(run / "coco.json")]
+    )
     with pytest.raises(CaptureImportError, match="already exists"):
         import_annotations.run(args)
     assert check_dataset(ds).ok
@@ -114,12 +210,39 @@ def test_usage_errors_one_line_exit_2(run, capsys):
     assert coquad_main(["calibrate", "extrinsic", "--bogus"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("coquad calibrate extrinsic: error:") and "\n" not in err
-    assert coquad_main(["calibrate", "poses", "--capture", str(run / "cap"), "--extrinsic", str(run / "nope.json"),
-                        "--out", str(run / "x")]) == 2
+    assert (
+        coquad_main(
+            [
+                "calibrate",
+                "poses",
+                "--capture",
+                str(run / "cap"),
+                "--extrinsic",
+                str(run / "nope.json"),
+                "--out",
+                str(run / "x"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("coquad calibrate poses: error:") and "nope.json" in err[-1]
-    assert coquad_main(["import", "capture", str(run / "cap"), "--calib", f"A={run / 'A'}", "--out",
-                        str(run / "ds2"), "--scene", "R02"]) == 2
+    assert (
+        coquad_main(
+            [
+                "import",
+                "capture",
+                str(run / "cap"),
+                "--calib",
+                f"A={run / 'A'}",
+                "--out",
+                str(run / "ds2"),
+                "--scene",
+                "R02",
+            ]
+        )
+        == 2
+    )
     assert "no --calib for agent(s) B" in capsys.readouterr().err
     assert not (run / "ds2").exists() or not any((run / "ds2").rglob("scene.json"))
     for cmd in ("extrinsic", "sync", "poses", "simulate"):

@@ -56,8 +56,9 @@ def test_robot_arm_sim_unsorted_duplicates(eth):
     assert r.n_out_of_order > 0 and r.n_duplicates_identical > 0
     assert len(hand) == len(np.unique(raw[:, 0])) and np.all(np.diff(hand.stamps) > 0)
     assert r.n_input == len(raw) == len(hand) + r.n_duplicates_identical + r.n_duplicates_conflicting
-    res, _ = calibrate(observations_from_poses(cam), RelativeMoCap(hand, None, max_gap_s=0.1), delta_s=0.0,
-                       refine_delta=False)
+    res, _ = calibrate(
+        observations_from_poses(cam), RelativeMoCap(hand, None, max_gap_s=0.1), delta_s=0.0, refine_delta=False
+    )
     c = res.candidates
     for m in ("tsai", "park", "horaud"):
         assert c[m]["trans_mm_median"] < 3.0 and c[m]["rot_deg_median"] < 0.3

@@ -23,8 +23,9 @@ def _setup(cfg, noise_px, seed=1):
     return cap, cam, obs, rel
 
 
-NOISE_FREE = dict(mocap_hz=1000.0, mocap_noise_mm=0.0, mocap_noise_deg=0.0, dropout_rate=0.0, occlusions=0,
-                  stamp_jitter_s=0.0)
+NOISE_FREE = dict(
+    mocap_hz=1000.0, mocap_noise_mm=0.0, mocap_noise_deg=0.0, dropout_rate=0.0, occlusions=0, stamp_jitter_s=0.0
+)
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,7 @@ def noisy():
 
 
 def test_noisy_robust_meets_tolerances_and_beats_plain_ls(noisy):
-    for cap, cam, obs, rel in noisy:
+    for _cap, cam, obs, rel in noisy:
         assert len(cam.corrupted) >= 10
         res, cs = calibrate(obs, rel)
         dt, dr = pose_errors(res.X, cam.X)
@@ -83,8 +84,9 @@ def test_noisy_robust_meets_tolerances_and_beats_plain_ls(noisy):
         # every flipped frame that had MoCap is rejected
         used = set(res.frames[res.used].tolist())
         assert not used & set(cam.corrupted.tolist())
-        plain = solve_extrinsic(problem(obs, rel), cs.delta_s, robust=False, use_ransac=False,
-                                refine_delta=True, frame_ok=obs.ok)
+        plain = solve_extrinsic(
+            problem(obs, rel), cs.delta_s, robust=False, use_ransac=False, refine_delta=True, frame_ok=obs.ok
+        )
         pt, pr = pose_errors(plain.X, cam.X)
         assert pt > 5 * dt and pt > 3e-3, (pt, dt)
 
@@ -152,12 +154,12 @@ def test_rendered_board_detection_order_and_pnp(spec):
     K = np.array([[690.0, 0, 479.5], [0, 690, 269.5], [0, 0, 1]])
     x0, y0, x1, y1 = spec.outline_m()
     found = 0
-    for k in range(6):
+    for _k in range(6):
         R = Rotation.from_rotvec(rng.normal(0, 0.3, 3) + [0, 0, rng.choice([0, math.pi])]).as_matrix()
         t = -R @ [(x0 + x1) / 2, (y0 + y1) / 2, 0] + [0, 0, rng.uniform(0.5, 0.7)]
         T = make_T(R, t)
         view = render_view(img, S, K, T, 960, 540, rng)
-        for det_name in (("sb", "classic") if spec.kind == "chessboard" else ("sb",)):
+        for det_name in ("sb", "classic") if spec.kind == "chessboard" else ("sb",):
             d = detect_board(view, spec, det_name)
             if d is None:
                 continue

@@ -42,7 +42,9 @@ def test_motive_roundtrip_units_and_blanks(tmp_path, units):
     ok = got.valid
     assert np.allclose(got.positions[ok], cam.positions[ok], atol=2e-6)
     # q and −q are the same rotation
-    d = np.minimum(np.abs(got.quats_xyzw[ok] - cam.quats_xyzw[ok]).max(1), np.abs(got.quats_xyzw[ok] + cam.quats_xyzw[ok]).max(1))
+    d = np.minimum(
+        np.abs(got.quats_xyzw[ok] - cam.quats_xyzw[ok]).max(1), np.abs(got.quats_xyzw[ok] + cam.quats_xyzw[ok]).max(1)
+    )
     assert d.max() < 1e-8
     b = read_motive_csv(tmp_path / "m.csv", "Board")
     assert b.valid.all() and np.allclose(b.positions, board.positions, atol=2e-6)
@@ -107,8 +109,14 @@ def test_vicon_helical_mm_deg(tmp_path):
 
 
 def test_pose_csv_hygiene_and_errors(tmp_path):
-    rows = ["0.02, 0, 0, 0, 0, 0, 0, 1", "0.01, 1, 0, 0, 0, 0, 0, 1", "0.01, 1, 0, 0, 0, 0, 0, 1",
-            "0.03, 2, 0, 0, 0, 0, 1, 0", "0.03, 5, 0, 0, 0, 0, 1, 0", "0.20, 3, 0, 0, 0, 0, 0, 1"]
+    rows = [
+        "0.02, 0, 0, 0, 0, 0, 0, 1",
+        "0.01, 1, 0, 0, 0, 0, 0, 1",
+        "0.01, 1, 0, 0, 0, 0, 0, 1",
+        "0.03, 2, 0, 0, 0, 0, 1, 0",
+        "0.03, 5, 0, 0, 0, 0, 1, 0",
+        "0.20, 3, 0, 0, 0, 0, 0, 1",
+    ]
     (tmp_path / "p.csv").write_text("\n".join(rows))
     s = read_pose_csv(tmp_path / "p.csv")
     r = s.report
@@ -160,19 +168,28 @@ def _write_bag(path):
         for k in (2, 0, 1):  # recorded out of order: the reader sorts by header stamp
             hdr = Header(seq=k, stamp=Time(sec=10, nanosec=k * 10_000_000), frame_id="w")
             pose = T["geometry_msgs/msg/PoseStamped"](
-                header=hdr, pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=k, y=0.5, z=0.0),
-                                                             orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)))
+                header=hdr,
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=k, y=0.5, z=0.0), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)
+                ),
+            )
             w.write(cp, 1000 + k, ts.serialize_ros1(pose, "geometry_msgs/msg/PoseStamped"))
-            imu = T["sensor_msgs/msg/Imu"](header=hdr, orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
-                                           orientation_covariance=np.zeros(9), angular_velocity=V3(x=0.0, y=0.0, z=float(k)),
-                                           angular_velocity_covariance=np.zeros(9), linear_acceleration=V3(x=0.0, y=0.0, z=9.8),
-                                           linear_acceleration_covariance=np.zeros(9))
+            imu = T["sensor_msgs/msg/Imu"](
+                header=hdr,
+                orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=V3(x=0.0, y=0.0, z=float(k)),
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=V3(x=0.0, y=0.0, z=9.8),
+                linear_acceleration_covariance=np.zeros(9),
+            )
             w.write(ci, 1000 + k, ts.serialize_ros1(imu, "sensor_msgs/msg/Imu"))
         img = np.zeros((4, 6, 3), np.uint8)
         img[..., 0] = 200  # red in RGB
         hdr = Header(seq=0, stamp=Time(sec=11, nanosec=0), frame_id="c")
-        m = T["sensor_msgs/msg/Image"](header=hdr, height=4, width=6, encoding="bgr8", is_bigendian=0, step=18,
-                                       data=img[..., ::-1].ravel().copy())
+        m = T["sensor_msgs/msg/Image"](
+            header=hdr, height=4, width=6, encoding="bgr8", is_bigendian=0, step=18, data=img[..., ::-1].ravel().copy()
+        )
         w.write(cm, 2000, ts.serialize_ros1(m, "sensor_msgs/msg/Image"))
         import cv2
 
@@ -188,8 +205,8 @@ def test_ros1_bag(tmp_path):
     assert np.allclose(s.stamps, [10.0, 10.01, 10.02]) and np.allclose(s.positions[:, 0], [0, 1, 2])
     t, w = read_bag_imu(p, "gyro")
     assert np.allclose(w[:, 2], [0, 1, 2]) and np.all(np.diff(t) > 0)
-    (t1, im1), = list(iter_bag_images(p, "/camera/color/image_raw"))
-    (t2, im2), = list(iter_bag_images(p, "compressed"))
+    ((t1, im1),) = list(iter_bag_images(p, "/camera/color/image_raw"))
+    ((t2, im2),) = list(iter_bag_images(p, "compressed"))
     assert t1 == 11.0 and im1[0, 0].tolist() == [200, 0, 0] and im2[0, 0].tolist() == [200, 0, 0]
     _one_line_error(lambda: read_bag_poses(p, "nope"), "no topic matching 'nope'")
     _one_line_error(lambda: list(iter_bag_images(p, "image_raw")), "matches several topics")

@@ -1,8 +1,7 @@
 import pytest
+from conftest import run_cli
 
 from coquad.cli import build_parser
-
-from conftest import run_cli
 
 COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
@@ -63,13 +62,16 @@ def test_demo_runs_every_stage_end_to_end(tmp_path):
     assert r.returncode == 2 and (other / "precious.txt").exists()
 
 
-@pytest.mark.parametrize("args, msg", [
-    (["--shard", "3/2"], "--shard must be i/n"),
-    (["--resolution", "10x10"], "16–4096"),
-    (["--resolution", "big"], "WIDTHxHEIGHT"),
-    (["--scenes", "S9"], "no scene 'S9'"),
-    (["--frames", "1"], "--frames must be"),
-])
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--shard", "3/2"], "--shard must be i/n"),
+        (["--resolution", "10x10"], "16–4096"),
+        (["--resolution", "big"], "WIDTHxHEIGHT"),
+        (["--scenes", "S9"], "no scene 'S9'"),
+        (["--frames", "1"], "--frames must be"),
+    ],
+)
 def test_generate_bad_input_is_one_line_and_writes_nothing(tmp_path, args, msg):
     out = tmp_path / "data"
     r = run_cli("generate", "--split", "sim", "--out", out, *args)
@@ -101,8 +103,9 @@ def test_train_corefgs_reproduces_both_learned_parts(tmp_path):
         generate_scene(root, sd, cfg, progress=False)
     write_manifest(root)
     out = tmp_path / "w"
-    r = run_cli("train", "corefgs", "--data", root, "--out", out, "--visual-conf", "fast", "--gnn-conf", "fast",
-                "--quiet")
+    r = run_cli(
+        "train", "corefgs", "--data", root, "--out", out, "--visual-conf", "fast", "--gnn-conf", "fast", "--quiet"
+    )
     assert r.returncode == 0, r.stderr
     from methods.corefgs import referring
     from methods.corefgs.relation_graph import load_relation_gnn

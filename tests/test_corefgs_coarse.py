@@ -65,7 +65,7 @@ def test_wrong_pairs_are_outvoted_and_noise_stays_small():
     assert rotation_angle_deg(est.R, S.R) < 0.2
     assert direction_angle_deg(est.t, S.t) < 1.0
     # a plain chordal mean over every pair is far off: the consensus is what makes the difference
-    from methods.corefgs.coarse import pair_constraints, robust_rotation_mean
+    from methods.corefgs.coarse import pair_constraints
 
     Rk, *_ = pair_constraints(noisy, TA, TB)
     from coquad.geometry import project_to_so3

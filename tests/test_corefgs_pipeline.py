@@ -5,11 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from coquad.clikit import is_available
 from coquad.geometry import Sim3, axis_angle_rotation, direction_angle_deg, rotation_angle_deg
-
-from conftest import run_cli
 
 # find_spec, not importorskip: importing mujoco here would bind it to no GL backend before
 # sim_scenes.render chooses one (it must come first)
@@ -65,8 +64,9 @@ def _room_map(rng, n=6000):
     p[np.arange(n), ax] = np.where(face < 3, lo[ax], hi[ax])
     patch = np.floor(p / 0.4).astype(int) @ np.array([7, 13, 29])
     colors = np.random.default_rng(1).uniform(0, 1, size=(int(patch.max() - patch.min()) + 1, 3))[patch - patch.min()]
-    return GaussianMap.from_arrays(p, log_scales=np.full((n, 3), np.log(0.06)), opacity_logits=np.full(n, 3.0),
-                                   colors=colors)
+    return GaussianMap.from_arrays(
+        p, log_scales=np.full((n, 3), np.log(0.06)), opacity_logits=np.full(n, 3.0), colors=colors
+    )
 
 
 def test_refinement_reduces_a_perturbed_transform_error():
@@ -146,8 +146,16 @@ def _assert_leaves_are_objects(lm, sc, ann):
     K = np.asarray(sc.camera("B").K, float)
     purities, owner = [], {}
     for i in range(0, len(sc.timestamps("B")), 5):
-        p = lifting.project_visible(lm.gmap.means, sc.poses("B").pose(i).matrix(), K, sc.depth_m("B", i),
-                                    sc.masks2d("B", i), conf["depth_tol_m"], conf["depth_tol_rel"], i)
+        p = lifting.project_visible(
+            lm.gmap.means,
+            sc.poses("B").pose(i).matrix(),
+            K,
+            sc.depth_m("B", i),
+            sc.masks2d("B", i),
+            conf["depth_tol_m"],
+            conf["depth_tol_rel"],
+            i,
+        )
         inst = ann.instance_map("B", i)
         T_C_L = np.linalg.inv(sc.poses("B").pose(i).matrix())
         X = lm.gmap.means[p.index] @ T_C_L[:3, :3].T + T_C_L[:3, 3]
@@ -170,12 +178,15 @@ def test_run_corefgs_writes_a_submission_the_evaluator_scores(tiny_root, tmp_pat
     """Registration and referring through the CLI; the referring baselines then reuse its maps.
     CoRef-GS's fused answers must beat a random in-view candidate on the same maps."""
     out = tmp_path / "sub"
-    p = run_cli("run", "corefgs", tiny_root, "--scenes", "sim/S1", "--stage", "coarse", "--fast", "--quiet",
-                "--out", out)
+    p = run_cli(
+        "run", "corefgs", tiny_root, "--scenes", "sim/S1", "--stage", "coarse", "--fast", "--quiet", "--out", out
+    )
     assert p.returncode == 0, p.stderr
     assert (out / "maps" / "sim" / "S1" / "A.npz").is_file()
     assert run_cli("validate-submission", out, "--data", tiny_root, "--scenes", "sim/S1").returncode == 0
-    ev = run_cli("evaluate", "--data", tiny_root, "--submission", out, "--out", tmp_path / "res", "--scenes", "sim/S1", "--quiet")
+    ev = run_cli(
+        "evaluate", "--data", tiny_root, "--submission", out, "--out", tmp_path / "res", "--scenes", "sim/S1", "--quiet"
+    )
     assert ev.returncode == 0, ev.stderr
     res = json.loads((tmp_path / "res" / "results.json").read_text())
     reg = res["scenes"]["sim/S1"]["registration"]

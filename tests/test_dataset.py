@@ -2,11 +2,10 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from coquad.dataset import Dataset, DatasetError, check_dataset
 from coquad.io import read_json
-
-from conftest import run_cli
 
 
 def test_toy_dataset_checks_clean(toy_root):

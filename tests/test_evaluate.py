@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import run_cli
 from pycocotools import mask as mask_utils
 from scipy.spatial.transform import Rotation
 
@@ -14,8 +15,6 @@ from coquad.geometry import Sim3, random_rotation
 from coquad.io import Trajectory, write_tum
 from coquad.sanity import reference_submission
 from coquad.submission import MethodInfo, write_submission
-
-from conftest import run_cli
 
 
 def _dense(rle):
@@ -27,7 +26,7 @@ def _dense(rle):
 
 def test_oracle_scores_perfect_and_empty_scores_zero(toy_root, tmp_path):
     res = evaluate(toy_root, reference_submission(toy_root, tmp_path / "o", "oracle"), tmp_path / "ro")
-    for key, s in res["scenes"].items():
+    for _key, s in res["scenes"].items():
         assert s["registration"]["rot_deg"] < 1e-5 and s["registration"]["tdir_deg"] < 1e-5
         assert s["registration"]["ate_rmse"] < 1e-6
         for setting in ("fused", "A", "B"):
@@ -74,6 +73,7 @@ def test_perturbed_submission_against_an_independent_computation(toy_root, tmp_p
         assert got["mAcc"] == pytest.approx(np.mean(ious > 0.25), abs=1e-12)
         assert got["num_queries"] == len(qids)
         per_scene_miou.append(ious.mean())
+
         # --- registration: independent rotation / direction errors
         def sim3(d):
             return (d["scale"], Rotation.from_quat(d["rotation_xyzw"]), np.array(d["translation"]))
@@ -99,8 +99,9 @@ def test_perturbed_submission_against_an_independent_computation(toy_root, tmp_p
         tr_ref = file_interface.read_tum_trajectory_file(str(tmp_path / "ref.txt"))
         tr_est = file_interface.read_tum_trajectory_file(str(tmp_path / "est.txt"))
         tr_ref, tr_est = sync.associate_trajectories(tr_ref, tr_est)
-        evo_rmse = ape(tr_ref, copy.deepcopy(tr_est), metrics.PoseRelation.translation_part,
-                       align=True, correct_scale=True).stats["rmse"]
+        evo_rmse = ape(
+            tr_ref, copy.deepcopy(tr_est), metrics.PoseRelation.translation_part, align=True, correct_scale=True
+        ).stats["rmse"]
         assert reg["ate_rmse"] == pytest.approx(evo_rmse, rel=1e-9)
     # --- split mean = plain mean of per-scene values
     assert res["splits"]["sim"]["referring"]["fused"]["amodal"]["mIoU"] == pytest.approx(np.mean(per_scene_miou))
@@ -146,8 +147,9 @@ def test_rgb_track_uses_submitted_trajectories(toy_root, tmp_path):
         assert s["registration"]["rot_deg"] < 1e-4 and s["registration"]["tdir_deg"] < 1e-4
         assert s["registration"]["ate_rmse"] < 1e-6 and s["registration"]["frames_without_pose"] == 0
     noise = Sim3(1.0, Rotation.from_rotvec([0, 0, np.radians(3)]).as_matrix(), np.zeros(3))
-    res = evaluate(toy_root, _rgb_track_submission(toy_root, tmp_path / "s2", drop_last=1, T_noise=noise),
-                   tmp_path / "r2")
+    res = evaluate(
+        toy_root, _rgb_track_submission(toy_root, tmp_path / "s2", drop_last=1, T_noise=noise), tmp_path / "r2"
+    )
     for s in res["scenes"].values():
         assert s["registration"]["rot_deg"] == pytest.approx(3.0, abs=1e-4)
         assert s["registration"]["frames_without_pose"] == 2  # one per agent, dropped and counted

@@ -54,11 +54,13 @@ def _data_lines(path: Path, keep_blank: bool = False) -> list[str]:
 
 def _quat_wxyz_to_R(q) -> np.ndarray:
     w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _tum(path: Path) -> np.ndarray:
@@ -110,7 +112,10 @@ def test_colmap_layout(colmap_out, scene, toy):
         files = sorted(p.name for p in (colmap_out / sub).iterdir())
         assert files == [f"{i:06d}.png" for i in range(FRAMES)], sub
     assert sorted(p.name for p in (colmap_out / "sparse" / "0").iterdir()) == [
-        "cameras.txt", "images.txt", "points3D.txt"]
+        "cameras.txt",
+        "images.txt",
+        "points3D.txt",
+    ]
     a = toy / "sim" / "T0" / "agent_B"
     for i in range(FRAMES):  # exact copies of the public files
         n = f"{i:06d}.png"
@@ -144,15 +149,21 @@ def test_colmap_points_project_onto_their_depth(colmap_out, scene):
     assert np.array_equal(pts[:, 7], np.arange(1, len(pts) + 1))
     xyz, rgb = pts[:, :3], pts[:, 3:6]
     found = np.zeros(len(pts), bool)
-    for iid, (q, t, _, name) in images.items():
+    for iid, (q, t, _, _name) in images.items():
         R = _quat_wxyz_to_R(q)
         p_C = xyz @ R.T + t
         uvw = p_C @ K.T
         uv = uvw[:, :2] / uvw[:, 2:3]
         r = np.round(uv)
         # a point back-projected from this frame lands on a pixel centre, with that pixel's depth
-        hit = (p_C[:, 2] > 0) & (np.abs(uv - r).max(1) < 1e-5) & (r[:, 0] >= 0) & (r[:, 0] < w) \
-            & (r[:, 1] >= 0) & (r[:, 1] < h)
+        hit = (
+            (p_C[:, 2] > 0)
+            & (np.abs(uv - r).max(1) < 1e-5)
+            & (r[:, 0] >= 0)
+            & (r[:, 0] < w)
+            & (r[:, 1] >= 0)
+            & (r[:, 1] < h)
+        )
         depth = scene.depth_m("B", iid - 1)
         colour = scene.rgb("B", iid - 1)
         u, v = r[hit, 0].astype(int), r[hit, 1].astype(int)
@@ -291,8 +302,12 @@ def test_main_prints_one_line(toy, tmp_path, capsys):
     from coquad.cli import main as cli_main
 
     # `--scene` takes the scene's name as well as split/scene
-    assert cli_main(["export", str(toy), "--scene", "T0", "--agent", "A", "--format", "colmap",
-                     "--out", str(tmp_path / "c")]) == 0
+    assert (
+        cli_main(
+            ["export", str(toy), "--scene", "T0", "--agent", "A", "--format", "colmap", "--out", str(tmp_path / "c")]
+        )
+        == 0
+    )
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and "colmap" in out[0] and "LA" in out[0]
     readme = (tmp_path / "c" / "README.txt").read_text()
@@ -328,8 +343,26 @@ def qv_A(toy, truth_sub, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("qv") / "A"
     from coquad.cli import main as cli_main
 
-    assert cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap", "--out", str(out),
-                     "--query-views", "--transform", str(truth_sub)]) == 0
+    assert (
+        cli_main(
+            [
+                "export",
+                str(toy),
+                "--scene",
+                "sim/T0",
+                "--agent",
+                "A",
+                "--format",
+                "colmap",
+                "--out",
+                str(out),
+                "--query-views",
+                "--transform",
+                str(truth_sub),
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -453,9 +486,11 @@ def test_query_views_without_transform_own_views_only(toy, scene, tmp_path):
     assert [c["name"] for c in m["cameras"]] == [f"frame_{j + 1:05d}" for j in range(nB)]
     assert m["complete"] is False and m["settings"] == ["B"] and m["transform"] is None
     assert sorted(x["query_id"] for x in m["queries_without_camera"]) == sorted(
-        q.query_id for q in scene.queries() if q.agent == "A")
+        q.query_id for q in scene.queries() if q.agent == "A"
+    )
     assert sorted(qq["query_id"] for c in m["cameras"] for qq in c["queries"]) == sorted(
-        q.query_id for q in scene.queries() if q.agent == "B")
+        q.query_id for q in scene.queries() if q.agent == "B"
+    )
     _, images, _ = _read_colmap(out / "query_views" / "sparse" / "0")
     T = _tum(scene.agent_dir("B") / "query_views" / "poses.txt")
     for iid, (q, t, _, _) in images.items():
@@ -472,7 +507,7 @@ def _fake_masks(out: Path, root: Path, layout: str, scene) -> dict[str, np.ndarr
     for j, cam in enumerate(_manifest(out)["cameras"]):
         for qq in cam["queries"]:
             mask = np.zeros((H, W), bool)
-            mask.flat[k * 7:(k * 7) + 5] = True  # a different mask per query
+            mask.flat[k * 7 : (k * 7) + 5] = True  # a different mask per query
             k += 1
             truth[qq["query_id"]] = mask
             if layout == "opengaussian":  # <image_name>_<text>.png, image_name = the camera name
@@ -496,10 +531,17 @@ def _fake_masks(out: Path, root: Path, layout: str, scene) -> dict[str, np.ndarr
     return truth
 
 
-@pytest.mark.parametrize("agent,transform,layout", [
-    ("A", True, "opengaussian"), ("B", False, "langsplat"), ("B", True, "opengaussian"),
-    ("A", True, "refersplat"), ("B", False, "reasongrounder"), ("B", True, "langsplat"),
-])
+@pytest.mark.parametrize(
+    "agent,transform,layout",
+    [
+        ("A", True, "opengaussian"),
+        ("B", False, "langsplat"),
+        ("B", True, "opengaussian"),
+        ("A", True, "refersplat"),
+        ("B", False, "reasongrounder"),
+        ("B", True, "langsplat"),
+    ],
+)
 def test_query_views_names_map_back_through_adapters(toy, scene, truth_sub, tmp_path, agent, transform, layout):
     """Masks named after the exported cameras come back to their query ids in `coquad adapt`'s
     matcher (by view number and text), given the export's view_order.txt."""
@@ -508,8 +550,9 @@ def test_query_views_names_map_back_through_adapters(toy, scene, truth_sub, tmp_
     from interop.query_views import read_view_order
 
     out = tmp_path / "exp"
-    main(str(toy), "sim/T0", agent, "colmap", str(out), query_views=True,
-         transform=str(truth_sub) if transform else None)
+    main(
+        str(toy), "sim/T0", agent, "colmap", str(out), query_views=True, transform=str(truth_sub) if transform else None
+    )
     native = tmp_path / "native"
     truth = _fake_masks(out, native, layout, scene)
     vidx = read_view_order(out / "query_views" / "view_order.txt", scene)
@@ -572,8 +615,10 @@ def test_query_views_other_agent_intrinsics(toy, tmp_path):
     sp = tmp_path / "c" / "query_views" / "sparse" / "0"
     cams = {int(e[0]): [float(x) for x in e[4:]] for e in (ln.split() for ln in _data_lines(sp / "cameras.txt"))}
     KA, KB = scene.camera("A").K, scene.camera("B").K
-    assert cams == {1: [KA[0, 0], KA[1, 1], KA[0, 2] + 0.5, KA[1, 2] + 0.5],
-                    2: [KB[0, 0], KB[1, 1], KB[0, 2] + 0.5, KB[1, 2] + 0.5]}
+    assert cams == {
+        1: [KA[0, 0], KA[1, 1], KA[0, 2] + 0.5, KA[1, 2] + 0.5],
+        2: [KB[0, 0], KB[1, 1], KB[0, 2] + 0.5, KB[1, 2] + 0.5],
+    }
     ids = [int(ln.split()[8]) for ln in _data_lines(sp / "images.txt")]
     assert ids == [1 if a == "A" else 2 for a, _ in _views(scene)]
     main(str(data), "sim/T0", "A", "nerfstudio", str(tmp_path / "n"), query_views=True, transform=str(sub))
@@ -612,13 +657,45 @@ def test_query_views_cli(toy, truth_sub, tmp_path, capsys):
     from coquad.cli import main as cli_main
 
     out = tmp_path / "e"
-    assert cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap",
-                     "--out", str(out), "--query-views", "--transform", str(truth_sub)]) == 0
+    assert (
+        cli_main(
+            [
+                "export",
+                str(toy),
+                "--scene",
+                "sim/T0",
+                "--agent",
+                "A",
+                "--format",
+                "colmap",
+                "--out",
+                str(out),
+                "--query-views",
+                "--transform",
+                str(truth_sub),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out.strip().splitlines()
     assert len(printed) == 1 and "query-view camera(s)" in printed[0]
     assert (out / "query_views" / "query_views.json").is_file()
-    rc = cli_main(["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap",
-                   "--out", str(tmp_path / "f"), "--transform", str(truth_sub)])
+    rc = cli_main(
+        [
+            "export",
+            str(toy),
+            "--scene",
+            "sim/T0",
+            "--agent",
+            "A",
+            "--format",
+            "colmap",
+            "--out",
+            str(tmp_path / "f"),
+            "--transform",
+            str(truth_sub),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and not (tmp_path / "f").exists()
 

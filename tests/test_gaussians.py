@@ -3,8 +3,6 @@ the rendering identity between a map moved by a Sim(3) and a camera moved by it.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -63,8 +61,10 @@ def test_construction_casts_and_validates():
 
 def test_bad_inputs_raise_clear_errors():
     g = random_map(10)
-    parts = {k: getattr(g, k) for k in ("means", "quats_wxyz", "log_scales", "opacity_logits", "colors",
-                                        "instance_feats", "leaf_ids")}
+    parts = {
+        k: getattr(g, k)
+        for k in ("means", "quats_wxyz", "log_scales", "opacity_logits", "colors", "instance_feats", "leaf_ids")
+    }
     with pytest.raises(GaussianMapError, match=r"means must have shape \(N, 3\)"):
         GaussianMap(**{**parts, "means": parts["means"][:, :2]})
     with pytest.raises(GaussianMapError, match=r"colors must have shape \(10, 3\)"):
@@ -127,7 +127,7 @@ def test_transform_moves_means_and_covariances_like_the_similarity():
     h = g.transformed(S, "A")
     h.validate()
     assert np.allclose(h.means, S.scale * g.means.astype(np.float64) @ S.R.T + S.t, atol=1e-5)
-    want = S.scale ** 2 * np.einsum("ij,njk,lk->nil", S.R, covariances(g), S.R)
+    want = S.scale**2 * np.einsum("ij,njk,lk->nil", S.R, covariances(g), S.R)
     assert np.allclose(covariances(h), want, rtol=1e-5, atol=1e-9)
     # a rigid SE3 is accepted too and leaves the scales alone
     r = g.transformed(SE3(S.R, S.t), "A")
@@ -143,7 +143,7 @@ def test_render_is_invariant_when_map_and_camera_move_together():
     camera-frame point and every Gaussian's extent by s leaves u = f x/z and the EWA Σ2 (J ∝ 1/s,
     Σ ∝ s²) unchanged; only z scales. Equivalently T_cam_A = T_cam_B ∘ S⁻¹ up to that factor s.
     """
-    torch = pytest.importorskip("torch")
+    pytest.importorskip("torch")
     from methods.corefgs.rasterizer import Camera, render_map
 
     g = random_map(300, seed=5)
@@ -152,10 +152,16 @@ def test_render_is_invariant_when_map_and_camera_move_together():
     T_A_C = S.apply_to_pose(T_B_C)
     K = dict(fx=40.0, fy=42.0, cx=24.0, cy=20.0, width=48, height=40)
     bg = np.array([0.1, 0.2, 0.3], np.float32)
-    ref = render_map(g, Camera(**K, T_cam_world=T_B_C.inverse().matrix()), background=bg,
-                     with_median_depth=True, near=0.01)
-    moved = render_map(g.transformed(S, "local_A"), Camera(**K, T_cam_world=T_A_C.inverse().matrix()),
-                       background=bg, with_median_depth=True, near=0.01 * S.scale)
+    ref = render_map(
+        g, Camera(**K, T_cam_world=T_B_C.inverse().matrix()), background=bg, with_median_depth=True, near=0.01
+    )
+    moved = render_map(
+        g.transformed(S, "local_A"),
+        Camera(**K, T_cam_world=T_A_C.inverse().matrix()),
+        background=bg,
+        with_median_depth=True,
+        near=0.01 * S.scale,
+    )
     assert ref.alpha.max() > 0.9 and ref.n_pairs > 5000
     assert (moved.features - ref.features).abs().max() < 1e-4
     assert (moved.alpha - ref.alpha).abs().max() < 1e-4
@@ -197,9 +203,32 @@ def test_ply_round_trip_and_layout(tmp_path):
     data = p.read_bytes()
     head, body = data.split(b"end_header\n", 1)
     props = [ln.split()[1:] for ln in head.decode().splitlines() if ln.startswith("property")]
-    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
-             "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3",
-             "ins_feat_r", "ins_feat_g", "ins_feat_b", "ins_feat_r2", "ins_feat_g2", "ins_feat_b2", "leaf_id"]
+    names = [
+        "x",
+        "y",
+        "z",
+        "nx",
+        "ny",
+        "nz",
+        "f_dc_0",
+        "f_dc_1",
+        "f_dc_2",
+        "opacity",
+        "scale_0",
+        "scale_1",
+        "scale_2",
+        "rot_0",
+        "rot_1",
+        "rot_2",
+        "rot_3",
+        "ins_feat_r",
+        "ins_feat_g",
+        "ins_feat_b",
+        "ins_feat_r2",
+        "ins_feat_g2",
+        "ins_feat_b2",
+        "leaf_id",
+    ]
     assert props == [["float", k] for k in names[:-1]] + [["int", "leaf_id"]]
     assert b"format binary_little_endian 1.0" in head and b"element vertex 321" in head
     assert len(body) == 321 * (23 * 4 + 4)
@@ -214,12 +243,15 @@ def test_load_inria_style_ply(tmp_path):
     instance features, no leaf ids), in its own property order."""
     n = 40
     rng = np.random.default_rng(8)
-    names = (["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(45)]
-             + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"])
+    names = (
+        ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+        + [f"f_rest_{i}" for i in range(45)]
+        + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    )
     rec = np.zeros(n, dtype=[(k, "<f4") for k in names])
     for k in names:
         rec[k] = rng.normal(size=n)
-    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
+    header = f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\n"
     header += "".join(f"property float {k}\n" for k in names) + "end_header\n"
     (tmp_path / "inria.ply").write_bytes(header.encode() + rec.tobytes())
     g = GaussianMap.load_ply(tmp_path / "inria.ply", frame="local_B")

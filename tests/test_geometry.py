@@ -58,15 +58,18 @@ def test_sim3_json_and_matrix_round_trip():
     assert np.allclose(S3.R, S.R, atol=1e-12)
 
 
-@pytest.mark.parametrize("bad, msg", [
-    ({"scale": -1.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, 0, 0]}, "scale"),
-    ({"scale": 0.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, 0, 0]}, "scale"),
-    ({"scale": 1.0, "rotation_xyzw": [0, 0, 0.5, 1], "translation": [0, 0, 0]}, "unit quaternion"),
-    ({"scale": 1.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, float("nan"), 0]}, "translation"),
-    ({"scale": 1.0, "rotation_xyzw": [0, 0, 0, 1]}, "lacks translation"),
-    ({"matrix": [[1, 0.2, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "non-orthonormal"),
-    ({"matrix": [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "determinant"),
-])
+@pytest.mark.parametrize(
+    "bad, msg",
+    [
+        ({"scale": -1.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, 0, 0]}, "scale"),
+        ({"scale": 0.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, 0, 0]}, "scale"),
+        ({"scale": 1.0, "rotation_xyzw": [0, 0, 0.5, 1], "translation": [0, 0, 0]}, "unit quaternion"),
+        ({"scale": 1.0, "rotation_xyzw": [0, 0, 0, 1], "translation": [0, float("nan"), 0]}, "translation"),
+        ({"scale": 1.0, "rotation_xyzw": [0, 0, 0, 1]}, "lacks translation"),
+        ({"matrix": [[1, 0.2, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "non-orthonormal"),
+        ({"matrix": [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "determinant"),
+    ],
+)
 def test_sim3_json_rejects(bad, msg):
     with pytest.raises(GeometryError, match=msg):
         Sim3.from_json(bad)
@@ -129,8 +132,9 @@ def test_scale_left_inside_rotation_would_hide_the_error():
     s, R = split_scaled_rotation(sR)
     assert s == pytest.approx(1.5)
     assert rotation_angle_deg(R, R_gt) == pytest.approx(10.0, abs=1e-9)
-    assert rotation_angle_deg(Sim3.from_matrix(np.block([[sR, np.zeros((3, 1))], [np.zeros((1, 3)), 1]])).R,
-                              R_gt) == pytest.approx(10.0, abs=1e-9)
+    assert rotation_angle_deg(
+        Sim3.from_matrix(np.block([[sR, np.zeros((3, 1))], [np.zeros((1, 3)), 1]])).R, R_gt
+    ) == pytest.approx(10.0, abs=1e-9)
 
 
 def test_rotation_angle_matches_scipy_magnitude():

@@ -47,15 +47,18 @@ def test_tum_comments_and_blank_lines(tmp_path):
     assert len(tr) == 2 and tr.positions[1, 2] == 3.5
 
 
-@pytest.mark.parametrize("text, msg", [
-    ("0.0 1 2 3 0 0 0 1\n0.1 1 2 3 0 0 1\n", r"t\.txt:2: expected 8 fields"),
-    ("0.0 1 2 3 0 0 0 1\nabc 1 2 3 0 0 0 1\n", r"t\.txt:2: not a number"),
-    ("0.0 1 2 3 0 0 0 1\n0.1 1 nan 3 0 0 0 1\n", r"t\.txt:2: non-finite"),
-    ("0.0 1 2 3 0 0 0 2\n", r"t\.txt:1: quaternion norm"),
-    ("# c\n0.0 1 2 3 0 0 0 1\n0.0 1 2 3 0 0 0 1\n", r"t\.txt:3: duplicate timestamp"),
-    ("0.2 1 2 3 0 0 0 1\n0.1 1 2 3 0 0 0 1\n", r"t\.txt:2: decreasing timestamp"),
-    ("# only a comment\n", r"no poses"),
-])
+@pytest.mark.parametrize(
+    "text, msg",
+    [
+        ("0.0 1 2 3 0 0 0 1\n0.1 1 2 3 0 0 1\n", r"t\.txt:2: expected 8 fields"),
+        ("0.0 1 2 3 0 0 0 1\nabc 1 2 3 0 0 0 1\n", r"t\.txt:2: not a number"),
+        ("0.0 1 2 3 0 0 0 1\n0.1 1 nan 3 0 0 0 1\n", r"t\.txt:2: non-finite"),
+        ("0.0 1 2 3 0 0 0 2\n", r"t\.txt:1: quaternion norm"),
+        ("# c\n0.0 1 2 3 0 0 0 1\n0.0 1 2 3 0 0 0 1\n", r"t\.txt:3: duplicate timestamp"),
+        ("0.2 1 2 3 0 0 0 1\n0.1 1 2 3 0 0 0 1\n", r"t\.txt:2: decreasing timestamp"),
+        ("# only a comment\n", r"no poses"),
+    ],
+)
 def test_tum_strict_errors_name_the_line(tmp_path, text, msg):
     p = tmp_path / "t.txt"
     p.write_text(text)
@@ -117,10 +120,9 @@ def test_atomic_writes_leave_nothing_half_written(tmp_path):
     with pytest.raises(TypeError):
         atomic_write_json(tmp_path / "x.json", {"a": object()})
     assert os.listdir(tmp_path) == []
-    with pytest.raises(RuntimeError):
-        with atomic_directory(tmp_path / "out") as d:
-            (d / "f.txt").write_text("partial")
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), atomic_directory(tmp_path / "out") as d:
+        (d / "f.txt").write_text("partial")
+        raise RuntimeError("interrupted")
     assert os.listdir(tmp_path) == []
     with atomic_directory(tmp_path / "out") as d:
         (d / "f.txt").write_text("done")

@@ -1,4 +1,5 @@
 """Leaderboard: published numbers, tables from results.json, the four formats."""
+
 import copy
 import io
 import json
@@ -14,8 +15,8 @@ import leaderboard as L
 from leaderboard.render import CSV_COLUMNS
 from leaderboard.tables import REPRODUCED
 
-
 # ------------------------------------------------------------------ fixtures
+
 
 def _entry(miou, macc, bd=None):
     e = {"mIoU": miou, "mAcc": macc, "acc50": 0.0, "num_queries": 4, "num_missing": 0}
@@ -26,28 +27,56 @@ def _entry(miou, macc, bd=None):
 
 def _results(name, scenes, reg, fused_mean, a_mean, b_mean, bd=None):
     """A minimal coquad-results/1 dict with known numbers (fractions)."""
-    sc = {k: {"registration": {"rot_deg": r, "tdir_deg": r, "scale_err": 0.0, "ate_rmse": r / 10},
-              "referring": {"fused": {"amodal": _entry(*v)}}}
-          for k, (v, r) in scenes.items()}
-    return {"format": "coquad-results/1", "method": {"name": name}, "scenes": sc,
-            "splits": {"sim": {"num_scenes": len(scenes),
-                               "registration": {m: {"mean": reg} for m in ("rot_deg", "tdir_deg")}
-                               | {"ate_rmse": {"mean": reg / 10}},
-                               "referring": {"fused": {"amodal": _entry(*fused_mean, bd)},
-                                             "A": {"amodal": _entry(*a_mean)},
-                                             "B": {"amodal": _entry(*b_mean)}}}}}
+    sc = {
+        k: {
+            "registration": {"rot_deg": r, "tdir_deg": r, "scale_err": 0.0, "ate_rmse": r / 10},
+            "referring": {"fused": {"amodal": _entry(*v)}},
+        }
+        for k, (v, r) in scenes.items()
+    }
+    return {
+        "format": "coquad-results/1",
+        "method": {"name": name},
+        "scenes": sc,
+        "splits": {
+            "sim": {
+                "num_scenes": len(scenes),
+                "registration": {m: {"mean": reg} for m in ("rot_deg", "tdir_deg")} | {"ate_rmse": {"mean": reg / 10}},
+                "referring": {
+                    "fused": {"amodal": _entry(*fused_mean, bd)},
+                    "A": {"amodal": _entry(*a_mean)},
+                    "B": {"amodal": _entry(*b_mean)},
+                },
+            }
+        },
+    }
 
 
 @pytest.fixture
 def two_results(tmp_path):
-    bd = {"kind": {"local": {"mIoU": 0.4, "mAcc": 0.5}, "cooperative": {"mIoU": 0.8, "mAcc": 0.9}},
-          "relation_type": {"none": {"mIoU": 0.3, "mAcc": 0.4}}}
-    good = _results("good", {"sim/X1": ((0.60, 0.80), 1.0), "sim/X2": ((0.40, 0.70), 3.0)}, 2.0,
-                    (0.50, 0.75), (0.30, 0.40), (0.35, 0.45), bd)
-    weak = _results("weak", {"sim/X1": ((0.20, 0.90), 0.5), "sim/X2": ((0.50, 0.30), 9.0)}, 4.75,
-                    (0.35, 0.60), (0.10, 0.20), (0.40, 0.50))
+    bd = {
+        "kind": {"local": {"mIoU": 0.4, "mAcc": 0.5}, "cooperative": {"mIoU": 0.8, "mAcc": 0.9}},
+        "relation_type": {"none": {"mIoU": 0.3, "mAcc": 0.4}},
+    }
+    good = _results(
+        "good",
+        {"sim/X1": ((0.60, 0.80), 1.0), "sim/X2": ((0.40, 0.70), 3.0)},
+        2.0,
+        (0.50, 0.75),
+        (0.30, 0.40),
+        (0.35, 0.45),
+        bd,
+    )
+    weak = _results(
+        "weak",
+        {"sim/X1": ((0.20, 0.90), 0.5), "sim/X2": ((0.50, 0.30), 9.0)},
+        4.75,
+        (0.35, 0.60),
+        (0.10, 0.20),
+        (0.40, 0.50),
+    )
     paths = []
-    for d in (weak, good):          # given weak first: ranking must put good first
+    for d in (weak, good):  # given weak first: ranking must put good first
         p = tmp_path / d["method"]["name"] / "results.json"
         p.parent.mkdir()
         p.write_text(json.dumps(d))
@@ -61,6 +90,7 @@ def toy_results(tmp_path_factory):
     from coquad.evaluate import evaluate
     from coquad.sanity import reference_submission
     from coquad.toyscene import ToyConfig, make_toy_dataset
+
     base = tmp_path_factory.mktemp("lb")
     make_toy_dataset(base / "data", ("T0", "T1"), seed=3, config=ToyConfig(frames=6, query_views=3))
     reference_submission(base / "data", base / "sub", kind="perturbed")
@@ -73,6 +103,7 @@ def _table(tables, key):
 
 
 # ------------------------------------------------------------------ published numbers
+
 
 def test_reported_csv_is_tidy_and_shipped():
     rows = L.load_reported()
@@ -90,7 +121,7 @@ def test_table2_means_agree_with_per_scene_values_to_rounding():
     for r in rows:
         if r["table"] == "2":
             groups.setdefault((r["split"], r["method"], r["metric"]), {})[r["scene"]] = r
-    assert len(groups) == 32                      # 2 splits x 8 methods x 2 metrics
+    assert len(groups) == 32  # 2 splits x 8 methods x 2 metrics
     for key, cells in groups.items():
         per = [c for s, c in cells.items() if s != "mean"]
         assert len(per) == (7 if key[0] == "sim" else 8)
@@ -117,9 +148,10 @@ def test_check_reported_flags_a_wrong_mean():
 
 # ------------------------------------------------------------------ tables
 
+
 def test_tables_cells_bold_and_order(two_results):
     res = L.load_results(two_results)
-    assert [r.name for r in res] == ["good", "weak"]          # ranked by fused mIoU
+    assert [r.name for r in res] == ["good", "weak"]  # ranked by fused mIoU
     tables = L.build_tables(res, None)
     reg = _table(tables, "registration")
     assert [c.name for c in reg.columns] == ["Rot.", "T-dir", "ATE"]
@@ -130,14 +162,14 @@ def test_tables_cells_bold_and_order(two_results):
     assert [c.bold for c in rows[0].cells] == [True] * 3 and not any(c.bold for c in rows[1].cells)
 
     ref = _table(tables, "referring_sim")
-    assert [c.name for c in ref.columns] == ["X1", "X2", "Mean"]   # arbitrary scene names
+    assert [c.name for c in ref.columns] == ["X1", "X2", "Mean"]  # arbitrary scene names
     miou, macc = ref.sections
     assert [r.labels[:2] for r in miou.rows] == [["good", "mIoU"], ["weak", "mIoU"]]
-    assert [c.text() for c in miou.rows[0].cells] == ["60.0", "40.0", "50.0"]   # percent
+    assert [c.text() for c in miou.rows[0].cells] == ["60.0", "40.0", "50.0"]  # percent
     assert [c.text() for c in miou.rows[1].cells] == ["20.0", "50.0", "35.0"]
     assert [c.bold for c in miou.rows[0].cells] == [True, False, True]
     assert [c.bold for c in miou.rows[1].cells] == [False, True, False]
-    assert [c.bold for c in macc.rows[1].cells] == [True, False, False]       # mAcc bolded on its own
+    assert [c.bold for c in macc.rows[1].cells] == [True, False, False]  # mAcc bolded on its own
 
     coop = _table(tables, "cooperation")
     g = coop.sections[0].rows[0]
@@ -154,7 +186,7 @@ def test_reported_and_reproduced_rows_are_kept_apart(two_results):
     reg = _table(tables, "registration")
     assert [s.source for s in reg.sections] == ["reported in the CoRef-GS paper, Table 1", REPRODUCED]
     assert reg.sections[0].rows[-1].labels[0] == "CoRef-GS" and reg.sections[0].rows[-1].cells[0].bold
-    assert reg.sections[1].rows[0].cells[0].bold          # best of the reproduced block, separately
+    assert reg.sections[1].rows[0].cells[0].bold  # best of the reproduced block, separately
     keys = [t.key for t in tables]
     assert "referring_sim_reported" in keys and "referring_sim_reproduced" in keys and "referring_real" in keys
 
@@ -166,7 +198,7 @@ def test_toy_results_render_all_formats(toy_results, tmp_path):
         assert out.stat().st_size > 1000
     md = (tmp_path / "lb.md").read_text()
     assert "reproduced with coquad" in md and "T0" in md and "↓" in md and "**" in md
-    assert "Table 4a" in md                                  # the disagreement note
+    assert "Table 4a" in md  # the disagreement note
 
 
 def test_command_stdout_and_errors(two_results, capsys, tmp_path):
@@ -186,10 +218,12 @@ def test_command_stdout_and_errors(two_results, capsys, tmp_path):
     with pytest.raises(L.LeaderboardError, match="coquad-results/1"):
         L.render([str(bad)], False, "md")
     from coquad.errors import CoquadError
+
     assert issubclass(L.LeaderboardError, CoquadError)
 
 
 # ------------------------------------------------------------------ formats
+
 
 def _latex_tabulars(tex):
     return re.findall(r"\\begin\{tabular\}\{([^}]*)\}(.*?)\\end\{tabular\}", tex, re.S)
@@ -216,10 +250,17 @@ def test_latex_booktabs_structure(two_results, tmp_path):
     if shutil.which("pdflatex") is None:
         pytest.skip("pdflatex not installed: structure checked, not compiled")
     (tmp_path / "lb.tex").write_text(tex)
-    (tmp_path / "doc.tex").write_text("\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}"
-                                      "\\usepackage[utf8]{inputenc}\\begin{document}\\input{lb.tex}\\end{document}\n")
-    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=60)
+    (tmp_path / "doc.tex").write_text(
+        "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}"
+        "\\usepackage[utf8]{inputenc}\\begin{document}\\input{lb.tex}\\end{document}\n"
+    )
+    r = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stdout[-2000:]
 
 
@@ -258,7 +299,7 @@ def test_html_well_formed_with_tables_and_charts(two_results):
     for ns in ('xmlns="http://www.w3.org/2000/svg"', 'xmlns:xlink="http://www.w3.org/1999/xlink"'):
         text = text.replace(ns, "")
     assert "lbSort" in text and "http://" not in text
-    assert "reproduced with coquad" in text and "font-weight: bold" in text    # Styler's CSS for the best
+    assert "reproduced with coquad" in text and "font-weight: bold" in text  # Styler's CSS for the best
 
 
 def test_csv_round_trips_via_pandas(two_results):
@@ -268,11 +309,22 @@ def test_csv_round_trips_via_pandas(two_results):
     rows = L.tidy_rows(L.load_results(two_results), L.load_reported())
     assert len(df) == len(rows)
     assert df["value"].tolist() == pytest.approx([float(r["value"]) for r in rows])
-    g = df[(df.method == "good") & (df.scene == "sim/X1") & (df.setting == "fused") & (df.metric == "mIoU")
-           & (df.group == "")]
+    g = df[
+        (df.method == "good")
+        & (df.scene == "sim/X1")
+        & (df.setting == "fused")
+        & (df.metric == "mIoU")
+        & (df.group == "")
+    ]
     assert g["value"].tolist() == [60.0] and g["unit"].tolist() == ["%"]
-    m = df[(df.source == "reported") & (df.table == "2") & (df.split == "real") & (df.method == "CoRef-GS")
-           & (df.scene == "mean") & (df.metric == "mAcc")]
+    m = df[
+        (df.source == "reported")
+        & (df.table == "2")
+        & (df.split == "real")
+        & (df.method == "CoRef-GS")
+        & (df.scene == "mean")
+        & (df.metric == "mAcc")
+    ]
     assert m["value"].tolist() == [89.0]
 
 

@@ -4,7 +4,6 @@ import shutil
 import subprocess
 
 import pytest
-
 from conftest import CHROMIUM, chromium_screenshot
 
 from leaderboard import write as write_leaderboard
@@ -27,9 +26,15 @@ def test_latex_compiles_inside_a_paper(results_file, tmp_path):
     write_leaderboard([results_file], True, "latex", str(tmp_path / "tables.tex"))
     (tmp_path / "paper.tex").write_text(
         "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}\\usepackage{amssymb}"
-        "\\begin{document}\\input{tables.tex}\\end{document}\n")
-    r = subprocess.run([PDFLATEX, "-interaction=nonstopmode", "-halt-on-error", "paper.tex"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120)
+        "\\begin{document}\\input{tables.tex}\\end{document}\n"
+    )
+    r = subprocess.run(
+        [PDFLATEX, "-interaction=nonstopmode", "-halt-on-error", "paper.tex"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout[-2000:]
     assert (tmp_path / "paper.pdf").stat().st_size > 1000
 

@@ -29,7 +29,7 @@ def _plane_depth(T_W_C: np.ndarray) -> np.ndarray:
     v, u = np.mgrid[0:H, 0:W]
     ray_C = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
     ray_W = ray_C @ T_W_C[:3, :3].T
-    lam = -T_W_C[2, 3] / ray_W[..., 2]          # distance along the ray in units of z_C
+    lam = -T_W_C[2, 3] / ray_W[..., 2]  # distance along the ray in units of z_C
     return np.where(lam > 0, lam, np.inf)
 
 
@@ -71,8 +71,9 @@ def test_depth_normals_are_the_plane_normal_and_missing_across_a_jump():
     p, z, vu, n = backproject(depth, K, T, 4, 20.0, with_normals=True)
     good = np.all(np.isfinite(n), axis=1)
     assert 0.8 < good.mean() < 1.0
-    np.testing.assert_allclose(n[good & (vu[:, 1] < 96)], np.tile([0.0, 0.0, 1.0], (int((good & (vu[:, 1] < 96)).sum()), 1)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        n[good & (vu[:, 1] < 96)], np.tile([0.0, 0.0, 1.0], (int((good & (vu[:, 1] < 96)).sum()), 1)), atol=1e-6
+    )
     assert not good[(vu[:, 1] >= 97) & (vu[:, 1] <= 102)].any()
     # the world points lie on the floor where the depth was not altered
     assert np.abs(p[vu[:, 1] < 100][:, 2]).max() < 1e-9
@@ -82,7 +83,8 @@ def test_surfels_render_an_oblique_view_of_the_floor_closer_to_its_depth_than_bl
     """Seeded from a steep view, rendered from a grazing one: flat splats give the plane's depth,
     isotropic blobs of the same footprint stick out of it towards the camera."""
     from methods.corefgs import mapping
-    from methods.corefgs.rasterizer import Camera as RCam, render_map
+    from methods.corefgs.rasterizer import Camera as RCam
+    from methods.corefgs.rasterizer import render_map
 
     seeds = [_look_at(np.array([x, -1.0, 2.0]), [x, 0.8, 0.0]) for x in (-0.5, 0.0, 0.5)]
     scene = _FloorScene(seeds)

@@ -34,8 +34,9 @@ def _evo_ape_rmse(ref_xyz, est_xyz, stamps_ref, stamps_est):
     ref = PoseTrajectory3D(positions_xyz=ref_xyz, orientations_quat_wxyz=q, timestamps=stamps_ref)
     est = PoseTrajectory3D(positions_xyz=est_xyz, orientations_quat_wxyz=q, timestamps=stamps_est)
     ref, est = sync.associate_trajectories(ref, est, max_diff=0.01)
-    res = ape(ref, copy.deepcopy(est), pose_relation=metrics.PoseRelation.translation_part,
-              align=True, correct_scale=True)
+    res = ape(
+        ref, copy.deepcopy(est), pose_relation=metrics.PoseRelation.translation_part, align=True, correct_scale=True
+    )
     return res.stats["rmse"]
 
 
@@ -113,7 +114,7 @@ def _rand_mask(rng, h, w):
     m = np.zeros((h, w), bool)
     for _ in range(int(rng.integers(1, 4))):
         y0, x0 = rng.integers(0, h), rng.integers(0, w)
-        m[y0:y0 + rng.integers(1, h), x0:x0 + rng.integers(1, w)] = True
+        m[y0 : y0 + rng.integers(1, h), x0 : x0 + rng.integers(1, w)] = True
     if rng.random() < 0.3:
         m ^= rng.random((h, w)) < 0.05
     return m

@@ -48,16 +48,29 @@ def test_generator_candidates_parse_back():
     T = np.eye(4)
     T[:3, :3] = np.column_stack([[0, -1, 0], [0, 0, -1], [1, 0, 0]])  # looks along +x, right = −y
     T[:3, 3] = [0, 0, 0.5]
-    boxes = [Box(1, "chair", [3, 1.2, 0.45], [0.5, 0.5, 0.9]), Box(2, "chair", [3, -1.2, 0.45], [0.5, 0.5, 0.9]),
-             Box(3, "sofa", [3.0, 0, 0.4], [0.9, 1.6, 0.8]), Box(4, "mug", [4.5, 0.3, 0.55], [0.1, 0.1, 0.1], parent=5),
-             Box(5, "table", [4.5, 0.3, 0.25], [0.8, 0.8, 0.5]), Box(6, "mug", [3.2, -3.5, 0.05], [0.1, 0.1, 0.1]),
-             Box(7, "plant_small", [2.5, 0.9, 0.2], [0.3, 0.3, 0.4]), Box(8, "plant_small", [5, -2, 0.2], [0.3, 0.3, 0.4])]
+    boxes = [
+        Box(1, "chair", [3, 1.2, 0.45], [0.5, 0.5, 0.9]),
+        Box(2, "chair", [3, -1.2, 0.45], [0.5, 0.5, 0.9]),
+        Box(3, "sofa", [3.0, 0, 0.4], [0.9, 1.6, 0.8]),
+        Box(4, "mug", [4.5, 0.3, 0.55], [0.1, 0.1, 0.1], parent=5),
+        Box(5, "table", [4.5, 0.3, 0.25], [0.8, 0.8, 0.5]),
+        Box(6, "mug", [3.2, -3.5, 0.05], [0.1, 0.1, 0.1]),
+        Box(7, "plant_small", [2.5, 0.9, 0.2], [0.3, 0.3, 0.4]),
+        Box(8, "plant_small", [5, -2, 0.2], [0.3, 0.3, 0.4]),
+    ]
     attrs = {1: {"colour": "red"}, 2: {"colour": "blue"}, 3: {"colour": "grey"}, 7: {"colour": "green"}}
     qv = Q.QueryView("A", 0, T, np.zeros((4, 4), np.uint16))
     cands = []
     for seed in range(12):  # different phrasings and templates
-        cands += Q.generate_candidates(boxes, attrs, [qv], {"A": {b.id for b in boxes}, "B": set()},
-                                       lambda v, i: np.ones((30, 30), bool), np.random.default_rng(seed), image_px=900)
+        cands += Q.generate_candidates(
+            boxes,
+            attrs,
+            [qv],
+            {"A": {b.id for b in boxes}, "B": set()},
+            lambda v, i: np.ones((30, 30), bool),
+            np.random.default_rng(seed),
+            image_px=900,
+        )
     assert len(cands) > 20 and any(c.relation for c in cands) and any(c.relation is None for c in cands)
     for c in cands:
         p = parse_query(c.text)
@@ -131,8 +144,11 @@ def test_paraphrases(case):
 def test_paraphrase_list_is_large_and_covers_relations():
     assert len(PARAPHRASES) >= 30
     used = {c[3] for c in PARAPHRASES}
-    assert set(EXTRA_RELATIONS) <= used and {"left_of", "right_of", "in_front_of", "behind", "on", "above",
-                                              "beneath", "inside", "next_to", "far_from"} <= used
+    assert (
+        set(EXTRA_RELATIONS) <= used
+        and {"left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath", "inside", "next_to", "far_from"}
+        <= used
+    )
 
 
 def test_viewpoint_flag_and_phrases():
@@ -144,8 +160,17 @@ def test_viewpoint_flag_and_phrases():
 
 
 def test_singular():
-    for pl, sg in [("chairs", "chair"), ("shelves", "shelf"), ("boxes", "box"), ("boxs", "box"), ("glass", "glass"),
-                   ("bodies", "body"), ("benches", "bench"), ("tvs", "tv"), ("vases", "vase")]:
+    for pl, sg in [
+        ("chairs", "chair"),
+        ("shelves", "shelf"),
+        ("boxes", "box"),
+        ("boxs", "box"),
+        ("glass", "glass"),
+        ("bodies", "body"),
+        ("benches", "bench"),
+        ("tvs", "tv"),
+        ("vases", "vase"),
+    ]:
         assert singular(pl) == sg
 
 

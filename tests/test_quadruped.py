@@ -1,4 +1,5 @@
 """Go2-sized quadruped model and its two walking modes (sim_scenes/quadruped.py)."""
+
 import math
 import time
 
@@ -8,13 +9,23 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from sim_scenes.quadruped import (  # noqa: E402
-    CALF_LENGTH, FOOT_RADIUS, LEG_NAMES, THIGH_LENGTH, TORQUE_LIMITS, Walk, WalkConfig, build_go2_spec,
-    camera_motion_stats, leg_fk, leg_ik, walk_path,
+    CALF_LENGTH,
+    FOOT_RADIUS,
+    LEG_NAMES,
+    THIGH_LENGTH,
+    TORQUE_LIMITS,
+    Walk,
+    WalkConfig,
+    build_go2_spec,
+    camera_motion_stats,
+    leg_fk,
+    leg_ik,
+    walk_path,
 )
 
-L_PATH = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 2.0]])      # 3 m, 90° left turn, 2 m
-STRAIGHT_TOL = 0.15     # max tracking error on straight segments (m), physics mode
-TURN_TOL = 0.30         # max tracking error near the 90° corner (m), physics mode
+L_PATH = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 2.0]])  # 3 m, 90° left turn, 2 m
+STRAIGHT_TOL = 0.15  # max tracking error on straight segments (m), physics mode
+TURN_TOL = 0.30  # max tracking error near the 90° corner (m), physics mode
 ARRAY_FIELDS = ("times", "T_W_C", "base_xyz", "base_yaw", "path_xy", "tracking_error_m", "qpos")
 
 
@@ -80,8 +91,8 @@ def test_joint_ranges_are_radians(model):
     assert np.all(m.jnt_limited[hinge])
     # read as degrees, the ±1.047 abduction range would become ±0.018 rad: every range must span > 1 rad
     assert np.all(r[:, 1] - r[:, 0] > 1.0)
-    assert np.allclose(r[0::3], [-1.0472, 1.0472], atol=1e-3)          # abduction
-    assert np.allclose(r[2::3, 1], -0.838, atol=1e-3)                   # knee upper limit
+    assert np.allclose(r[0::3], [-1.0472, 1.0472], atol=1e-3)  # abduction
+    assert np.allclose(r[2::3, 1], -0.838, atol=1e-3)  # knee upper limit
     assert np.allclose(r[2::3, 0], -2.723, atol=1e-3)
 
 
@@ -143,10 +154,10 @@ def test_physics_camera_motion(phys_walk):
     assert 0.27 <= cz.mean() <= 0.33
     walking = w.times > 1.5
     st = camera_motion_stats(w)
-    assert st["bounce_std_m"] > 0.002                      # bounce
+    assert st["bounce_std_m"] > 0.002  # bounce
     assert _hp_std(cz[walking], 5) > 0.002
-    assert st["roll_std_deg"] > 0.3 and st["pitch_std_deg"] > 0.2   # sway
-    assert st["roll_std_deg"] < 6 and st["pitch_std_deg"] < 4      # but no tumbling
+    assert st["roll_std_deg"] > 0.3 and st["pitch_std_deg"] > 0.2  # sway
+    assert st["roll_std_deg"] < 6 and st["pitch_std_deg"] < 4  # but no tumbling
     # camera forward (OpenCV +z) roughly along the direction of travel
     v = np.diff(w.base_xyz[:, :2], axis=0) * 10.0
     fast = np.linalg.norm(v, axis=1) > 0.2
@@ -208,9 +219,9 @@ def test_kinematic_sharp_corner_turns_on_the_spot():
     cfg = WalkConfig(mode="kinematic", fps=30.0)
     w = walk_path(path, np.random.default_rng(2), cfg)
     at_corner = np.linalg.norm(w.base_xyz[:, :2] - path[1], axis=1) < 0.01
-    assert at_corner.sum() > 30                          # it stands at the vertex for > 1 s
+    assert at_corner.sum() > 30  # it stands at the vertex for > 1 s
     yaw_at_corner = np.degrees(np.unwrap(w.base_yaw[at_corner]))
-    assert np.ptp(yaw_at_corner) > 70                     # ...while it turns
+    assert np.ptp(yaw_at_corner) > 70  # ...while it turns
     assert w.tracking_error_m.max() < 0.02
     yaw_rate = np.abs(np.diff(np.unwrap(w.base_yaw))) * cfg.fps
     assert yaw_rate.max() < 2.0
@@ -231,8 +242,9 @@ def test_kinematic_legs_touch_the_floor(model, kin_walk):
 
 def test_camera_mount_config():
     base = walk_path(L_PATH, np.random.default_rng(0), WalkConfig(mode="kinematic"))
-    up = walk_path(L_PATH, np.random.default_rng(0),
-                   WalkConfig(mode="kinematic", camera_pitch_deg=10.0, camera_height_offset=0.1))
+    up = walk_path(
+        L_PATH, np.random.default_rng(0), WalkConfig(mode="kinematic", camera_pitch_deg=10.0, camera_height_offset=0.1)
+    )
     dz = up.T_W_C[:, 2, 3] - base.T_W_C[:, 2, 3]
     assert np.mean(dz) == pytest.approx(0.1, abs=0.01)
     pitch = np.degrees(np.arcsin(up.T_W_C[:, 2, 2]))
@@ -254,7 +266,7 @@ def test_kinematic_depends_on_rng():
     a = walk_path(L_PATH, np.random.default_rng(0), WalkConfig(mode="kinematic"))
     b = walk_path(L_PATH, np.random.default_rng(1), WalkConfig(mode="kinematic"))
     assert not np.array_equal(a.T_W_C, b.T_W_C)
-    assert np.allclose(a.base_xyz[:, :2], b.base_xyz[:, :2], atol=0.02)   # the same path, other gait phases
+    assert np.allclose(a.base_xyz[:, :2], b.base_xyz[:, :2], atol=0.02)  # the same path, other gait phases
 
 
 @pytest.mark.parametrize("mode", ["physics", "kinematic"])

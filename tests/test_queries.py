@@ -4,6 +4,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from coquad.dataset import Dataset
 from coquad.evaluate import evaluate
@@ -11,8 +12,6 @@ from coquad.io import rle_decode
 from coquad.relations import RELATIONS, Box, ViewFrame, unique_referent
 from coquad.sanity import reference_submission
 from sim_scenes.queries import QueryView, category_word, generate_candidates
-
-from conftest import run_cli
 
 
 def _world_view_pose(ds, key, agent, view):
@@ -80,7 +79,10 @@ def test_generated_queries_are_unique_kinds_right_and_masks_sound(sim_root):
 _REL_PHRASES = sorted({p for r in RELATIONS.values() for p in r.phrases}, key=len, reverse=True)
 _REL_RE = "|".join(re.escape(p) for p in _REL_PHRASES)
 PATTERNS = [
-    re.compile(rf"^(?:from here, |looking from this view, |find )?the (?P<t>.+?) (?:that is |located )?(?P<r>{_REL_RE}) the (?P<a>.+)$"),
+    re.compile(
+        rf"^(?:from here, |looking from this view, |find )?the (?P<t>.+?) (?:that is |located )?"
+        rf"(?P<r>{_REL_RE}) the (?P<a>.+)$"
+    ),
     re.compile(r"^the (?P<c>\w+) one among the (?P<t>.+)s$"),
     re.compile(r"^the (?P<t>.+) that is (?P<c>\w+)$"),
     re.compile(r"^the (?P<c>\w+) (?P<t>.+)$"),
@@ -128,14 +130,23 @@ def test_uniqueness_rejects_a_borderline_distractor():
         attrs = {1: {"colour": "red"}, 2: {"colour": "blue"}, 3: {"colour": "blue"}}
         qv = QueryView("A", 0, T, np.ones((48, 64), np.uint16))
         full = np.ones((48, 64), bool)
-        cands = generate_candidates(boxes, attrs, [qv], {"A": {1, 2, 3}, "B": set()}, lambda v, i: full,
-                                    np.random.default_rng(0), image_px=64 * 48)
+        cands = generate_candidates(
+            boxes,
+            attrs,
+            [qv],
+            {"A": {1, 2, 3}, "B": set()},
+            lambda v, i: full,
+            np.random.default_rng(0),
+            image_px=64 * 48,
+        )
         return [c for c in cands if c.relation == "left_of" and c.landmark == 1]
 
     view = ViewFrame.from_pose(T)
     # camera right is −y: "left of the sofa" means larger y. The second chair holds by only 2 cm
     border = table.size[1] / 2 + 0.25 + max(0.05, 0.1 * 0.75) + 0.02
-    assert RELATIONS["left_of"].test(Box(3, "chair", np.array([0, border, 0.4]), np.array([0.5, 0.5, 0.8])), table, view)
+    assert RELATIONS["left_of"].test(
+        Box(3, "chair", np.array([0, border, 0.4]), np.array([0.5, 0.5, 0.8])), table, view
+    )
     assert run(border) == []
     accepted = run(-2.0)
     assert [c.target for c in accepted] == [2]

@@ -12,12 +12,17 @@ torch = pytest.importorskip("torch")
 
 from coquad.geometry import SE3, Sim3, random_rotation  # noqa: E402
 from methods.corefgs import rasterizer as rz  # noqa: E402
-from methods.corefgs.rasterizer import (Camera, RasterizerError, brute_force_render, render,  # noqa: E402
-                                        sim3_exp, transform_gaussians)
+from methods.corefgs.rasterizer import (  # noqa: E402
+    Camera,
+    RasterizerError,
+    brute_force_render,
+    render,  # noqa: E402
+    sim3_exp,
+    transform_gaussians,
+)
 
 
-def random_gaussians(n, seed=0, dtype=torch.float32, centre=(0.0, 0.0, 3.0), spread=0.8,
-                     scale=(0.02, 0.17)):
+def random_gaussians(n, seed=0, dtype=torch.float32, centre=(0.0, 0.0, 3.0), spread=0.8, scale=(0.02, 0.17)):
     g = torch.Generator().manual_seed(seed)
     means = torch.randn(n, 3, generator=g, dtype=dtype) * spread + torch.tensor(centre, dtype=dtype)
     q = torch.randn(n, 4, generator=g, dtype=dtype)
@@ -35,6 +40,7 @@ def pose_camera(W=48, H=40, seed=0):
     R = SE3(random_rotation(rng), [0, 0, 0]).R
     # rotate slightly only, so the content stays in view
     from scipy.spatial.transform import Rotation
+
     R = Rotation.from_rotvec(Rotation.from_matrix(R).as_rotvec() * 0.05).as_matrix()
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, [0.1, -0.05, 0.2]
@@ -75,8 +81,11 @@ def test_gradients_match_dense_reference():
     params = [p.requires_grad_() for p in random_gaussians(120, seed=2)]
     cam = pose_camera(32, 24, seed=3)
     g = torch.Generator().manual_seed(5)
-    wc, wd, wa = (torch.randn(24, 32, 3, generator=g), torch.randn(24, 32, generator=g),
-                  torch.randn(24, 32, generator=g))
+    wc, wd, wa = (
+        torch.randn(24, 32, 3, generator=g),
+        torch.randn(24, 32, generator=g),
+        torch.randn(24, 32, generator=g),
+    )
 
     def grads(fn):
         out = fn(*params, cam, background=torch.tensor([0.5, 0.5, 0.5]))
@@ -92,6 +101,7 @@ def test_gradients_match_dense_reference():
 def _moved_camera(cam, rotvec, dt):
     """`cam` with its pose composed with a small rotation and translation (a tensor pose)."""
     from scipy.spatial.transform import Rotation
+
     D = np.eye(4)
     D[:3, :3], D[:3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), dt
     return Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, D @ np.asarray(cam.T_cam_world))
@@ -106,8 +116,12 @@ def test_reused_pairs_at_the_same_camera_are_the_fresh_render():
     assert pl.n_pairs == fresh.n_pairs > 5_000
     # only the Gaussians some pair uses are kept in the list
     assert 0 < pl.gaussians.numel() < 300
-    for a, b in ((fresh.features, reused.features), (fresh.depth, reused.depth), (fresh.alpha, reused.alpha),
-                 (fresh.median_depth, reused.median_depth)):
+    for a, b in (
+        (fresh.features, reused.features),
+        (fresh.depth, reused.depth),
+        (fresh.alpha, reused.alpha),
+        (fresh.median_depth, reused.median_depth),
+    ):
         assert torch.equal(a, b)
     ga = torch.autograd.grad(fresh.features.sum() + fresh.depth.sum(), params)
     gb = torch.autograd.grad(reused.features.sum() + reused.depth.sum(), params)
@@ -122,8 +136,8 @@ def test_reused_pairs_follow_a_small_camera_motion():
     params = random_gaussians(400, seed=12, scale=(0.03, 0.12))
     cam_true = pose_camera(64, 48, seed=5)
     target = render(*params, cam_true)
-    cam0 = _moved_camera(cam_true, [2e-3, -1.5e-3, 1e-3], [0.0, 0.0, 0.0])   # a few px off the target
-    cam1 = _moved_camera(cam0, [3e-4, -2e-4, 1e-4], [0.012, -0.008, 0.0])   # ~0.2 px from cam0 at 3 m
+    cam0 = _moved_camera(cam_true, [2e-3, -1.5e-3, 1e-3], [0.0, 0.0, 0.0])  # a few px off the target
+    cam1 = _moved_camera(cam0, [3e-4, -2e-4, 1e-4], [0.012, -0.008, 0.0])  # ~0.2 px from cam0 at 3 m
     pl = rz.enumerate_pairs(*params[:4], cam0)
     fresh, reused = render(*params, cam1), render(*params, cam1, pairs=pl)
     moved = (render(*params, cam0).features - fresh.features).abs().max().item()
@@ -137,8 +151,7 @@ def test_reused_pairs_follow_a_small_camera_motion():
         _, R, _ = sim3_exp(omega, torch.zeros(3), torch.zeros(()))
         D = torch.cat([torch.cat([R, torch.zeros(3, 1)], 1), torch.tensor([[0.0, 0.0, 0.0, 1.0]])], 0)
         T1 = torch.as_tensor(np.asarray(cam1.T_cam_world), dtype=torch.float32)
-        out = render(*params, Camera(cam1.fx, cam1.fy, cam1.cx, cam1.cy, cam1.width, cam1.height, D @ T1),
-                     pairs=pairs)
+        out = render(*params, Camera(cam1.fx, cam1.fy, cam1.cx, cam1.cy, cam1.width, cam1.height, D @ T1), pairs=pairs)
         loss = (out.features - target.features).abs().sum() + (out.depth - target.depth).abs().sum()
         return torch.autograd.grad(loss, omega)[0]
 
@@ -164,18 +177,21 @@ def _flat(out):
 
 
 def test_gradcheck_gaussian_parameters():
-    means, q, ls, op, col = random_gaussians(4, seed=4, dtype=torch.float64, centre=(0, 0, 2.0),
-                                             spread=0.25, scale=(0.1, 0.3))
+    means, q, ls, op, col = random_gaussians(
+        4, seed=4, dtype=torch.float64, centre=(0, 0, 2.0), spread=0.25, scale=(0.1, 0.3)
+    )
     cam = Camera(8.0, 8.5, 5.1, 4.2, 10, 8, np.eye(4))
     bg = torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64)
     ins = [x.clone().requires_grad_() for x in (means, q, ls, op, col)]
-    assert torch.autograd.gradcheck(lambda *x: _flat(render(*x, cam, background=bg)), ins,
-                                    eps=1e-6, atol=1e-6, rtol=1e-4)
+    assert torch.autograd.gradcheck(
+        lambda *x: _flat(render(*x, cam, background=bg)), ins, eps=1e-6, atol=1e-6, rtol=1e-4
+    )
 
 
 def test_gradcheck_sim3_parameters_through_transform():
-    means, q, ls, op, col = random_gaussians(4, seed=6, dtype=torch.float64, centre=(0, 0, 2.0),
-                                             spread=0.25, scale=(0.1, 0.3))
+    means, q, ls, op, col = random_gaussians(
+        4, seed=6, dtype=torch.float64, centre=(0, 0, 2.0), spread=0.25, scale=(0.1, 0.3)
+    )
     cam = Camera(8.0, 8.5, 5.1, 4.2, 10, 8, np.eye(4))
     omega = torch.tensor([0.05, -0.03, 0.02], dtype=torch.float64, requires_grad=True)
     t = torch.tensor([0.05, 0.02, -0.1], dtype=torch.float64, requires_grad=True)
@@ -233,8 +249,7 @@ def test_point_lands_in_the_pixel_K_says(u_cv, v_cv):
     X_W = T_W_C.apply(X_C)
     cam = Camera.from_opencv(K, W, H, T_W_C.inverse().matrix())
     one = lambda *v: torch.tensor([v], dtype=torch.float32)  # noqa: E731
-    out = render(one(*X_W), one(1, 0, 0, 0), one(*[math.log(0.002)] * 3), torch.tensor([4.0]),
-                 one(1, 1, 1), cam)
+    out = render(one(*X_W), one(1, 0, 0, 0), one(*[math.log(0.002)] * 3), torch.tensor([4.0]), one(1, 1, 1), cam)
     j, i = divmod(int(out.alpha.argmax()), W)
     assert (i, j) == (round(u_cv), round(v_cv)), f"argmax of alpha at {(i, j)}"
     assert abs(out.depth[j, i].item() - z) < 1e-5
@@ -247,8 +262,7 @@ def test_camera_scaled_keeps_the_pixel_centre_convention():
     # a point at continuous (u, v) = (101.2, 33.3) at full resolution is at (50.6, 16.65) at half
     z = 2.0
     X = torch.tensor([[(101.2 - 80.0) / 100.0 * z, (33.3 - 60.0) / 110.0 * z, z]])
-    args = (torch.tensor([[1.0, 0, 0, 0]]), torch.full((1, 3), math.log(0.001)), torch.tensor([4.0]),
-            torch.ones(1, 1))
+    args = (torch.tensor([[1.0, 0, 0, 0]]), torch.full((1, 3), math.log(0.001)), torch.tensor([4.0]), torch.ones(1, 1))
     for c, (i, j) in ((cam, (101, 33)), (half, (50, 16))):
         a = render(X, *args, c).alpha
         assert divmod(int(a.argmax()), c.width) == (j, i)

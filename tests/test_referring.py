@@ -45,8 +45,13 @@ def _map(objects, encoder, rng):
         f[k % 6] = 1.0
         feats.append(np.tile(f, (len(p), 1)))
     P = np.concatenate(pts)
-    gm = GaussianMap.from_arrays(P, log_scales=np.full((len(P), 3), np.log(0.03)), opacity_logits=np.full(len(P), 3.0),
-                                 colors=np.concatenate(cols), frame="local_B")
+    gm = GaussianMap.from_arrays(
+        P,
+        log_scales=np.full((len(P), 3), np.log(0.03)),
+        opacity_logits=np.full(len(P), 3.0),
+        colors=np.concatenate(cols),
+        frame="local_B",
+    )
     gm.instance_feats = np.concatenate(feats).astype(np.float32)
     gm.leaf_ids = np.concatenate(leaf).astype(np.int32)
     emb = encoder.encode([o[0] for o in objects])
@@ -81,10 +86,12 @@ def _box_silhouette(center, size, T_F_C):
     return m.astype(bool)
 
 
-OBJECTS = [("red chair", [3.0, -0.8, 0.4], [0.5, 0.5, 0.8], [0.9, 0.1, 0.1]),
-           ("blue chair", [3.0, 0.8, 0.4], [0.5, 0.5, 0.8], [0.1, 0.1, 0.9]),
-           ("green plant", [4.0, 0.0, 0.5], [0.4, 0.4, 1.0], [0.1, 0.8, 0.1]),
-           ("brown table", [3.2, 0.0, 0.35], [0.6, 0.6, 0.7], [0.5, 0.3, 0.1])]
+OBJECTS = [
+    ("red chair", [3.0, -0.8, 0.4], [0.5, 0.5, 0.8], [0.9, 0.1, 0.1]),
+    ("blue chair", [3.0, 0.8, 0.4], [0.5, 0.5, 0.8], [0.1, 0.1, 0.9]),
+    ("green plant", [4.0, 0.0, 0.5], [0.4, 0.4, 1.0], [0.1, 0.8, 0.1]),
+    ("brown table", [3.2, 0.0, 0.35], [0.6, 0.6, 0.7], [0.5, 0.3, 0.1]),
+]
 EYE = np.array([0.0, 0.0, 0.6])
 
 
@@ -131,8 +138,14 @@ def test_map_compatibility_across_frames(encoder):
     smap_A = smap_B.transformed(S, "local_A")
     conf = {**referring.confs["default"], "select_scale": 1.0, "mask_scale": 1.0}
     models = _models(encoder)
-    texts = ["the red chair", "the blue chair", "the plant", "the chair to the left of the table",
-             "the chair on the right side of the brown table", "the brown table"]
+    texts = [
+        "the red chair",
+        "the blue chair",
+        "the plant",
+        "the chair to the left of the table",
+        "the chair on the right side of the brown table",
+        "the brown table",
+    ]
     for eye, target in [(EYE, [3.0, 0.0, 0.4]), (np.array([5.5, 1.5, 0.7]), [3.2, 0.0, 0.4])]:
         T_B = _look_at(eye, target)
         T_A = referring.query_pose_in("A", "B", T_B, S)

@@ -41,23 +41,33 @@ def test_node_and_edge_features_by_hand():
     di = 2.0 + 0.1 * xx  # depth varies over the mask
     dj = np.full((h, w), 3.0)
     g = node_geometry(np.stack([mi, mj]), np.stack([di, dj]))
-    pi, pj = np.argwhere(mi), np.argwhere(mj)  # (row, col)
+    pi, _pj = np.argwhere(mi), np.argwhere(mj)  # (row, col)
     cxi, cyi = np.mean((pi[:, 1] + 0.5) / w), np.mean((pi[:, 0] + 0.5) / h)
     cxj, cyj = (9.5 + 0.5) / 20, (5.5 + 0.5) / 10
     dbar_i = np.mean([di[r, c] for r, c in pi])
     np.testing.assert_allclose(g[0], [cxi, cyi, dbar_i, 2 / 20, 2 / 10, 8 / 20, 6 / 10], atol=1e-12)
     np.testing.assert_allclose(g[1], [cxj, cyj, 3.0, 6 / 20, 4 / 10, 14 / 20, 8 / 10], atol=1e-12)
 
-    G = build_relation_graph(np.stack([mi, mj]), np.stack([di, dj]), np.eye(2), [True, False], [False, True],
-                             node_ids=["chair", "sofa"])
+    G = build_relation_graph(
+        np.stack([mi, mj]), np.stack([di, dj]), np.eye(2), [True, False], [False, True], node_ids=["chair", "sofa"]
+    )
     assert G.edges.tolist() == [[0, 1], [1, 0]] and G.query_edges.tolist() == [0]
     r = dict(zip(EDGE_FEATURE_NAMES, G.edge_x[0].astype(np.float64)))
     area_i, area_j, inter = 23, 32, 4  # rows 4–5 × cols 6–7 overlap
     dx, dy = cxi - cxj, cyi - cyj
-    want = {"dx": dx, "dy": dy, "dist": math.hypot(dx, dy), "d_depth": dbar_i - 3.0,
-            "iou": inter / (area_i + area_j - inter), "cover_i_by_j": inter / area_i, "cover_j_by_i": inter / area_j,
-            "sin": dy / math.hypot(dx, dy), "cos": dx / math.hypot(dx, dy), "mask_area_ratio": area_i / area_j,
-            "bbox_area_ratio": (0.3 * 0.4) / (0.4 * 0.4)}
+    want = {
+        "dx": dx,
+        "dy": dy,
+        "dist": math.hypot(dx, dy),
+        "d_depth": dbar_i - 3.0,
+        "iou": inter / (area_i + area_j - inter),
+        "cover_i_by_j": inter / area_i,
+        "cover_j_by_i": inter / area_j,
+        "sin": dy / math.hypot(dx, dy),
+        "cos": dx / math.hypot(dx, dy),
+        "mask_area_ratio": area_i / area_j,
+        "bbox_area_ratio": (0.3 * 0.4) / (0.4 * 0.4),
+    }
     for k, v in want.items():
         assert r[k] == pytest.approx(v, abs=1e-6), k
     assert dx < 0  # the chair is left of the sofa in the image
@@ -124,8 +134,9 @@ def trained():
     torch.set_num_threads(1)  # tiny graphs: one thread is fastest on a shared CPU
     rng = np.random.default_rng(0)
     samples = [_random_view(rng, int(rng.integers(3, 7))) for _ in range(64)]
-    model, hist = train_relation_gnn(samples, _text_embeddings(), hidden=32, layers=2, epochs=25, lr=3e-3,
-                                     batch_graphs=32, seed=0)
+    model, hist = train_relation_gnn(
+        samples, _text_embeddings(), hidden=32, layers=2, epochs=25, lr=3e-3, batch_graphs=32, seed=0
+    )
     yield model, hist
     torch.set_num_threads(threads)
 
@@ -135,8 +146,9 @@ def _hand_view():
     masks = np.stack([rect(10, 18, 12, 21), rect(8, 16, 2, 8), rect(9, 17, 25, 31)])
     depths = np.stack([np.full((H, W), d) for d in (3.0, 3.2, 2.0)])
     emb = np.stack([np.eye(EMB_DIM)[0], np.eye(EMB_DIM)[1], np.eye(EMB_DIM)[1]])
-    return build_relation_graph(masks, depths, emb, [False, True, True], [True, False, False],
-                                node_ids=["sofa", "chair A", "chair B"])
+    return build_relation_graph(
+        masks, depths, emb, [False, True, True], [True, False, False], node_ids=["sofa", "chair A", "chair B"]
+    )
 
 
 def test_training_lowers_the_loss(trained):
@@ -164,8 +176,11 @@ def test_gnn_generalises_to_fresh_views(trained):
         s = _random_view(rng, int(rng.integers(3, 7)))
         G = s.graph
         for p in ("left_of", "right_of"):
-            holders = {k for k, v in s.positives.items() if p in v and G.is_target[G.node_ids.index(k[0])]
-                       and G.is_landmark[G.node_ids.index(k[1])]}
+            holders = {
+                k
+                for k, v in s.positives.items()
+                if p in v and G.is_target[G.node_ids.index(k[0])] and G.is_landmark[G.node_ids.index(k[1])]
+            }
             if not holders:
                 continue
             got = ground_relation(model, G, phi[p], tau_R=-1.0)
@@ -193,8 +208,14 @@ def test_scores_do_not_depend_on_node_order(trained):
     masks = np.stack([rect(10, 18, 12, 21), rect(8, 16, 2, 8), rect(9, 17, 25, 31)])[perm]
     depths = np.stack([np.full((H, W), d) for d in (3.0, 3.2, 2.0)])[perm]
     emb = np.stack([np.eye(EMB_DIM)[0], np.eye(EMB_DIM)[1], np.eye(EMB_DIM)[1]])[perm]
-    G2 = build_relation_graph(masks, depths, emb, np.array([False, True, True])[perm],
-                              np.array([True, False, False])[perm], node_ids=list(np.array(G.node_ids)[perm]))
+    G2 = build_relation_graph(
+        masks,
+        depths,
+        emb,
+        np.array([False, True, True])[perm],
+        np.array([True, False, False])[perm],
+        node_ids=list(np.array(G.node_ids)[perm]),
+    )
     z1, z2 = edge_embeddings(model, G), edge_embeddings(model, G2)
     for a, b in [(0, 1), (1, 0), (2, 0), (1, 2)]:
         ia, ib = G2.node_ids.index(G.node_ids[a]), G2.node_ids.index(G.node_ids[b])
@@ -235,8 +256,11 @@ def test_contrastive_loss_matches_its_definition():
     Y = rng.random((10, 3)) < 0.35
     Y[0] = [True, True, False]  # a multi-positive edge
     gen = torch.Generator().manual_seed(4)
-    got = float(contrastive_loss(torch.tensor(z), torch.tensor(phi), torch.tensor(Y), negatives=32,
-                                 temperature=0.07, generator=gen))
+    got = float(
+        contrastive_loss(
+            torch.tensor(z), torch.tensor(phi), torch.tensor(Y), negatives=32, temperature=0.07, generator=gen
+        )
+    )
     # replay the sampler: the same generator state draws the same negative edges
     gen = torch.Generator().manual_seed(4)
     pe, pr = np.nonzero(Y)

@@ -35,9 +35,11 @@ T_LOOK_X = SE3(R_LOOK_X, np.array([0.0, 0, 0.5]))
 
 
 def _hand_boxes():
-    return [Instance(1, "box", {}, (3.0, 1.0, 0.5), (0.4, 0.4, 0.4), 0.0),
-            Instance(2, "crate", {}, (3.0, -1.0, 0.5), (0.6, 0.6, 0.6), 0.0),
-            Instance(3, "lamp", {}, (5.0, 1.0, 0.8), (0.4, 0.4, 1.6), 0.0)]
+    return [
+        Instance(1, "box", {}, (3.0, 1.0, 0.5), (0.4, 0.4, 0.4), 0.0),
+        Instance(2, "crate", {}, (3.0, -1.0, 0.5), (0.6, 0.6, 0.6), 0.0),
+        Instance(3, "lamp", {}, (5.0, 1.0, 0.8), (0.4, 0.4, 1.6), 0.0),
+    ]
 
 
 def _cast(insts, cam=None, T=T_LOOK_X):
@@ -60,9 +62,14 @@ def test_labels_of_a_hand_placed_view():
     # Footprint gaps 1–2 1.5 m, 1–3 1.6 m, 2–3 √(1.5² + 1.5²) = 2.12 m (far, ≥ 2 m; nothing within
     # 0.5 m, no footprint overlap: no on/above/beneath/inside/next_to). Centre heights 0.5, 0.5, 0.8
     # (margin 0.1). Volumes 0.064, 0.216, 0.256 m³: ratios 3.4, 4.0, 1.19 (threshold 1.5).
-    want = {(1, 2): {"left_of", "smaller_than"}, (2, 1): {"right_of", "bigger_than"},
-            (1, 3): {"in_front_of", "lower_than", "smaller_than"}, (3, 1): {"behind", "higher_than", "bigger_than"},
-            (2, 3): {"right_of", "far_from", "lower_than"}, (3, 2): {"left_of", "far_from", "higher_than"}}
+    want = {
+        (1, 2): {"left_of", "smaller_than"},
+        (2, 1): {"right_of", "bigger_than"},
+        (1, 3): {"in_front_of", "lower_than", "smaller_than"},
+        (3, 1): {"behind", "higher_than", "bigger_than"},
+        (2, 3): {"right_of", "far_from", "lower_than"},
+        (3, 2): {"left_of", "far_from", "higher_than"},
+    }
     assert {k: set(v) for k, v in s.positives.items()} == want
     # the node's mean depth is the frame depth over the mask's valid pixels
     for k, i in enumerate(s.graph.node_ids):
@@ -70,18 +77,21 @@ def test_labels_of_a_hand_placed_view():
     assert s.graph.node_x.shape[1] == COLOUR_EMBED_DIM + 7
     # a graph at half scale (as the query side's reduced-resolution candidates): same labels and
     # embeddings, the same mean depths, image geometry within a pixel of the small image
-    sh = view_sample(rgb, depth, ids, cam.K, T_LOOK_X, {i.id: i for i in insts}, colour_embed_fn, min_pixels=20,
-                     graph_scale=0.5)
+    sh = view_sample(
+        rgb, depth, ids, cam.K, T_LOOK_X, {i.id: i for i in insts}, colour_embed_fn, min_pixels=20, graph_scale=0.5
+    )
     assert sh.graph.node_ids == s.graph.node_ids and sh.positives == s.positives
     np.testing.assert_allclose(sh.graph.node_x[:, :-7], s.graph.node_x[:, :-7])
     np.testing.assert_allclose(sh.graph.geometry[:, 2], s.graph.geometry[:, 2])
     np.testing.assert_allclose(sh.graph.geometry[:, [0, 3, 5]], s.graph.geometry[:, [0, 3, 5]], atol=2 / 80)
     np.testing.assert_allclose(sh.graph.geometry[:, [1, 4, 6]], s.graph.geometry[:, [1, 4, 6]], atol=2 / 60)
     # a subset of relations labels only those
-    s2 = view_sample(rgb, depth, ids, cam.K, T_LOOK_X, {i.id: i for i in insts}, min_pixels=20,
-                     relations=("left_of", "far_from"))
-    assert {k: set(v) for k, v in s2.positives.items()} == {k: v & {"left_of", "far_from"} for k, v in want.items()
-                                                          if v & {"left_of", "far_from"}}
+    s2 = view_sample(
+        rgb, depth, ids, cam.K, T_LOOK_X, {i.id: i for i in insts}, min_pixels=20, relations=("left_of", "far_from")
+    )
+    assert {k: set(v) for k, v in s2.positives.items()} == {
+        k: v & {"left_of", "far_from"} for k, v in want.items() if v & {"left_of", "far_from"}
+    }
     # seen from the other side (camera looking −x from x = 8), left and right swap
     T_back = SE3(np.array([[0.0, 0, -1], [1, 0, 0], [0, -1, 0]]), np.array([8.0, 0, 0.5]))
     cam, rgb, depth, ids = _cast(insts, T=T_back)
@@ -125,8 +135,16 @@ def test_bad_inputs_are_one_line_errors():
         dict(embed_fn=lambda rgb, m, d, K: np.zeros((1, 4))),
     ]
     for kw in bad:
-        args = dict(rgb=rgb, depth_m=depth, instance_ids=ids, K=cam.K, T_W_C=T_LOOK_X, instances=table,
-                    embed_fn=colour_embed_fn, min_pixels=20)
+        args = dict(
+            rgb=rgb,
+            depth_m=depth,
+            instance_ids=ids,
+            K=cam.K,
+            T_W_C=T_LOOK_X,
+            instances=table,
+            embed_fn=colour_embed_fn,
+            min_pixels=20,
+        )
         args.update(kw)
         with pytest.raises(RelationTrainError) as e:
             view_sample(**args)
@@ -202,8 +220,17 @@ def _random_layout(rng):
     if rng.random() < 0.5:  # a small box on the first one
         b = insts[0]
         h = rng.uniform(0.15, 0.3)
-        insts.append(Instance(len(insts) + 1, "obj", {"colour": "blue"}, (b.center[0], b.center[1], b.size[2] + h / 2),
-                              (0.2, 0.2, h), 0.0, support_parent=b.id))
+        insts.append(
+            Instance(
+                len(insts) + 1,
+                "obj",
+                {"colour": "blue"},
+                (b.center[0], b.center[1], b.size[2] + h / 2),
+                (0.2, 0.2, h),
+                0.0,
+                support_parent=b.id,
+            )
+        )
     return insts
 
 
@@ -322,8 +349,12 @@ def test_bad_input_is_one_line_and_exit_2(toy_root, tmp_path, capsys):
     from coquad.clikit import guarded
 
     out = tmp_path / "never.pt"
-    assert guarded("coquad train corefgs", lambda: main(toy_root, out, embed_fn=colour_embed_fn, scenes=["T9"],
-                                                          progress=False)) == 2
+    assert (
+        guarded(
+            "coquad train corefgs", lambda: main(toy_root, out, embed_fn=colour_embed_fn, scenes=["T9"], progress=False)
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert "T9" in err and "\n" not in err and not out.exists()
 
@@ -332,7 +363,20 @@ def test_train_relations_are_the_phrased_coquad_relations():
     from coquad.relations import RELATIONS
     from methods.corefgs.relation_graph import RELATION_TEXT
 
-    assert set(TRAIN_RELATIONS) == {"left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath",
-                                    "inside", "next_to", "far_from", "higher_than", "lower_than", "bigger_than",
-                                    "smaller_than"}
+    assert set(TRAIN_RELATIONS) == {
+        "left_of",
+        "right_of",
+        "in_front_of",
+        "behind",
+        "on",
+        "above",
+        "beneath",
+        "inside",
+        "next_to",
+        "far_from",
+        "higher_than",
+        "lower_than",
+        "bigger_than",
+        "smaller_than",
+    }
     assert set(TRAIN_RELATIONS) <= set(RELATIONS) and set(TRAIN_RELATIONS) <= set(RELATION_TEXT)

@@ -32,8 +32,9 @@ _IDS = iter(range(1000, 10**6))
 
 def box(x, y, z0, sx, sy, sz, yaw=0.0, parent=None, cat="thing", id=None):
     """A box standing with its bottom at z0, centred at (x, y)."""
-    return Box(next(_IDS) if id is None else id, cat, np.array([x, y, z0 + sz / 2]), np.array([sx, sy, sz]),
-               yaw, parent)
+    return Box(
+        next(_IDS) if id is None else id, cat, np.array([x, y, z0 + sz / 2]), np.array([sx, sy, sz]), yaw, parent
+    )
 
 
 def cam_pose(forward, pitch_down_deg=0.0, pos=(0.0, 0.0, 0.5)):
@@ -67,21 +68,42 @@ VIEW_Y = ViewFrame.from_pose(cam_pose((0, 1), 20.0))
 
 def test_registry_has_documented_relations():
     assert len(RELATIONS) >= 12
-    for name in ("left_of", "right_of", "in_front_of", "behind", "on", "above", "beneath", "next_to",
-                 "far_from", "higher_than", "lower_than", "bigger_than", "smaller_than", "inside"):
+    for name in (
+        "left_of",
+        "right_of",
+        "in_front_of",
+        "behind",
+        "on",
+        "above",
+        "beneath",
+        "next_to",
+        "far_from",
+        "higher_than",
+        "lower_than",
+        "bigger_than",
+        "smaller_than",
+        "inside",
+    ):
         r = RELATIONS[name]
         assert r.name == name and r.phrases and all(isinstance(p, str) and p for p in r.phrases)
         assert r.unit in ("m", "log-ratio") and r.distractor_margin >= 0
         assert r.relation_type in ("view-dependent", "view-independent")
-    assert VIEW_DEPENDENT == {"left_of", "right_of", "in_front_of", "behind"}
-    expected_inv = {"left_of": "right_of", "in_front_of": "behind", "above": "beneath", "on": None,
-                    "higher_than": "lower_than", "bigger_than": "smaller_than", "next_to": "next_to",
-                    "far_from": "far_from"}
+    assert {"left_of", "right_of", "in_front_of", "behind"} == VIEW_DEPENDENT
+    expected_inv = {
+        "left_of": "right_of",
+        "in_front_of": "behind",
+        "above": "beneath",
+        "on": None,
+        "higher_than": "lower_than",
+        "bigger_than": "smaller_than",
+        "next_to": "next_to",
+        "far_from": "far_from",
+    }
     for n, inv in expected_inv.items():
         assert RELATIONS[n].inverse == inv
         if inv is not None:
             assert RELATIONS[inv].inverse == n
-    for n, r in RELATIONS.items():
+    for r in RELATIONS.values():
         if r.inverse is not None:
             assert r.inverse in RELATIONS
             assert RELATIONS[r.inverse].view_dependent == r.view_dependent
@@ -117,8 +139,9 @@ def test_aliases():
 
 
 def test_box_from_instance_and_helpers():
-    inst = Instance(id=7, category="cup", center=(1.0, 2.0, 0.8), size=(0.2, 0.1, 0.1), yaw=math.pi / 2,
-                    support_parent=3)
+    inst = Instance(
+        id=7, category="cup", center=(1.0, 2.0, 0.8), size=(0.2, 0.1, 0.1), yaw=math.pi / 2, support_parent=3
+    )
     b = Box.from_instance(inst)
     assert (b.id, b.category, b.parent) == (7, "cup", 3)
     assert b.z_interval() == pytest.approx((0.75, 0.85))
@@ -252,8 +275,12 @@ def test_view_dependent_flip_when_the_camera_turns_round():
     v, w = ViewFrame.from_pose(T), ViewFrame.from_pose(turn_180(T))
     assert np.allclose(w.forward, -v.forward) and np.allclose(w.right, -v.right)
     table = box(0, 3, 0, 1.0, 0.6, 0.75)
-    others = [box(-1.0, 3, 0, 0.5, 0.5, 0.9), box(1.2, 3.2, 0, 0.5, 0.5, 0.9), box(0.2, 2.0, 0, 0.5, 0.5, 0.9),
-              box(-0.2, 4.2, 0, 0.5, 0.5, 0.9, yaw=0.7)]
+    others = [
+        box(-1.0, 3, 0, 0.5, 0.5, 0.9),
+        box(1.2, 3.2, 0, 0.5, 0.5, 0.9),
+        box(0.2, 2.0, 0, 0.5, 0.5, 0.9),
+        box(-0.2, 4.2, 0, 0.5, 0.5, 0.9, yaw=0.7),
+    ]
     flips = {"left_of": "right_of", "right_of": "left_of", "in_front_of": "behind", "behind": "in_front_of"}
     seen = set()
     for o in others:
@@ -289,7 +316,8 @@ def test_yawed_box_intervals():
     half = (2.0 * math.cos(math.pi / 4) + 0.2 * math.sin(math.pi / 4)) / 2
     assert VIEW_Y.r_interval(bench45) == pytest.approx((-half, half))
     assert margin("left_of", stool, bench45, VIEW_Y) == pytest.approx(
-        (-half - rel.lateral_margin(stool, bench45, VIEW_Y)) - (-0.7))
+        (-half - rel.lateral_margin(stool, bench45, VIEW_Y)) - (-0.7)
+    )
 
 
 # --------------------------------------------------------------------------- view-independent
@@ -414,8 +442,14 @@ def _random_box(rng, i, parent_ids):
     z0 = rng.choice([0.0, rng.uniform(0, 2.0)])
     r = rng.random()
     parent = None if r < 0.6 else int(rng.choice(parent_ids))
-    return Box(i, "c", np.array([*rng.uniform(-3, 3, 2), z0 + sz / 2]), np.array([sx, sy, sz]),
-               float(rng.uniform(-math.pi, math.pi)), parent)
+    return Box(
+        i,
+        "c",
+        np.array([*rng.uniform(-3, 3, 2), z0 + sz / 2]),
+        np.array([sx, sy, sz]),
+        float(rng.uniform(-math.pi, math.pi)),
+        parent,
+    )
 
 
 def test_margin_sign_agrees_with_holds_on_random_boxes():
@@ -430,13 +464,24 @@ def test_margin_sign_agrees_with_holds_on_random_boxes():
         if a.parent == a.id:
             a = Box(a.id, a.category, a.center, a.size, a.yaw, None)
         if k % 3 == 0:  # sometimes stack t on a to exercise on / above / inside
-            t = Box(t.id, "c", np.array([*(a.center[:2] + rng.normal(0, 0.2, 2)),
-                                         a.zmax + rng.uniform(-0.05, 0.2) + t.size[2] / 2]),
-                    t.size * 0.3, t.yaw, None if rng.random() < 0.5 else a.id)
+            t = Box(
+                t.id,
+                "c",
+                np.array([*(a.center[:2] + rng.normal(0, 0.2, 2)), a.zmax + rng.uniform(-0.05, 0.2) + t.size[2] / 2]),
+                t.size * 0.3,
+                t.yaw,
+                None if rng.random() < 0.5 else a.id,
+            )
         elif k % 3 == 1 and rng.random() < 0.5:  # t in a's box, supported by a (a shelf level)
             s = a.size * rng.uniform(0.1, 0.5)
-            t = Box(t.id, "c", a.center + np.array([*rng.normal(0, 0.1, 2), 0.0]), s,
-                    a.yaw + float(rng.uniform(-0.3, 0.3)), a.id)
+            t = Box(
+                t.id,
+                "c",
+                a.center + np.array([*rng.normal(0, 0.1, 2), 0.0]),
+                s,
+                a.yaw + float(rng.uniform(-0.3, 0.3)),
+                a.id,
+            )
             a = Box(a.id, "shelf", a.center, a.size, a.yaw, a.parent)
         view = ViewFrame.from_yaw(float(rng.uniform(-math.pi, math.pi)))
         for n in RELATIONS:
@@ -446,8 +491,14 @@ def test_margin_sign_agrees_with_holds_on_random_boxes():
                 assert h == (m > 0), (n, t, a, m)
             counts[n][h] += 1
         # exact inverses
-        for n, inv in [("left_of", "right_of"), ("in_front_of", "behind"), ("higher_than", "lower_than"),
-                       ("bigger_than", "smaller_than"), ("next_to", "next_to"), ("far_from", "far_from")]:
+        for n, inv in [
+            ("left_of", "right_of"),
+            ("in_front_of", "behind"),
+            ("higher_than", "lower_than"),
+            ("bigger_than", "smaller_than"),
+            ("next_to", "next_to"),
+            ("far_from", "far_from"),
+        ]:
             assert holds(n, t, a, view) == holds(inv, a, t, view), n
         if t.parent is None and a.parent is None and holds("above", t, a):
             assert holds("beneath", a, t)
@@ -492,8 +543,10 @@ def test_unique_referent_ratio_margin_is_relative():
 
 def test_unique_referent_view_independent():
     table = box(0, 0, 0, 1.2, 0.8, 0.75, cat="table", id=1)
-    cups = [box(0.2, 0.1, 0.75, 0.1, 0.1, 0.1, parent=1, cat="cup"),
-            box(3, 0, 0.5, 0.1, 0.1, 0.1, parent=77, cat="cup"),
-            box(2, 2, 0, 0.1, 0.1, 0.1, cat="cup")]
+    cups = [
+        box(0.2, 0.1, 0.75, 0.1, 0.1, 0.1, parent=1, cat="cup"),
+        box(3, 0, 0.5, 0.1, 0.1, 0.1, parent=77, cat="cup"),
+        box(2, 2, 0, 0.1, 0.1, 0.1, cat="cup"),
+    ]
     assert unique_referent("on", cups, table) is cups[0]
     assert unique_referent("on", cups + [box(-0.3, 0, 0.75, 0.1, 0.1, 0.1, parent=1)], table) is None

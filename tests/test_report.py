@@ -7,13 +7,10 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
-
-from conftest import CHROMIUM, chromium_screenshot
+from conftest import CHROMIUM, chromium_screenshot, run_cli
 
 from coquad.errors import CoquadError
 from pipelines.report import ReportError, pick_queries, write_report
-
-from conftest import run_cli
 
 SCENE = "sim/T0"
 
@@ -133,8 +130,14 @@ def test_report_structure_images_and_numbers(report, runs, toy_root):
     # queries: as many blocks as asked, kinds covered first, IoUs equal to the evaluator's
     assert len(page.queries) == 4
     ann = Dataset(toy_root).annotations(SCENE)
-    kinds = {("cooperative" if ann.truth.queries[q["id"]].kind == "cooperative"
-              else ann.truth.queries[q["id"]].relation_type) for q in page.queries}
+    kinds = {
+        (
+            "cooperative"
+            if ann.truth.queries[q["id"]].kind == "cooperative"
+            else ann.truth.queries[q["id"]].relation_type
+        )
+        for q in page.queries
+    }
     present = {("cooperative" if t.kind == "cooperative" else t.relation_type) for t in ann.truth.queries.values()}
     assert kinds == present or len(kinds) == 4
     csv_iou = {}
@@ -155,8 +158,9 @@ def test_report_structure_images_and_numbers(report, runs, toy_root):
     import json
 
     rj = {k: json.loads(p.read_text()) for k, p in res.items()}
-    reg_rows = {r["cells"][0]: r["cells"] for r in page.rows
-                if r["table"] == "registration-table" and r["cells"][0] in rj}
+    reg_rows = {
+        r["cells"][0]: r["cells"] for r in page.rows if r["table"] == "registration-table" and r["cells"][0] in rj
+    }
     for k, cells in reg_rows.items():
         b = rj[k]["scenes"][SCENE]["registration"]["per_agent"]["B"]
         assert float(cells[2]) == pytest.approx(b["rot_deg"], abs=0.006)
@@ -179,8 +183,14 @@ def test_missing_predictions_are_named(toy_root, tmp_path):
 
     sub = reference_submission(toy_root, tmp_path / "sub", "empty")
     evaluate(toy_root, sub, tmp_path / "res")
-    out = write_report(tmp_path / "r.html", toy_root, SCENE, {"empty": sub},
-                       {"empty": tmp_path / "res" / "results.json"}, max_queries=2)
+    out = write_report(
+        tmp_path / "r.html",
+        toy_root,
+        SCENE,
+        {"empty": sub},
+        {"empty": tmp_path / "res" / "results.json"},
+        max_queries=2,
+    )
     page = _parse(out)
     preds = [f for q in page.queries for f in q["figures"] if "pred" in f.get("class", "").split()]
     assert len(page.queries) == 2 and len(preds) == 2
@@ -193,8 +203,11 @@ def test_pick_queries_covers_the_kinds_first(toy_root):
 
     ds = Dataset(toy_root)
     sc, ann = ds.scene(SCENE), ds.annotations(SCENE)
-    cat = lambda q: "cooperative" if ann.truth.queries[q.query_id].kind == "cooperative" \
+    cat = lambda q: (
+        "cooperative"
+        if ann.truth.queries[q.query_id].kind == "cooperative"
         else ann.truth.queries[q.query_id].relation_type
+    )
     present = {cat(q) for q in sc.queries()}
     got = pick_queries(sc, ann, len(present))
     assert {cat(q) for q in got} == present  # one of each kind before any second one
@@ -206,8 +219,13 @@ def test_pick_queries_covers_the_kinds_first(toy_root):
 @pytest.mark.parametrize("case", ["scene", "results", "leaderboard", "suffix"])
 def test_bad_input_is_one_line_and_writes_nothing(toy_root, runs, tmp_path, case):
     subs, res = runs
-    args = dict(out_html=tmp_path / "out" / "report.html", data_root=toy_root, scene_key=SCENE,
-                submissions=subs, results=dict(res))
+    args = dict(
+        out_html=tmp_path / "out" / "report.html",
+        data_root=toy_root,
+        scene_key=SCENE,
+        submissions=subs,
+        results=dict(res),
+    )
     if case == "scene":
         args["scene_key"] = "sim/NOPE"
     elif case == "results":

@@ -5,14 +5,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import SMALL_SIM
 
 from coquad.dataset import Dataset, check_dataset
 from sim_scenes.generate import GenerateConfig, generate_scene, stage_rngs
-from sim_scenes.layout import (CORRIDOR_M, MAX_INSTANCES, MIN_INSTANCES, ROOM_TYPES, WALL_NEIGHBOUR_GAP_M,
-                               make_layout)
+from sim_scenes.layout import CORRIDOR_M, MAX_INSTANCES, MIN_INSTANCES, ROOM_TYPES, WALL_NEIGHBOUR_GAP_M, make_layout
 from sim_scenes.splits import SPLITS, SceneDef
-
-from conftest import SMALL_SIM
 
 
 def _renderer_for(room_type="office", seed=3, W=160, H=120):
@@ -92,8 +90,12 @@ def test_amodal_mask_contains_the_visible_one():
     with rend:
         xmin, xmax, ymin, ymax = lay.room.bounds
         n = 0
-        for eye, tgt in (((xmin + 0.7, ymin + 0.7), (xmax, ymax)), ((xmax - 0.7, ymax - 0.7), (xmin, ymin)),
-                         ((xmin + 0.7, ymax - 0.7), (xmax, ymin)), ((xmax - 0.7, ymin + 0.7), (xmin, ymax))):
+        for eye, tgt in (
+            ((xmin + 0.7, ymin + 0.7), (xmax, ymax)),
+            ((xmax - 0.7, ymax - 0.7), (xmin, ymin)),
+            ((xmin + 0.7, ymax - 0.7), (xmax, ymin)),
+            ((xmax - 0.7, ymin + 0.7), (xmin, ymax)),
+        ):
             T = _look_at(np.array([*eye, 0.3]), [*tgt, 0.3])
             rend.set_pose(T)
             ids = rend.instances()
@@ -196,7 +198,10 @@ def test_a_scene_missing_the_view_angle_rule_is_replanned_then_refused(tmp_path,
         gen.generate_scene(tmp_path, SceneDef("sim", "S1", "living", 1000), cfg, progress=False)
     assert not any(tmp_path.rglob("scene.json"))
     # a re-planning attempt keeps the layout stream and redraws the paths
-    r0, r1 = stage_rngs(SceneDef("sim", "S1", "living", 1000), 0), stage_rngs(SceneDef("sim", "S1", "living", 1000), 0, 1)
+    r0, r1 = (
+        stage_rngs(SceneDef("sim", "S1", "living", 1000), 0),
+        stage_rngs(SceneDef("sim", "S1", "living", 1000), 0, 1),
+    )
     assert r0["layout"].random() == r1["layout"].random() and r0["paths"].random() != r1["paths"].random()
 
 
@@ -212,7 +217,7 @@ def test_layout_rules(room_type):
         for i, a in enumerate(floor):
             fa = a.footprint()
             assert lay.room.contains(np.array([[(fa[0] + fa[1]) / 2, (fa[2] + fa[3]) / 2]]))[0]
-            for b in floor[i + 1:]:
+            for b in floor[i + 1 :]:
                 fb = b.footprint()
                 overlap = fa[0] < fb[1] and fb[0] < fa[1] and fa[2] < fb[3] and fb[2] < fa[3]
                 assert not overlap, (a.category, b.category)
@@ -226,7 +231,9 @@ def test_layout_rules(room_type):
                 tops = [p.pos[2] + s.z for s in p.asset.support_surfaces]
                 assert min(abs(o.pos[2] - t) for t in tops) < 1e-9  # rests exactly on a surface
                 fo, fp = o.footprint(), p.footprint()
-                assert fp[0] - 1e-6 <= fo[0] and fo[1] <= fp[1] + 1e-6 and fp[2] - 1e-6 <= fo[2] and fo[3] <= fp[3] + 1e-6
+                assert (
+                    fp[0] - 1e-6 <= fo[0] and fo[1] <= fp[1] + 1e-6 and fp[2] - 1e-6 <= fo[2] and fo[3] <= fp[3] + 1e-6
+                )
                 assert o.category not in ("table", "sofa", "bed")
         free, _, _ = lay.occupancy()
         from scipy import ndimage
@@ -245,7 +252,7 @@ def test_paths_overlap_band_and_collision_free():
         assert 0.2 <= plan.overlap_fraction <= 0.4
         both = plan.region["A"] & plan.region["B"]
         assert abs(both.sum() / plan.free.sum() - plan.overlap_fraction) < 0.02
-        for a, w in plan.waypoints.items():
+        for _a, w in plan.waypoints.items():
             # densely sampled segments stay in the robot-free floor
             for p, q in zip(w[:-1], w[1:]):
                 for t in np.linspace(0, 1, 30):

@@ -4,13 +4,12 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from coquad.dataset import Dataset
 from coquad.io import rle_encode, write_mask_png
 from coquad.sanity import reference_submission
 from coquad.submission import SubmissionError, load_submission, validate_submission
-
-from conftest import run_cli
 
 
 @pytest.fixture
@@ -40,7 +39,8 @@ def _set_scale(o):
 
 def _set_matrix(o):
     o["scenes"]["sim/T0"]["registration"]["T_B_to_A"] = {
-        "matrix": [[1, 0.3, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}
+        "matrix": [[1, 0.3, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    }
 
 
 def _set_quat(o):
@@ -147,17 +147,20 @@ def _zip(path, members, links=()):
             z.writestr(name, data)
         for name in links:
             info = zipfile.ZipInfo(name)
-            info.external_attr = (0o120777 << 16)
+            info.external_attr = 0o120777 << 16
             z.writestr(info, "/etc/passwd")
     return path
 
 
-@pytest.mark.parametrize("members, links, msg", [
-    ({"/abs/submission.json": "{}"}, (), "absolute path"),
-    ({"../submission.json": "{}"}, (), "leaves the archive"),
-    ({"a/../../x": "{}"}, (), "leaves the archive"),
-    ({"submission.json": "{}"}, ("link",), "symbolic link"),
-])
+@pytest.mark.parametrize(
+    "members, links, msg",
+    [
+        ({"/abs/submission.json": "{}"}, (), "absolute path"),
+        ({"../submission.json": "{}"}, (), "leaves the archive"),
+        ({"a/../../x": "{}"}, (), "leaves the archive"),
+        ({"submission.json": "{}"}, ("link",), "symbolic link"),
+    ],
+)
 def test_zip_extraction_is_safe(tmp_path, members, links, msg):
     z = _zip(tmp_path / "s.zip", members, links)
     with pytest.raises(SubmissionError, match=msg):

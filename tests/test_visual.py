@@ -65,12 +65,13 @@ def test_crop_inputs_matches_hand_computation():
     side = math.ceil(1.15 * 40)  # 46: the crop is the square box itself, no resampling
     img, ex = crop_inputs(rgb, m, depth, K, size=side)
     assert img.shape == (1, 4, side, side) and img.dtype == np.float32 and ex.dtype == np.float32
-    np.testing.assert_allclose(ex[0], [math.log(40 * 2.5 / 400), math.log(20 * 2.5 / 300), math.log(2.5), 1.0],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        ex[0], [math.log(40 * 2.5 / 400), math.log(20 * 2.5 / 300), math.log(2.5), 1.0], rtol=1e-6
+    )
     sx, sy = (40 + 80 - side) // 2, (30 + 50 - side) // 2  # the square centred on the bbox
-    want_m = m[0, sy:sy + side, sx:sx + side]
+    want_m = m[0, sy : sy + side, sx : sx + side]
     assert np.array_equal(img[0, 3], want_m.astype(np.float32))
-    want_rgb = np.where(want_m[..., None], rgb[sy:sy + side, sx:sx + side] / 255.0, 0.5).transpose(2, 0, 1)
+    want_rgb = np.where(want_m[..., None], rgb[sy : sy + side, sx : sx + side] / 255.0, 0.5).transpose(2, 0, 1)
     np.testing.assert_allclose(img[0, :3], want_rgb, atol=1e-6)
 
     # the default size resamples: outside-mask pixels stay exactly grey, the interior keeps its colour
@@ -78,7 +79,7 @@ def test_crop_inputs_matches_hand_computation():
     assert img.shape == (1, 4, CROP_SIZE, CROP_SIZE)
     np.testing.assert_array_equal(ex2, ex)
     out, inside = img[0, 3] == 0, img[0, 3] == 1
-    assert out.sum() > 0.3 * CROP_SIZE ** 2 and inside.sum() > 0.3 * CROP_SIZE ** 2
+    assert out.sum() > 0.3 * CROP_SIZE**2 and inside.sum() > 0.3 * CROP_SIZE**2
     assert np.all(img[0, :3][:, out] == 0.5)
     assert np.abs(img[0, :3][:, inside] - (np.array([200, 30, 90]) / 255.0)[:, None]).max() < 1e-5
 
@@ -97,8 +98,11 @@ def test_crop_inputs_padding_fill_overlap_and_defaults():
     assert ex[0, 3] == pytest.approx(0.75)
     # no valid depth in masks 0 and 1: the documented default depth
     for n, w in ((0, 30), (1, 10)):
-        np.testing.assert_allclose(ex[n, :3], [math.log(w * V.DEFAULT_DEPTH_M / 400), math.log(w * V.DEFAULT_DEPTH_M / 300),
-                                               math.log(V.DEFAULT_DEPTH_M)], rtol=1e-6)
+        np.testing.assert_allclose(
+            ex[n, :3],
+            [math.log(w * V.DEFAULT_DEPTH_M / 400), math.log(w * V.DEFAULT_DEPTH_M / 300), math.log(V.DEFAULT_DEPTH_M)],
+            rtol=1e-6,
+        )
     np.testing.assert_allclose(ex[2], [math.log(4.0 / 400), math.log(4.0 / 300), math.log(4.0), 1.0], rtol=1e-6)
     # square of mask 0 starts at (-3, -3): its first 3 rows and columns are padding
     assert np.all(img[0, :3, :3, :] == 0.5) and np.all(img[0, 3, :, :3] == 0)
@@ -138,7 +142,7 @@ def test_augment_brightness_is_exact_on_the_object():
     x = x.numpy()[0]
     inside, out = img[0, 3] == 1, img[0, 3] == 0
     f = x[0][inside] / img[0, 0][inside]
-    assert 0.9 <= f.min() and f.max() <= 1.1 and np.ptp(f) < 1e-5  # one factor for the whole object
+    assert f.min() >= 0.9 and f.max() <= 1.1 and np.ptp(f) < 1e-5  # one factor for the whole object
     np.testing.assert_allclose(x[:3][:, out], 0.5, atol=1e-6)
     np.testing.assert_array_equal(x[3], img[0, 3])
 
@@ -170,8 +174,13 @@ def _drawings(n: int, seed: int):
 def _crop_set(imgs, masks, cats, cols, scene="train/D0") -> CropSet:
     depth = np.full((96, 96), 2.0)
     parts = [crop_inputs(im, m[None], depth, K) for im, m in zip(imgs, masks)]
-    return CropSet(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), list(cats), list(cols),
-                   [scene] * len(cats))
+    return CropSet(
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        list(cats),
+        list(cols),
+        [scene] * len(cats),
+    )
 
 
 TINY = {"epochs": 10, "lr": 3e-3, "batch": 32, "width": 8, "seed": 0, "balance": 0.0, "threads": 1}
@@ -257,8 +266,15 @@ def test_missing_and_malformed_weights_give_one_line_errors(tmp_path, trained, c
     # a torch file that would run code when unpickled: weights_only loading must refuse it
     torch.save({"format": "coquad-visual-head-1", "evil": _Evil()}, tmp_path / "pickle.pt")
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
-    torch.save({"format": "coquad-visual-head-1", "config": {"out_dim": 384, "width": 16},
-                "state_dict": model.state_dict(), "meta": {}}, tmp_path / "shapes.pt")  # width 8 weights
+    torch.save(
+        {
+            "format": "coquad-visual-head-1",
+            "config": {"out_dim": 384, "width": 16},
+            "state_dict": model.state_dict(),
+            "meta": {},
+        },
+        tmp_path / "shapes.pt",
+    )  # width 8 weights
     torch.save([1, 2, 3], tmp_path / "list.pt")
     errs = []
     for name in ("garbage.pt", "pickle.pt", "other.pt", "shapes.pt", "list.pt"):
@@ -304,9 +320,10 @@ def test_collect_training_crops_matches_instance_maps(toy_train):
     assert [(s, i, c, col) for s, i, c, col, _ in want] == list(zip(cs.scene, cs.instance, cs.category, cs.colour))
     assert cs.images.shape == (len(want), 4, CROP_SIZE, CROP_SIZE) and cs.extras.shape == (len(want), 4)
     assert np.all(cs.images[:, 3].reshape(len(cs), -1).max(1) > 0.5)
-    assert len(collect_training_crops(toy_train, scenes=["T1"], frame_step=2, min_pixels=20)) == \
-        sum(w[0] == "train/T1" for w in want)
-    assert len(collect_training_crops(toy_train, frame_step=2, min_pixels=10 ** 6)) == 0
+    assert len(collect_training_crops(toy_train, scenes=["T1"], frame_step=2, min_pixels=20)) == sum(
+        w[0] == "train/T1" for w in want
+    )
+    assert len(collect_training_crops(toy_train, frame_step=2, min_pixels=10**6)) == 0
     with pytest.raises(VisualError, match="T9"):
         collect_training_crops(toy_train, scenes=["T9"])
     with pytest.raises(VisualError):
@@ -328,9 +345,11 @@ def test_main_trains_saves_and_records_meta(toy_train, tmp_path, minilm):
 
 # --------------------------------------------------------------------------- open_clip
 
-TINY_CLIP = {"embed_dim": 16,
-             "vision_cfg": {"image_size": 32, "layers": 1, "width": 64, "patch_size": 16},
-             "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+TINY_CLIP = {
+    "embed_dim": 16,
+    "vision_cfg": {"image_size": 32, "layers": 1, "width": 64, "patch_size": 16},
+    "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
+}
 
 
 def test_open_clip_crop_embedder_checkpoint_round_trip(tmp_path):
@@ -353,8 +372,9 @@ def test_open_clip_crop_embedder_checkpoint_round_trip(tmp_path):
     got = emb.embed(imgs[0], np.stack(masks), None, K)
     # reference: the masked crops resized to 32², CLIP-normalised by hand, through the saved model
     crops, _ = crop_inputs(imgs[0], np.stack(masks), None, K, size=32)
-    x = (crops[:, :3] - np.array(V._CLIP_MEAN, np.float32)[None, :, None, None]) / \
-        np.array(V._CLIP_STD, np.float32)[None, :, None, None]
+    x = (crops[:, :3] - np.array(V._CLIP_MEAN, np.float32)[None, :, None, None]) / np.array(V._CLIP_STD, np.float32)[
+        None, :, None, None
+    ]
     with torch.no_grad():
         ref = model.encode_image(torch.from_numpy(x), normalize=True).numpy()
     assert emb.dim == 16 and got.shape == (3, 16)

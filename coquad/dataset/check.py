@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -14,6 +14,7 @@ from coquad.dataset.read import Dataset
 from coquad.dataset.records import MASK_TYPES, DatasetError
 from coquad.dataset.write import _walk_files
 from coquad.io import IOFormatError, rle_to_coco, sha256_file
+
 
 @dataclass
 class CheckReport:
@@ -103,10 +104,12 @@ def _check_scene_structure(ds: Dataset, key: str, with_annotations: bool) -> lis
             if nq:
                 sc.query_view_poses(a)
             ad = sc.agent_dir(a)
-            for sub, n, pat in (("rgb", sc.info.agents[a].num_frames, "{:06d}.png"),
-                                ("depth", sc.info.agents[a].num_frames, "{:06d}.png"),
-                                ("masks2d", sc.info.agents[a].num_frames, "{:06d}.png"),
-                                ("query_views/rgb", nq, "v{:03d}.png")):
+            for sub, n, pat in (
+                ("rgb", sc.info.agents[a].num_frames, "{:06d}.png"),
+                ("depth", sc.info.agents[a].num_frames, "{:06d}.png"),
+                ("masks2d", sc.info.agents[a].num_frames, "{:06d}.png"),
+                ("query_views/rgb", nq, "v{:03d}.png"),
+            ):
                 have = sorted(p.name for p in (ad / sub).glob("*.png")) if (ad / sub).is_dir() else []
                 want = [pat.format(i) for i in range(n)]
                 if have != want:

@@ -4,8 +4,8 @@ all a method may see) and `SceneAnnotations` (the evaluator's part)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from coquad.io import (
     read_tum,
     sha256_file,
 )
+
 
 class Scene:
     """The public part of one scene, read lazily. This is all a method may see."""
@@ -105,9 +106,7 @@ class Scene:
 
     def query_view_poses(self, agent: str) -> Trajectory:
         """`T_L_C` of the held-out query views, in the agent's local frame."""
-        return _read_traj(
-            self.agent_dir(agent) / "query_views" / "poses.txt", self.info.agents[agent].num_query_views
-        )
+        return _read_traj(self.agent_dir(agent) / "query_views" / "poses.txt", self.info.agents[agent].num_query_views)
 
     def query_view_rgb(self, agent: str, view: str) -> np.ndarray:
         return read_png(self.agent_dir(agent) / "query_views" / "rgb" / f"{view}.png", np.uint8, 3)
@@ -235,5 +234,3 @@ class Dataset:
     @property
     def manifest_sha256(self) -> str:
         return sha256_file(self.root / MANIFEST)
-
-

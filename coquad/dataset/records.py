@@ -25,7 +25,6 @@ class DatasetError(CoquadError):
     """A dataset that is missing, malformed or inconsistent."""
 
 
-
 def _need(obj: Any, key: str, where: str, types: Any = None) -> Any:
     """`obj[key]`, or a DatasetError naming the file and field; bools are not ints here."""
     if not isinstance(obj, dict) or key not in obj:
@@ -36,7 +35,6 @@ def _need(obj: Any, key: str, where: str, types: Any = None) -> Any:
         if not isinstance(v, allowed) or (isinstance(v, bool) and bool not in allowed):
             raise DatasetError(f"{where}: field '{key}' has the wrong type ({type(v).__name__})")
     return v
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +60,7 @@ class Camera:
         }
 
     @staticmethod
-    def from_json(obj: Any, where: str = "camera.json") -> "Camera":
+    def from_json(obj: Any, where: str = "camera.json") -> Camera:
         K = np.asarray(_need(obj, "K", where, list), dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise DatasetError(f"{where}: K must be a 3×3 matrix with positive focal lengths")
@@ -125,7 +123,7 @@ class SceneInfo:
         }
 
     @staticmethod
-    def from_json(obj: Any, where: str = "scene.json") -> "SceneInfo":
+    def from_json(obj: Any, where: str = "scene.json") -> SceneInfo:
         if _need(obj, "format", where, str) != SCENE_FORMAT:
             raise DatasetError(f"{where}: format is {obj['format']!r}, expected {SCENE_FORMAT!r}")
         size = _need(obj, "image_size", where, dict)
@@ -192,7 +190,7 @@ class Instance:
         }
 
     @staticmethod
-    def from_json(o: Any, where: str) -> "Instance":
+    def from_json(o: Any, where: str) -> Instance:
         obb = o.get("obb", {})
         return Instance(
             id=_need(o, "id", where, int),
@@ -238,7 +236,7 @@ class QueryTruth:
         }
 
     @staticmethod
-    def from_json(qid: str, o: Any, where: str) -> "QueryTruth":
+    def from_json(qid: str, o: Any, where: str) -> QueryTruth:
         kind = _need(o, "kind", where, str)
         rtype = _need(o, "relation_type", where, str)
         if kind not in QUERY_KINDS:
@@ -282,7 +280,7 @@ class SceneTruth:
         return out
 
     @staticmethod
-    def from_json(obj: Any, where: str = "gt.json") -> "SceneTruth":
+    def from_json(obj: Any, where: str = "gt.json") -> SceneTruth:
         if _need(obj, "format", where, str) != GT_FORMAT:
             raise DatasetError(f"{where}: format is {obj['format']!r}, expected {GT_FORMAT!r}")
         S_W_L = {}
@@ -301,5 +299,3 @@ class SceneTruth:
             for q, o in _need(obj, "queries", where, dict).items()
         }
         return SceneTruth(S_W_L, inst, qs)
-
-

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
 from coquad import DATASET_FORMAT, __version__
 from coquad.dataset.layout import (
+    AGENT_RE,
     ANNOTATIONS,
     MANIFEST,
     NAME_RE,
     QUERY_ID_RE,
-    AGENT_RE,
     finished_scene_keys,
     frame_name,
     view_name,
@@ -36,10 +36,12 @@ from coquad.io import (
     write_tum,
 )
 
+
 def random_local_frame(rng: np.random.Generator) -> Sim3:
     """`S_W_L`: a robot's odometry frame, a rigid transform of the world far from identity."""
     R = axis_angle_rotation([0, 0, 1], float(rng.uniform(30, 330))) @ axis_angle_rotation(
-        rng.normal(size=3), float(rng.uniform(0.5, 3.0)))
+        rng.normal(size=3), float(rng.uniform(0.5, 3.0))
+    )
     t = np.r_[rng.uniform(2.0, 6.0, 2) * rng.choice([-1, 1], 2), rng.uniform(-0.5, 0.5)]
     return Sim3(1.0, R, t)
 
@@ -78,7 +80,7 @@ class SceneWriter:
             p.mkdir(parents=True)
         self._closed = False
 
-    def __enter__(self) -> "SceneWriter":
+    def __enter__(self) -> SceneWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -119,7 +121,8 @@ class SceneWriter:
         a = self._a(agent)
         write_tum(a / "poses.txt", T_L_C, header=f"T_L_C of agent {agent}, local frame L (camera-to-local), TUM")
         write_tum(
-            self.ann / f"agent_{agent}" / "poses_world.txt", T_W_C,
+            self.ann / f"agent_{agent}" / "poses_world.txt",
+            T_W_C,
             header=f"T_W_C of agent {agent}, world frame W (camera-to-world), TUM",
         )
         atomic_write_text(
@@ -134,7 +137,8 @@ class SceneWriter:
     def write_query_view_poses(self, agent: str, T_L_C: Trajectory, T_W_C: Trajectory) -> None:
         write_tum(self._a(agent) / "query_views" / "poses.txt", T_L_C, header=f"T_L_C of agent {agent}'s query views")
         write_tum(
-            self.ann / f"agent_{agent}" / "query_views_poses_world.txt", T_W_C,
+            self.ann / f"agent_{agent}" / "query_views_poses_world.txt",
+            T_W_C,
             header=f"T_W_C of agent {agent}'s query views",
         )
 
@@ -178,12 +182,20 @@ def check_query_masks(query_id: str, amodal: np.ndarray, visible: np.ndarray) ->
 
 
 def _write_masks(ann_dir: Path, query_id: str, amodal: np.ndarray, visible: np.ndarray) -> None:
-    atomic_write_json(ann_dir / "masks" / f"{query_id}.json",
-                      {"amodal": rle_encode(amodal), "visible": rle_encode(visible)}, indent=None)
+    atomic_write_json(
+        ann_dir / "masks" / f"{query_id}.json",
+        {"amodal": rle_encode(amodal), "visible": rle_encode(visible)},
+        indent=None,
+    )
 
 
-def write_scene_queries(root: str | os.PathLike, key: str, queries: list[Query], truth: SceneTruth,
-                        masks: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+def write_scene_queries(
+    root: str | os.PathLike,
+    key: str,
+    queries: list[Query],
+    truth: SceneTruth,
+    masks: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> None:
     """Give a finished scene a new set of queries: `queries.json`, gt.json (`truth`) and the truth
     masks of the queries in `masks` (query id → (amodal, visible)); masks of queries no longer
     asked are removed. For adding queries to a scene after it was written (drawn annotations);
@@ -271,5 +283,3 @@ def write_manifest(
     }
     atomic_write_json(root / MANIFEST, manifest)
     return manifest
-
-

@@ -39,8 +39,15 @@ def get(method: str) -> Adapter:
     return ADAPTERS[method]
 
 
-def adapt(method: str, native: str | os.PathLike, dataset: str | os.PathLike, out: str | os.PathLike,
-          scene_key: str, merge: bool = False, **options: Any) -> AdaptResult:
+def adapt(
+    method: str,
+    native: str | os.PathLike,
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    scene_key: str,
+    merge: bool = False,
+    **options: Any,
+) -> AdaptResult:
     """Read `method`'s native output for scene `scene_key` (split/scene) of `dataset` and write
     it as `out/submission.json` (with `merge`, into the submission already there: its other
     scenes, keys and settings stay). `options`: the adapter's own (`Adapter.options`).
@@ -59,7 +66,12 @@ def adapt(method: str, native: str | os.PathLike, dataset: str | os.PathLike, ou
     check_submission_writable(out, merge)
     scene = Dataset(dataset).scene(scene_key)
     res = ad.read(Path(native), scene, **options)
-    info = {"name": ad.name, "version": f"coquad-adapt {__version__}", "url": "", "track": "rgbd-posed",
-            "inputs": res.inputs}
+    info = {
+        "name": ad.name,
+        "version": f"coquad-adapt {__version__}",
+        "url": "",
+        "track": "rgbd-posed",
+        "inputs": res.inputs,
+    }
     path = write_submission(out, info, {scene.key: res.body}, merge=merge)
     return AdaptResult(path, scene.key, res.lines)

@@ -4,9 +4,10 @@ scene of a submission (docs/BASELINES.md §2)."""
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from coquad.errors import CoquadError
 

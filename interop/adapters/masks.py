@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import argparse
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from coquad.dataset import Scene
 from coquad.io import rle_encode
-
 from interop.adapters.base import Adapter, AdapterError, AdapterOutput
 from interop.query_views import query_view_index, read_view_order
 
@@ -50,11 +49,16 @@ class MatchReport:
 
     def lines(self) -> list[str]:
         total = len(self.matched) + len(self.missing)
-        out = [f"{self.method} → setting {self.setting}: {len(self.matched)}/{total} queries matched"
-               + (f", {self.resized} mask(s) resized to the scene size (nearest)" if self.resized else "")]
-        for name, items in (("no file for", self.missing), ("files matching no query", self.unmatched),
-                            ("files matching several queries", self.ambiguous),
-                            ("queries with several files (first used)", self.duplicates)):
+        out = [
+            f"{self.method} → setting {self.setting}: {len(self.matched)}/{total} queries matched"
+            + (f", {self.resized} mask(s) resized to the scene size (nearest)" if self.resized else "")
+        ]
+        for name, items in (
+            ("no file for", self.missing),
+            ("files matching no query", self.unmatched),
+            ("files matching several queries", self.ambiguous),
+            ("queries with several files (first used)", self.duplicates),
+        ):
             if items:
                 out.append(f"  {name} ({len(items)}): {', '.join(items[:8])}{' …' if len(items) > 8 else ''}")
         return out
@@ -88,7 +92,7 @@ def scan_langsplat(root: Path) -> list[MaskFile]:
     out = []
     for d in sorted(p for p in root.iterdir() if p.is_dir() and re.fullmatch(r"\d+", p.name)):
         for p in sorted(d.glob("chosen_*.png")):
-            out.append(MaskFile(p, int(d.name), p.stem[len("chosen_"):]))
+            out.append(MaskFile(p, int(d.name), p.stem[len("chosen_") :]))
     return out
 
 
@@ -149,6 +153,7 @@ def _gray(img: np.ndarray) -> np.ndarray:
 def decode_gray(threshold: int):
     def f(path: Path) -> np.ndarray:
         return _gray(_imread(path)) > threshold
+
     return f
 
 
@@ -183,23 +188,42 @@ class MaskLayout:
 
 
 MASK_LAYOUTS: dict[str, MaskLayout] = {
-    "opengaussian": MaskLayout("OpenGaussian", scan_opengaussian, decode_gray(10),
-                               "its text-query rendering (text2obj/ours_<it>/renders_cluster_silhouette/)"),
-    "langsplat": MaskLayout("LangSplat", scan_langsplat, decode_gray(127),
-                            "eval/evaluate_iou_loc.py (--output_dir/<dataset>/)"),
-    "langsplatv2": MaskLayout("LangSplatV2", scan_langsplatv2, decode_gray(127),
-                              "its LERF evaluation (LangSplat layout, or pred/frame_<n>/<prompt>.jpg)"),
-    "refersplat": MaskLayout("ReferSplat", scan_refersplat, decode_npy,
-                             "render.py (<model>/testccc/ours_<it>/renders_npy/)"),
-    "reasongrounder": MaskLayout("ReasonGrounder", scan_reasongrounder, decode_reasongrounder,
-                                 "render.py --render_target 3DVQA (<model>/train/3DVQA/)"),
-    "relags": MaskLayout("ReLaGS", scan_langsplat, decode_gray(127),
-                         "no published evaluation script: LangSplat's layout (<n:05d>/chosen_<prompt>.png)"),
+    "opengaussian": MaskLayout(
+        "OpenGaussian",
+        scan_opengaussian,
+        decode_gray(10),
+        "its text-query rendering (text2obj/ours_<it>/renders_cluster_silhouette/)",
+    ),
+    "langsplat": MaskLayout(
+        "LangSplat", scan_langsplat, decode_gray(127), "eval/evaluate_iou_loc.py (--output_dir/<dataset>/)"
+    ),
+    "langsplatv2": MaskLayout(
+        "LangSplatV2",
+        scan_langsplatv2,
+        decode_gray(127),
+        "its LERF evaluation (LangSplat layout, or pred/frame_<n>/<prompt>.jpg)",
+    ),
+    "refersplat": MaskLayout(
+        "ReferSplat", scan_refersplat, decode_npy, "render.py (<model>/testccc/ours_<it>/renders_npy/)"
+    ),
+    "reasongrounder": MaskLayout(
+        "ReasonGrounder",
+        scan_reasongrounder,
+        decode_reasongrounder,
+        "render.py --render_target 3DVQA (<model>/train/3DVQA/)",
+    ),
+    "relags": MaskLayout(
+        "ReLaGS",
+        scan_langsplat,
+        decode_gray(127),
+        "no published evaluation script: LangSplat's layout (<n:05d>/chosen_<prompt>.png)",
+    ),
 }
 
 
-def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
-                view_index: dict[tuple[str, str], int] | None = None) -> tuple[dict[str, dict], MatchReport]:
+def match_masks(
+    method_key: str, native: Path, scene: Scene, setting: str, view_index: dict[tuple[str, str], int] | None = None
+) -> tuple[dict[str, dict], MatchReport]:
     """Read a method's mask folder and return ({query_id: RLE}, report)."""
     import cv2
 
@@ -225,8 +249,11 @@ def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
         if f.prompt in by_id:
             hits = [f.prompt]
         else:
-            hits = (by_view_prompt.get((f.view_number, f.prompt))
-                    or by_view_prompt.get((f.view_number, _norm(f.prompt))) or [])
+            hits = (
+                by_view_prompt.get((f.view_number, f.prompt))
+                or by_view_prompt.get((f.view_number, _norm(f.prompt)))
+                or []
+            )
             hits = list(dict.fromkeys(hits))
         if not hits:
             rep.unmatched.append(rel)
@@ -254,8 +281,9 @@ def match_masks(method_key: str, native: Path, scene: Scene, setting: str,
 # --------------------------------------------------------------------------- the adapters
 
 
-def read_masks(method_key: str, native: str | Path, scene: Scene, setting: str = "fused",
-               view_order: str | Path | None = None) -> AdapterOutput:
+def read_masks(
+    method_key: str, native: str | Path, scene: Scene, setting: str = "fused", view_order: str | Path | None = None
+) -> AdapterOutput:
     """One `referring` setting of `scene` from a method's mask folder; `view_order` is the
     method's camera order (an export's view_order.txt; default: `query_view_index`)."""
     settings = ["fused"] + scene.agents
@@ -269,14 +297,22 @@ def read_masks(method_key: str, native: str | Path, scene: Scene, setting: str =
 
 def _mask_arguments(layout: MaskLayout, p: argparse.ArgumentParser) -> None:
     p.add_argument("native", metavar="NATIVE_OUTPUT", help=f"{layout.name}'s mask folder")
-    p.add_argument("--setting", default="fused",
-                   help="map the masks were rendered from: fused (default) or an agent letter")
-    p.add_argument("--view-order", help="the method's query-view order, one 'AGENT VIEW' per line "
-                                        "(default: A's views, then B's)")
+    p.add_argument(
+        "--setting", default="fused", help="map the masks were rendered from: fused (default) or an agent letter"
+    )
+    p.add_argument(
+        "--view-order", help="the method's query-view order, one 'AGENT VIEW' per line (default: A's views, then B's)"
+    )
 
 
 MASK_ADAPTERS: dict[str, Adapter] = {
-    key: Adapter(key, mm.name, f"{mm.name}: rendered masks ({mm.produced_by})", partial(_mask_arguments, mm),
-                 partial(read_masks, key), ("setting", "view_order"))
+    key: Adapter(
+        key,
+        mm.name,
+        f"{mm.name}: rendered masks ({mm.produced_by})",
+        partial(_mask_arguments, mm),
+        partial(read_masks, key),
+        ("setting", "view_order"),
+    )
     for key, mm in MASK_LAYOUTS.items()
 }

@@ -15,7 +15,6 @@ import numpy as np
 
 from coquad.dataset import Scene
 from coquad.geometry import GeometryError, Sim3, umeyama_alignment
-
 from interop.adapters.base import Adapter, AdapterError, AdapterOutput, as_path
 
 
@@ -78,8 +77,10 @@ def reggs_transforms(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scen
     for a in scene.agents:
         rows = [k for k, (b, _) in enumerate(frames) if b == a]
         if len(rows) < 3:
-            raise AdapterError(f"{scene.key}: the frame list has {len(rows)} frame(s) of agent {a}; "
-                               "at least 3 (not collinear) are needed to fit its Sim(3)")
+            raise AdapterError(
+                f"{scene.key}: the frame list has {len(rows)} frame(s) of agent {a}; "
+                "at least 3 (not collinear) are needed to fit its Sim(3)"
+            )
         local = scene.poses(a).positions[[frames[k][1] for k in rows]]
         try:
             S[a] = umeyama_alignment(c2w[rows, :3, 3], local, with_scale=True)
@@ -116,10 +117,17 @@ def _capture_xyz(obj, path: Path) -> np.ndarray:
     """The means of an Inria-3DGS checkpoint `(capture, iteration)`, capture[1] = _xyz [N, 3]."""
     import torch
 
-    if not (isinstance(obj, (tuple, list)) and len(obj) == 2 and isinstance(obj[0], (tuple, list))
-            and len(obj[0]) >= 2 and isinstance(obj[0][1], torch.Tensor)):
-        raise AdapterError(f"{path}: expected torch.save((gaussians.capture(), iteration)) with the means "
-                           "as capture[1] (Inria 3DGS checkpoint layout)")
+    if not (
+        isinstance(obj, (tuple, list))
+        and len(obj) == 2
+        and isinstance(obj[0], (tuple, list))
+        and len(obj[0]) >= 2
+        and isinstance(obj[0][1], torch.Tensor)
+    ):
+        raise AdapterError(
+            f"{path}: expected torch.save((gaussians.capture(), iteration)) with the means "
+            "as capture[1] (Inria 3DGS checkpoint layout)"
+        )
     xyz = obj[0][1].detach().double().numpy()
     if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) < 3 or not np.all(np.isfinite(xyz)):
         raise AdapterError(f"{path}: capture[1] must be a finite [N, 3] tensor of means, got {tuple(xyz.shape)}")
@@ -131,8 +139,10 @@ def photoreg_transform(xyz1: np.ndarray, xyz2: np.ndarray, xyz_new: np.ndarray) 
     Umeyama fits of g1 → gnew[:N1] and g2 → gnew[N1:] are exact."""
     n1, n2 = len(xyz1), len(xyz2)
     if len(xyz_new) != n1 + n2:
-        raise AdapterError(f"gnew.pth has {len(xyz_new)} Gaussians, the two sources {n1} + {n2} = {n1 + n2}; "
-                           "give the checkpoints PhotoReg was run with (--start_checkpoint, --start_checkpoint2)")
+        raise AdapterError(
+            f"gnew.pth has {len(xyz_new)} Gaussians, the two sources {n1} + {n2} = {n1 + n2}; "
+            "give the checkpoints PhotoReg was run with (--start_checkpoint, --start_checkpoint2)"
+        )
     try:
         S1 = umeyama_alignment(xyz1, xyz_new[:n1], with_scale=True)
         S2 = umeyama_alignment(xyz2, xyz_new[n1:], with_scale=True)
@@ -141,8 +151,9 @@ def photoreg_transform(xyz1: np.ndarray, xyz2: np.ndarray, xyz_new: np.ndarray) 
     return S1.inverse() @ S2
 
 
-def load_photoreg(native: Path, source1: Path, source2: Path, scene: Scene, agent1: str, agent2: str
-                  ) -> tuple[dict[str, Sim3], dict]:
+def load_photoreg(
+    native: Path, source1: Path, source2: Path, scene: Scene, agent1: str, agent2: str
+) -> tuple[dict[str, Sim3], dict]:
     native = Path(native)
     gnew = native / "gnew.pth" if native.is_dir() else native
     if agent1 not in scene.info.agents or agent2 not in scene.info.agents or agent1 == agent2:
@@ -166,7 +177,8 @@ def load_photoreg(native: Path, source1: Path, source2: Path, scene: Scene, agen
 def _output(name: str, native: Path, scene: Scene, T: dict[str, Sim3]) -> AdapterOutput:
     body = {"registration": {f"T_{a}_to_A": S.to_json() for a, S in T.items()}}
     line = f"{name} → {scene.key}: " + ", ".join(
-        f"T_{a}_to_A scale {S.scale:.4g}, |t| {float((S.t ** 2).sum() ** 0.5):.4g}" for a, S in T.items())
+        f"T_{a}_to_A scale {S.scale:.4g}, |t| {float((S.t**2).sum() ** 0.5):.4g}" for a, S in T.items()
+    )
     return AdapterOutput(body, [f"{name} native output ({Path(native).name})"], [line])
 
 
@@ -177,18 +189,23 @@ def read_reggs(native: str | Path, scene: Scene, frames: str | Path | None = Non
     return _output("RegGS", Path(native), scene, T)
 
 
-def read_photoreg(native: str | Path, scene: Scene, source1: str | Path, source2: str | Path,
-                  agent1: str = "A", agent2: str = "B") -> AdapterOutput:
+def read_photoreg(
+    native: str | Path, scene: Scene, source1: str | Path, source2: str | Path, agent1: str = "A", agent2: str = "B"
+) -> AdapterOutput:
     """PhotoReg's `gnew.pth` (or its folder) and the two source checkpoints → `T_<X>_to_A`."""
     T, _ = load_photoreg(Path(native), Path(source1), Path(source2), scene, agent1, agent2)
     return _output("PhotoReg", Path(native), scene, T)
 
 
 def _reggs_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("native", metavar="NATIVE_OUTPUT",
-                   help="RegGS output folder (holding estimated_c2w.ckpt) or the file")
-    p.add_argument("--frames", help="frame list, one 'AGENT FRAME' line per row of estimated_c2w.ckpt "
-                                    "(default: NATIVE_OUTPUT/coquad_frames.txt)")
+    p.add_argument(
+        "native", metavar="NATIVE_OUTPUT", help="RegGS output folder (holding estimated_c2w.ckpt) or the file"
+    )
+    p.add_argument(
+        "--frames",
+        help="frame list, one 'AGENT FRAME' line per row of estimated_c2w.ckpt "
+        "(default: NATIVE_OUTPUT/coquad_frames.txt)",
+    )
 
 
 def _photoreg_arguments(p: argparse.ArgumentParser) -> None:
@@ -200,8 +217,20 @@ def _photoreg_arguments(p: argparse.ArgumentParser) -> None:
 
 
 REGISTRATION_ADAPTERS: dict[str, Adapter] = {
-    "reggs": Adapter("reggs", "RegGS", "RegGS: estimated_c2w.ckpt of a joint run over both agents' frames",
-                     _reggs_arguments, read_reggs, ("frames",)),
-    "photoreg": Adapter("photoreg", "PhotoReg", "PhotoReg: gnew.pth and the two source checkpoints",
-                        _photoreg_arguments, read_photoreg, ("source1", "source2", "agent1", "agent2")),
+    "reggs": Adapter(
+        "reggs",
+        "RegGS",
+        "RegGS: estimated_c2w.ckpt of a joint run over both agents' frames",
+        _reggs_arguments,
+        read_reggs,
+        ("frames",),
+    ),
+    "photoreg": Adapter(
+        "photoreg",
+        "PhotoReg",
+        "PhotoReg: gnew.pth and the two source checkpoints",
+        _photoreg_arguments,
+        read_photoreg,
+        ("source1", "source2", "agent1", "agent2"),
+    ),
 }

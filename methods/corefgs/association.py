@@ -19,8 +19,9 @@ sum to 0.9 as published and are used as published, not renormalised — σ = 0.5
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -69,8 +70,13 @@ class LeafSummary:
         self.n_gaussians = int(self.n_gaussians)
 
 
-def summarize_leaves(means: np.ndarray, leaf_ids: np.ndarray, embeddings: Mapping[int, Any] | np.ndarray,
-                     min_gaussians: int = 1, percentiles: tuple[float, float] = BOX_PERCENTILES) -> list[LeafSummary]:
+def summarize_leaves(
+    means: np.ndarray,
+    leaf_ids: np.ndarray,
+    embeddings: Mapping[int, Any] | np.ndarray,
+    min_gaussians: int = 1,
+    percentiles: tuple[float, float] = BOX_PERCENTILES,
+) -> list[LeafSummary]:
     """`LeafSummary` of every leaf id ≥ 0 in `leaf_ids` (N,) over Gaussian `means` (N, 3).
 
     `embeddings[leaf_id]` is the leaf's semantic embedding (a mapping, or an array indexed by leaf
@@ -124,14 +130,19 @@ def iou3d(min_a: np.ndarray, max_a: np.ndarray, min_b: np.ndarray, max_b: np.nda
 class Affinity:
     """The pairwise terms between A's leaves (rows) and B's leaves (columns), B moved into A."""
 
-    score: np.ndarray      # S_ij
-    cosine: np.ndarray     # cos(e_i, e_j)
-    distance: np.ndarray   # ‖c_i − S(c_j)‖
-    iou: np.ndarray        # IoU3D(B_i, S(B_j))
+    score: np.ndarray  # S_ij
+    cosine: np.ndarray  # cos(e_i, e_j)
+    distance: np.ndarray  # ‖c_i − S(c_j)‖
+    iou: np.ndarray  # IoU3D(B_i, S(B_j))
 
 
-def affinity(leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSummary], S_B_to_A: Sim3,
-             lambdas: tuple[float, float, float] = LAMBDAS, sigma: float = SIGMA) -> Affinity:
+def affinity(
+    leaves_A: Sequence[LeafSummary],
+    leaves_B: Sequence[LeafSummary],
+    S_B_to_A: Sim3,
+    lambdas: tuple[float, float, float] = LAMBDAS,
+    sigma: float = SIGMA,
+) -> Affinity:
     """S_ij of the paper's instance-affinity equation for all pairs (module doc)."""
     if sigma <= 0:
         raise AssociationError(f"sigma must be > 0, got {sigma}")
@@ -157,9 +168,16 @@ def affinity(leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSummary], S
     return Affinity(score, cos, dist, iou)
 
 
-def associate(leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSummary], S_B_to_A: Sim3,
-              lambdas: tuple[float, float, float] = LAMBDAS, sigma: float = SIGMA, tau_s: float = TAU_S,
-              tau_c: float = TAU_C, tau_b: float = TAU_B) -> list[tuple[int, int, float]]:
+def associate(
+    leaves_A: Sequence[LeafSummary],
+    leaves_B: Sequence[LeafSummary],
+    S_B_to_A: Sim3,
+    lambdas: tuple[float, float, float] = LAMBDAS,
+    sigma: float = SIGMA,
+    tau_s: float = TAU_S,
+    tau_c: float = TAU_C,
+    tau_b: float = TAU_B,
+) -> list[tuple[int, int, float]]:
     """Greedy one-to-one cross-map association (module doc): the accepted (leaf_id of A,
     leaf_id of B, S_ij), in acceptance order (descending S_ij; ties by A then B position)."""
     aff = affinity(leaves_A, leaves_B, S_B_to_A, lambdas, sigma)
@@ -196,8 +214,9 @@ class FusedIdentities:
         return len(self.members)
 
 
-def fuse_identities(leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSummary],
-                    matches: Sequence[tuple[int, int, float]]) -> FusedIdentities:
+def fuse_identities(
+    leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSummary], matches: Sequence[tuple[int, int, float]]
+) -> FusedIdentities:
     """Global identities from `associate`'s matches: a matched pair shares one id, every other
     leaf has its own (paper Eq. fused_map: G^F keeps both maps' Gaussians; embeddings untouched)."""
     idsA = [l.leaf_id for l in leaves_A]
@@ -227,6 +246,21 @@ def fuse_identities(leaves_A: Sequence[LeafSummary], leaves_B: Sequence[LeafSumm
     return fused
 
 
-__all__ = ["Affinity", "AssociationError", "BOX_PERCENTILES", "FusedIdentities", "LAMBDAS", "LeafSummary", "SIGMA",
-           "TAU_B", "TAU_C", "TAU_S", "affinity", "associate", "fuse_identities", "iou3d", "summarize_leaves",
-           "transform_box"]
+__all__ = [
+    "Affinity",
+    "AssociationError",
+    "BOX_PERCENTILES",
+    "FusedIdentities",
+    "LAMBDAS",
+    "LeafSummary",
+    "SIGMA",
+    "TAU_B",
+    "TAU_C",
+    "TAU_S",
+    "affinity",
+    "associate",
+    "fuse_identities",
+    "iou3d",
+    "summarize_leaves",
+    "transform_box",
+]

@@ -30,12 +30,16 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-conf", choices=sorted(refine.confs), default=refine.DEFAULT_CONF)
     p.add_argument("--referring-conf", choices=sorted(referring.confs), default=referring.DEFAULT_CONF)
     p.add_argument("--no-referring", action="store_true", help="registration only (no masks)")
-    p.add_argument("--no-fusion", action="store_true",
-                   help="ablation: no cross-map instance fusion (every leaf keeps its own identity)")
+    p.add_argument(
+        "--no-fusion",
+        action="store_true",
+        help="ablation: no cross-map instance fusion (every leaf keeps its own identity)",
+    )
     p.add_argument("--visual-weights", help="visual head weights (default: the shipped ones)")
     p.add_argument("--gnn-weights", help="relation GNN weights (default: the shipped ones)")
-    p.add_argument("--fast", action="store_true",
-                   help="the fast mapping, refinement and referring settings (for a quick look)")
+    p.add_argument(
+        "--fast", action="store_true", help="the fast mapping, refinement and referring settings (for a quick look)"
+    )
     p.add_argument("--no-maps", action="store_true", help="do not save the maps (stage coarse then builds none)")
     add_quiet_argument(p)
 
@@ -43,22 +47,32 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 def _run(a: argparse.Namespace) -> int:
     from methods.corefgs.run import RunConfig, main
 
-    cfg = RunConfig(stage=a.stage, mapping="fast" if a.fast else a.mapping_conf, coarse=a.coarse_conf,
-                    refine="fast" if a.fast else a.refine_conf, save_maps=not a.no_maps,
-                    referring=None if a.no_referring else ("fast" if a.fast else a.referring_conf),
-                    fusion=not a.no_fusion, visual_weights=a.visual_weights, gnn_weights=a.gnn_weights)
+    cfg = RunConfig(
+        stage=a.stage,
+        mapping="fast" if a.fast else a.mapping_conf,
+        coarse=a.coarse_conf,
+        refine="fast" if a.fast else a.refine_conf,
+        save_maps=not a.no_maps,
+        referring=None if a.no_referring else ("fast" if a.fast else a.referring_conf),
+        fusion=not a.no_fusion,
+        visual_weights=a.visual_weights,
+        gnn_weights=a.gnn_weights,
+    )
     print(main(a.dataset, a.out, a.scenes, cfg, progress=not a.quiet).summary())
     return 0
 
 
 run = Command(
-    "CoRef-GS on a dataset: registration and referring into a submission", _run_arguments, _run,
+    "CoRef-GS on a dataset: registration and referring into a submission",
+    _run_arguments,
+    _run,
     description="CoRef-GS on a dataset: local Gaussian maps per agent, coarse Sim(3) from cross-agent "
-                "two-view geometry, rendering refinement (L_CAA), then referring (leaf semantics, "
-                "cross-map fusion, view-conditioned relation grounding); writes a submission with "
-                "T_B_to_A and a mask per query for the settings A, B and fused, and the maps "
-                "(maps/<scene>/<agent>.npz|.ply) for reuse.",
-    needs=("torch",))
+    "two-view geometry, rendering refinement (L_CAA), then referring (leaf semantics, "
+    "cross-map fusion, view-conditioned relation grounding); writes a submission with "
+    "T_B_to_A and a mask per query for the settings A, B and fused, and the maps "
+    "(maps/<scene>/<agent>.npz|.ply) for reuse.",
+    needs=("torch",),
+)
 
 # --------------------------------------------------------------------------- train corefgs
 
@@ -67,8 +81,11 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
     from methods.corefgs import relation_train, visual_train
 
     p.add_argument("--data", required=True, help="dataset root holding the train split (coquad generate --split train)")
-    p.add_argument("--out", default=str(WEIGHTS_DIR),
-                   help=f"folder for visual_head.pt and relation_gnn.pt (default: {WEIGHTS_DIR})")
+    p.add_argument(
+        "--out",
+        default=str(WEIGHTS_DIR),
+        help=f"folder for visual_head.pt and relation_gnn.pt (default: {WEIGHTS_DIR})",
+    )
     p.add_argument("--visual-conf", choices=sorted(visual_train.confs), default="default")
     p.add_argument("--gnn-conf", choices=sorted(relation_train.confs), default="default")
     p.add_argument("--only", choices=("visual", "gnn"), help="train one part only (gnn uses the visual head in --out)")
@@ -91,16 +108,20 @@ def _train(a: argparse.Namespace) -> int:
         emb = visual.load_crop_embedder(head)
         # the GNN's node inputs are this head's embeddings: record which head (referring.load_models checks)
         extra = {"embedder_weights": head.name, "embedder_weights_sha256": sha256_file(head)}
-        s = relation_train.main(a.data, out / "relation_gnn.pt", a.gnn_conf, embed_fn=emb.embed, progress=not a.quiet,
-                                extra_meta=extra)
+        s = relation_train.main(
+            a.data, out / "relation_gnn.pt", a.gnn_conf, embed_fn=emb.embed, progress=not a.quiet, extra_meta=extra
+        )
         print(f"wrote {out / 'relation_gnn.pt'}: {s}")
     return 0
 
 
 train = Command(
-    "train CoRef-GS's visual head and relation GNN on the train split", _train_arguments, _train,
+    "train CoRef-GS's visual head and relation GNN on the train split",
+    _train_arguments,
+    _train,
     description="Reproduce CoRef-GS's learned parts from the train split (T01–T13, never the test "
-                "scenes): the visual head that embeds masked crops into the MiniLM text space, then the "
-                "relation GNN on view graphs labelled by coquad.relations, with node embeddings from "
-                "that head. Registration needs no training.",
-    needs=("torch",))
+    "scenes): the visual head that embeds masked crops into the MiniLM text space, then the "
+    "relation GNN on view graphs labelled by coquad.relations, with node embeddings from "
+    "that head. Registration needs no training.",
+    needs=("torch",),
+)

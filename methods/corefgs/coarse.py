@@ -31,10 +31,10 @@ confs = {
     "sift": {
         "features": "sift",
         "max_keypoints": 2000,
-        "keyframes": 40,          # per agent, evenly spaced over the mapping frames
-        "candidate_pairs": 80,    # best pairs by raw match count that go to robust verification
-        "keep_pairs": 10,         # the paper keeps 10
-        "min_inliers": 30,        # paper: ≥ 30 inliers
+        "keyframes": 40,  # per agent, evenly spaced over the mapping frames
+        "candidate_pairs": 80,  # best pairs by raw match count that go to robust verification
+        "keep_pairs": 10,  # the paper keeps 10
+        "min_inliers": 30,  # paper: ≥ 30 inliers
         "min_inlier_ratio": 0.25,  # paper: inlier ratio ≥ 0.25
         "ratio_test": 0.8,
         "ransac_threshold_px": 1.0,
@@ -56,7 +56,7 @@ class PairGeometry:
 
     frame_a: int
     frame_b: int
-    R_ab: np.ndarray   # rotation taking camera-b coordinates to camera-a coordinates
+    R_ab: np.ndarray  # rotation taking camera-b coordinates to camera-a coordinates
     tau_ab: np.ndarray  # unit direction of camera b's centre in camera a's frame
     num_matches: int
     num_inliers: int
@@ -108,13 +108,23 @@ def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float) -> n
     back = np.full(len(desc_b), -1)
     for m in ba:
         back[m.queryIdx] = m.trainIdx
-    out = [(m[0].queryIdx, m[0].trainIdx) for m in ab
-           if len(m) == 2 and m[0].distance < ratio * m[1].distance and back[m[0].trainIdx] == m[0].queryIdx]
+    out = [
+        (m[0].queryIdx, m[0].trainIdx)
+        for m in ab
+        if len(m) == 2 and m[0].distance < ratio * m[1].distance and back[m[0].trainIdx] == m[0].queryIdx
+    ]
     return np.array(out, dtype=int).reshape(-1, 2)
 
 
-def verify_pair(pts_a: np.ndarray, pts_b: np.ndarray, K_a: np.ndarray, K_b: np.ndarray, conf: dict,
-                frame_a: int = -1, frame_b: int = -1) -> PairGeometry | None:
+def verify_pair(
+    pts_a: np.ndarray,
+    pts_b: np.ndarray,
+    K_a: np.ndarray,
+    K_b: np.ndarray,
+    conf: dict,
+    frame_a: int = -1,
+    frame_b: int = -1,
+) -> PairGeometry | None:
     """Robust essential matrix (USAC_MAGSAC) on normalised coordinates, then the relative pose.
 
     Returns None when the pair fails the paper's thresholds (inliers, inlier ratio)."""
@@ -172,8 +182,15 @@ def robust_rotation_mean(Rk: np.ndarray, w: np.ndarray, iters: int = 20, c_deg: 
     return R
 
 
-def solve_scale_translation(R: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.ndarray, w: np.ndarray,
-                            estimate_scale: bool = True, iters: int = 20) -> tuple[float, np.ndarray]:
+def solve_scale_translation(
+    R: np.ndarray,
+    U: np.ndarray,
+    Ca: np.ndarray,
+    Cb: np.ndarray,
+    w: np.ndarray,
+    estimate_scale: bool = True,
+    iters: int = 20,
+) -> tuple[float, np.ndarray]:
     """``[u]× (s R C_b + t) = [u]× C_a`` stacked over pairs, weighted IRLS (Cauchy on the angle)."""
     if len(U) < 2:
         raise CoarseAlignmentError(f"{len(U)} verified pair(s): at least 2 non-parallel baselines are needed")
@@ -205,8 +222,9 @@ def solve_scale_translation(R: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np
     return s, t
 
 
-def refine_sim3(S0: Sim3, Rk: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.ndarray, w: np.ndarray,
-                estimate_scale: bool = True) -> Sim3:
+def refine_sim3(
+    S0: Sim3, Rk: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.ndarray, w: np.ndarray, estimate_scale: bool = True
+) -> Sim3:
     """Joint robust least squares (Cauchy) over (ω, t, log s) around S0: rotation residuals
     log(R_kᵀ R) and direction residuals u_k × normalise(s R C_b + t − C_a), weighted by √w_k."""
     from scipy.optimize import least_squares
@@ -240,8 +258,9 @@ def rotation_consensus(Rk: np.ndarray, w: np.ndarray, thresh_deg: float) -> np.n
     return np.nonzero(agree[best])[0]
 
 
-def direction_consensus(R: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.ndarray, w: np.ndarray,
-                        thresh_deg: float, estimate_scale: bool) -> np.ndarray:
+def direction_consensus(
+    R: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.ndarray, w: np.ndarray, thresh_deg: float, estimate_scale: bool
+) -> np.ndarray:
     """Pairs consistent with the best (s, t) hypothesis from every two pairs (minimal sample: 4 unknowns)."""
     n = len(U)
     best, best_score = np.arange(n), -1.0
@@ -260,9 +279,15 @@ def direction_consensus(R: np.ndarray, U: np.ndarray, Ca: np.ndarray, Cb: np.nda
     return best
 
 
-def estimate_sim3(pairs: list[PairGeometry], T_A_cams: dict[int, np.ndarray], T_B_cams: dict[int, np.ndarray],
-                  estimate_scale: bool = True, keep: int | None = None, rot_thresh_deg: float = 2.0,
-                  dir_thresh_deg: float = 5.0) -> tuple[Sim3, dict]:
+def estimate_sim3(
+    pairs: list[PairGeometry],
+    T_A_cams: dict[int, np.ndarray],
+    T_B_cams: dict[int, np.ndarray],
+    estimate_scale: bool = True,
+    keep: int | None = None,
+    rot_thresh_deg: float = 2.0,
+    dir_thresh_deg: float = 5.0,
+) -> tuple[Sim3, dict]:
     """Consensus over pairs, closed-form initialisation, then joint refinement; returns S_B_to_A and
     diagnostics. `keep`: at most this many consistent pairs (most inliers first) enter the estimate."""
     if len(pairs) < 2:
@@ -283,8 +308,11 @@ def estimate_sim3(pairs: list[PairGeometry], T_A_cams: dict[int, np.ndarray], T_
     S_init = Sim3(s0, R0, t0)
     S = refine_sim3(S_init, Rk, U, Ca, Cb, w, estimate_scale)
     spread = [rotation_angle_deg(R, S.R) for R in Rk]
-    return S, {"closed_form": S_init.to_json(), "pair_rotation_spread_deg_median": float(np.median(spread)),
-               "used_pairs": used}
+    return S, {
+        "closed_form": S_init.to_json(),
+        "pair_rotation_spread_deg_median": float(np.median(spread)),
+        "used_pairs": used,
+    }
 
 
 # --------------------------------------------------------------------------- stage
@@ -298,7 +326,9 @@ def scene_has_metric_depth(scene, agents) -> bool:
         return False
 
 
-def main(scene, conf: dict | str = DEFAULT_CONF, agents: tuple[str, str] = ("A", "B"), progress: bool = False) -> CoarseResult:
+def main(
+    scene, conf: dict | str = DEFAULT_CONF, agents: tuple[str, str] = ("A", "B"), progress: bool = False
+) -> CoarseResult:
     """Coarse S_B_to_A for one scene (a coquad.dataset.Scene); reads only public data."""
     from tqdm import tqdm
 
@@ -311,19 +341,23 @@ def main(scene, conf: dict | str = DEFAULT_CONF, agents: tuple[str, str] = ("A",
         traj = scene.poses(ag)
         K[ag] = np.asarray(scene.camera(ag).K, float)
         T_cams[ag] = {int(i): traj.pose(int(i)).matrix() for i in idx}
-        feats[ag] = {int(i): extract_features(scene.rgb(ag, int(i)), conf)
-                     for i in tqdm(idx, desc=f"coarse: features {ag}", leave=False, disable=not progress)}
+        feats[ag] = {
+            int(i): extract_features(scene.rgb(ag, int(i)), conf)
+            for i in tqdm(idx, desc=f"coarse: features {ag}", leave=False, disable=not progress)
+        }
     # retrieval: every cross pair, ranked by mutual ratio-test matches
     cands = []
-    for ia, (ka, da) in tqdm(feats[a_name].items(), desc="coarse: matching", leave=False, disable=not progress):
-        for ib, (kb, db) in feats[b_name].items():
+    for ia, (_ka, da) in tqdm(feats[a_name].items(), desc="coarse: matching", leave=False, disable=not progress):
+        for ib, (_kb, db) in feats[b_name].items():
             m = match_descriptors(da, db, conf["ratio_test"])
             if len(m) >= conf["min_inliers"]:
                 cands.append((len(m), ia, ib, m))
     cands.sort(key=lambda c: -c[0])
     verified = []
-    for nm, ia, ib, m in cands[: conf["candidate_pairs"]]:
-        pg = verify_pair(feats[a_name][ia][0][m[:, 0]], feats[b_name][ib][0][m[:, 1]], K[a_name], K[b_name], conf, ia, ib)
+    for _nm, ia, ib, m in cands[: conf["candidate_pairs"]]:
+        pg = verify_pair(
+            feats[a_name][ia][0][m[:, 0]], feats[b_name][ib][0][m[:, 1]], K[a_name], K[b_name], conf, ia, ib
+        )
         if pg is not None:
             verified.append(pg)
     verified.sort(key=lambda p: -p.num_inliers)
@@ -332,7 +366,19 @@ def main(scene, conf: dict | str = DEFAULT_CONF, agents: tuple[str, str] = ("A",
         est_scale = not scene_has_metric_depth(scene, agents)
     S, diag = estimate_sim3(verified, T_cams[a_name], T_cams[b_name], bool(est_scale), keep=conf["keep_pairs"])
     kept = diag.pop("used_pairs")
-    stats = {"candidate_pairs": len(cands), "verified_pairs": len(verified), "kept_pairs": len(kept),
-             "pairs": [{"frame_a": p.frame_a, "frame_b": p.frame_b, "inliers": p.num_inliers,
-                        "inlier_ratio": round(p.inlier_ratio, 3)} for p in kept], **diag}
+    stats = {
+        "candidate_pairs": len(cands),
+        "verified_pairs": len(verified),
+        "kept_pairs": len(kept),
+        "pairs": [
+            {
+                "frame_a": p.frame_a,
+                "frame_b": p.frame_b,
+                "inliers": p.num_inliers,
+                "inlier_ratio": round(p.inlier_ratio, 3),
+            }
+            for p in kept
+        ],
+        **diag,
+    }
     return CoarseResult(S, kept, stats)

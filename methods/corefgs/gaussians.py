@@ -48,19 +48,19 @@ class GaussianMap:
     """N Gaussians in one frame. Arrays are cast to their dtypes on construction and the shapes
     are checked then; `validate()` adds the value checks (finite, unit quaternions)."""
 
-    means: np.ndarray           # (N, 3) float32, metres, in frame `frame`
-    quats_wxyz: np.ndarray      # (N, 4) float32, unit
-    log_scales: np.ndarray      # (N, 3) float32
+    means: np.ndarray  # (N, 3) float32, metres, in frame `frame`
+    quats_wxyz: np.ndarray  # (N, 4) float32, unit
+    log_scales: np.ndarray  # (N, 3) float32
     opacity_logits: np.ndarray  # (N,) float32; opacity = sigmoid
-    colors: np.ndarray          # (N, 3) float32 RGB in [0, 1]
+    colors: np.ndarray  # (N, 3) float32 RGB in [0, 1]
     instance_feats: np.ndarray  # (N, 6) float32 (zeros when not learned)
-    leaf_ids: np.ndarray        # (N,) int32, -1 = unassigned
+    leaf_ids: np.ndarray  # (N,) int32, -1 = unassigned
     frame: str = "local"
 
     def __post_init__(self) -> None:
         for name in _FLOAT_FIELDS:
             setattr(self, name, _as_array(getattr(self, name), np.float32, name))
-        ids = getattr(self, "leaf_ids")
+        ids = self.leaf_ids
         ids64 = _as_array(ids, np.int64, "leaf_ids")
         if ids64.size and (ids64.min() < -1 or ids64.max() > np.iinfo(np.int32).max):
             raise GaussianMapError("leaf_ids must be -1 (unassigned) or non-negative int32 ids")
@@ -71,13 +71,22 @@ class GaussianMap:
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
-    def empty(cls, frame: str = "local") -> "GaussianMap":
+    def empty(cls, frame: str = "local") -> GaussianMap:
         return cls.from_arrays(np.zeros((0, 3), np.float32), frame=frame)
 
     @classmethod
-    def from_arrays(cls, means: Any, *, quats_wxyz: Any = None, log_scales: Any = None,
-                    opacity_logits: Any = None, colors: Any = None, instance_feats: Any = None,
-                    leaf_ids: Any = None, frame: str = "local") -> "GaussianMap":
+    def from_arrays(
+        cls,
+        means: Any,
+        *,
+        quats_wxyz: Any = None,
+        log_scales: Any = None,
+        opacity_logits: Any = None,
+        colors: Any = None,
+        instance_feats: Any = None,
+        leaf_ids: Any = None,
+        frame: str = "local",
+    ) -> GaussianMap:
         """A map from means with defaults for the rest: identity rotation, scale 1 cm,
         opacity 0.5, grey, zero instance features, unassigned leaves."""
         means = _as_array(means, np.float32, "means")
@@ -113,8 +122,9 @@ class GaussianMap:
         for name in _FLOAT_FIELDS:
             a = getattr(self, name)
             if not isinstance(a, np.ndarray) or a.dtype != np.float32:
-                raise GaussianMapError(f"{name} must be a float32 numpy array, got "
-                                       f"{getattr(a, 'dtype', type(a).__name__)}")
+                raise GaussianMapError(
+                    f"{name} must be a float32 numpy array, got {getattr(a, 'dtype', type(a).__name__)}"
+                )
         if not isinstance(self.leaf_ids, np.ndarray) or self.leaf_ids.dtype != np.int32:
             raise GaussianMapError("leaf_ids must be an int32 numpy array")
         self._check_shapes()
@@ -133,7 +143,7 @@ class GaussianMap:
                 raise GaussianMapError("leaf_ids must be -1 (unassigned) or non-negative")
 
     # ------------------------------------------------------------------ selection and frames
-    def subset(self, idx: Any) -> "GaussianMap":
+    def subset(self, idx: Any) -> GaussianMap:
         """The Gaussians selected by an index array, slice or boolean mask (copies)."""
         if isinstance(idx, np.ndarray) and idx.dtype == bool and idx.shape != (len(self),):
             raise GaussianMapError(f"a boolean mask must have shape ({len(self)},), got {idx.shape}")
@@ -145,18 +155,20 @@ class GaussianMap:
             parts = {k: v[None] for k, v in parts.items()}
         return GaussianMap(**parts, frame=self.frame)
 
-    def concat(self, *others: "GaussianMap") -> "GaussianMap":
+    def concat(self, *others: GaussianMap) -> GaussianMap:
         """A method: this map followed by `others`, all in the same frame (refused otherwise,
         since mixing frames silently is the bug this field exists to catch)."""
         for o in others:
             if o.frame != self.frame:
-                raise GaussianMapError(f"cannot concatenate maps in frames {self.frame!r} and {o.frame!r}; "
-                                       "transform one first")
+                raise GaussianMapError(
+                    f"cannot concatenate maps in frames {self.frame!r} and {o.frame!r}; transform one first"
+                )
         maps = (self, *others)
-        return GaussianMap(**{name: np.concatenate([getattr(m, name) for m in maps]) for name in _FIELDS},
-                           frame=self.frame)
+        return GaussianMap(
+            **{name: np.concatenate([getattr(m, name) for m in maps]) for name in _FIELDS}, frame=self.frame
+        )
 
-    def transformed(self, S: Any, frame: str) -> "GaussianMap":
+    def transformed(self, S: Any, frame: str) -> GaussianMap:
         """The map moved by the similarity `S` (a coquad.geometry.Sim3 or SE3) into `frame`.
 
         μ' = s R μ + t; q' = q_R ⊗ q (so R(q') = R R(q)); log scales + log s, i.e. the
@@ -196,7 +208,7 @@ class GaussianMap:
         atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
-    def load_npz(cls, path: str | Path) -> "GaussianMap":
+    def load_npz(cls, path: str | Path) -> GaussianMap:
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -244,14 +256,19 @@ class GaussianMap:
         for i, k in enumerate(_INS_NAMES):
             rec[k] = self.instance_feats[:, i]
         rec["leaf_id"] = self.leaf_ids
-        header = ["ply", "format binary_little_endian 1.0", "comment coquad GaussianMap",
-                  f"comment frame {self.frame}", f"element vertex {n}"]
+        header = [
+            "ply",
+            "format binary_little_endian 1.0",
+            "comment coquad GaussianMap",
+            f"comment frame {self.frame}",
+            f"element vertex {n}",
+        ]
         header += [f"property {'int' if name == 'leaf_id' else 'float'} {name}" for name in _PLY_NAMES]
         header.append("end_header")
         atomic_write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + rec.tobytes())
 
     @classmethod
-    def load_ply(cls, path: str | Path, frame: str | None = None) -> "GaussianMap":
+    def load_ply(cls, path: str | Path, frame: str | None = None) -> GaussianMap:
         """Read a binary little-endian 3DGS PLY by property name (any order, any scalar type).
 
         Our own files and Inria / OpenGaussian ones load: `f_rest_*`, normals and `red green blue`
@@ -267,8 +284,22 @@ class GaussianMap:
             raise GaussianMapError(f"{path}: unreadable ({e})") from None
         rec, comments = _read_ply_vertices(data, path)
         names = rec.dtype.names
-        need = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
-                "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+        need = [
+            "x",
+            "y",
+            "z",
+            "f_dc_0",
+            "f_dc_1",
+            "f_dc_2",
+            "opacity",
+            "scale_0",
+            "scale_1",
+            "scale_2",
+            "rot_0",
+            "rot_1",
+            "rot_2",
+            "rot_3",
+        ]
         missing = [k for k in need if k not in names]
         if missing:
             raise GaussianMapError(f"{path}: not a 3DGS PLY (vertex lacks {', '.join(missing)})")
@@ -284,8 +315,9 @@ class GaussianMap:
         quats = col("rot_0", "rot_1", "rot_2", "rot_3")
         if not _is_ours(comments) and n:
             # Inria checkpoints store unnormalised quaternions (normalised at use); we store unit ones.
-            quats = (quats / np.linalg.norm(quats.astype(np.float64), axis=1, keepdims=True).clip(1e-30)
-                     ).astype(np.float32)
+            quats = (quats / np.linalg.norm(quats.astype(np.float64), axis=1, keepdims=True).clip(1e-30)).astype(
+                np.float32
+            )
         gmap = cls(
             means=col("x", "y", "z"),
             quats_wxyz=quats,
@@ -302,13 +334,45 @@ class GaussianMap:
 
 # ---------------------------------------------------------------------- PLY internals
 _INS_NAMES = ("ins_feat_r", "ins_feat_g", "ins_feat_b", "ins_feat_r2", "ins_feat_g2", "ins_feat_b2")
-_PLY_NAMES = ("x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
-              "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", *_INS_NAMES, "leaf_id")
+_PLY_NAMES = (
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "f_dc_0",
+    "f_dc_1",
+    "f_dc_2",
+    "opacity",
+    "scale_0",
+    "scale_1",
+    "scale_2",
+    "rot_0",
+    "rot_1",
+    "rot_2",
+    "rot_3",
+    *_INS_NAMES,
+    "leaf_id",
+)
 _PLY_DTYPE = np.dtype([(k, "<i4" if k == "leaf_id" else "<f4") for k in _PLY_NAMES])
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "<i2", "int16": "<i2",
-    "ushort": "<u2", "uint16": "<u2", "int": "<i4", "int32": "<i4", "uint": "<u4", "uint32": "<u4",
-    "float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "<i2",
+    "int16": "<i2",
+    "ushort": "<u2",
+    "uint16": "<u2",
+    "int": "<i4",
+    "int32": "<i4",
+    "uint": "<u4",
+    "uint32": "<u4",
+    "float": "<f4",
+    "float32": "<f4",
+    "double": "<f8",
+    "float64": "<f8",
 }
 
 
@@ -356,8 +420,9 @@ def _read_ply_vertices(data: bytes, path: Path) -> tuple[np.ndarray, list[str]]:
     _, n, props = elements[0]
     dtype = np.dtype(props)
     if len(data) - body < n * dtype.itemsize:
-        raise GaussianMapError(f"{path}: truncated PLY ({len(data) - body} bytes of data for {n} vertices "
-                               f"of {dtype.itemsize} bytes)")
+        raise GaussianMapError(
+            f"{path}: truncated PLY ({len(data) - body} bytes of data for {n} vertices of {dtype.itemsize} bytes)"
+        )
     return np.frombuffer(data, dtype=dtype, count=n, offset=body).copy(), comments
 
 

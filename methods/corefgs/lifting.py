@@ -32,8 +32,8 @@ from coquad.geometry import project_points, transform_points
 
 confs = {
     "default": {
-        "frame_stride": 2,          # every 2nd mapping frame is lifted
-        "depth_tol_m": 0.03,        # visibility: |z − depth| < tol + rel·z
+        "frame_stride": 2,  # every 2nd mapping frame is lifted
+        "depth_tol_m": 0.03,  # visibility: |z − depth| < tol + rel·z
         "depth_tol_rel": 0.02,
         "min_segment_gaussians": 8,
         "min_overlap": 0.5,
@@ -58,8 +58,16 @@ class FrameProjection:
     segment: np.ndarray
 
 
-def project_visible(means_L: np.ndarray, T_L_C: np.ndarray, K: np.ndarray, depth_m: np.ndarray,
-                    segments: np.ndarray, tol_m: float, tol_rel: float, frame: int = -1) -> FrameProjection:
+def project_visible(
+    means_L: np.ndarray,
+    T_L_C: np.ndarray,
+    K: np.ndarray,
+    depth_m: np.ndarray,
+    segments: np.ndarray,
+    tol_m: float,
+    tol_rel: float,
+    frame: int = -1,
+) -> FrameProjection:
     """The Gaussians whose means project inside the image and agree with its depth (OpenCV
     pinhole, pixel centres at integers), with the segment id under each."""
     H, W = depth_m.shape
@@ -78,8 +86,19 @@ def project_frames(means_L: np.ndarray, scene, agent: str, frames: list[int], co
     """`project_visible` for each frame of a coquad.dataset.Scene agent."""
     K = np.asarray(scene.camera(agent).K, float)
     traj = scene.poses(agent)
-    return [project_visible(means_L, traj.pose(i).matrix(), K, scene.depth_m(agent, i), scene.masks2d(agent, i),
-                            conf["depth_tol_m"], conf["depth_tol_rel"], i) for i in frames]
+    return [
+        project_visible(
+            means_L,
+            traj.pose(i).matrix(),
+            K,
+            scene.depth_m(agent, i),
+            scene.masks2d(agent, i),
+            conf["depth_tol_m"],
+            conf["depth_tol_rel"],
+            i,
+        )
+        for i in frames
+    ]
 
 
 def lift_segments(num_gaussians: int, projections: list[FrameProjection], conf: dict) -> np.ndarray:

@@ -39,9 +39,9 @@ if TYPE_CHECKING:
 
 confs = {
     "default": {
-        "keyframe_stride": 4,      # every 4th mapping frame seeds and supervises the map
-        "pixel_stride": 4,         # 640×480 → one Gaussian per 4×4 pixel block
-        "voxel_m": 0.02,           # de-duplication grid
+        "keyframe_stride": 4,  # every 4th mapping frame seeds and supervises the map
+        "pixel_stride": 4,  # 640×480 → one Gaussian per 4×4 pixel block
+        "voxel_m": 0.02,  # de-duplication grid
         "max_depth_m": 8.0,
         "opacity_init": 0.8,
         # flatten each seed along its depth normal to 0.1·σ (None: isotropic blobs, SplaTAM's).
@@ -50,24 +50,31 @@ confs = {
         "surfel_thickness": 0.1,
         # 100 iterations at 128 px wide (150 at 160 before): on train T01–T03 the registration
         # after L_CAA was the same (mean 0.124° / 0.057° against 0.123° / 0.051°) in 45 % of the time
-        "render_width": 128,       # refinement renders at 128 px wide (128×96 for 640×480 input)
+        "render_width": 128,  # refinement renders at 128 px wide (128×96 for 640×480 input)
         "iters": 100,
         "lambda_depth": 0.5,
         "lr": {"colors": 2.5e-3 * 4, "opacity_logits": 0.05, "log_scales": 1e-3 * 4, "instance_feats": 1e-2},
-        "instance_weight": 0.2,    # weight of the instance-feature losses beside the photometric ones
-        "cohesion_weight": 0.1,    # OpenGaussian: L = L_sep + 0.1·L_coh
+        "instance_weight": 0.2,  # weight of the instance-feature losses beside the photometric ones
+        "cohesion_weight": 0.1,  # OpenGaussian: L = L_sep + 0.1·L_coh
         "prune_opacity": 0.005,
-        "k1": 32,                  # coarse (root) clusters
-        "k2": 5,                   # fine clusters per root (OpenGaussian ScanNet setting)
-        "pos_weight": 0.5,         # weight of xyz beside the feature in the coarse k-means
+        "k1": 32,  # coarse (root) clusters
+        "k2": 5,  # fine clusters per root (OpenGaussian ScanNet setting)
+        "pos_weight": 0.5,  # weight of xyz beside the feature in the coarse k-means
         "min_leaf_gaussians": 20,
-        "leaves": "lifted",        # "lifted": multi-view lifting of masks2d (lifting.py); "codebook": OpenGaussian's
-        "lifting": "default",      # a lifting.confs name
+        "leaves": "lifted",  # "lifted": multi-view lifting of masks2d (lifting.py); "codebook": OpenGaussian's
+        "lifting": "default",  # a lifting.confs name
         "seed": 0,
     },
 }
-confs["fast"] = {**confs["default"], "keyframe_stride": 8, "pixel_stride": 8, "iters": 40, "k1": 16,
-                 "render_width": 120, "lifting": "fast"}
+confs["fast"] = {
+    **confs["default"],
+    "keyframe_stride": 8,
+    "pixel_stride": 8,
+    "iters": 40,
+    "k1": 16,
+    "render_width": 120,
+    "lifting": "fast",
+}
 DEFAULT_CONF = "default"
 
 
@@ -86,8 +93,9 @@ class LocalMap:
 # --------------------------------------------------------------------------- seeding
 
 
-def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: int, max_depth: float,
-                with_normals: bool = False):
+def backproject(
+    depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: int, max_depth: float, with_normals: bool = False
+):
     """Points (M, 3) in the local frame, their depth z and pixel indices (v, u) at `stride`; with
     `with_normals` also unit surface normals (M, 3) in the local frame, facing the camera, from the
     cross product of the depth map's central differences ±stride (NaN rows where a neighbour is
@@ -112,7 +120,7 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, T_L_C: np.ndarray, stride: i
         n_C /= np.maximum(np.linalg.norm(n_C, axis=-1, keepdims=True), 1e-12)
         smooth = np.all([(zk > 0.05) & (np.abs(zk - z) < 0.1 * z) for zk in zs], axis=0)
         n_C[~smooth] = np.nan
-        flip = np.sum(n_C * p_grid, axis=-1) > 0   # face the camera (at the origin of its frame)
+        flip = np.sum(n_C * p_grid, axis=-1) > 0  # face the camera (at the origin of its frame)
         n_C[flip] *= -1
         n_C = n_C[ok]
     v, u, z, p_C = v[ok], u[ok], z[ok], p_grid[ok]
@@ -135,8 +143,14 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
     thin = conf.get("surfel_thickness")
     P, Z, RGB, N = [], [], [], []
     for i in keyframes:
-        got = backproject(scene.depth_m(agent, i), K, traj.pose(i).matrix(), conf["pixel_stride"],
-                          conf["max_depth_m"], with_normals=bool(thin))
+        got = backproject(
+            scene.depth_m(agent, i),
+            K,
+            traj.pose(i).matrix(),
+            conf["pixel_stride"],
+            conf["max_depth_m"],
+            with_normals=bool(thin),
+        )
         pts, z, vu = got[:3]
         rgb = scene.rgb(agent, i)
         P.append(pts)
@@ -164,14 +178,19 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
         log_scales[flat, 2] += math.log(thin)
     o = conf["opacity_init"]
     return GaussianMap.from_arrays(
-        P, quats_wxyz=quats, log_scales=log_scales,
-        opacity_logits=np.full(len(P), math.log(o / (1 - o)), np.float32), colors=RGB, frame=f"local_{agent}")
+        P,
+        quats_wxyz=quats,
+        log_scales=log_scales,
+        opacity_logits=np.full(len(P), math.log(o / (1 - o)), np.float32),
+        colors=RGB,
+        frame=f"local_{agent}",
+    )
 
 
 # --------------------------------------------------------------------------- refinement
 
 
-def _instance_losses(feat: "torch.Tensor", seg: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor"]:
+def _instance_losses(feat: torch.Tensor, seg: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """OpenGaussian eq. 1 (intra-mask cohesion) and eq. 2 (inter-mask separation) on one view.
 
     feat: (H, W, 6) rendered instance features; seg: (H, W) segment ids, 0 = no segment."""
@@ -200,8 +219,9 @@ def _downsample_nearest(img: np.ndarray, w: int, h: int) -> np.ndarray:
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_NEAREST)
 
 
-def refine_map(gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf: dict,
-               progress: bool = False) -> tuple[GaussianMap, dict]:
+def refine_map(
+    gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf: dict, progress: bool = False
+) -> tuple[GaussianMap, dict]:
     """Adam over colours, opacities, scales and instance features (means and rotations fixed)."""
     import cv2
     import torch
@@ -220,8 +240,14 @@ def refine_map(gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf:
         d = scene.depth_m(agent, i)
         d = _downsample_nearest(np.where(np.isfinite(d), d, 0).astype(np.float32), c.width, c.height)
         seg = _downsample_nearest(scene.masks2d(agent, i).astype(np.int32), c.width, c.height)
-        views.append((c, torch.from_numpy(rgb.astype(np.float32) / 255), torch.from_numpy(d),
-                      torch.from_numpy(seg.astype(np.int64))))
+        views.append(
+            (
+                c,
+                torch.from_numpy(rgb.astype(np.float32) / 255),
+                torch.from_numpy(d),
+                torch.from_numpy(seg.astype(np.int64)),
+            )
+        )
     means = torch.from_numpy(gmap.means)
     quats = torch.from_numpy(gmap.quats_wxyz)
     gen = np.random.default_rng(conf["seed"] + 1)
@@ -235,7 +261,7 @@ def refine_map(gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf:
     from tqdm import tqdm
 
     losses = []
-    for it in tqdm(range(conf["iters"]), desc=f"map {agent}: refine", leave=False, disable=not progress):
+    for _it in tqdm(range(conf["iters"]), desc=f"map {agent}: refine", leave=False, disable=not progress):
         c, rgb, d, seg = views[int(rng.integers(len(views)))]
         feats = torch.cat([params["colors"], params["instance_feats"]], dim=1)
         out = render(means, quats, params["log_scales"], params["opacity_logits"], feats, c)
@@ -250,13 +276,23 @@ def refine_map(gmap: GaussianMap, scene, agent: str, keyframes: list[int], conf:
         with torch.no_grad():
             params["colors"].clamp_(0, 1)
         losses.append(float(loss.detach()))
-    out_map = GaussianMap(gmap.means, gmap.quats_wxyz, params["log_scales"].detach().numpy(),
-                          params["opacity_logits"].detach().numpy(), params["colors"].detach().numpy(),
-                          params["instance_feats"].detach().numpy(), gmap.leaf_ids, gmap.frame)
+    out_map = GaussianMap(
+        gmap.means,
+        gmap.quats_wxyz,
+        params["log_scales"].detach().numpy(),
+        params["opacity_logits"].detach().numpy(),
+        params["colors"].detach().numpy(),
+        params["instance_feats"].detach().numpy(),
+        gmap.leaf_ids,
+        gmap.frame,
+    )
     keep = np.nonzero(out_map.opacities >= conf["prune_opacity"])[0]
     out_map = out_map.subset(keep)
-    return out_map, {"loss_first": losses[0] if losses else None, "loss_last": float(np.mean(losses[-10:])) if losses else None,
-                     "pruned": int(len(gmap) - len(keep))}
+    return out_map, {
+        "loss_first": losses[0] if losses else None,
+        "loss_last": float(np.mean(losses[-10:])) if losses else None,
+        "pruned": int(len(gmap) - len(keep)),
+    }
 
 
 # --------------------------------------------------------------------------- leaves
@@ -307,7 +343,12 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
         gmap.leaf_ids = lifting.main(gmap, scene, agent, conf.get("lifting", "default"))
     else:
         gmap.leaf_ids = cluster_leaves(gmap, conf)
-    stats = {"seeded": len(seeded), "gaussians": len(gmap), "keyframes": len(keyframes),
-             "leaves": int(len(np.unique(gmap.leaf_ids[gmap.leaf_ids >= 0]))),
-             "seconds": {"seed": t1 - t0, "refine": t2 - t1, "leaves": time.time() - t2}, **rstats}
+    stats = {
+        "seeded": len(seeded),
+        "gaussians": len(gmap),
+        "keyframes": len(keyframes),
+        "leaves": int(len(np.unique(gmap.leaf_ids[gmap.leaf_ids >= 0]))),
+        "seconds": {"seed": t1 - t0, "refine": t2 - t1, "leaves": time.time() - t2},
+        **rstats,
+    }
     return LocalMap(agent, gmap, keyframes, stats)

@@ -36,30 +36,79 @@ EXTRA_RELATIONS = ("between", "closest_to", "farthest_from")
 
 #: Paraphrases mapped onto relation names, in addition to every `RELATIONS[name].phrases`.
 EXTRA_PHRASES: dict[str, tuple[str, ...]] = {
-    "left_of": ("on the left of", "to the left side of", "on the left hand side of", "to the left hand side of",
-                "left hand side of", "at the left of", "on the lefthand side of", "leftward of",
-                "on the left", "to the left", "on the left side"),
-    "right_of": ("on the right of", "to the right side of", "on the right hand side of", "to the right hand side of",
-                 "right hand side of", "at the right of", "on the righthand side of", "rightward of",
-                 "on the right", "to the right", "on the right side"),
+    "left_of": (
+        "on the left of",
+        "to the left side of",
+        "on the left hand side of",
+        "to the left hand side of",
+        "left hand side of",
+        "at the left of",
+        "on the lefthand side of",
+        "leftward of",
+        "on the left",
+        "to the left",
+        "on the left side",
+    ),
+    "right_of": (
+        "on the right of",
+        "to the right side of",
+        "on the right hand side of",
+        "to the right hand side of",
+        "right hand side of",
+        "at the right of",
+        "on the righthand side of",
+        "rightward of",
+        "on the right",
+        "to the right",
+        "on the right side",
+    ),
     "in_front_of": ("in the front of", "at the front of", "ahead of", "in front"),
     "behind": ("at the back of", "in the back of", "beyond", "back behind"),
     "on": ("on the top of", "atop", "upon", "onto", "on to", "on top"),
     "above": ("up above", "hanging above", "hanging over", "higher up above"),
     "beneath": ("under neath", "down below", "lower down below"),
     "inside": ("inside of", "within", "in the inside of", "contained in", "stored in"),
-    "next_to": ("by", "alongside", "adjacent to", "near to", "nearby", "besides", "at the side of",
-                "by the side of", "close by", "closely to", "right by", "neighbouring", "neighboring"),
+    "next_to": (
+        "by",
+        "alongside",
+        "adjacent to",
+        "near to",
+        "nearby",
+        "besides",
+        "at the side of",
+        "by the side of",
+        "close by",
+        "closely to",
+        "right by",
+        "neighbouring",
+        "neighboring",
+    ),
     "far_from": ("distant from", "a long way from", "away from", "far off from"),
     "higher_than": ("placed higher than",),
     "lower_than": ("placed lower than",),
     "bigger_than": ("greater than", "huger than"),
     "smaller_than": ("tinier than", "littler than"),
     "between": ("between", "in between", "in the middle between"),
-    "closest_to": ("closest to", "nearest to", "closest", "nearest", "the closest to", "the nearest to",
-                   "most near to", "nearest the", "closest by"),
-    "farthest_from": ("farthest from", "furthest from", "farthest away from", "furthest away from",
-                      "most distant from", "farthest", "furthest"),
+    "closest_to": (
+        "closest to",
+        "nearest to",
+        "closest",
+        "nearest",
+        "the closest to",
+        "the nearest to",
+        "most near to",
+        "nearest the",
+        "closest by",
+    ),
+    "farthest_from": (
+        "farthest from",
+        "furthest from",
+        "farthest away from",
+        "furthest away from",
+        "most distant from",
+        "farthest",
+        "furthest",
+    ),
 }
 
 
@@ -79,28 +128,143 @@ LEXICON: dict[tuple[str, ...], str] = _build_lexicon()
 _MAX_PHRASE = max(len(k) for k in LEXICON)
 
 #: Words that describe an object rather than name its class.
-COLOURS = frozenset("red green blue yellow white black grey gray brown orange purple pink beige cream navy teal "
-                    "tan golden gold silver dark light violet turquoise maroon".split())
+COLOURS = frozenset(
+    [
+        "red",
+        "green",
+        "blue",
+        "yellow",
+        "white",
+        "black",
+        "grey",
+        "gray",
+        "brown",
+        "orange",
+        "purple",
+        "pink",
+        "beige",
+        "cream",
+        "navy",
+        "teal",
+        "tan",
+        "golden",
+        "gold",
+        "silver",
+        "dark",
+        "light",
+        "violet",
+        "turquoise",
+        "maroon",
+    ]
+)
 ATTRIBUTE_WORDS = COLOURS | frozenset(
-    "wooden wood metal metallic glass plastic leather fabric ceramic marble stone velvet steel "
-    "big large small little tiny tall short huge long wide narrow round square rectangular striped "
-    "patterned plain open closed empty old new modern bright pale colourful colorful".split())
+    [
+        "wooden",
+        "wood",
+        "metal",
+        "metallic",
+        "glass",
+        "plastic",
+        "leather",
+        "fabric",
+        "ceramic",
+        "marble",
+        "stone",
+        "velvet",
+        "steel",
+        "big",
+        "large",
+        "small",
+        "little",
+        "tiny",
+        "tall",
+        "short",
+        "huge",
+        "long",
+        "wide",
+        "narrow",
+        "round",
+        "square",
+        "rectangular",
+        "striped",
+        "patterned",
+        "plain",
+        "open",
+        "closed",
+        "empty",
+        "old",
+        "new",
+        "modern",
+        "bright",
+        "pale",
+        "colourful",
+        "colorful",
+    ]
+)
 #: Class names that begin with an attribute word and must stay whole (the generator's "small plant").
 COMPOUND_NOUNS = frozenset({"small plant"})
 
-_DETERMINERS = frozenset("the a an this that these those some any my your its their".split())
+_DETERMINERS = frozenset(
+    ["the", "a", "an", "this", "that", "these", "those", "some", "any", "my", "your", "its", "their"]
+)
 #: Words between a target and its relation phrase ("the mug that is sitting right on …").
 _FILLERS = frozenset(
-    "that which who is are was be being it located sitting standing placed positioned situated lying resting "
-    "hanging kept stored found set put seated mounted there here directly just immediately right exactly "
-    "somewhere currently the a an".split())
-_IRREGULAR_PLURALS = {"shelves": "shelf", "knives": "knife", "leaves": "leaf", "people": "person",
-                      "mice": "mouse", "children": "child", "wolves": "wolf"}
+    [
+        "that",
+        "which",
+        "who",
+        "is",
+        "are",
+        "was",
+        "be",
+        "being",
+        "it",
+        "located",
+        "sitting",
+        "standing",
+        "placed",
+        "positioned",
+        "situated",
+        "lying",
+        "resting",
+        "hanging",
+        "kept",
+        "stored",
+        "found",
+        "set",
+        "put",
+        "seated",
+        "mounted",
+        "there",
+        "here",
+        "directly",
+        "just",
+        "immediately",
+        "right",
+        "exactly",
+        "somewhere",
+        "currently",
+        "the",
+        "a",
+        "an",
+    ]
+)
+_IRREGULAR_PLURALS = {
+    "shelves": "shelf",
+    "knives": "knife",
+    "leaves": "leaf",
+    "people": "person",
+    "mice": "mouse",
+    "children": "child",
+    "wolves": "wolf",
+}
 
-_VIEW = (r"(?:looking |as seen |seen |viewed )?(?:from|in) (?:here|this view|this viewpoint|my view|my viewpoint|"
-         r"my point of view|my perspective|your view|your perspective|the current view|this angle|this position|"
-         r"this camera|the camera|where i stand|where i am|where you are|where you stand|this side|"
-         r"the robot's view|the robots view|this image|the image|this picture|view)")
+_VIEW = (
+    r"(?:looking |as seen |seen |viewed )?(?:from|in) (?:here|this view|this viewpoint|my view|my viewpoint|"
+    r"my point of view|my perspective|your view|your perspective|the current view|this angle|this position|"
+    r"this camera|the camera|where i stand|where i am|where you are|where you stand|this side|"
+    r"the robot's view|the robots view|this image|the image|this picture|view)"
+)
 _VIEW_PREFIX = re.compile(r"^\s*" + _VIEW + r"\s*,?\s*")
 _VIEW_CLAUSE = re.compile(r"(?:^|,)\s*" + _VIEW + r"\s*(?:,|$)")
 _VIEW_SUFFIX = re.compile(r"\s*,?\s*" + _VIEW + r"\s*$")
@@ -109,7 +273,8 @@ _COMMAND = re.compile(
     r"(?:find|show|locate|highlight|segment|select|detect|identify|mark|get|give|pick|grab|fetch|"
     r"point to|point at|point out|look for|search for|ground|where is|where are|where's|"
     r"i am looking for|i'm looking for|i want|i need|i mean|which one of|which of|which one|which|"
-    r"what is|what's|what|is there|there is|it is|it's)(?: me| us)?(?: please)?\b\s*,?\s*")
+    r"what is|what's|what|is there|there is|it is|it's)(?: me| us)?(?: please)?\b\s*,?\s*"
+)
 
 
 @dataclass
@@ -194,21 +359,28 @@ def _split_head(tokens: list[str]) -> tuple[str, list[str]]:
     # postposed attributes: "chair that is red", "chair in red", "chair coloured red"
     for k in range(len(toks) - 1, 0, -1):
         tail = toks[k:]
-        if toks[k - 1] in {"that", "which", "is", "in", "colored", "coloured", "of"} and tail and all(
-                w in ATTRIBUTE_WORDS or w in {"colour", "color"} for w in tail):
+        if (
+            toks[k - 1] in {"that", "which", "is", "in", "colored", "coloured", "of"}
+            and tail
+            and all(w in ATTRIBUTE_WORDS or w in {"colour", "color"} for w in tail)
+        ):
             attrs = [w for w in tail if w in ATTRIBUTE_WORDS]
-            toks = _strip_ends(toks[:k - 1], frozenset(), _FILLERS | {"colored", "coloured", "of", "in"})
+            toks = _strip_ends(toks[: k - 1], frozenset(), _FILLERS | {"colored", "coloured", "of", "in"})
             break
     # "red one among the chairs", "one of the chairs"
     for k, w in enumerate(toks):
         if w == "one" and k + 1 < len(toks) and toks[k + 1] in {"among", "of", "from", "out"}:
-            rest = _strip_ends(toks[k + 2:], _DETERMINERS | {"of"}, frozenset())
+            rest = _strip_ends(toks[k + 2 :], _DETERMINERS | {"of"}, frozenset())
             head, more = _split_head(rest) if rest else ("", [])
             pre = [x for x in toks[:k] if x in ATTRIBUTE_WORDS]
             return head, pre + more + attrs
     lead: list[str] = []
     i = 0
-    while i < len(toks) and toks[i] in ATTRIBUTE_WORDS and " ".join(toks[i:-1] + [singular(toks[-1])]) not in COMPOUND_NOUNS:
+    while (
+        i < len(toks)
+        and toks[i] in ATTRIBUTE_WORDS
+        and " ".join(toks[i:-1] + [singular(toks[-1])]) not in COMPOUND_NOUNS
+    ):
         lead.append(toks[i])
         i += 1
     head_toks = [w for w in toks[i:] if w not in {"one", "ones", "thing", "things"} or len(toks[i:]) > 1]
@@ -228,7 +400,7 @@ def _find_relation(tokens: list[str], start: int) -> tuple[int, int, str] | None
     """(position, length, name) of the first, longest lexicon phrase at or after `start`."""
     for i in range(start, len(tokens)):
         for n in range(min(_MAX_PHRASE, len(tokens) - i), 0, -1):
-            name = LEXICON.get(tuple(tokens[i:i + n]))
+            name = LEXICON.get(tuple(tokens[i : i + n]))
             if name is not None:
                 return i, n, name
     return None
@@ -246,10 +418,10 @@ def parse_query(text: str) -> ParsedQuery:
         m = _VIEW_PREFIX.match(t) or _COMMAND.match(t)
         if m and m.end() > 0:
             viewpoint |= bool(_VIEW_PREFIX.match(t))
-            t = t[m.end():]
+            t = t[m.end() :]
     m = _VIEW_SUFFIX.search(t)
     if m:
-        viewpoint, t = True, t[:m.start()]
+        viewpoint, t = True, t[: m.start()]
     tokens = re.findall(r"[a-z0-9']+", t)  # commas go here
     tokens = [w for w in tokens if w not in {"'", "'s"}]
     out = ParsedQuery(target="", raw=text, viewpoint=viewpoint)
@@ -263,24 +435,24 @@ def parse_query(text: str) -> ParsedQuery:
         return out
     i, n, name = found
     before = _strip_ends(tokens[:i], _DETERMINERS, _FILLERS | _DETERMINERS)
-    after = tokens[i + n:]
+    after = tokens[i + n :]
     if not before and name in ("closest_to", "farthest_from"):
         # "the nearest chair to the bed": the target sits between the superlative and to/from
         k = next((k for k, w in enumerate(after) if w in {"to", "from"}), None)
         if k is not None:
-            before, after = after[:k], after[k + 1:]
+            before, after = after[:k], after[k + 1 :]
     # the landmark ends where another relation phrase starts ("on the table next to the sofa")
     nxt = _find_relation(after, 1)
     if nxt is not None and name != "between":
-        after = after[:nxt[0]]
+        after = after[: nxt[0]]
     out.target, out.attributes = _noun_phrase(before)
-    out.relation, out.relation_phrase = name, " ".join(tokens[i:i + n])
+    out.relation, out.relation_phrase = name, " ".join(tokens[i : i + n])
     if name == "between" and "and" in after:
         k = after.index("and")
-        first, second = after[:k], after[k + 1:]
+        first, second = after[:k], after[k + 1 :]
         nxt2 = _find_relation(second, 1)
         if nxt2 is not None:
-            second = second[:nxt2[0]]
+            second = second[: nxt2[0]]
         out.landmark, out.landmark_attributes = _noun_phrase(first)
         out.second_landmark, out.second_landmark_attributes = _noun_phrase(second)
     else:
@@ -295,5 +467,14 @@ def parse_query(text: str) -> ParsedQuery:
     return out
 
 
-__all__ = ["ATTRIBUTE_WORDS", "COLOURS", "COMPOUND_NOUNS", "EXTRA_RELATIONS", "LEXICON", "ParseError",
-           "ParsedQuery", "parse_query", "singular"]
+__all__ = [
+    "ATTRIBUTE_WORDS",
+    "COLOURS",
+    "COMPOUND_NOUNS",
+    "EXTRA_RELATIONS",
+    "LEXICON",
+    "ParseError",
+    "ParsedQuery",
+    "parse_query",
+    "singular",
+]

@@ -31,11 +31,11 @@ import torch
 
 from coquad.errors import CoquadError
 
-EPS2D = 0.3          # px², low-pass added to the 2D covariance (gsplat eps2d)
+EPS2D = 0.3  # px², low-pass added to the 2D covariance (gsplat eps2d)
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
-T_MIN = 1e-4         # early termination: pairs whose transmittance is below this are dropped
-FOV_CLAMP = 0.3      # the Jacobian is taken at x/z clamped to 1.3× the field of view (gsplat)
+T_MIN = 1e-4  # early termination: pairs whose transmittance is below this are dropped
+FOV_CLAMP = 0.3  # the Jacobian is taken at x/z clamped to 1.3× the field of view (gsplat)
 #: a band whose candidate pairs exceed this is split in two (bounds memory with big footprints)
 MAX_PAIRS_PER_BAND = 8_000_000
 
@@ -89,14 +89,14 @@ class Camera:
             self.T_cam_world = np.asarray(T, dtype=np.float64)
 
     @classmethod
-    def from_opencv(cls, K: Any, width: int, height: int, T_cam_world: Any) -> "Camera":
+    def from_opencv(cls, K: Any, width: int, height: int, T_cam_world: Any) -> Camera:
         """From a 3×3 K in the dataset's OpenCV convention (pixel centre at integer coordinates)."""
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (3, 3):
             raise RasterizerError(f"K must be 3×3, got {K.shape}")
         return cls(K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5, width, height, T_cam_world)
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """The same camera rendering at `factor` × the resolution (e.g. 0.25 for 640×480 → 160×120).
 
         With pixel centres at i + 0.5, image coordinates scale linearly: u' = factor·u, so fx, fy,
@@ -119,11 +119,11 @@ class Camera:
 
 @dataclass
 class RenderOutput:
-    features: torch.Tensor            # (H, W, C) composited features, background added
-    depth: torch.Tensor               # (H, W) expected depth Σwz/Σw, 0 where nothing was hit
-    alpha: torch.Tensor               # (H, W) accumulated opacity 1 − T_end
+    features: torch.Tensor  # (H, W, C) composited features, background added
+    depth: torch.Tensor  # (H, W) expected depth Σwz/Σw, 0 where nothing was hit
+    alpha: torch.Tensor  # (H, W) accumulated opacity 1 − T_end
     median_depth: torch.Tensor | None  # (H, W) z where T first drops below 0.5 (0 if never); no grad
-    n_pairs: int                      # pixel–Gaussian pairs composited (α ≥ 1/255, in front of T < 1e-4)
+    n_pairs: int  # pixel–Gaussian pairs composited (α ≥ 1/255, in front of T < 1e-4)
 
 
 # ---------------------------------------------------------------------------- small math
@@ -136,11 +136,20 @@ def quats_wxyz_to_matrices(q: torch.Tensor, normalise: bool = True) -> torch.Ten
     if normalise:
         q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     w, x, y, z = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
 
 
 def quat_multiply_wxyz(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
@@ -161,8 +170,14 @@ def matrix_to_quat_wxyz(R: torch.Tensor) -> torch.Tensor:
     component comes out positive, so w > 0 for every rotation of less than 90° (the numpy kernel
     always gives w ≥ 0); q and −q are the same rotation."""
     m = R
-    d = torch.stack([1 + m[0, 0] + m[1, 1] + m[2, 2], 1 + m[0, 0] - m[1, 1] - m[2, 2],
-                     1 - m[0, 0] + m[1, 1] - m[2, 2], 1 - m[0, 0] - m[1, 1] + m[2, 2]])
+    d = torch.stack(
+        [
+            1 + m[0, 0] + m[1, 1] + m[2, 2],
+            1 + m[0, 0] - m[1, 1] - m[2, 2],
+            1 - m[0, 0] + m[1, 1] - m[2, 2],
+            1 - m[0, 0] - m[1, 1] + m[2, 2],
+        ]
+    )
     k = int(torch.argmax(d.detach()))
     r = 2.0 * torch.sqrt(d[k])  # = 4·|q_k|, ≥ 2 because the largest of the four is ≥ 1
     if k == 0:
@@ -179,26 +194,33 @@ def matrix_to_quat_wxyz(R: torch.Tensor) -> torch.Tensor:
 
 def _skew(w: torch.Tensor) -> torch.Tensor:
     z = torch.zeros((), dtype=w.dtype, device=w.device)
-    return torch.stack([torch.stack([z, -w[2], w[1]]), torch.stack([w[2], z, -w[0]]),
-                        torch.stack([-w[1], w[0], z])])
+    return torch.stack([torch.stack([z, -w[2], w[1]]), torch.stack([w[2], z, -w[0]]), torch.stack([-w[1], w[0], z])])
 
 
-def sim3_exp(omega: torch.Tensor, t: torch.Tensor, log_s: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def sim3_exp(
+    omega: torch.Tensor, t: torch.Tensor, log_s: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(s, R, t) = (exp(log_s), exp([ω]×), t): the refinement's Sim(3) parametrisation (docs/METHOD.md §4.7).
 
     The translation is used as is (not the group exponential's V·t), so the three parts stay
     decoupled for Adam. Differentiable in all of omega (3,), t (3,) and log_s ().
     """
     if omega.shape != (3,) or t.shape != (3,) or log_s.numel() != 1:
-        raise RasterizerError(f"sim3_exp needs omega (3,), t (3,), log_s (); got {tuple(omega.shape)}, "
-                              f"{tuple(t.shape)}, {tuple(log_s.shape)}")
+        raise RasterizerError(
+            f"sim3_exp needs omega (3,), t (3,), log_s (); got {tuple(omega.shape)}, "
+            f"{tuple(t.shape)}, {tuple(log_s.shape)}"
+        )
     return torch.exp(log_s.reshape(())), torch.linalg.matrix_exp(_skew(omega)), t
 
 
-def transform_gaussians(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
-                        s: torch.Tensor, R: torch.Tensor, t: torch.Tensor
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def transform_gaussians(
+    means: torch.Tensor,
+    quats_wxyz: torch.Tensor,
+    log_scales: torch.Tensor,
+    s: torch.Tensor,
+    R: torch.Tensor,
+    t: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Gaussians moved by the similarity x' = s R x + t, differentiable in s, R, t and the inputs.
 
     μ' = s R μ + t; q' = q(R) ⊗ q, so R(q') = R R(q); log scales + log s (covariance s² R Σ Rᵀ).
@@ -216,10 +238,14 @@ def transform_gaussians(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scale
 # ---------------------------------------------------------------------------- checks
 
 
-def _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background,
-                  near, band_rows) -> None:
-    named = {"means": means, "quats_wxyz": quats_wxyz, "log_scales": log_scales,
-             "opacity_logits": opacity_logits, "features": features}
+def _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background, near, band_rows) -> None:
+    named = {
+        "means": means,
+        "quats_wxyz": quats_wxyz,
+        "log_scales": log_scales,
+        "opacity_logits": opacity_logits,
+        "features": features,
+    }
     for k, v in named.items():
         if not isinstance(v, torch.Tensor):
             raise RasterizerError(f"{k} must be a torch tensor, got {type(v).__name__}")
@@ -246,8 +272,10 @@ def _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camer
         raise RasterizerError(f"camera must be a rasterizer.Camera, got {type(camera).__name__}")
     if background is not None:
         if not isinstance(background, torch.Tensor) or tuple(background.shape) != (features.shape[1],):
-            raise RasterizerError(f"background must be a tensor of shape ({features.shape[1]},), got "
-                                  f"{tuple(getattr(background, 'shape', ())) or type(background).__name__}")
+            raise RasterizerError(
+                f"background must be a tensor of shape ({features.shape[1]},), got "
+                f"{tuple(getattr(background, 'shape', ())) or type(background).__name__}"
+            )
         if not bool(torch.isfinite(background).all()):
             raise RasterizerError("background has non-finite values")
     if not (isinstance(near, (int, float)) and math.isfinite(near) and near > 0):
@@ -271,8 +299,9 @@ def _jacobian(mc: torch.Tensor, camera: Camera) -> torch.Tensor:
     tx = (x / z).clamp(-(cx / fx + FOV_CLAMP * tan_x), (W - cx) / fx + FOV_CLAMP * tan_x)
     ty = (y / z).clamp(-(cy / fy + FOV_CLAMP * tan_y), (H - cy) / fy + FOV_CLAMP * tan_y)
     zero = torch.zeros_like(z)
-    return torch.stack([torch.stack([fx / z, zero, -fx * tx / z], -1),
-                        torch.stack([zero, fy / z, -fy * ty / z], -1)], -2)
+    return torch.stack(
+        [torch.stack([fx / z, zero, -fx * tx / z], -1), torch.stack([zero, fy / z, -fy * ty / z], -1)], -2
+    )
 
 
 # ---------------------------------------------------------------------------- projection
@@ -302,15 +331,16 @@ def _conics(means, quats_wxyz, log_scales, opacity_logits, camera: Camera):
     return torch.stack([u, v, c / det, -b / det, a / det, opac, z], dim=1), a, c, det
 
 
-def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near: float,
-             max_radius_px: int | None):
+def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near: float, max_radius_px: int | None):
     """Project every Gaussian (no grad); keep those in front of `near` whose α ≥ 1/255 footprint
     meets the image, sorted by depth (stable), so that position in the result is the depth rank.
 
     Returns (idx into the inputs, (n, 6) [u, v, A, B, C, opacity] with the conic
     Q = [[A, B], [B, C]], integer boxes (n, 4) [x0, x1, y0, y1] inclusive)."""
     W, H = camera.width, camera.height
-    means, quats_wxyz, log_scales, opacity_logits = (x.detach() for x in (means, quats_wxyz, log_scales, opacity_logits))
+    means, quats_wxyz, log_scales, opacity_logits = (
+        x.detach() for x in (means, quats_wxyz, log_scales, opacity_logits)
+    )
     # Conservative pre-cull before the covariance algebra, on a bound of the footprint:
     # ‖J‖² ≤ (f/z)²(1 + tx² + ty²) and λmax(Σ) = max scale², so the α ≥ 1/255 box half-width
     # is at most √(τ(‖J‖² s_max² + ε)) with τ = 2 ln(255 o) (see below).
@@ -329,8 +359,9 @@ def _project(means, quats_wxyz, log_scales, opacity_logits, camera: Camera, near
     front &= (u0 + bound > 0) & (u0 - bound < W) & (v0 + bound > 0) & (v0 - bound < H)
     idx = torch.nonzero(front).squeeze(1)
     cam_ng = Camera(camera.fx, camera.fy, camera.cx, camera.cy, W, H, T_ng)
-    packed, a, c, det = _conics(_take(means, idx), _take(quats_wxyz, idx), _take(log_scales, idx),
-                                _take(opacity_logits, idx), cam_ng)
+    packed, a, c, det = _conics(
+        _take(means, idx), _take(quats_wxyz, idx), _take(log_scales, idx), _take(opacity_logits, idx), cam_ng
+    )
     u, v, z = packed[:, 0], packed[:, 1], packed[:, 6]
     # α ≥ 1/255  ⇔  dᵀQd ≤ τ = 2 ln(255 o); that ellipse's box is |dx| ≤ √(τ a), |dy| ≤ √(τ c)
     tau = _take(tau, idx)
@@ -395,7 +426,7 @@ class PairList:
     to pairs at the α = 1/255 and T = 1e-4 boundaries (L_CAA, where only a sub-degree Sim(3)
     moves, reuses a view's list: refine.py)."""
 
-    gaussians: torch.Tensor    # (m,) indices into the inputs of the Gaussians the pairs use
+    gaussians: torch.Tensor  # (m,) indices into the inputs of the Gaussians the pairs use
     bands: list[PairBand]
     width: int
     height: int
@@ -405,9 +436,17 @@ class PairList:
         return int(sum(b.g.numel() for b in self.bands))
 
 
-def enumerate_pairs(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
-                    opacity_logits: torch.Tensor, camera: Camera, *, near: float = 0.05,
-                    max_radius_px: int | None = None, band_rows: int = 40) -> PairList:
+def enumerate_pairs(
+    means: torch.Tensor,
+    quats_wxyz: torch.Tensor,
+    log_scales: torch.Tensor,
+    opacity_logits: torch.Tensor,
+    camera: Camera,
+    *,
+    near: float = 0.05,
+    max_radius_px: int | None = None,
+    band_rows: int = 40,
+) -> PairList:
     """Every (pixel, Gaussian) pair with α ≥ 1/255 in front of the pixel's T < 1e-4 point, no grad.
 
     Candidates are the pixels of each Gaussian's box, in bands of `band_rows` rows (a band with
@@ -463,10 +502,21 @@ def enumerate_pairs(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: t
 # ---------------------------------------------------------------------------- render
 
 
-def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
-           opacity_logits: torch.Tensor, features: torch.Tensor, camera: Camera, *,
-           background: torch.Tensor | None = None, near: float = 0.05, max_radius_px: int | None = None,
-           band_rows: int = 40, with_median_depth: bool = False, pairs: PairList | None = None) -> RenderOutput:
+def render(
+    means: torch.Tensor,
+    quats_wxyz: torch.Tensor,
+    log_scales: torch.Tensor,
+    opacity_logits: torch.Tensor,
+    features: torch.Tensor,
+    camera: Camera,
+    *,
+    background: torch.Tensor | None = None,
+    near: float = 0.05,
+    max_radius_px: int | None = None,
+    band_rows: int = 40,
+    with_median_depth: bool = False,
+    pairs: PairList | None = None,
+) -> RenderOutput:
     """Render N Gaussians with per-Gaussian features (N, C) from `camera` (see the module docstring).
 
     All per-Gaussian inputs are float32 (or float64, for gradient checks) tensors and receive
@@ -477,22 +527,30 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
     from `enumerate_pairs` to composite instead of enumerating afresh (then `near`,
     `max_radius_px` and `band_rows` are the list's).
     """
-    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background,
-                  near, band_rows)
+    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background, near, band_rows)
     if max_radius_px is not None and not (max_radius_px >= 1):
         raise RasterizerError(f"max_radius_px must be ≥ 1 or None, got {max_radius_px!r}")
     dtype = means.dtype
     W, H, C = camera.width, camera.height, features.shape[1]
     if pairs is None:
-        pairs = enumerate_pairs(means, quats_wxyz, log_scales, opacity_logits, camera, near=near,
-                                max_radius_px=max_radius_px, band_rows=band_rows)
+        pairs = enumerate_pairs(
+            means,
+            quats_wxyz,
+            log_scales,
+            opacity_logits,
+            camera,
+            near=near,
+            max_radius_px=max_radius_px,
+            band_rows=band_rows,
+        )
     elif (pairs.width, pairs.height) != (W, H):
         raise RasterizerError(f"pairs were enumerated for {pairs.width}×{pairs.height}, the camera is {W}×{H}")
     elif pairs.gaussians.numel() and int(pairs.gaussians.max()) >= means.shape[0]:
         raise RasterizerError("pairs refer to more Gaussians than were given")
     gi = pairs.gaussians
-    packed = _conics(_take(means, gi), _take(quats_wxyz, gi), _take(log_scales, gi), _take(opacity_logits, gi),
-                     camera)[0]
+    packed = _conics(_take(means, gi), _take(quats_wxyz, gi), _take(log_scales, gi), _take(opacity_logits, gi), camera)[
+        0
+    ]
     feats_used = _take(features, gi)
 
     bands: list[torch.Tensor] = []
@@ -529,10 +587,14 @@ def render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tens
     if background is not None:
         feats = feats + (1.0 - alpha_img)[..., None] * background.to(dtype)
     hit = alpha_img.detach() > 1e-12
-    depth = torch.where(hit, acc[..., C] / torch.where(hit, alpha_img, torch.ones_like(alpha_img)),
-                        torch.zeros_like(alpha_img))
-    median = (torch.cat(medians, 0).reshape(H, W) if medians else torch.zeros(H, W, dtype=dtype)) \
-        if with_median_depth else None
+    depth = torch.where(
+        hit, acc[..., C] / torch.where(hit, alpha_img, torch.ones_like(alpha_img)), torch.zeros_like(alpha_img)
+    )
+    median = (
+        (torch.cat(medians, 0).reshape(H, W) if medians else torch.zeros(H, W, dtype=dtype))
+        if with_median_depth
+        else None
+    )
     return RenderOutput(features=feats, depth=depth, alpha=alpha_img, median_depth=median, n_pairs=pairs.n_pairs)
 
 
@@ -551,28 +613,42 @@ def render_map(gmap, camera: Camera, features: str | np.ndarray = "rgb", **kw) -
     if bg is not None and not isinstance(bg, torch.Tensor):
         bg = torch.as_tensor(np.asarray(bg, dtype=np.float32))
     with torch.no_grad():
-        return render(torch.from_numpy(gmap.means), torch.from_numpy(gmap.quats_wxyz),
-                      torch.from_numpy(gmap.log_scales), torch.from_numpy(gmap.opacity_logits),
-                      torch.from_numpy(np.ascontiguousarray(feats, dtype=np.float32)), camera,
-                      background=bg, **kw)
+        return render(
+            torch.from_numpy(gmap.means),
+            torch.from_numpy(gmap.quats_wxyz),
+            torch.from_numpy(gmap.log_scales),
+            torch.from_numpy(gmap.opacity_logits),
+            torch.from_numpy(np.ascontiguousarray(feats, dtype=np.float32)),
+            camera,
+            background=bg,
+            **kw,
+        )
 
 
 # ---------------------------------------------------------------------------- reference
 
 
-def brute_force_render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales: torch.Tensor,
-                       opacity_logits: torch.Tensor, features: torch.Tensor, camera: Camera, *,
-                       background: torch.Tensor | None = None, near: float = 0.05,
-                       max_radius_px: int | None = None, band_rows: int = 40,
-                       with_median_depth: bool = False) -> RenderOutput:
+def brute_force_render(
+    means: torch.Tensor,
+    quats_wxyz: torch.Tensor,
+    log_scales: torch.Tensor,
+    opacity_logits: torch.Tensor,
+    features: torch.Tensor,
+    camera: Camera,
+    *,
+    background: torch.Tensor | None = None,
+    near: float = 0.05,
+    max_radius_px: int | None = None,
+    band_rows: int = 40,
+    with_median_depth: bool = False,
+) -> RenderOutput:
     """Dense reference for tests and small inputs: every pixel against every Gaussian.
 
     Written independently of `render`'s packed path: covariances through matrix products and
     `torch.linalg.inv`, α for the full (pixels × Gaussians) grid, compositing by an explicit
     float64 loop over the depth-sorted Gaussians. `band_rows` is accepted and ignored.
     """
-    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background,
-                  near, band_rows)
+    _check_inputs(means, quats_wxyz, log_scales, opacity_logits, features, camera, background, near, band_rows)
     dtype = means.dtype
     W, H, C = camera.width, camera.height, features.shape[1]
     mc, R_cw = _world_to_cam(means, camera)
@@ -585,11 +661,10 @@ def brute_force_render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales
     J = _jacobian(mc, camera)
     cov2 = J @ R_cw @ cov_world @ R_cw.T @ J.transpose(1, 2) + EPS2D * torch.eye(2, dtype=dtype)
     Q = torch.linalg.inv(cov2)
-    uv = torch.stack([camera.fx * mc[:, 0] / mc[:, 2] + camera.cx,
-                      camera.fy * mc[:, 1] / mc[:, 2] + camera.cy], 1)
+    uv = torch.stack([camera.fx * mc[:, 0] / mc[:, 2] + camera.cx, camera.fy * mc[:, 1] / mc[:, 2] + camera.cy], 1)
     jj, ii = torch.meshgrid(torch.arange(H, dtype=dtype), torch.arange(W, dtype=dtype), indexing="ij")
-    p = torch.stack([ii.reshape(-1) + 0.5, jj.reshape(-1) + 0.5], 1)        # (P, 2)
-    d = p[:, None, :] - uv[None]                                            # (P, n, 2)
+    p = torch.stack([ii.reshape(-1) + 0.5, jj.reshape(-1) + 0.5], 1)  # (P, 2)
+    d = p[:, None, :] - uv[None]  # (P, n, 2)
     m = torch.einsum("pni,nij,pnj->pn", d, Q, d)
     alpha = (torch.sigmoid(opacity_logits[front])[None] * torch.exp(-0.5 * m)).clamp(max=ALPHA_MAX)
     keep = alpha.detach() >= ALPHA_MIN
@@ -614,7 +689,10 @@ def brute_force_render(means: torch.Tensor, quats_wxyz: torch.Tensor, log_scales
     if background is not None:
         out = out + (1 - A)[:, None] * background.double()
     depth = torch.where(A > 1e-12, D / torch.where(A > 1e-12, A, torch.ones_like(A)), torch.zeros_like(A))
-    return RenderOutput(features=out.to(dtype).reshape(H, W, C), depth=depth.to(dtype).reshape(H, W),
-                        alpha=A.to(dtype).reshape(H, W),
-                        median_depth=med.to(dtype).reshape(H, W) if with_median_depth else None,
-                        n_pairs=int(keep.sum()))
+    return RenderOutput(
+        features=out.to(dtype).reshape(H, W, C),
+        depth=depth.to(dtype).reshape(H, W),
+        alpha=A.to(dtype).reshape(H, W),
+        median_depth=med.to(dtype).reshape(H, W) if with_median_depth else None,
+        n_pairs=int(keep.sum()),
+    )

@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -41,22 +41,22 @@ from coquad.geometry import SE3, Sim3
 
 confs = {
     "default": {
-        "embed_frame_stride": 4,     # frames whose segments give leaf embeddings
+        "embed_frame_stride": 4,  # frames whose segments give leaf embeddings
         "min_segment_pixels": 150,
-        "segment_leaf_frac": 0.6,    # a segment is a leaf's when ≥ 60 % of its visible Gaussians are
+        "segment_leaf_frac": 0.6,  # a segment is a leaf's when ≥ 60 % of its visible Gaussians are
         "segment_min_gaussians": 8,
-        "tau_rel": 0.4,              # paper: high-confidence leaves
-        "tau_inst": 0.9,             # paper: instance-feature affinity for grouping leaves
-        "group_gap_m": 0.05,         # grouped leaves must also touch (box gap ≤ 5 cm)
-        "tau_alpha": 0.4,            # paper: mask = rendered opacity > 0.4
-        "tau_R": 0.05,               # paper: relation rejection
+        "tau_rel": 0.4,  # paper: high-confidence leaves
+        "tau_inst": 0.9,  # paper: instance-feature affinity for grouping leaves
+        "group_gap_m": 0.05,  # grouped leaves must also touch (box gap ≤ 5 cm)
+        "tau_alpha": 0.4,  # paper: mask = rendered opacity > 0.4
+        "tau_R": 0.05,  # paper: relation rejection
         "max_candidates": 6,
-        "select_scale": 0.25,        # candidates compared at quarter resolution (160×120)
-        "mask_scale": 0.5,           # the chosen candidate's mask rendered at half resolution, α upsampled
-        "silhouette_sigma": 0.45,    # splat σ × 0.45 for silhouettes (see `_silhouette`)
-        "min_visible_pixels": 4,     # in-view test, at select scale
-        "relevancy_weight": 0.5,     # edge score + w·(cos_target + cos_landmark)
-        "policy": "corefgs",         # or a referring baseline's rule: see POLICIES
+        "select_scale": 0.25,  # candidates compared at quarter resolution (160×120)
+        "mask_scale": 0.5,  # the chosen candidate's mask rendered at half resolution, α upsampled
+        "silhouette_sigma": 0.45,  # splat σ × 0.45 for silhouettes (see `_silhouette`)
+        "min_visible_pixels": 4,  # in-view test, at select scale
+        "relevancy_weight": 0.5,  # edge score + w·(cos_target + cos_landmark)
+        "policy": "corefgs",  # or a referring baseline's rule: see POLICIES
     },
 }
 confs["fast"] = {**confs["default"], "embed_frame_stride": 8, "mask_scale": 0.25}
@@ -105,15 +105,18 @@ class SemanticMap:
     def frame(self) -> str:
         return self.gmap.frame
 
-    def transformed(self, S: Sim3, frame: str) -> "SemanticMap":
+    def transformed(self, S: Sim3, frame: str) -> SemanticMap:
         """The same map moved by S into `frame` (means, covariances, centroids and boxes)."""
         from methods.corefgs.association import transform_box
 
         inst = []
         for m in self.instances:
             lo, hi = transform_box(S, m.box_min, m.box_max)
-            inst.append(MapInstance(m.key, list(m.members), m.index, m.embedding, m.instance_feat,
-                                    S.apply(m.centroid[None])[0], lo, hi))
+            inst.append(
+                MapInstance(
+                    m.key, list(m.members), m.index, m.embedding, m.instance_feat, S.apply(m.centroid[None])[0], lo, hi
+                )
+            )
         return SemanticMap(self.gmap.transformed(S, frame), inst)
 
 
@@ -142,8 +145,9 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
     for i in frames:
         seg = scene.masks2d(agent, i)
         depth = scene.depth_m(agent, i)
-        p = lifting.project_visible(gmap.means, traj.pose(i).matrix(), K, depth, seg, lconf["depth_tol_m"],
-                                    lconf["depth_tol_rel"], i)
+        p = lifting.project_visible(
+            gmap.means, traj.pose(i).matrix(), K, depth, seg, lconf["depth_tol_m"], lconf["depth_tol_rel"], i
+        )
         leaf = gmap.leaf_ids[p.index]
         owners, masks = [], []
         ids, area = np.unique(seg, return_counts=True)
@@ -196,8 +200,10 @@ def fuse_maps(map_A: SemanticMap, map_B: SemanticMap, S_B_to_A: Sim3, associate:
     from methods.corefgs.association import associate as greedy
 
     def leaves(m: SemanticMap):
-        return [LeafSummary(k, x.embedding, x.centroid, x.box_min, x.box_max, len(x.index))
-                for k, x in enumerate(m.instances)]
+        return [
+            LeafSummary(k, x.embedding, x.centroid, x.box_min, x.box_max, len(x.index))
+            for k, x in enumerate(m.instances)
+        ]
 
     lA, lB = leaves(map_A), leaves(map_B)
     matches = greedy(lA, lB, S_B_to_A) if associate and lA and lB else []
@@ -216,8 +222,11 @@ def fuse_maps(map_A: SemanticMap, map_B: SemanticMap, S_B_to_A: Sim3, associate:
             mem += src.members
         index = np.concatenate(idx)
         inst.append(_summary(f"G:{g}", mem, index, gmap, np.mean(embs, axis=0)))
-    return Fusion(SemanticMap(gmap, inst), matches, {"matched": len(matches), "instances_A": len(lA),
-                                                     "instances_B": len(lB), "global": ids.num_global})
+    return Fusion(
+        SemanticMap(gmap, inst),
+        matches,
+        {"matched": len(matches), "instances_A": len(lA), "instances_B": len(lB), "global": ids.num_global},
+    )
 
 
 # --------------------------------------------------------------------------- retrieval
@@ -246,7 +255,7 @@ def group_leaves(smap: SemanticMap, chosen: Sequence[int], tau_inst: float, gap_
         return x
 
     for a_pos, a in enumerate(chosen):
-        for b in chosen[a_pos + 1:]:
+        for b in chosen[a_pos + 1 :]:
             ia, ib = smap.instances[a], smap.instances[b]
             gap = np.maximum(0.0, np.maximum(ia.box_min - ib.box_max, ib.box_min - ia.box_max))
             if float(ia.instance_feat @ ib.instance_feat) >= tau_inst and float(np.linalg.norm(gap)) <= gap_m:
@@ -319,8 +328,9 @@ def render_candidate(smap: SemanticMap, group: Sequence[int], cam, conf: dict) -
     return CandidateView(a, mask, np.where(mask, d, 0.0))
 
 
-def candidate_mask(smap: SemanticMap, group: Sequence[int], K: np.ndarray, width: int, height: int,
-                   T_F_C: np.ndarray, conf: dict) -> np.ndarray:
+def candidate_mask(
+    smap: SemanticMap, group: Sequence[int], K: np.ndarray, width: int, height: int, T_F_C: np.ndarray, conf: dict
+) -> np.ndarray:
     """The answer mask: the candidate's amodal α > τ_α, rendered at `mask_scale` and upsampled."""
     import cv2
 
@@ -351,9 +361,9 @@ class Models:
 
 @dataclass
 class Answer:
-    mask: np.ndarray                 # (H, W) bool, full resolution
-    target: list[int] | None         # instance indices of the chosen candidate
-    how: str                         # "relation", "relevancy", "fallback", "none"
+    mask: np.ndarray  # (H, W) bool, full resolution
+    target: list[int] | None  # instance indices of the chosen candidate
+    how: str  # "relation", "relevancy", "fallback", "none"
     score: float = float("nan")
 
 
@@ -361,8 +371,16 @@ def _cos(phi: np.ndarray, encoder, text: str) -> np.ndarray:
     return _unit(phi) @ _unit(encoder.encode([text])[0])
 
 
-def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T_F_C: np.ndarray, models: Models,
-                 conf: dict, cache: dict | None = None) -> Answer:
+def answer_query(
+    smap: SemanticMap,
+    text: str,
+    rgb: np.ndarray,
+    K: np.ndarray,
+    T_F_C: np.ndarray,
+    models: Models,
+    conf: dict,
+    cache: dict | None = None,
+) -> Answer:
     """Stage 5 for one query seen from a view with camera-to-map pose T_F_C."""
     from methods.corefgs.parse import parse_query
     from methods.corefgs.relation_graph import build_relation_graph, ground_relation, relation_text
@@ -414,8 +432,9 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
         return answer(targets[best_rel], "relevancy", targets[best_rel].cosine)
     if rel_name is None or parsed.landmark_phrase is None:
         return answer(targets[best_rel], "relevancy", targets[best_rel].cosine)
-    landmarks = retrieve(smap, models.scorer.score(phi, parsed.landmark_phrase),
-                         _cos(phi, models.encoder, parsed.landmark_phrase), conf)
+    landmarks = retrieve(
+        smap, models.scorer.score(phi, parsed.landmark_phrase), _cos(phi, models.encoder, parsed.landmark_phrase), conf
+    )
     l_views = views(landmarks)
     vis_l = [k for k, v in enumerate(l_views) if v.mask.sum() >= conf["min_visible_pixels"]]
     if policy == "nearest-landmark":
@@ -438,13 +457,18 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
     depths = np.stack([nodes[k]["view"].depth for k in keys])
     import cv2
 
-    full_masks = np.stack([cv2.resize(m.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
-                           for m in masks])
+    full_masks = np.stack([cv2.resize(m.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0 for m in masks])
     near = np.where(masks, depths, np.inf).min(axis=0)  # the nearest candidate surface per pixel
     near = cv2.resize(near.astype(np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
     emb = np.asarray(models.embed_fn(rgb, full_masks, np.where(np.isfinite(near), near, np.nan), K))
-    graph = build_relation_graph(masks, depths, emb, [nodes[k]["t"] is not None for k in keys],
-                                 [nodes[k]["l"] is not None for k in keys], node_ids=list(range(len(keys))))
+    graph = build_relation_graph(
+        masks,
+        depths,
+        emb,
+        [nodes[k]["t"] is not None for k in keys],
+        [nodes[k]["l"] is not None for k in keys],
+        node_ids=list(range(len(keys))),
+    )
     phi_R = models.encoder.encode([relation_text(rel_name)])[0]
     g = ground_relation(models.gnn, graph, phi_R, conf["tau_R"])
     if len(graph.query_edges) == 0:
@@ -453,8 +477,9 @@ def answer_query(smap: SemanticMap, text: str, rgb: np.ndarray, K: np.ndarray, T
     e = graph.edges[graph.query_edges]
     tk = np.array([nodes[keys[graph.node_ids[i]]]["t"] for i in e[:, 0]])
     lk = np.array([nodes[keys[graph.node_ids[j]]]["l"] for j in e[:, 1]])
-    total = g.edge_scores + conf["relevancy_weight"] * (np.array([targets[k].cosine for k in tk])
-                                                         + np.array([landmarks[k].cosine for k in lk]))
+    total = g.edge_scores + conf["relevancy_weight"] * (
+        np.array([targets[k].cosine for k in tk]) + np.array([landmarks[k].cosine for k in lk])
+    )
     best = int(np.argmax(total))
     if g.edge_scores[best] < conf["tau_R"]:
         return answer(targets[best_rel], "rejected", float(g.score))
@@ -488,8 +513,16 @@ def query_pose_in(frame_agent: str, query_agent: str, T_Q_C: np.ndarray, S_B_to_
     return S.apply_to_pose(SE3.from_matrix(T_Q_C)).matrix()
 
 
-def answer_scene(scene, maps: dict, S_B_to_A: Sim3, models: Models, conf: dict | str = DEFAULT_CONF,
-                 settings: Sequence[str] = SETTINGS, fusion: bool = True, progress: bool = False) -> dict:
+def answer_scene(
+    scene,
+    maps: dict,
+    S_B_to_A: Sim3,
+    models: Models,
+    conf: dict | str = DEFAULT_CONF,
+    settings: Sequence[str] = SETTINGS,
+    fusion: bool = True,
+    progress: bool = False,
+) -> dict:
     """Masks for every query of a scene in each setting: {setting: {query_id: mask}} plus stats.
     `maps[agent]` are the agents' GaussianMaps in their local frames (with leaf ids)."""
     from tqdm import tqdm
@@ -522,23 +555,24 @@ def answer_scene(scene, maps: dict, S_B_to_A: Sim3, models: Models, conf: dict |
             a = answer_query(smap, q.text, rgb, K, T_F_C, models, conf, cache)
             out[s][q.query_id] = a.mask
             how[s][a.how] = how[s].get(a.how, 0) + 1
-    stats = {"instances": {ag: len(sem[ag].instances) for ag in sem}, "fusion": fus.stats, "answers": how,
-             "seconds": {"semantics": t_sem, "total": time.time() - t0}}
+    stats = {
+        "instances": {ag: len(sem[ag].instances) for ag in sem},
+        "fusion": fus.stats,
+        "answers": how,
+        "seconds": {"semantics": t_sem, "total": time.time() - t0},
+    }
     return {"masks": out, "stats": stats}
 
 
 def load_models(visual_weights=None, gnn_weights=None) -> Models:
     """The shipped (or given) visual head and relation GNN, with the MiniLM text encoder."""
+    import hashlib
+    import sys
     from pathlib import Path
 
     from methods.corefgs.relation_graph import load_relation_gnn
     from methods.corefgs.text_encoder import default_encoder
-    from methods.corefgs.visual import load_crop_embedder
-
-    import hashlib
-    import sys
-
-    from methods.corefgs.visual import DEFAULT_WEIGHTS
+    from methods.corefgs.visual import DEFAULT_WEIGHTS, load_crop_embedder
 
     emb = load_crop_embedder(visual_weights)
     p = Path(gnn_weights) if gnn_weights else Path(__file__).with_name("weights") / "relation_gnn.pt"
@@ -549,6 +583,9 @@ def load_models(visual_weights=None, gnn_weights=None) -> Models:
     want = (meta.get("meta", meta) or {}).get("embedder_weights_sha256")
     head = Path(visual_weights) if visual_weights else DEFAULT_WEIGHTS
     if want and head.is_file() and hashlib.sha256(head.read_bytes()).hexdigest() != want:
-        print(f"warning: {p.name} was trained with another visual head than {head}; retrain both with "
-              "`coquad train corefgs --data DATASET`", file=sys.stderr)
+        print(
+            f"warning: {p.name} was trained with another visual head than {head}; retrain both with "
+            "`coquad train corefgs --data DATASET`",
+            file=sys.stderr,
+        )
     return Models(default_encoder(), emb.embed, gnn)

@@ -33,25 +33,34 @@ confs = {
     # max_views 20, i.e. every view of the (at most 10) verified pairs from both agents: with 12 of
     # them the result depended on which 12 (train T01–T07, seed 0 / 1: rotation mean 0.131° /
     # 0.145°, T07 0.030° / 0.215°); with all 20, 0.127° / 0.131°, direction 0.071° / 0.049° → 0.047°
-    "default": {"iters": 500, "lr": 1e-2, "rot_lr_factor": 0.05, "lambda_rgb": 1.0, "lambda_depth": 1.0, "render_width": 128,
-                "max_views": 20, "estimate_scale": "auto", "seed": 0,
-                # a view's pixel–Gaussian pairs are enumerated once and re-enumerated only when B's
-                # camera has moved a sample of its Gaussians by more than this many pixels since
-                # (0: every iteration, the exact rasterizer); each iteration still composites the
-                # pairs with grad at the current transform (rasterizer.PairList). 3 px, not less:
-                # Adam's early translation steps (lr 1e-2 m) jitter the camera by ~0.5–1 px, so a
-                # sub-pixel threshold re-enumerates nearly every iteration and saves nothing
-                # (train/T03: 0.25 px → 388 enumerations in 500 iterations, 1 px → 153, 3 px → 18;
-                # train T01–T07 with 12 views: rotation mean 0.131° at 1 px, the same transforms as
-                # enumerating every iteration, 0.136° at 3 px, far inside the spread over view
-                # subsets above; sim/S7's L_CAA 140 s → 60 s)
-                "pair_refresh_px": 3.0,
-                # L_CAA is a local correction: a refined transform that turned more than this away
-                # from the coarse one fitted something other than the overlap (seen with sparse maps)
-                "max_correction_deg": 1.0,
-                # optional: drop pixels where the two maps' depths differ by more than this (metres):
-                # they show different surfaces; None (off) by default
-                "depth_gate_m": None},
+    "default": {
+        "iters": 500,
+        "lr": 1e-2,
+        "rot_lr_factor": 0.05,
+        "lambda_rgb": 1.0,
+        "lambda_depth": 1.0,
+        "render_width": 128,
+        "max_views": 20,
+        "estimate_scale": "auto",
+        "seed": 0,
+        # a view's pixel–Gaussian pairs are enumerated once and re-enumerated only when B's
+        # camera has moved a sample of its Gaussians by more than this many pixels since
+        # (0: every iteration, the exact rasterizer); each iteration still composites the
+        # pairs with grad at the current transform (rasterizer.PairList). 3 px, not less:
+        # Adam's early translation steps (lr 1e-2 m) jitter the camera by ~0.5–1 px, so a
+        # sub-pixel threshold re-enumerates nearly every iteration and saves nothing
+        # (train/T03: 0.25 px → 388 enumerations in 500 iterations, 1 px → 153, 3 px → 18;
+        # train T01–T07 with 12 views: rotation mean 0.131° at 1 px, the same transforms as
+        # enumerating every iteration, 0.136° at 3 px, far inside the spread over view
+        # subsets above; sim/S7's L_CAA 140 s → 60 s)
+        "pair_refresh_px": 3.0,
+        # L_CAA is a local correction: a refined transform that turned more than this away
+        # from the coarse one fitted something other than the overlap (seen with sparse maps)
+        "max_correction_deg": 1.0,
+        # optional: drop pixels where the two maps' depths differ by more than this (metres):
+        # they show different surfaces; None (off) by default
+        "depth_gate_m": None,
+    },
 }
 confs["fast"] = {**confs["default"], "iters": 120, "max_views": 6}
 DEFAULT_CONF = "default"
@@ -77,8 +86,16 @@ def _in_view(means_A: np.ndarray, T_A_cam: np.ndarray, camera, margin: float = 0
     return np.nonzero(ok)[0][inside]
 
 
-def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, conf: dict | str = DEFAULT_CONF,
-         estimate_scale: bool = True, progress: bool = False) -> RefineResult:
+def main(
+    gmap_A,
+    gmap_B,
+    S_init: Sim3,
+    views_T_A_cam: list[np.ndarray],
+    camera,
+    conf: dict | str = DEFAULT_CONF,
+    estimate_scale: bool = True,
+    progress: bool = False,
+) -> RefineResult:
     """Refine S_B_to_A. `views_T_A_cam`: camera-to-A poses (4×4) of the target views; `camera`: a
     coquad.dataset.Camera giving the intrinsics (rendered `render_width` pixels wide).
 
@@ -100,15 +117,22 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     if conf["estimate_scale"] != "auto":
         estimate_scale = bool(conf["estimate_scale"])
     rng = np.random.default_rng(conf["seed"])
-    views = [views_T_A_cam[i] for i in sorted(rng.choice(len(views_T_A_cam), min(conf["max_views"], len(views_T_A_cam)),
-                                                         replace=False))]
+    views = [
+        views_T_A_cam[i]
+        for i in sorted(rng.choice(len(views_T_A_cam), min(conf["max_views"], len(views_T_A_cam)), replace=False))
+    ]
     factor = conf["render_width"] / camera.width
     cams_A = [Camera.from_opencv(camera.K, camera.width, camera.height, np.linalg.inv(T)).scaled(factor) for T in views]
 
     def tens(gm, idx=None):
         gm = gm if idx is None else gm.subset(idx)
-        return (torch.from_numpy(gm.means), torch.from_numpy(gm.quats_wxyz), torch.from_numpy(gm.log_scales),
-                torch.from_numpy(gm.opacity_logits), torch.from_numpy(gm.colors))
+        return (
+            torch.from_numpy(gm.means),
+            torch.from_numpy(gm.quats_wxyz),
+            torch.from_numpy(gm.log_scales),
+            torch.from_numpy(gm.opacity_logits),
+            torch.from_numpy(gm.colors),
+        )
 
     A = tens(gmap_A)
     with torch.no_grad():
@@ -120,8 +144,12 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     pair_lists: list = [None] * len(cams_A)
     pair_T: list = [None] * len(cams_A)
     probe_rng = np.random.default_rng(conf["seed"] + 1)
-    probes = [bv[0][torch.from_numpy(probe_rng.choice(len(bv[0]), min(2000, len(bv[0])), replace=False))].double()
-              if len(bv[0]) else bv[0].double() for bv in B_views]
+    probes = [
+        bv[0][torch.from_numpy(probe_rng.choice(len(bv[0]), min(2000, len(bv[0])), replace=False))].double()
+        if len(bv[0])
+        else bv[0].double()
+        for bv in B_views
+    ]
     n_enumerations = [0]
     # the correction ΔS (x ↦ s R (x − p) + p + t) pivots about B's centroid in A, so ω and t are
     # decoupled; S = ΔS·S_init, composed in float64
@@ -132,8 +160,10 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     omega = torch.zeros(3, requires_grad=True)
     dt = torch.zeros(3, requires_grad=True)
     log_s = torch.zeros((), requires_grad=estimate_scale)
-    groups = [{"params": [dt], "lr": conf["lr"]},
-              {"params": [omega] + ([log_s] if estimate_scale else []), "lr": conf["lr"] * conf["rot_lr_factor"]}]
+    groups = [
+        {"params": [dt], "lr": conf["lr"]},
+        {"params": [omega] + ([log_s] if estimate_scale else []), "lr": conf["lr"] * conf["rot_lr_factor"]},
+    ]
     opt = torch.optim.Adam(groups)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, conf["iters"]))
 
@@ -208,10 +238,19 @@ def main(gmap_A, gmap_B, S_init: Sim3, views_T_A_cam: list[np.ndarray], camera, 
     correction_deg = float(np.degrees(rotation_angles_rad(R)))
     accepted = loss_after < loss_before and correction_deg <= conf["max_correction_deg"]
     S = delta @ S_init if accepted else S_init
-    return RefineResult(S, {"iters": len(losses), "views": len(cams_A), "pair_enumerations": n_enumerations[0],
-                            "gaussians_B": int(len(seen)),
-                            "gaussians_B_per_view": float(np.mean([len(i) for i in subsets])),
-                            "loss_all_views_before": loss_before,
-                            "loss_all_views_after": loss_after, "accepted": bool(accepted), "correction_deg": correction_deg,
-                            "loss_first": float(np.mean(losses[:10])) if losses else None,
-                            "loss_last": float(np.mean(losses[-10:])) if losses else None})
+    return RefineResult(
+        S,
+        {
+            "iters": len(losses),
+            "views": len(cams_A),
+            "pair_enumerations": n_enumerations[0],
+            "gaussians_B": int(len(seen)),
+            "gaussians_B_per_view": float(np.mean([len(i) for i in subsets])),
+            "loss_all_views_before": loss_before,
+            "loss_all_views_after": loss_after,
+            "accepted": bool(accepted),
+            "correction_deg": correction_deg,
+            "loss_first": float(np.mean(losses[:10])) if losses else None,
+            "loss_last": float(np.mean(losses[-10:])) if losses else None,
+        },
+    )

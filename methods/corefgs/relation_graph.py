@@ -44,9 +44,9 @@ temperature 0.07 with 32 negatives per edge; see `contrastive_loss` for the exac
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -57,8 +57,19 @@ from coquad.io import atomic_write_bytes
 
 NODE_GEOM_DIM = 7
 EDGE_DIM = 11
-EDGE_FEATURE_NAMES = ("dx", "dy", "dist", "d_depth", "iou", "cover_i_by_j", "cover_j_by_i", "sin", "cos",
-                      "mask_area_ratio", "bbox_area_ratio")
+EDGE_FEATURE_NAMES = (
+    "dx",
+    "dy",
+    "dist",
+    "d_depth",
+    "iou",
+    "cover_i_by_j",
+    "cover_j_by_i",
+    "sin",
+    "cos",
+    "mask_area_ratio",
+    "bbox_area_ratio",
+)
 #: rejection threshold on the best edge score (paper implementation details)
 TAU_R = 0.05
 TEMPERATURE = 0.07
@@ -115,8 +126,22 @@ def edge_features(masks: np.ndarray, geometry: np.ndarray, pairs: np.ndarray) ->
     safe = np.where(dist > 0, dist, 1.0)
     sin, cos = np.where(dist > 0, dy / safe, 0.0), np.where(dist > 0, dx / safe, 0.0)
     box = (g[:, 5] - g[:, 3]) * (g[:, 6] - g[:, 4])
-    return np.stack([dx, dy, dist, g[i, 2] - g[j, 2], inter / (area[i] + area[j] - inter), inter / area[i],
-                     inter / area[j], sin, cos, area[i] / area[j], box[i] / box[j]], axis=1)
+    return np.stack(
+        [
+            dx,
+            dy,
+            dist,
+            g[i, 2] - g[j, 2],
+            inter / (area[i] + area[j] - inter),
+            inter / area[i],
+            inter / area[j],
+            sin,
+            cos,
+            area[i] / area[j],
+            box[i] / box[j],
+        ],
+        axis=1,
+    )
 
 
 @dataclass
@@ -126,13 +151,13 @@ class RelationGraph:
     `edges` of the target → landmark pairs that are scored."""
 
     node_ids: list
-    node_x: np.ndarray        # (N, D_emb + 7): [embedding, g]
-    geometry: np.ndarray      # (N, 7)
-    edges: np.ndarray         # (E, 2) node indices
-    edge_x: np.ndarray        # (E, 11)
-    query_edges: np.ndarray   # (Q,) indices into edges
-    is_target: np.ndarray     # (N,) bool
-    is_landmark: np.ndarray   # (N,) bool
+    node_x: np.ndarray  # (N, D_emb + 7): [embedding, g]
+    geometry: np.ndarray  # (N, 7)
+    edges: np.ndarray  # (E, 2) node indices
+    edge_x: np.ndarray  # (E, 11)
+    query_edges: np.ndarray  # (Q,) indices into edges
+    is_target: np.ndarray  # (N,) bool
+    is_landmark: np.ndarray  # (N,) bool
 
     @property
     def num_nodes(self) -> int:
@@ -146,9 +171,15 @@ class RelationGraph:
         return int(hit[0])
 
 
-def build_relation_graph(masks: np.ndarray, depths: np.ndarray | None, embeddings: np.ndarray,
-                         is_target: Sequence[bool], is_landmark: Sequence[bool],
-                         node_ids: Sequence | None = None, min_pixels: int = 1) -> RelationGraph:
+def build_relation_graph(
+    masks: np.ndarray,
+    depths: np.ndarray | None,
+    embeddings: np.ndarray,
+    is_target: Sequence[bool],
+    is_landmark: Sequence[bool],
+    node_ids: Sequence | None = None,
+    min_pixels: int = 1,
+) -> RelationGraph:
     """The VMRG of one view from per-candidate masks (N, H, W) bool (M_i = α_i > τ_α), depths
     (N, H, W) (or None), embeddings (N, D) and the target/landmark flags (a candidate may be
     both). Candidates with fewer than `min_pixels` mask pixels are not visible and are dropped."""
@@ -213,8 +244,12 @@ class RelationGNN(nn.Module):
         super().__init__()
         if not 1 <= layers <= 4:
             raise RelationGraphError(f"layers must be 1–4, got {layers}")
-        self.config = {"embed_dim": int(embed_dim), "text_dim": int(text_dim), "hidden": int(hidden),
-                       "layers": int(layers)}
+        self.config = {
+            "embed_dim": int(embed_dim),
+            "text_dim": int(text_dim),
+            "hidden": int(hidden),
+            "layers": int(layers),
+        }
         self.node_in = _mlp(embed_dim + NODE_GEOM_DIM, hidden, hidden)
         self.edge_in = _mlp(EDGE_DIM, hidden, hidden)
         self.convs = nn.ModuleList(_EdgeConv(hidden) for _ in range(layers))
@@ -246,8 +281,12 @@ def collate(graphs: Sequence[RelationGraph]) -> tuple[torch.Tensor, torch.Tensor
         ex.append(g.edge_x)
         n0 += g.num_nodes
         offs.append(offs[-1] + len(g.edges))
-    return (torch.from_numpy(np.concatenate(nodes)).float(), torch.from_numpy(np.concatenate(edges)).long(),
-            torch.from_numpy(np.concatenate(ex)).float(), np.asarray(offs))
+    return (
+        torch.from_numpy(np.concatenate(nodes)).float(),
+        torch.from_numpy(np.concatenate(edges)).long(),
+        torch.from_numpy(np.concatenate(ex)).float(),
+        np.asarray(offs),
+    )
 
 
 def edge_embeddings(model: RelationGNN, graph: RelationGraph) -> np.ndarray:
@@ -318,8 +357,14 @@ def _label_matrix(graph: RelationGraph, positives: Mapping[tuple, Sequence[str]]
     return Y
 
 
-def contrastive_loss(z: torch.Tensor, phi: torch.Tensor, Y: torch.Tensor, negatives: int = NEGATIVES_PER_EDGE,
-                     temperature: float = TEMPERATURE, generator: torch.Generator | None = None) -> torch.Tensor:
+def contrastive_loss(
+    z: torch.Tensor,
+    phi: torch.Tensor,
+    Y: torch.Tensor,
+    negatives: int = NEGATIVES_PER_EDGE,
+    temperature: float = TEMPERATURE,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """Multi-positive contrastive loss over edge embeddings z (E, D), predicate text embeddings
     phi (R, D) (both unit) and labels Y (E, R) bool.
 
@@ -352,11 +397,21 @@ def contrastive_loss(z: torch.Tensor, phi: torch.Tensor, Y: torch.Tensor, negati
     return (torch.logsumexp(logits, dim=1) - s[pe, pr]).mean()
 
 
-def train_relation_gnn(samples: Sequence[RelationSample], predicate_embeddings: Mapping[str, np.ndarray], *,
-                       model: RelationGNN | None = None, hidden: int = 64, layers: int = 2, epochs: int = 30,
-                       lr: float = 1e-3, batch_graphs: int = 16, negatives: int = NEGATIVES_PER_EDGE,
-                       temperature: float = TEMPERATURE, seed: int = 0, progress: bool = False
-                       ) -> tuple[RelationGNN, list[float]]:
+def train_relation_gnn(
+    samples: Sequence[RelationSample],
+    predicate_embeddings: Mapping[str, np.ndarray],
+    *,
+    model: RelationGNN | None = None,
+    hidden: int = 64,
+    layers: int = 2,
+    epochs: int = 30,
+    lr: float = 1e-3,
+    batch_graphs: int = 16,
+    negatives: int = NEGATIVES_PER_EDGE,
+    temperature: float = TEMPERATURE,
+    seed: int = 0,
+    progress: bool = False,
+) -> tuple[RelationGNN, list[float]]:
     """Train (or fine-tune `model`) with `contrastive_loss` on labelled graphs; returns the model
     (in eval mode) and the mean loss of each epoch. `predicate_embeddings[name]` = Φ_text of the
     predicate's phrase (use `relation_text(name)` with the encoder used at query time)."""
@@ -389,7 +444,7 @@ def train_relation_gnn(samples: Sequence[RelationSample], predicate_embeddings: 
         order = rng.permutation(len(samples))
         losses = []
         for b in range(0, len(order), batch_graphs):
-            batch = [int(k) for k in order[b:b + batch_graphs]]
+            batch = [int(k) for k in order[b : b + batch_graphs]]
             nx, ed, ex, _ = collate([samples[k].graph for k in batch])
             Y = torch.cat([labels[k] for k in batch])
             loss = contrastive_loss(model(nx, ed, ex), phi, Y, negatives, temperature, gen)
@@ -403,11 +458,25 @@ def train_relation_gnn(samples: Sequence[RelationSample], predicate_embeddings: 
 
 
 #: The text embedded for each relation name (φ_R at query time and in training).
-RELATION_TEXT = {"left_of": "left of", "right_of": "right of", "in_front_of": "in front of", "behind": "behind",
-                 "on": "on top of", "above": "above", "beneath": "beneath", "inside": "inside",
-                 "next_to": "next to", "far_from": "far from", "higher_than": "higher than",
-                 "lower_than": "lower than", "bigger_than": "bigger than", "smaller_than": "smaller than",
-                 "between": "between", "closest_to": "closest to", "farthest_from": "farthest from"}
+RELATION_TEXT = {
+    "left_of": "left of",
+    "right_of": "right of",
+    "in_front_of": "in front of",
+    "behind": "behind",
+    "on": "on top of",
+    "above": "above",
+    "beneath": "beneath",
+    "inside": "inside",
+    "next_to": "next to",
+    "far_from": "far from",
+    "higher_than": "higher than",
+    "lower_than": "lower than",
+    "bigger_than": "bigger than",
+    "smaller_than": "smaller than",
+    "between": "between",
+    "closest_to": "closest to",
+    "farthest_from": "farthest from",
+}
 
 
 def relation_text(name: str) -> str:
@@ -424,8 +493,9 @@ def relation_text(name: str) -> str:
 def save_relation_gnn(model: RelationGNN, path: str | Path, meta: Mapping | None = None) -> None:
     """Write the weights and config (plus optional JSON-able `meta`, e.g. the text encoder's name)."""
     buf = io.BytesIO()
-    torch.save({"format": _FORMAT, "config": model.config, "state_dict": model.state_dict(),
-                "meta": dict(meta or {})}, buf)
+    torch.save(
+        {"format": _FORMAT, "config": model.config, "state_dict": model.state_dict(), "meta": dict(meta or {})}, buf
+    )
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -442,7 +512,28 @@ def load_relation_gnn(path: str | Path) -> tuple[RelationGNN, dict]:
     return model.eval(), dict(blob.get("meta", {}))
 
 
-__all__ = ["EDGE_DIM", "EDGE_FEATURE_NAMES", "Grounding", "NEGATIVES_PER_EDGE", "NODE_GEOM_DIM", "RELATION_TEXT",
-           "RelationGNN", "RelationGraph", "RelationGraphError", "RelationSample", "TAU_R", "TEMPERATURE",
-           "build_relation_graph", "collate", "contrastive_loss", "edge_embeddings", "edge_features", "ground_relation",
-           "load_relation_gnn", "node_geometry", "relation_text", "save_relation_gnn", "train_relation_gnn"]
+__all__ = [
+    "EDGE_DIM",
+    "EDGE_FEATURE_NAMES",
+    "Grounding",
+    "NEGATIVES_PER_EDGE",
+    "NODE_GEOM_DIM",
+    "RELATION_TEXT",
+    "RelationGNN",
+    "RelationGraph",
+    "RelationGraphError",
+    "RelationSample",
+    "TAU_R",
+    "TEMPERATURE",
+    "build_relation_graph",
+    "collate",
+    "contrastive_loss",
+    "edge_embeddings",
+    "edge_features",
+    "ground_relation",
+    "load_relation_gnn",
+    "node_geometry",
+    "relation_text",
+    "save_relation_gnn",
+    "train_relation_gnn",
+]

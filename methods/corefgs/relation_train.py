@@ -22,16 +22,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from coquad.confs import ConfError, resolve_conf
 from coquad.errors import CoquadError
 from coquad.geometry import invert_T, transform_points
-from coquad.relations import VIEW_DEPENDENT, RelationError, ViewFrame, as_box, get_relation, holds
 from coquad.relations import RELATIONS as _COQUAD_RELATIONS
+from coquad.relations import VIEW_DEPENDENT, RelationError, ViewFrame, as_box, get_relation, holds
 from methods.corefgs.relation_graph import (
     RELATION_TEXT,
     RelationGraphError,
@@ -63,9 +64,20 @@ COLOUR_EMBED_DIM = 16
 #: scenes and save that model (the held-out figures are those of the first model). `graph_scale`
 #: 0.25 mirrors referring.confs["default"]["select_scale"] (candidates compared at 160×120).
 confs: dict[str, dict[str, Any]] = {
-    "default": {"epochs": 60, "lr": 2e-3, "hidden": 64, "layers": 2, "batch_graphs": 16, "frame_step": 10,
-                "min_pixels": 150, "seed": 0, "val_scenes": 2, "refit_all": True, "use_query_views": False,
-                "graph_scale": 0.25},
+    "default": {
+        "epochs": 60,
+        "lr": 2e-3,
+        "hidden": 64,
+        "layers": 2,
+        "batch_graphs": 16,
+        "frame_step": 10,
+        "min_pixels": 150,
+        "seed": 0,
+        "val_scenes": 2,
+        "refit_all": True,
+        "use_query_views": False,
+        "graph_scale": 0.25,
+    },
 }
 confs["fast"] = {**confs["default"], "epochs": 15, "frame_step": 40, "refit_all": False}
 DEFAULT_CONF = "default"
@@ -133,9 +145,18 @@ def _pose_matrix(T_W_C: Any) -> np.ndarray:
     return T
 
 
-def view_sample(rgb: np.ndarray, depth_m: np.ndarray, instance_ids: np.ndarray, K: np.ndarray, T_W_C: Any,
-                instances: Mapping[int, Any], embed_fn: EmbedFn = colour_embed_fn, min_pixels: int = 150,
-                relations: Sequence[str] = TRAIN_RELATIONS, graph_scale: float = 1.0) -> RelationSample | None:
+def view_sample(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    instance_ids: np.ndarray,
+    K: np.ndarray,
+    T_W_C: Any,
+    instances: Mapping[int, Any],
+    embed_fn: EmbedFn = colour_embed_fn,
+    min_pixels: int = 150,
+    relations: Sequence[str] = TRAIN_RELATIONS,
+    graph_scale: float = 1.0,
+) -> RelationSample | None:
     """The labelled relation graph of one view, or None if fewer than 2 instances are visible
     (or the camera looks straight down, when a view-dependent relation is asked for: no ground
     frame, so left/right/front/behind are undefined).
@@ -241,10 +262,17 @@ def _box_depth_image(ids: np.ndarray, boxes: Mapping[int, Any], T_W_C: np.ndarra
     return D
 
 
-def collect_relation_samples(dataset_root: str | Path, split: str = "train", scenes: Sequence[str] | None = None,
-                             frame_step: int = 10, embed_fn: EmbedFn | None = None, min_pixels: int = 150,
-                             use_query_views: bool = False, progress: bool = False, graph_scale: float = 1.0
-                             ) -> list[RelationSample]:
+def collect_relation_samples(
+    dataset_root: str | Path,
+    split: str = "train",
+    scenes: Sequence[str] | None = None,
+    frame_step: int = 10,
+    embed_fn: EmbedFn | None = None,
+    min_pixels: int = 150,
+    use_query_views: bool = False,
+    progress: bool = False,
+    graph_scale: float = 1.0,
+) -> list[RelationSample]:
     """`view_sample` of every `frame_step`-th mapping frame of every agent of the scenes (default:
     all finished scenes of the split): rgb and depth from the public part, the world pose from
     annotations/<split>/<scene>/agent_<X>/poses_world.txt, the GT instance image and the
@@ -283,8 +311,11 @@ def collect_relation_samples(dataset_root: str | Path, split: str = "train", sce
                 boxes[sc.name] = {inst.id: as_box(inst) for inst in ann.truth.instances}
             key = (sc.name, a, kind)
             if key not in poses:
-                tr = (ann.world_poses(a, sc.info.agents[a].num_frames) if kind == "frame"
-                      else ann.query_view_world_poses(a))
+                tr = (
+                    ann.world_poses(a, sc.info.agents[a].num_frames)
+                    if kind == "frame"
+                    else ann.query_view_world_poses(a)
+                )
                 poses[key] = tr.matrices()
             T = poses[key][i]
             K = sc.camera(a).K
@@ -309,8 +340,9 @@ def collect_relation_samples(dataset_root: str | Path, split: str = "train", sce
 # --------------------------------------------------------------------------- evaluation
 
 
-def evaluate_grounding(model, samples: Sequence[RelationSample], predicate_embeddings: Mapping[str, np.ndarray]
-                       ) -> dict:
+def evaluate_grounding(
+    model, samples: Sequence[RelationSample], predicate_embeddings: Mapping[str, np.ndarray]
+) -> dict:
     """Top-1 grounding accuracy as the query-time argmax uses the network (paper Eq.
     relation_grounding with a known landmark).
 
@@ -355,8 +387,10 @@ def evaluate_grounding(model, samples: Sequence[RelationSample], predicate_embed
     return {
         "per_relation": per,
         "overall": agg([h for n in names for h in hits[n]]),
-        "macro": {"top1": float(np.mean([per[n]["top1"] for n in have])) if have else float("nan"),
-                  "chance": float(np.mean([per[n]["chance"] for n in have])) if have else float("nan")},
+        "macro": {
+            "top1": float(np.mean([per[n]["top1"] for n in have])) if have else float("nan"),
+            "chance": float(np.mean([per[n]["chance"] for n in have])) if have else float("nan"),
+        },
         "view_dependent": agg([h for n in names if n in VIEW_DEPENDENT for h in hits[n]]),
         "view_independent": agg([h for n in names if n not in VIEW_DEPENDENT for h in hits[n]]),
     }
@@ -365,12 +399,17 @@ def evaluate_grounding(model, samples: Sequence[RelationSample], predicate_embed
 def format_grounding(metrics: dict) -> str:
     """A small text table of `evaluate_grounding`'s result."""
     lines = [f"{'relation':14} {'n':>6} {'top1':>7} {'chance':>7}"]
-    rows = list(metrics["per_relation"].items()) + [("view-dep.", metrics["view_dependent"]),
-                                                   ("view-indep.", metrics["view_independent"]),
-                                                   ("overall", metrics["overall"])]
+    rows = list(metrics["per_relation"].items()) + [
+        ("view-dep.", metrics["view_dependent"]),
+        ("view-indep.", metrics["view_independent"]),
+        ("overall", metrics["overall"]),
+    ]
     for n, m in rows:
-        lines.append(f"{n:14} {m['n']:6d} {100 * m['top1']:6.1f}% {100 * m['chance']:6.1f}%" if m["n"]
-                     else f"{n:14} {0:6d} {'–':>7} {'–':>7}")
+        lines.append(
+            f"{n:14} {m['n']:6d} {100 * m['top1']:6.1f}% {100 * m['chance']:6.1f}%"
+            if m["n"]
+            else f"{n:14} {0:6d} {'–':>7} {'–':>7}"
+        )
     mac = metrics["macro"]
     lines.append(f"{'macro':14} {'':6} {100 * mac['top1']:6.1f}% {100 * mac['chance']:6.1f}%")
     return "\n".join(lines)
@@ -401,7 +440,7 @@ def _val_split(names: list[str], val: Any) -> tuple[list[str], list[str]]:
     if isinstance(val, (int, np.integer)) and not isinstance(val, bool):
         if not 0 <= val < len(names):
             raise RelationTrainError(f"val_scenes = {val} needs more than {val} finished scenes, have {len(names)}")
-        held = names[len(names) - int(val):] if val else []
+        held = names[len(names) - int(val) :] if val else []
     else:
         held = [str(v).split("/")[-1] for v in val]
         missing = [v for v in held if v not in names]
@@ -428,9 +467,16 @@ def _manifest_info(root: Path) -> dict:
     return {k: m[k] for k in ("format", "coquad_version", "generator") if k in m}
 
 
-def main(dataset_root: str | Path, out_path: str | Path | None = DEFAULT_WEIGHTS, conf: str | Mapping = DEFAULT_CONF,
-         embed_fn: EmbedFn | None = None, encoder=None, progress: bool = True, scenes: Sequence[str] | None = None,
-         extra_meta: Mapping | None = None) -> dict:
+def main(
+    dataset_root: str | Path,
+    out_path: str | Path | None = DEFAULT_WEIGHTS,
+    conf: str | Mapping = DEFAULT_CONF,
+    embed_fn: EmbedFn | None = None,
+    encoder=None,
+    progress: bool = True,
+    scenes: Sequence[str] | None = None,
+    extra_meta: Mapping | None = None,
+) -> dict:
     """Collect samples from the finished train scenes (or `scenes`), train on all but the held-out
     `val_scenes`, evaluate both parts with `evaluate_grounding`, optionally refit on every scene
     (`refit_all`), and save the weights with their meta (plus `extra_meta`) to `out_path` (None: do not save).
@@ -458,15 +504,28 @@ def _main(root: Path, out_path, c: dict, embed_fn, encoder, progress: bool, scen
 
         encoder = default_encoder()
     phi = predicate_embeddings_for(encoder)
-    kw = dict(frame_step=c["frame_step"], embed_fn=embed_fn, min_pixels=c["min_pixels"],
-              use_query_views=c["use_query_views"], progress=progress, graph_scale=c["graph_scale"])
+    kw = dict(
+        frame_step=c["frame_step"],
+        embed_fn=embed_fn,
+        min_pixels=c["min_pixels"],
+        use_query_views=c["use_query_views"],
+        progress=progress,
+        graph_scale=c["graph_scale"],
+    )
     train_s = collect_relation_samples(root, "train", train_names, **kw)
     val_s = collect_relation_samples(root, "train", val_names, **kw) if val_names else []
     t_collect = time.time() - t0
     if not train_s:
         raise RelationTrainError("no training view has two visible instances")
-    hp = dict(hidden=c["hidden"], layers=c["layers"], epochs=c["epochs"], lr=c["lr"], batch_graphs=c["batch_graphs"],
-              seed=c["seed"], progress=progress)
+    hp = dict(
+        hidden=c["hidden"],
+        layers=c["layers"],
+        epochs=c["epochs"],
+        lr=c["lr"],
+        batch_graphs=c["batch_graphs"],
+        seed=c["seed"],
+        progress=progress,
+    )
     try:
         model, hist = train_relation_gnn(train_s, phi, **hp)
     except RelationGraphError as e:
@@ -478,23 +537,50 @@ def _main(root: Path, out_path, c: dict, embed_fn, encoder, progress: bool, scen
         model, refit_hist = train_relation_gnn(train_s + val_s, phi, **hp)
     t_total = time.time() - t0
     summary = {
-        "scenes": names, "train_scenes": train_names, "val_scenes": val_names,
+        "scenes": names,
+        "train_scenes": train_names,
+        "val_scenes": val_names,
         "num_samples": {"train": len(train_s), "val": len(val_s)},
-        "num_edges": {"train": int(sum(len(s.graph.edges) for s in train_s)),
-                      "val": int(sum(len(s.graph.edges) for s in val_s))},
-        "loss": hist, "refit_loss": refit_hist, "train_metrics": train_m, "val_metrics": val_m,
-        "embedder": _embedder_name(embed_fn), "embed_dim": int(model.config["embed_dim"]),
+        "num_edges": {
+            "train": int(sum(len(s.graph.edges) for s in train_s)),
+            "val": int(sum(len(s.graph.edges) for s in val_s)),
+        },
+        "loss": hist,
+        "refit_loss": refit_hist,
+        "train_metrics": train_m,
+        "val_metrics": val_m,
+        "embedder": _embedder_name(embed_fn),
+        "embed_dim": int(model.config["embed_dim"]),
         "text_encoder": str(getattr(encoder, "name", type(encoder).__name__)),
-        "relations": list(TRAIN_RELATIONS), "conf": c,
+        "relations": list(TRAIN_RELATIONS),
+        "conf": c,
         "seconds": {"collect": t_collect, "total": t_total},
         "weights_trained_on": names if c["refit_all"] and val_s else train_names,
     }
     if out_path is not None:
-        meta = {**{k: summary[k] for k in ("scenes", "train_scenes", "val_scenes", "num_samples", "embedder",
-                                             "embed_dim", "text_encoder", "relations", "conf", "weights_trained_on")},
-                "dataset": _manifest_info(root), "labels": "coquad.relations (geometric predicates)",
-                "relation_text": {n: relation_text(n) for n in TRAIN_RELATIONS},
-                "val_metrics": _json_safe(val_m), "train_metrics": _json_safe(train_m), **dict(extra_meta or {})}
+        meta = {
+            **{
+                k: summary[k]
+                for k in (
+                    "scenes",
+                    "train_scenes",
+                    "val_scenes",
+                    "num_samples",
+                    "embedder",
+                    "embed_dim",
+                    "text_encoder",
+                    "relations",
+                    "conf",
+                    "weights_trained_on",
+                )
+            },
+            "dataset": _manifest_info(root),
+            "labels": "coquad.relations (geometric predicates)",
+            "relation_text": {n: relation_text(n) for n in TRAIN_RELATIONS},
+            "val_metrics": _json_safe(val_m),
+            "train_metrics": _json_safe(train_m),
+            **dict(extra_meta or {}),
+        }
         Path(out_path).parent.mkdir(parents=True, exist_ok=True)
         save_relation_gnn(model, out_path, meta)
         summary["out_path"] = str(out_path)
@@ -512,6 +598,18 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-__all__ = ["COLOUR_EMBED_DIM", "DEFAULT_WEIGHTS", "EmbedFn", "RelationTrainError", "TRAIN_RELATIONS",
-           "collect_relation_samples", "colour_embed_fn", "confs", "evaluate_grounding", "format_grounding", "main",
-           "predicate_embeddings_for", "view_sample"]
+__all__ = [
+    "COLOUR_EMBED_DIM",
+    "DEFAULT_WEIGHTS",
+    "EmbedFn",
+    "RelationTrainError",
+    "TRAIN_RELATIONS",
+    "collect_relation_samples",
+    "colour_embed_fn",
+    "confs",
+    "evaluate_grounding",
+    "format_grounding",
+    "main",
+    "predicate_embeddings_for",
+    "view_sample",
+]

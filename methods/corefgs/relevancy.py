@@ -13,7 +13,8 @@ MiniLM stand-in space the cosines spread differently (docs/METHOD.md §4.4), so 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,7 +39,9 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-def relevancy(phi: np.ndarray, query: np.ndarray, negatives: np.ndarray, temperature: float = TEMPERATURE) -> np.ndarray:
+def relevancy(
+    phi: np.ndarray, query: np.ndarray, negatives: np.ndarray, temperature: float = TEMPERATURE
+) -> np.ndarray:
     """LERF/LangSplat relevancy (module doc) of embeddings `phi` (..., D) to one query (D,) →
     shape (...), or to several queries (m, D) → (..., m). `negatives` (k, D), k ≥ 1. Inputs need
     not be normalised (cosines are taken)."""
@@ -59,8 +62,9 @@ def relevancy(phi: np.ndarray, query: np.ndarray, negatives: np.ndarray, tempera
 class RelevancyScorer:
     """Relevancy of embeddings to query texts, with the negatives encoded once by `encoder`."""
 
-    def __init__(self, encoder: "TextEncoder", negatives: Sequence[str] = CANONICAL_NEGATIVES,
-                 temperature: float = TEMPERATURE) -> None:
+    def __init__(
+        self, encoder: TextEncoder, negatives: Sequence[str] = CANONICAL_NEGATIVES, temperature: float = TEMPERATURE
+    ) -> None:
         if not negatives:
             raise RelevancyError("at least one negative phrase is needed")
         self.encoder = encoder

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from coquad.errors import CoquadError
 
@@ -31,10 +31,10 @@ class RunConfig:
     coarse: str = "sift"
     refine: str = "default"
     save_maps: bool = True
-    referring: str | None = "default"   # a referring.confs name; None: registration only
-    fusion: bool = True                 # False: the ablation without cross-map instance fusion
-    visual_weights: str | None = None   # default: the shipped methods/corefgs/weights/visual_head.pt
-    gnn_weights: str | None = None      # default: the shipped methods/corefgs/weights/relation_gnn.pt
+    referring: str | None = "default"  # a referring.confs name; None: registration only
+    fusion: bool = True  # False: the ablation without cross-map instance fusion
+    visual_weights: str | None = None  # default: the shipped methods/corefgs/weights/visual_head.pt
+    gnn_weights: str | None = None  # default: the shipped methods/corefgs/weights/relation_gnn.pt
 
 
 def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
@@ -111,14 +111,22 @@ class RunResult:
     def summary(self) -> str:
         """The one line `coquad run corefgs` prints."""
         cfg = self.config
-        what = ("referring A/B/fused" + ("" if cfg.fusion else " without instance fusion")
-                if cfg.referring is not None else "no referring")
+        what = (
+            "referring A/B/fused" + ("" if cfg.fusion else " without instance fusion")
+            if cfg.referring is not None
+            else "no referring"
+        )
         failed = f"; no transform for {', '.join(self.failed)}" if self.failed else ""
         return f"wrote {self.submission} ({len(self.scenes)} scene(s), stage {cfg.stage}, {what}{failed})"
 
 
-def main(dataset: str, out: str, scenes: Sequence[str] | str | None = None, cfg: RunConfig = RunConfig(),
-         progress: bool = True) -> RunResult:
+def main(
+    dataset: str,
+    out: str,
+    scenes: Sequence[str] | str | None = None,
+    cfg: RunConfig = RunConfig(),
+    progress: bool = True,
+) -> RunResult:
     """CoRef-GS over the `scenes` of `dataset` (keys or names, as `--scenes` takes them: `S1` or
     `sim/S1`; None: all), written to the new submission folder `out` with its stats and maps."""
     from tqdm import tqdm
@@ -166,14 +174,19 @@ def main(dataset: str, out: str, scenes: Sequence[str] | str | None = None, cfg:
         stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
         if models is not None:
             t = time.time()
-            body[key]["referring"], stats[key]["referring"] = refer_scene(sc, maps, r["S_B_to_A"], cfg, models, progress)
+            body[key]["referring"], stats[key]["referring"] = refer_scene(
+                sc, maps, r["S_B_to_A"], cfg, models, progress
+            )
             stats[key]["seconds"]["referring"] = time.time() - t
             stats[key]["seconds"]["total"] += time.time() - t
         if progress:
-            tqdm.write(f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
-                       f"{stats[key]['seconds']['total']:.0f} s")
+            tqdm.write(
+                f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
+                f"{stats[key]['seconds']['total']:.0f} s"
+            )
     track = "rgbd-posed"
-    write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track,
-                                      ["rgb", "depth", "poses", "masks2d"]), body)
+    write_submission(
+        outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track, ["rgb", "depth", "poses", "masks2d"]), body
+    )
     atomic_write_json(outp / "corefgs_stats.json", stats)
     return RunResult(outp, list(body), failed, stats, cfg)

@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -99,8 +98,9 @@ def _square(x0: int, y0: int, x1: int, y1: int, side: int) -> tuple[int, int]:
     return int(math.floor((x0 + x1 - side) / 2.0)), int(math.floor((y0 + y1 - side) / 2.0))
 
 
-def crop_inputs(rgb: np.ndarray, masks: np.ndarray, depth_m: np.ndarray | None, K: np.ndarray,
-                size: int = CROP_SIZE) -> tuple[np.ndarray, np.ndarray]:
+def crop_inputs(
+    rgb: np.ndarray, masks: np.ndarray, depth_m: np.ndarray | None, K: np.ndarray, size: int = CROP_SIZE
+) -> tuple[np.ndarray, np.ndarray]:
     """Masked crops and size extras of N segments of one image (module doc).
 
     rgb uint8 (H, W, 3); masks bool (N, H, W), may overlap; depth_m float (H, W) z-depth in metres,
@@ -135,7 +135,7 @@ def crop_inputs(rgb: np.ndarray, masks: np.ndarray, depth_m: np.ndarray | None, 
         canvas[..., 3] = 0.0
         ix0, iy0, ix1, iy1 = max(sx, 0), max(sy, 0), min(sx + side, W), min(sy + side, H)
         sub_m = m[iy0:iy1, ix0:ix1]
-        dst = canvas[iy0 - sy:iy1 - sy, ix0 - sx:ix1 - sx]
+        dst = canvas[iy0 - sy : iy1 - sy, ix0 - sx : ix1 - sx]
         dst[..., :3] = np.where(sub_m[..., None], rgb01[iy0:iy1, ix0:ix1], _GREY)
         dst[..., 3] = sub_m
         interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
@@ -171,7 +171,9 @@ class VisualHead(nn.Module):
     def __init__(self, out_dim: int = 384, width: int = 32, dropout: float = 0.0) -> None:
         super().__init__()
         if int(out_dim) < 1 or int(width) < 4 or not 0 <= float(dropout) < 1:
-            raise VisualError(f"VisualHead needs out_dim ≥ 1, width ≥ 4, 0 ≤ dropout < 1; got {out_dim}, {width}, {dropout}")
+            raise VisualError(
+                f"VisualHead needs out_dim ≥ 1, width ≥ 4, 0 ≤ dropout < 1; got {out_dim}, {width}, {dropout}"
+            )
         #: what save/load need to rebuild it
         self.config = {"out_dim": int(out_dim), "width": int(width), "dropout": float(dropout)}
         w = int(width)
@@ -181,13 +183,25 @@ class VisualHead(nn.Module):
 
         # stride-2 stem: a full-resolution first layer cost ~5× the time per crop on 2 cores
         self.features = nn.Sequential(
-            *blk(4, w, 2), *blk(w, w), nn.MaxPool2d(2),
-            *blk(w, 2 * w), *blk(2 * w, 2 * w), nn.MaxPool2d(2),
-            *blk(2 * w, 4 * w), *blk(4 * w, 4 * w), nn.MaxPool2d(2),
-            *blk(4 * w, 4 * w))
+            *blk(4, w, 2),
+            *blk(w, w),
+            nn.MaxPool2d(2),
+            *blk(w, 2 * w),
+            *blk(2 * w, 2 * w),
+            nn.MaxPool2d(2),
+            *blk(2 * w, 4 * w),
+            *blk(4 * w, 4 * w),
+            nn.MaxPool2d(2),
+            *blk(4 * w, 4 * w),
+        )
         self.extras_mlp = nn.Sequential(nn.Linear(4, w), nn.ReLU(inplace=True), nn.Linear(w, w), nn.ReLU(inplace=True))
-        self.head = nn.Sequential(nn.Dropout(float(dropout)), nn.Linear(8 * w + w, 8 * w), nn.ReLU(inplace=True),
-                                  nn.Dropout(float(dropout)), nn.Linear(8 * w, int(out_dim)))
+        self.head = nn.Sequential(
+            nn.Dropout(float(dropout)),
+            nn.Linear(8 * w + w, 8 * w),
+            nn.ReLU(inplace=True),
+            nn.Dropout(float(dropout)),
+            nn.Linear(8 * w, int(out_dim)),
+        )
         # standardisation of the extras, set from the training set (saved with the weights)
         self.register_buffer("extras_mean", torch.zeros(4))
         self.register_buffer("extras_std", torch.ones(4))
@@ -204,8 +218,12 @@ def _forward_batched(model, images: np.ndarray, extras: np.ndarray, batch: int =
     out = []
     with torch.no_grad():
         for i in range(0, len(images), batch):
-            out.append(model(torch.from_numpy(np.ascontiguousarray(images[i:i + batch])),
-                             torch.from_numpy(np.ascontiguousarray(extras[i:i + batch]))).numpy())
+            out.append(
+                model(
+                    torch.from_numpy(np.ascontiguousarray(images[i : i + batch])),
+                    torch.from_numpy(np.ascontiguousarray(extras[i : i + batch])),
+                ).numpy()
+            )
     return np.concatenate(out).astype(np.float32) if out else np.zeros((0, model.config["out_dim"]), np.float32)
 
 
@@ -298,8 +316,14 @@ class OpenClipCropEmbedder:
     downloaded); needs a working `open_clip_torch`, which this machine kind lacks (its PyPI
     torchvision dependency is a CUDA build)."""
 
-    def __init__(self, model_name: str, checkpoint: str | os.PathLike, model_config: str | os.PathLike | None = None,
-                 batch_size: int = 64, device: str = "cpu") -> None:
+    def __init__(
+        self,
+        model_name: str,
+        checkpoint: str | os.PathLike,
+        model_config: str | os.PathLike | None = None,
+        batch_size: int = 64,
+        device: str = "cpu",
+    ) -> None:
         from methods.corefgs.text_encoder import load_open_clip
 
         model, _ = load_open_clip(model_name, checkpoint, model_config, device, VisualError, "OpenClipCropEmbedder")
@@ -329,13 +353,26 @@ class OpenClipCropEmbedder:
         out = []
         with torch.no_grad():
             for i in range(0, len(x), self.batch_size):
-                t = torch.from_numpy(x[i:i + self.batch_size]).to(self.device)
+                t = torch.from_numpy(x[i : i + self.batch_size]).to(self.device)
                 out.append(self.model.encode_image(t, normalize=True).float().cpu().numpy())
         if not out:
             return np.zeros((0, getattr(self, "dim", 0)), np.float32)
         return np.concatenate(out).astype(np.float32)
 
 
-__all__ = ["CROP_SIZE", "CropEmbedder", "DEFAULT_DEPTH_M", "DEFAULT_WEIGHTS", "OpenClipCropEmbedder", "TEMPERATURE",
-           "VisualError", "VisualHead", "crop_box", "crop_inputs", "extras_without_depth", "load_crop_embedder",
-           "load_visual_head", "save_visual_head"]
+__all__ = [
+    "CROP_SIZE",
+    "CropEmbedder",
+    "DEFAULT_DEPTH_M",
+    "DEFAULT_WEIGHTS",
+    "OpenClipCropEmbedder",
+    "TEMPERATURE",
+    "VisualError",
+    "VisualHead",
+    "crop_box",
+    "crop_inputs",
+    "extras_without_depth",
+    "load_crop_embedder",
+    "load_visual_head",
+    "save_visual_head",
+]

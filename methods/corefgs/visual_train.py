@@ -18,12 +18,12 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-
 import torch
 import torch.nn.functional as F
 
@@ -87,29 +87,43 @@ class CropSet:
         n = len(self.images)
         if not self.instance:
             self.instance = [0] * n
-        if not (len(self.extras) == len(self.category) == len(self.colour) == len(self.scene) == len(self.instance) == n):
+        if not (
+            len(self.extras) == len(self.category) == len(self.colour) == len(self.scene) == len(self.instance) == n
+        ):
             raise VisualError("CropSet fields must all have one entry per crop")
 
     def __len__(self) -> int:
         return len(self.images)
 
-    def subset(self, idx: Sequence[int] | np.ndarray) -> "CropSet":
+    def subset(self, idx: Sequence[int] | np.ndarray) -> CropSet:
         idx = np.asarray(idx, dtype=np.int64)
-        return CropSet(self.images[idx], self.extras[idx], [self.category[i] for i in idx], [self.colour[i] for i in idx],
-                       [self.scene[i] for i in idx], [self.instance[i] for i in idx])
+        return CropSet(
+            self.images[idx],
+            self.extras[idx],
+            [self.category[i] for i in idx],
+            [self.colour[i] for i in idx],
+            [self.scene[i] for i in idx],
+            [self.instance[i] for i in idx],
+        )
 
     @staticmethod
-    def concat(sets: Sequence["CropSet"], size: int = CROP_SIZE) -> "CropSet":
+    def concat(sets: Sequence[CropSet], size: int = CROP_SIZE) -> CropSet:
         sets = [s for s in sets if len(s)]
         if not sets:
             return CropSet(np.zeros((0, 4, size, size), np.float32), np.zeros((0, 4), np.float32), [], [], [], [])
-        return CropSet(np.concatenate([s.images for s in sets]), np.concatenate([s.extras for s in sets]),
-                       sum((s.category for s in sets), []), sum((s.colour for s in sets), []),
-                       sum((s.scene for s in sets), []), sum((s.instance for s in sets), []))
+        return CropSet(
+            np.concatenate([s.images for s in sets]),
+            np.concatenate([s.extras for s in sets]),
+            sum((s.category for s in sets), []),
+            sum((s.colour for s in sets), []),
+            sum((s.scene for s in sets), []),
+            sum((s.instance for s in sets), []),
+        )
 
 
-def annotated_scene_keys(root: str | os.PathLike, split: str, scenes: Sequence[str] | None = None,
-                         error: type[CoquadError] = CoquadError) -> list[str]:
+def annotated_scene_keys(
+    root: str | os.PathLike, split: str, scenes: Sequence[str] | None = None, error: type[CoquadError] = CoquadError
+) -> list[str]:
     """The finished scenes of `split` that have annotations (`coquad.dataset.finished_scene_keys`
     and `has_annotations`: the training data), as keys; `scenes` (names or keys, as `--scenes`
     takes them: `coquad.clikit.resolve_scenes`) picks some. None found, or a scene that is not
@@ -119,16 +133,24 @@ def annotated_scene_keys(root: str | os.PathLike, split: str, scenes: Sequence[s
 
     have = [k for k in finished_scene_keys(root, split) if has_annotations(root, k)]
     if not have:
-        raise error(f"{root}: no finished {split} scenes (each needs {split}/<scene>/scene.json and "
-                    f"annotations/{split}/<scene>/gt.json)")
+        raise error(
+            f"{root}: no finished {split} scenes (each needs {split}/<scene>/scene.json and "
+            f"annotations/{split}/<scene>/gt.json)"
+        )
     try:
         return resolve_scenes(have, scenes, f"the finished {split} scenes of {root}")
     except UsageError as e:
         raise error(str(e)) from None
 
 
-def collect_training_crops(dataset_root: str | os.PathLike, split: str = "train", scenes: Sequence[str] | None = None,
-                           frame_step: int = 10, min_pixels: int = 150, progress: bool = False) -> CropSet:
+def collect_training_crops(
+    dataset_root: str | os.PathLike,
+    split: str = "train",
+    scenes: Sequence[str] | None = None,
+    frame_step: int = 10,
+    min_pixels: int = 150,
+    progress: bool = False,
+) -> CropSet:
     """Crops and labels of every ground-truth instance segment with ≥ min_pixels pixels, in every
     frame_step-th mapping frame of every agent of the split's finished scenes (or `scenes`):
     rgb, depth (metres) and the agent's K from the public scene; the instance map and the
@@ -157,8 +179,9 @@ def collect_training_crops(dataset_root: str | os.PathLike, split: str = "train"
     for sc, ann, a, i in it:
         lab = labels.get(sc.key)
         if lab is None:
-            lab = labels[sc.key] = {inst.id: (inst.category, str(inst.attributes.get("colour", "")))
-                                    for inst in ann.truth.instances}
+            lab = labels[sc.key] = {
+                inst.id: (inst.category, str(inst.attributes.get("colour", ""))) for inst in ann.truth.instances
+            }
         try:
             ids = ann.instance_map(a, i)
             u, cnt = np.unique(ids[ids > 0], return_counts=True)
@@ -171,8 +194,9 @@ def collect_training_crops(dataset_root: str | os.PathLike, split: str = "train"
             raise VisualError(str(e)) from None
         masks = ids[None] == np.asarray(keep, dtype=ids.dtype)[:, None, None]
         images, extras = crop_inputs(rgb, masks, depth, K)
-        parts.append(CropSet(images, extras, [lab[k][0] for k in keep], [lab[k][1] for k in keep],
-                             [sc.key] * len(keep), keep))
+        parts.append(
+            CropSet(images, extras, [lab[k][0] for k in keep], [lab[k][1] for k in keep], [sc.key] * len(keep), keep)
+        )
     return CropSet.concat(parts)
 
 
@@ -207,11 +231,14 @@ class Vocabulary:
         return ph, cat, col
 
     def anchors(self, encoder) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (encoder.encode(self.phrases), encoder.encode([c.replace("_", " ") for c in self.categories]),
-                encoder.encode(self.colours))
+        return (
+            encoder.encode(self.phrases),
+            encoder.encode([c.replace("_", " ") for c in self.categories]),
+            encoder.encode(self.colours),
+        )
 
     @staticmethod
-    def of(*sets: CropSet) -> "Vocabulary":
+    def of(*sets: CropSet) -> Vocabulary:
         cats = sorted({c for s in sets for c in s.category})
         cols = sorted({c for s in sets for c in s.colour})
         return Vocabulary(cats, cols)
@@ -273,8 +300,9 @@ def accuracy(model, crops: CropSet, vocab: Vocabulary, anchors) -> dict[str, flo
     return out
 
 
-def train_visual_head(crops: CropSet, encoder, conf: dict | str = "default", progress: bool = False,
-                      model=None) -> tuple[Any, dict]:
+def train_visual_head(
+    crops: CropSet, encoder, conf: dict | str = "default", progress: bool = False, model=None
+) -> tuple[Any, dict]:
     """Train (or fine-tune `model`) with Eq. (1) on `crops` less the scenes in conf["val_scenes"]
     (names "T03" or keys "train/T03"), which are held out and scored. Returns (model in eval
     mode, history: per-epoch losses, train/held-out top-1 accuracies, vocabulary, seconds)."""
@@ -302,7 +330,9 @@ def _train(crops: CropSet, encoder, conf: dict, progress: bool, model) -> tuple[
     A_ph, A_cat, A_col = (torch.from_numpy(a) for a in vocab.anchors(encoder))
     y_ph, y_cat, y_col = (torch.from_numpy(y) for y in vocab.labels(train_set))
     if model is None:
-        model = VisualHead(out_dim=int(A_ph.shape[1]), width=int(conf["width"]), dropout=float(conf.get("dropout", 0.0)))
+        model = VisualHead(
+            out_dim=int(A_ph.shape[1]), width=int(conf["width"]), dropout=float(conf.get("dropout", 0.0))
+        )
         with torch.no_grad():  # a fine-tuned model keeps the standardisation it was trained with
             e = torch.from_numpy(train_set.extras)
             model.extras_mean.copy_(e.mean(0))
@@ -317,11 +347,18 @@ def _train(crops: CropSet, encoder, conf: dict, progress: bool, model) -> tuple[
     w /= w.sum()
     steps = max(1, math.ceil(n / B))
     opt = torch.optim.AdamW(model.parameters(), lr=float(conf["lr"]), weight_decay=float(conf["weight_decay"]))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=float(conf["lr"]), total_steps=int(conf["epochs"]) * steps,
-                                                pct_start=0.15)
-    hist: dict[str, Any] = {"epochs": [], "vocabulary": {"categories": vocab.categories, "colours": vocab.colours},
-                            "n_train": n, "n_val": len(val_set), "train_scenes": sorted(set(train_set.scene)),
-                            "val_scenes": sorted(set(val_set.scene)), "conf": conf}
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=float(conf["lr"]), total_steps=int(conf["epochs"]) * steps, pct_start=0.15
+    )
+    hist: dict[str, Any] = {
+        "epochs": [],
+        "vocabulary": {"categories": vocab.categories, "colours": vocab.colours},
+        "n_train": n,
+        "n_val": len(val_set),
+        "train_scenes": sorted(set(train_set.scene)),
+        "val_scenes": sorted(set(val_set.scene)),
+        "conf": conf,
+    }
     ep_iter = range(int(conf["epochs"]))
     if progress:
         from tqdm import tqdm
@@ -332,15 +369,17 @@ def _train(crops: CropSet, encoder, conf: dict, progress: bool, model) -> tuple[
         order = rng.choice(n, size=n, replace=True, p=w) if conf.get("balance", 0.0) else rng.permutation(n)
         tot = np.zeros(3)
         for s in range(steps):
-            idx = torch.from_numpy(order[s * B:(s + 1) * B])
+            idx = torch.from_numpy(order[s * B : (s + 1) * B])
             if len(idx) < 2:  # BatchNorm needs two samples
                 continue
             x, ex, rec = _augment(images[idx], extras[idx], conf, gen)
             z = model(x, ex)
             yp, yc, yl = y_ph[idx].clone(), y_cat[idx], y_col[idx].clone()
             yp[rec], yl[rec] = -1, -1  # recoloured: category term only
-            losses = [F.cross_entropy(z @ A.T / T, y, ignore_index=-1) if bool((y >= 0).any()) else z.sum() * 0
-                      for A, y in ((A_ph, yp), (A_cat, yc), (A_col, yl))]
+            losses = [
+                F.cross_entropy(z @ A.T / T, y, ignore_index=-1) if bool((y >= 0).any()) else z.sum() * 0
+                for A, y in ((A_ph, yp), (A_cat, yc), (A_col, yl))
+            ]
             loss = losses[0] + losses[1] + losses[2]
             opt.zero_grad()
             loss.backward()
@@ -369,8 +408,14 @@ def _conf(conf: dict | str | None) -> dict:
         raise VisualError(str(e)) from None
 
 
-def main(dataset_root: str | os.PathLike, out_path: str | os.PathLike = DEFAULT_WEIGHTS, conf: dict | str = "default",
-         encoder=None, progress: bool = True, scenes: Sequence[str] | None = None) -> dict:
+def main(
+    dataset_root: str | os.PathLike,
+    out_path: str | os.PathLike = DEFAULT_WEIGHTS,
+    conf: dict | str = "default",
+    encoder=None,
+    progress: bool = True,
+    scenes: Sequence[str] | None = None,
+) -> dict:
     """Collect the crops of the train split's finished scenes (or `scenes`), train Eq. (1), save
     the weights to `out_path` with meta (dataset generator/versions from coquad.json, scenes,
     conf, text encoder, accuracies); returns that summary."""
@@ -383,8 +428,14 @@ def main(dataset_root: str | os.PathLike, out_path: str | os.PathLike = DEFAULT_
 
         encoder = default_encoder()
     t0 = time.time()
-    crops = collect_training_crops(root, "train", scenes=scenes, frame_step=int(cfg["frame_step"]),
-                                   min_pixels=int(cfg["min_pixels"]), progress=progress)
+    crops = collect_training_crops(
+        root,
+        "train",
+        scenes=scenes,
+        frame_step=int(cfg["frame_step"]),
+        min_pixels=int(cfg["min_pixels"]),
+        progress=progress,
+    )
     t_collect = time.time() - t0
     model, hist = train_visual_head(crops, encoder, cfg, progress=progress)
     generator: dict = {}
@@ -416,5 +467,14 @@ def main(dataset_root: str | os.PathLike, out_path: str | os.PathLike = DEFAULT_
     return {**meta, "path": str(out_path), "bytes": Path(out_path).stat().st_size, "history": hist}
 
 
-__all__ = ["CropSet", "Vocabulary", "accuracy", "annotated_scene_keys", "collect_training_crops", "confs", "main",
-           "phrase", "train_visual_head"]
+__all__ = [
+    "CropSet",
+    "Vocabulary",
+    "accuracy",
+    "annotated_scene_keys",
+    "collect_training_crops",
+    "confs",
+    "main",
+    "phrase",
+    "train_visual_head",
+]

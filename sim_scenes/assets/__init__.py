@@ -17,6 +17,17 @@ from sim_scenes.assets.registry import CATEGORIES, make_asset
 from sim_scenes.assets.to_mujoco import add_asset_to_body
 
 __all__ = [
-    "Material", "Part", "SupportSurface", "Asset", "CATEGORIES", "PLACEMENTS", "make_asset",
-    "add_asset_to_body", "part_bounds", "asset_bounds", "lathe_mesh", "torus_mesh", "render_gallery",
+    "Material",
+    "Part",
+    "SupportSurface",
+    "Asset",
+    "CATEGORIES",
+    "PLACEMENTS",
+    "make_asset",
+    "add_asset_to_body",
+    "part_bounds",
+    "asset_bounds",
+    "lathe_mesh",
+    "torus_mesh",
+    "render_gallery",
 ]

@@ -60,8 +60,12 @@ def _table_lamp(rng, colour):
     d.cylinder((0, 0, (base_h + stem_top) / 2), 0.008, (stem_top - base_h) / 2, "metal")
     V, F = _shade_ring(rb, rt, sh, 0.0, 0.003)
     d.mesh(V, F, (0, 0, H - sh), "main")
-    return d.finish("table_lamp", "support", attrs(c, "fabric", label, "shade"),
-                    supported_by=("desk", "nightstand", "cabinet", "table", "tv_stand"))
+    return d.finish(
+        "table_lamp",
+        "support",
+        attrs(c, "fabric", label, "shade"),
+        supported_by=("desk", "nightstand", "cabinet", "table", "tv_stand"),
+    )
 
 
 def _pot(d: Draft, rng, c: str, pot_h: float, r_top: float) -> tuple[float, str]:
@@ -70,15 +74,24 @@ def _pot(d: Draft, rng, c: str, pot_h: float, r_top: float) -> tuple[float, str]
         d.textured("main", tx.tint(tx.terracotta(rng, 128), c, 0.5), specular=0.1, shininess=0.1)
         material = "terracotta"
     else:
-        d.textured("main", tx.tint(tx.ceramic(rng, 128, decorated=rng.random() < 0.4), c, 0.85), specular=0.5,
-                   shininess=0.5)
+        d.textured(
+            "main", tx.tint(tx.ceramic(rng, 128, decorated=rng.random() < 0.4), c, 0.85), specular=0.5, shininess=0.5
+        )
         material = "ceramic"
     d.textured("soil", tx.soil(rng, 64), specular=0.0, shininess=0.0)
     r_bot = r_top * rng.uniform(0.68, 0.85)
     lip = r_top * rng.uniform(0.04, 0.09)
     soil_z = pot_h * 0.86
-    prof = [(0, 0), (r_bot, 0), (r_top, pot_h * 0.9), (r_top + lip, pot_h * 0.9), (r_top + lip, pot_h),
-            (r_top * 0.95, pot_h), (r_top * 0.95, soil_z), (0, soil_z)]
+    prof = [
+        (0, 0),
+        (r_bot, 0),
+        (r_top, pot_h * 0.9),
+        (r_top + lip, pot_h * 0.9),
+        (r_top + lip, pot_h),
+        (r_top * 0.95, pot_h),
+        (r_top * 0.95, soil_z),
+        (0, soil_z),
+    ]
     V, F = lathe_mesh(prof, 28)
     d.mesh(V, F, (0, 0, 0), "main")
     d.cylinder((0, 0, soil_z + 0.004), r_top * 0.94, 0.004, "soil")
@@ -88,8 +101,12 @@ def _pot(d: Draft, rng, c: str, pot_h: float, r_top: float) -> tuple[float, str]
 def _foliage(d: Draft, rng, soil_z: float, top_z: float, spread: float, kind: str) -> None:
     """Leaves above a pot: ellipsoid clusters, stems with leaves, upright blades or a small tree."""
     d.textured("leaf", tx.leaf(rng, 128), specular=0.2, shininess=0.3)
-    d.textured("leaf2", tx.leaf(rng, 128, colour=tuple(int(v) for v in rng.uniform([30, 80, 25], [90, 150, 70]))),
-               specular=0.2, shininess=0.3)
+    d.textured(
+        "leaf2",
+        tx.leaf(rng, 128, colour=tuple(int(v) for v in rng.uniform([30, 80, 25], [90, 150, 70]))),
+        specular=0.2,
+        shininess=0.3,
+    )
     fh = top_z - soil_z
     if kind == "bush" or kind == "tree":
         if kind == "tree":
@@ -124,8 +141,9 @@ def _foliage(d: Draft, rng, soil_z: float, top_z: float, spread: float, kind: st
             droop /= np.linalg.norm(droop)
             centre = p1 + droop * leaf_len * 0.45
             q = quat_frame(droop, (0, 0, 1))
-            d.ellipsoid(centre, (leaf_len / 2, leaf_len * rng.uniform(0.18, 0.28), max(0.004, leaf_len * 0.03)),
-                        "leaf", q)
+            d.ellipsoid(
+                centre, (leaf_len / 2, leaf_len * rng.uniform(0.18, 0.28), max(0.004, leaf_len * 0.03)), "leaf", q
+            )
     else:  # spiky: upright blades (snake plant)
         n = int(rng.integers(6, 12))
         for i in range(n):
@@ -137,13 +155,18 @@ def _foliage(d: Draft, rng, soil_z: float, top_z: float, spread: float, kind: st
             base = np.array([r0 * math.cos(az), r0 * math.sin(az), soil_z])
             width_dir = np.array([-math.sin(az + 1.0), math.cos(az + 1.0), 0.0])
             q = quat_frame(width_dir, up)  # x: blade width, z: blade length
-            d.ellipsoid(base + up * h / 2, (max(0.01, h * rng.uniform(0.06, 0.1)), max(0.003, h * 0.012), h / 2),
-                        "leaf" if i % 2 else "leaf2", q)
+            d.ellipsoid(
+                base + up * h / 2,
+                (max(0.01, h * rng.uniform(0.06, 0.1)), max(0.003, h * 0.012), h / 2),
+                "leaf" if i % 2 else "leaf2",
+                q,
+            )
 
 
 def _plant_common(rng, colour, small: bool):
-    c = pick_colour(rng, colour, ("white", "grey", "black", "orange", "brown", "blue", "yellow", "red", "beige",
-                                   "green"))
+    c = pick_colour(
+        rng, colour, ("white", "grey", "black", "orange", "brown", "blue", "yellow", "red", "beige", "green")
+    )
     u, label = size_draw(rng)
     H = lerp(0.2, 0.45, u) if small else lerp(0.6, 1.6, u)
     pot_h = H * (rng.uniform(0.32, 0.45) if small else rng.uniform(0.22, 0.32))
@@ -163,8 +186,12 @@ def _plant(rng, colour):
 
 def _plant_small(rng, colour):
     d, c, label, kind, pot_material = _plant_common(rng, colour, small=True)
-    return d.finish("plant_small", "support", attrs(c, pot_material, label, "pot", style=kind),
-                    supported_by=("table", "desk", "shelf", "cabinet", "nightstand", "tv_stand"))
+    return d.finish(
+        "plant_small",
+        "support",
+        attrs(c, pot_material, label, "pot", style=kind),
+        supported_by=("table", "desk", "shelf", "cabinet", "nightstand", "tv_stand"),
+    )
 
 
 def _box(rng, colour):
@@ -186,8 +213,9 @@ def _bin(rng, colour):
     style = str(rng.choice(["open", "pedal"]))
     d = Draft(rng)
     if style == "pedal":
-        d.textured("main", tx.metal(rng, 128, colour=tx.colour_rgb(c), brushed=c == "grey"), specular=0.8,
-                   shininess=0.7)
+        d.textured(
+            "main", tx.metal(rng, 128, colour=tx.colour_rgb(c), brushed=c == "grey"), specular=0.8, shininess=0.7
+        )
         rb = rt
         material = "metal"
     else:
@@ -301,9 +329,11 @@ def _clock(rng, colour):
     dial_y = -depth / 2 - 0.002
     d.cylinder((0, dial_y, R), R * 0.88, 0.002, "dial", ROT_X_90)
     hour, minute = rng.uniform(0, 12), rng.uniform(0, 60)
-    for length, width, ang, key, dy in ((0.5 * R, 0.05 * R, hour / 12 * 2 * np.pi, "hands", 0.004),
-                                        (0.78 * R, 0.035 * R, minute / 60 * 2 * np.pi, "hands", 0.006),
-                                        (0.82 * R, 0.012 * R, rng.uniform(0, 2 * np.pi), "second", 0.008)):
+    for length, width, ang, key, dy in (
+        (0.5 * R, 0.05 * R, hour / 12 * 2 * np.pi, "hands", 0.004),
+        (0.78 * R, 0.035 * R, minute / 60 * 2 * np.pi, "hands", 0.006),
+        (0.82 * R, 0.012 * R, rng.uniform(0, 2 * np.pi), "second", 0.008),
+    ):
         # clockwise from 12 o'clock as seen from the front (−y): direction (sin a, 0, cos a)
         dirv = np.array([math.sin(ang), 0.0, math.cos(ang)])
         centre = np.array([0.0, dial_y - 0.002 - dy, R]) + dirv * length * 0.4
@@ -315,6 +345,14 @@ def _clock(rng, colour):
 
 #: The categories built here, in the registry's order.
 BUILDERS = {
-    "floor_lamp": _floor_lamp, "table_lamp": _table_lamp, "plant": _plant, "plant_small": _plant_small, "box": _box,
-    "bin": _bin, "stool": _stool, "rug": _rug, "picture": _picture, "clock": _clock,
+    "floor_lamp": _floor_lamp,
+    "table_lamp": _table_lamp,
+    "plant": _plant,
+    "plant_small": _plant_small,
+    "box": _box,
+    "bin": _bin,
+    "stool": _stool,
+    "rug": _rug,
+    "picture": _picture,
+    "clock": _clock,
 }

@@ -91,10 +91,22 @@ class Draft:
         self.surfaces: list[SupportSurface] = []
 
     # materials --------------------------------------------------------------------------
-    def material(self, key: str, rgba=(1.0, 1.0, 1.0, 1.0), texture: np.ndarray | None = None,
-                 specular: float = 0.3, shininess: float = 0.3) -> str:
-        self.materials[key] = Material(name=key, rgba=tuple(float(v) for v in rgba), texture=texture,
-                                       texture_kind="cube", specular=specular, shininess=shininess)
+    def material(
+        self,
+        key: str,
+        rgba=(1.0, 1.0, 1.0, 1.0),
+        texture: np.ndarray | None = None,
+        specular: float = 0.3,
+        shininess: float = 0.3,
+    ) -> str:
+        self.materials[key] = Material(
+            name=key,
+            rgba=tuple(float(v) for v in rgba),
+            texture=texture,
+            texture_kind="cube",
+            specular=specular,
+            shininess=shininess,
+        )
         return key
 
     def flat(self, key: str, colour, specular: float = 0.3, shininess: float = 0.3) -> str:
@@ -136,55 +148,97 @@ class Draft:
         half = (hi - lo) / 2
         if np.any(half <= 0):
             raise ValueError(f"degenerate box {lo} {hi}")
-        return self._add(Part("box", tuple(map(float, half)), tuple(map(float, (lo + hi) / 2)), IDENTITY_QUAT,
-                              material))
+        return self._add(
+            Part("box", tuple(map(float, half)), tuple(map(float, (lo + hi) / 2)), IDENTITY_QUAT, material)
+        )
 
     def box_at(self, centre, half, material: str = "main", quat=IDENTITY_QUAT) -> int:
         return self._add(Part("box", tuple(map(float, half)), tuple(map(float, centre)), _quat(quat), material))
 
-    def cylinder(self, centre, radius: float, half_length: float, material: str = "main",
-                 quat=IDENTITY_QUAT) -> int:
-        return self._add(Part("cylinder", (float(radius), float(half_length)), tuple(map(float, centre)),
-                              _quat(quat), material))
+    def cylinder(self, centre, radius: float, half_length: float, material: str = "main", quat=IDENTITY_QUAT) -> int:
+        return self._add(
+            Part("cylinder", (float(radius), float(half_length)), tuple(map(float, centre)), _quat(quat), material)
+        )
 
     def between(self, kind: str, p0, p1, radius: float, material: str = "main") -> int:
         """A cylinder or capsule whose axis runs from p0 to p1."""
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
         d = p1 - p0
-        return self._add(Part(kind, (float(radius), float(np.linalg.norm(d) / 2)), tuple(map(float, (p0 + p1) / 2)),
-                              quat_z_to(d), material))
+        return self._add(
+            Part(
+                kind,
+                (float(radius), float(np.linalg.norm(d) / 2)),
+                tuple(map(float, (p0 + p1) / 2)),
+                quat_z_to(d),
+                material,
+            )
+        )
 
     def sphere(self, centre, radius: float, material: str = "main") -> int:
         return self._add(Part("sphere", (float(radius),), tuple(map(float, centre)), IDENTITY_QUAT, material))
 
     def ellipsoid(self, centre, radii, material: str = "main", quat=IDENTITY_QUAT) -> int:
-        return self._add(Part("ellipsoid", tuple(map(float, radii)), tuple(map(float, centre)), _quat(quat),
-                              material))
+        return self._add(Part("ellipsoid", tuple(map(float, radii)), tuple(map(float, centre)), _quat(quat), material))
 
-    def mesh(self, vertices: np.ndarray, faces: np.ndarray, pos=(0.0, 0.0, 0.0), material: str = "main",
-             quat=IDENTITY_QUAT) -> int:
+    def mesh(
+        self, vertices: np.ndarray, faces: np.ndarray, pos=(0.0, 0.0, 0.0), material: str = "main", quat=IDENTITY_QUAT
+    ) -> int:
         if len(faces) >= 2000:
             raise ValueError(f"mesh with {len(faces)} faces; keep meshes under 2000")
-        return self._add(Part("mesh", (), tuple(map(float, pos)), _quat(quat), material,
-                              np.asarray(vertices, np.float64), np.asarray(faces, np.int32)))
+        return self._add(
+            Part(
+                "mesh",
+                (),
+                tuple(map(float, pos)),
+                _quat(quat),
+                material,
+                np.asarray(vertices, np.float64),
+                np.asarray(faces, np.int32),
+            )
+        )
 
     def surface(self, z: float, x_range, y_range, clearance: float = math.inf, name: str = "top") -> None:
-        self.surfaces.append(SupportSurface(float(z), (float(x_range[0]), float(x_range[1])),
-                                            (float(y_range[0]), float(y_range[1])), float(clearance), name))
+        self.surfaces.append(
+            SupportSurface(
+                float(z),
+                (float(x_range[0]), float(x_range[1])),
+                (float(y_range[0]), float(y_range[1])),
+                float(clearance),
+                name,
+            )
+        )
 
     # result ------------------------------------------------------------------------------
     def finish(self, category: str, placement: str, attributes: dict, supported_by=()) -> Asset:
         """Translate into the asset frame (bounding box bottom centre at the origin)."""
         lo, hi = asset_bounds(self.parts)
         shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-        parts = tuple(Part(p.kind, p.size, tuple(float(v) for v in np.asarray(p.pos) + shift), p.quat_wxyz,
-                           p.material, p.mesh_vertices, p.mesh_faces) for p in self.parts)
-        surfaces = tuple(SupportSurface(s.z + float(shift[2]), (s.x_range[0] + float(shift[0]), s.x_range[1] + float(shift[0])),
-                                        (s.y_range[0] + float(shift[1]), s.y_range[1] + float(shift[1])), s.clearance, s.name)
-                         for s in self.surfaces)
+        parts = tuple(
+            Part(
+                p.kind,
+                p.size,
+                tuple(float(v) for v in np.asarray(p.pos) + shift),
+                p.quat_wxyz,
+                p.material,
+                p.mesh_vertices,
+                p.mesh_faces,
+            )
+            for p in self.parts
+        )
+        surfaces = tuple(
+            SupportSurface(
+                s.z + float(shift[2]),
+                (s.x_range[0] + float(shift[0]), s.x_range[1] + float(shift[0])),
+                (s.y_range[0] + float(shift[1]), s.y_range[1] + float(shift[1])),
+                s.clearance,
+                s.name,
+            )
+            for s in self.surfaces
+        )
         size = tuple(float(v) for v in hi - lo)
-        return Asset(category, parts, dict(self.materials), size, placement, dict(attributes), surfaces,
-                     tuple(supported_by))
+        return Asset(
+            category, parts, dict(self.materials), size, placement, dict(attributes), surfaces, tuple(supported_by)
+        )
 
 
 def attrs(colour: str, material: str, size: str, colour_part: str, **extra) -> dict:
@@ -198,4 +252,3 @@ def leg_material(d: Draft, rng) -> str:
     else:
         d.flat("legs", str(rng.choice(["grey", "black"])), specular=0.7, shininess=0.7)
     return "legs"
-

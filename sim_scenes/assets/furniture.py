@@ -35,8 +35,9 @@ def _table(rng, colour):
         r = rng.uniform(0.018, 0.03)
         for sx in (-1, 1):
             for sy in (-1, 1):
-                d.cylinder((sx * (W / 2 - inset - r), sy * (D / 2 - inset - r), (H - top_t) / 2), r, (H - top_t) / 2,
-                           "legs")
+                d.cylinder(
+                    (sx * (W / 2 - inset - r), sy * (D / 2 - inset - r), (H - top_t) / 2), r, (H - top_t) / 2, "legs"
+                )
     else:  # trestle: two end frames and a stretcher
         s = rng.uniform(0.05, 0.08)
         for sx in (-1, 1):
@@ -105,8 +106,9 @@ def _chair(rng, colour):
     else:
         pad_t = rng.uniform(0.04, 0.07)
         d.box((-W / 2, D / 2 - s - pad_t, seat_top), (W / 2, D / 2 - s * 0.3, seat_top + back_h), "main")
-    return d.finish("chair", "floor", attrs(c, material, label, "frame" if style == "wooden" else "upholstery",
-                                              style=style))
+    return d.finish(
+        "chair", "floor", attrs(c, material, label, "frame" if style == "wooden" else "upholstery", style=style)
+    )
 
 
 def _upholstery(d: Draft, rng, c: str, px: int = 256) -> str:
@@ -126,8 +128,9 @@ def _short_legs(d: Draft, rng, W: float, D: float, leg_h: float, inset: float, k
 
 
 def _armchair(rng, colour):
-    c = pick_colour(rng, colour, ("grey", "blue", "green", "red", "beige", "brown", "black", "purple", "yellow",
-                                   "orange", "pink"))
+    c = pick_colour(
+        rng, colour, ("grey", "blue", "green", "red", "beige", "brown", "black", "purple", "yellow", "orange", "pink")
+    )
     u, label = size_draw(rng)
     W, D = lerp(0.70, 0.95, near(rng, u)), lerp(0.72, 0.90, near(rng, u))
     H = lerp(0.75, 1.0, near(rng, u))
@@ -143,23 +146,39 @@ def _armchair(rng, colour):
     d.box((-W / 2 + arm_w, -D / 2 + 0.02, leg_h), (W / 2 - arm_w, D / 2 - back_t, seat - cush_t))
     d.box((-W / 2 + arm_w + 0.005, -D / 2, seat - cush_t), (W / 2 - arm_w - 0.005, D / 2 - back_t, seat))
     d.box((-W / 2, D / 2 - back_t, leg_h), (W / 2, D / 2, H - back_t / 2))
-    d.between("capsule", (-W / 2 + back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
-              (W / 2 - back_t / 2, D / 2 - back_t / 2, H - back_t / 2), back_t / 2)
+    d.between(
+        "capsule",
+        (-W / 2 + back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
+        (W / 2 - back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
+        back_t / 2,
+    )
     for sx in (-1, 1):
         x0, x1 = sorted((sx * W / 2, sx * (W / 2 - arm_w)))
         d.box((x0, -D / 2 + 0.01, leg_h), (x1, D / 2 - back_t, arm_h - arm_w / 2))
         xc = (x0 + x1) / 2
-        d.between("capsule", (xc, -D / 2 + 0.01 + arm_w / 2, arm_h - arm_w / 2),
-                  (xc, D / 2 - back_t, arm_h - arm_w / 2), arm_w / 2)
+        d.between(
+            "capsule",
+            (xc, -D / 2 + 0.01 + arm_w / 2, arm_h - arm_w / 2),
+            (xc, D / 2 - back_t, arm_h - arm_w / 2),
+            arm_w / 2,
+        )
     m = 0.04
-    d.surface(seat, (-W / 2 + arm_w + m, W / 2 - arm_w - m), (-D / 2 + m, D / 2 - back_t - m),
-              clearance=arm_h - seat + 0.3, name="seat")
+    d.surface(
+        seat,
+        (-W / 2 + arm_w + m, W / 2 - arm_w - m),
+        (-D / 2 + m, D / 2 - back_t - m),
+        clearance=arm_h - seat + 0.3,
+        name="seat",
+    )
     return d.finish("armchair", "corner", attrs(c, material, label, "upholstery"))
 
 
 def _sofa(rng, colour):
-    c = pick_colour(rng, colour, ("grey", "blue", "green", "red", "beige", "brown", "black", "purple", "yellow",
-                                   "orange", "pink", "white"))
+    c = pick_colour(
+        rng,
+        colour,
+        ("grey", "blue", "green", "red", "beige", "brown", "black", "purple", "yellow", "orange", "pink", "white"),
+    )
     u, label = size_draw(rng)
     W, D = lerp(1.6, 2.4, near(rng, u)), lerp(0.80, 1.0, near(rng, u))
     H = lerp(0.75, 0.95, near(rng, u))
@@ -183,14 +202,22 @@ def _sofa(rng, colour):
         d.box((x0, -D / 2, seat - cush_t), (x0 + cw, front_of_back, seat))
         d.box((x0 + 0.01, front_of_back, seat), (x0 + cw - 0.01, D / 2 - back_t, H - 0.1))
     d.box((-W / 2, D / 2 - back_t, leg_h), (W / 2, D / 2, H - back_t / 2))
-    d.between("capsule", (-W / 2 + back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
-              (W / 2 - back_t / 2, D / 2 - back_t / 2, H - back_t / 2), back_t / 2)
+    d.between(
+        "capsule",
+        (-W / 2 + back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
+        (W / 2 - back_t / 2, D / 2 - back_t / 2, H - back_t / 2),
+        back_t / 2,
+    )
     for sx in (-1, 1):
         x0, x1 = sorted((sx * W / 2, sx * inner_x))
         d.box((x0, -D / 2 + 0.01, leg_h), (x1, D / 2 - back_t, arm_h - arm_w / 2))
         xc = (x0 + x1) / 2
-        d.between("capsule", (xc, -D / 2 + 0.01 + arm_w / 2, arm_h - arm_w / 2), (xc, D / 2 - back_t, arm_h - arm_w / 2),
-                  arm_w / 2)
+        d.between(
+            "capsule",
+            (xc, -D / 2 + 0.01 + arm_w / 2, arm_h - arm_w / 2),
+            (xc, D / 2 - back_t, arm_h - arm_w / 2),
+            arm_w / 2,
+        )
     m = 0.05
     d.surface(seat, (-inner_x + m, inner_x - m), (-D / 2 + m, front_of_back - m), clearance=H - seat, name="seat")
     return d.finish("sofa", "wall", attrs(c, material, label, "upholstery", seats=n_seats))
@@ -240,8 +267,9 @@ def _handle_material(d: Draft, rng) -> str:
     return d.flat("handle", str(rng.choice(["grey", "black", "yellow"])), specular=0.8, shininess=0.8)
 
 
-def _fronts(d: Draft, rng, x0: float, x1: float, z0: float, z1: float, y_front: float, layout: str, n: int,
-            key: str = "main_v") -> None:
+def _fronts(
+    d: Draft, rng, x0: float, x1: float, z0: float, z1: float, y_front: float, layout: str, n: int, key: str = "main_v"
+) -> None:
     """Doors (layout "doors", n side by side) or drawers (layout "drawers", n stacked) with
     handles, as 18 mm panels in front of a carcass face at y_front."""
     gap, t = 0.004, 0.018
@@ -252,8 +280,14 @@ def _fronts(d: Draft, rng, x0: float, x1: float, z0: float, z1: float, y_front: 
             d.box((a, y_front - t, z0 + gap), (b, y_front, z1 - gap), key)
             # handle on the edge nearer the middle of the front (the right edge of a single door)
             hx = b - 0.04 if n == 1 or (a + b) / 2 < (x0 + x1) / 2 else a + 0.04
-            _handle(d, hx, z0 + (z1 - z0) * 0.6 if z1 - z0 > 1.0 else (z0 + z1) / 2, y_front - t, True,
-                    min(0.25, (z1 - z0) * 0.3))
+            _handle(
+                d,
+                hx,
+                z0 + (z1 - z0) * 0.6 if z1 - z0 > 1.0 else (z0 + z1) / 2,
+                y_front - t,
+                True,
+                min(0.25, (z1 - z0) * 0.3),
+            )
     else:
         h = (z1 - z0) / n
         for i in range(n):
@@ -307,15 +341,21 @@ def _nightstand(rng, colour):
     if leg_h:
         for sx in (-1, 1):
             for sy in (-1, 1):
-                d.box((sx * (W / 2 - 0.02) - 0.015, sy * (D / 2 - 0.02) - 0.015, 0),
-                      (sx * (W / 2 - 0.02) + 0.015, sy * (D / 2 - 0.02) + 0.015, leg_h), "main_v")
+                d.box(
+                    (sx * (W / 2 - 0.02) - 0.015, sy * (D / 2 - 0.02) - 0.015, 0),
+                    (sx * (W / 2 - 0.02) + 0.015, sy * (D / 2 - 0.02) + 0.015, leg_h),
+                    "main_v",
+                )
     d.box((-W / 2, -D / 2 + ft, leg_h), (W / 2, D / 2, H), "main_v")
     n = int(rng.integers(2, 4))
     if rng.random() < 0.4:  # one drawer above an open niche
         niche_top = H - (H - leg_h) * 0.4
         d.flat("niche", (40, 36, 32))
-        d.box((-W / 2 + 0.02, -D / 2 + ft - 0.001, leg_h + 0.02), (W / 2 - 0.02, -D / 2 + ft + 0.002, niche_top - 0.02),
-              "niche")
+        d.box(
+            (-W / 2 + 0.02, -D / 2 + ft - 0.001, leg_h + 0.02),
+            (W / 2 - 0.02, -D / 2 + ft + 0.002, niche_top - 0.02),
+            "niche",
+        )
         _fronts(d, rng, -W / 2, W / 2, niche_top, H - 0.005, -D / 2 + ft, "drawers", 1)
     else:
         _fronts(d, rng, -W / 2, W / 2, leg_h + 0.01, H - 0.005, -D / 2 + ft, "drawers", n)
@@ -408,7 +448,11 @@ def _desk(rng, colour):
         for sx in (-1, 1):
             for sy in (-1, 1):
                 cx, cy = sx * (W / 2 - 0.04 - s / 2), sy * (D / 2 - 0.04 - s / 2)
-                d.box((cx - s / 2, cy - s / 2, 0), (cx + s / 2, cy + s / 2, zt), "main_v" if leg_kind == "wood" else "legs")
+                d.box(
+                    (cx - s / 2, cy - s / 2, 0),
+                    (cx + s / 2, cy + s / 2, zt),
+                    "main_v" if leg_kind == "wood" else "legs",
+                )
         d.box((-W / 2 + 0.06, -D / 2 + 0.04, zt - 0.12), (W / 2 - 0.06, -D / 2 + 0.06, zt))  # front apron / drawer
         _handle(d, 0.0, zt - 0.06, -D / 2 + 0.04, False, 0.2)
         d.box((-W / 2 + 0.06, D / 2 - 0.06, zt - 0.3), (W / 2 - 0.06, D / 2 - 0.04, zt))
@@ -446,13 +490,27 @@ def _tv_stand(rng, colour):
     _fronts(d, rng, xs[2] + t / 2, xs[3], leg_h + t, H - t, -D / 2, lay, 1 if lay == "doors" else 2)
     m = 0.03
     d.surface(H, (-W / 2 + m, W / 2 - m), (-D / 2 + m, D / 2 - m))
-    d.surface(leg_h + t, (xs[1] + t / 2 + 0.01, xs[2] - t / 2 - 0.01), (-D / 2 + m, D / 2 - 0.01 - m),
-              clearance=H - 2 * t - leg_h, name="level_0")
+    d.surface(
+        leg_h + t,
+        (xs[1] + t / 2 + 0.01, xs[2] - t / 2 - 0.01),
+        (-D / 2 + m, D / 2 - 0.01 - m),
+        clearance=H - 2 * t - leg_h,
+        name="level_0",
+    )
     return d.finish("tv_stand", "wall", attrs(c, "wood", label, "body"))
 
 
 #: The categories built here, in the registry's order.
 BUILDERS = {
-    "table": _table, "chair": _chair, "armchair": _armchair, "sofa": _sofa, "bed": _bed, "cabinet": _cabinet,
-    "nightstand": _nightstand, "wardrobe": _wardrobe, "shelf": _shelf, "desk": _desk, "tv_stand": _tv_stand,
+    "table": _table,
+    "chair": _chair,
+    "armchair": _armchair,
+    "sofa": _sofa,
+    "bed": _bed,
+    "cabinet": _cabinet,
+    "nightstand": _nightstand,
+    "wardrobe": _wardrobe,
+    "shelf": _shelf,
+    "desk": _desk,
+    "tv_stand": _tv_stand,
 }

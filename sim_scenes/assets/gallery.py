@@ -30,9 +30,15 @@ def render_gallery(path: str, seed: int = 0, tile: int = 320, columns: int = 6, 
     spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
     spec.visual.quality.shadowsize = 2048
     spec.visual.map.znear = 0.0005  # × extent (~40 m here): 2 cm, close enough for a mug
-    floor_tex = spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                                 builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
-                                 rgb1=[0.55, 0.55, 0.55], rgb2=[0.62, 0.62, 0.62])
+    floor_tex = spec.add_texture(
+        name="floor_tex",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=256,
+        height=256,
+        rgb1=[0.55, 0.55, 0.55],
+        rgb2=[0.62, 0.62, 0.62],
+    )
     del floor_tex
     fm = spec.add_material(name="floor_mat", texrepeat=[40, 40])
     fm.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_tex"
@@ -40,8 +46,13 @@ def render_gallery(path: str, seed: int = 0, tile: int = 320, columns: int = 6, 
     n = len(categories)
     half = spacing * (n + 1)
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, half, 0.1], material="floor_mat")
-    spec.worldbody.add_light(pos=[0, 0, 10], dir=[0.3, 0.5, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                             castshadow=True, diffuse=[0.55, 0.55, 0.55])
+    spec.worldbody.add_light(
+        pos=[0, 0, 10],
+        dir=[0.3, 0.5, -1],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=True,
+        diffuse=[0.55, 0.55, 0.55],
+    )
     cams = []
     for k, cat in enumerate(categories):
         asset = make_asset(cat, rng)
@@ -50,8 +61,12 @@ def render_gallery(path: str, seed: int = 0, tile: int = 320, columns: int = 6, 
         body = spec.worldbody.add_body(name=f"a{k}", pos=[ox, oy, z0])
         add_asset_to_body(spec, body, asset, f"a{k}")
         if asset.placement in ("wall_hanging",):
-            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[ox, oy + asset.size[1] / 2 + 0.01, 1.5],
-                                    size=[1.0, 0.01, 1.5], rgba=[0.85, 0.83, 0.8, 1])
+            spec.worldbody.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=[ox, oy + asset.size[1] / 2 + 0.01, 1.5],
+                size=[1.0, 0.01, 1.5],
+                rgba=[0.85, 0.83, 0.8, 1],
+            )
         centre = np.array([ox, oy, z0 + asset.size[2] / 2])
         radius = 0.5 * float(np.linalg.norm(asset.size))
         view = np.array([-0.55, -1.0, 0.5 if asset.placement != "rug" else 1.4])
@@ -85,7 +100,7 @@ def render_gallery(path: str, seed: int = 0, tile: int = 320, columns: int = 6, 
         renderer.close()
     while len(tiles) % columns:
         tiles.append(np.zeros_like(tiles[0]))
-    grid = np.concatenate([np.concatenate(tiles[i:i + columns], 1) for i in range(0, len(tiles), columns)], 0)
+    grid = np.concatenate([np.concatenate(tiles[i : i + columns], 1) for i in range(0, len(tiles), columns)], 0)
     cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
     return grid
 
@@ -102,4 +117,3 @@ def main(argv=None) -> int:
     render_gallery(args.gallery, seed=args.seed, tile=args.tile)
     print(args.gallery)
     return 0
-

@@ -57,8 +57,9 @@ def lathe_mesh(profile, segments: int = 24) -> tuple[np.ndarray, np.ndarray]:
     return V, _orient_outward(V, F).astype(np.int32)
 
 
-def torus_mesh(major_radius: float, minor_radius: float, arc: float = 2 * np.pi, major_segments: int = 24,
-               minor_segments: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def torus_mesh(
+    major_radius: float, minor_radius: float, arc: float = 2 * np.pi, major_segments: int = 24, minor_segments: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """A torus (or an arc of one, capped at both ends) around the local z axis, the arc
     starting at angle −arc/2 from +x. Returns (vertices, faces) with outward normals."""
     full = arc >= 2 * np.pi - 1e-9
@@ -67,8 +68,9 @@ def torus_mesh(major_radius: float, minor_radius: float, arc: float = 2 * np.pi,
     ph = 2 * np.pi * np.arange(minor_segments) / minor_segments
     radial = np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], 1)  # (R, 3)
     ring_c = major_radius * radial
-    V = (ring_c[:, None, :] + minor_radius * (np.cos(ph)[None, :, None] * radial[:, None, :]
-                                              + np.sin(ph)[None, :, None] * np.array([0, 0, 1.0])))
+    V = ring_c[:, None, :] + minor_radius * (
+        np.cos(ph)[None, :, None] * radial[:, None, :] + np.sin(ph)[None, :, None] * np.array([0, 0, 1.0])
+    )
     V = V.reshape(-1, 3)
     idx = np.arange(n_rings * minor_segments).reshape(n_rings, minor_segments)
     j = np.arange(minor_segments)
@@ -86,4 +88,3 @@ def torus_mesh(major_radius: float, minor_radius: float, arc: float = 2 * np.pi,
         faces.append(np.stack([np.full(minor_segments, c1), idx[-1, j2], idx[-1, j]], 1))
     F = np.concatenate(faces, 0).astype(np.int32)
     return V, _orient_outward(V, F).astype(np.int32)
-

@@ -26,10 +26,11 @@ IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 @dataclass(frozen=True, eq=False)
 class Material:
     """A render material: base colour (multiplies the texture) and an optional texture."""
+
     name: str
     rgba: tuple[float, float, float, float]
-    texture: np.ndarray | None = None        # uint8 H×W×3, or None for flat colour
-    texture_kind: str = "cube"               # "cube" for box/cylinder/mesh parts, "2d" only for planes
+    texture: np.ndarray | None = None  # uint8 H×W×3, or None for flat colour
+    texture_kind: str = "cube"  # "cube" for box/cylinder/mesh parts, "2d" only for planes
     texrepeat: tuple[float, float] = (1.0, 1.0)
     specular: float = 0.3
     shininess: float = 0.3
@@ -38,13 +39,14 @@ class Material:
 @dataclass(frozen=True, eq=False)
 class Part:
     """One MuJoCo geom of an asset, posed in the asset frame."""
-    kind: str                                # "box" | "cylinder" | "sphere" | "capsule" | "ellipsoid" | "mesh"
-    size: tuple[float, ...]                  # MuJoCo geom size (box: half-extents; cylinder: r, half-length); mesh: ()
-    pos: tuple[float, float, float]          # centre in the asset frame (metres)
+
+    kind: str  # "box" | "cylinder" | "sphere" | "capsule" | "ellipsoid" | "mesh"
+    size: tuple[float, ...]  # MuJoCo geom size (box: half-extents; cylinder: r, half-length); mesh: ()
+    pos: tuple[float, float, float]  # centre in the asset frame (metres)
     quat_wxyz: tuple[float, float, float, float] = IDENTITY_QUAT  # a unit quaternion, w x y z
-    material: str = "main"                   # key into Asset.materials
+    material: str = "main"  # key into Asset.materials
     mesh_vertices: np.ndarray | None = None  # (V, 3) float64 in the part frame, for kind == "mesh"
-    mesh_faces: np.ndarray | None = None     # (F, 3) int32
+    mesh_faces: np.ndarray | None = None  # (F, 3) int32
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,7 @@ class SupportSurface:
     `clearance` is the free height above it (the next shelf board; inf when open above) and
     `name` tells the levels apart ("top", "seat", "mattress", "level_0", ...).
     """
+
     z: float
     x_range: tuple[float, float]
     y_range: tuple[float, float]
@@ -64,12 +67,13 @@ class SupportSurface:
 @dataclass(frozen=True, eq=False)
 class Asset:
     """A procedurally generated object instance in its own frame (see the module docstring)."""
+
     category: str
     parts: tuple[Part, ...]
     materials: dict[str, Material]
-    size: tuple[float, float, float]         # full bounding-box extents: x width, y depth, z height
-    placement: str                           # one of PLACEMENTS
-    attributes: dict                         # colour, material, size (+ colour_part, style)
+    size: tuple[float, float, float]  # full bounding-box extents: x width, y depth, z height
+    placement: str  # one of PLACEMENTS
+    attributes: dict  # colour, material, size (+ colour_part, style)
     support_surfaces: tuple[SupportSurface, ...] = ()
     supported_by: tuple[str, ...] = ()
 
@@ -106,4 +110,3 @@ def asset_bounds(parts) -> tuple[np.ndarray, np.ndarray]:
     """Union of the parts' bounds (lo, hi)."""
     los, his = zip(*(part_bounds(p) for p in parts))
     return np.min(los, 0), np.max(his, 0)
-

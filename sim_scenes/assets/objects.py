@@ -48,10 +48,13 @@ def _laptop(rng, colour):
     open_deg = rng.uniform(100, 120)
     d = Draft(rng)
     shell = tx.metal(rng, 64, colour=tx.colour_rgb(c), brushed=c in ("grey", "white"))
-    deck = tx.fit_square(tx.keyboard(rng, (int(160 * D / W), 160), colour=tuple(int(v) for v in shell.mean((0, 1)) * 0.8)), 128)
+    deck = tx.fit_square(
+        tx.keyboard(rng, (int(160 * D / W), 160), colour=tuple(int(v) for v in shell.mean((0, 1)) * 0.8)), 128
+    )
     shell_sq = tx.fit_square(shell, 128)
-    d.textured("main", tx.cube_faces(shell_sq, shell_sq, shell_sq, shell_sq, deck, shell_sq), specular=0.6,
-               shininess=0.6)
+    d.textured(
+        "main", tx.cube_faces(shell_sq, shell_sq, shell_sq, shell_sq, deck, shell_sq), specular=0.6, shininess=0.6
+    )
     d.textured("lid", shell, specular=0.6, shininess=0.6)
     _screen_material(d, rng, D / W)
     d.box((-W / 2, -D / 2, 0), (W / 2, D / 2, base_t))
@@ -94,8 +97,9 @@ _SMALL_SUPPORTS = ("table", "desk", "cabinet", "shelf", "nightstand", "tv_stand"
 
 
 def _mug(rng, colour):
-    c = pick_colour(rng, colour, ("white", "red", "blue", "yellow", "green", "black", "orange", "pink", "purple",
-                                   "grey"))
+    c = pick_colour(
+        rng, colour, ("white", "red", "blue", "yellow", "green", "black", "orange", "pink", "purple", "grey")
+    )
     u, label = size_draw(rng)
     r, H = lerp(0.035, 0.045, near(rng, u)), lerp(0.08, 0.11, near(rng, u))
     th = 0.005
@@ -121,8 +125,12 @@ def _book(rng, colour):
     cover = np.clip(np.asarray(tx.colour_rgb(c), float) * rng.uniform(0.85, 1.1), 0, 255)
     d.textured("main", tx.book_faces(rng, 128, cover=cover, extents_xyz=(T, D, H)), specular=0.2, shininess=0.2)
     d.box((-T / 2, -D / 2, 0), (T / 2, D / 2, H))
-    return d.finish("book", "support", attrs(c, "paper", label, "cover"),
-                    supported_by=("shelf", "table", "desk", "nightstand", "cabinet"))
+    return d.finish(
+        "book",
+        "support",
+        attrs(c, "paper", label, "cover"),
+        supported_by=("shelf", "table", "desk", "nightstand", "cabinet"),
+    )
 
 
 _VASE_SHAPES = {
@@ -134,8 +142,9 @@ _VASE_SHAPES = {
 
 
 def _vase(rng, colour):
-    c = pick_colour(rng, colour, ("white", "blue", "green", "red", "yellow", "black", "purple", "orange", "pink",
-                                   "grey"))
+    c = pick_colour(
+        rng, colour, ("white", "blue", "green", "red", "yellow", "black", "purple", "orange", "pink", "grey")
+    )
     u, label = size_draw(rng)
     H = lerp(0.2, 0.45, near(rng, u))
     R = H * rng.uniform(0.18, 0.3)
@@ -166,18 +175,34 @@ def _bottle(rng, colour):
     neck = H * rng.uniform(0.8, 0.88)
     d = Draft(rng)
     glass = rng.random() < 0.6
-    d.textured("main", tx.plastic(rng, 64, colour=tx.colour_rgb(c)), specular=0.9 if glass else 0.5,
-               shininess=0.9 if glass else 0.5)
+    d.textured(
+        "main",
+        tx.plastic(rng, 64, colour=tx.colour_rgb(c)),
+        specular=0.9 if glass else 0.5,
+        shininess=0.9 if glass else 0.5,
+    )
     d.flat("cap", str(rng.choice(["white", "black", "red", "yellow", "grey"])), specular=0.4)
     d.textured("label", tx.fit_square(tx.label(rng, (64, 256)), 128), specular=0.2)
-    prof = [(0, 0), (rb * 0.95, 0), (rb, 0.006), (rb, shoulder), (rb * 0.75, (shoulder + neck) / 2 - H * 0.03),
-            (rn, neck), (rn, H - 0.02), (0, H - 0.02)]
+    prof = [
+        (0, 0),
+        (rb * 0.95, 0),
+        (rb, 0.006),
+        (rb, shoulder),
+        (rb * 0.75, (shoulder + neck) / 2 - H * 0.03),
+        (rn, neck),
+        (rn, H - 0.02),
+        (0, H - 0.02),
+    ]
     V, F = lathe_mesh(prof, 24)
     d.mesh(V, F, (0, 0, 0))
     d.cylinder((0, 0, H - 0.01), rn * 1.15, 0.01, "cap")
     d.cylinder((0, 0, shoulder * 0.5), rb * 1.01, shoulder * 0.25, "label")
-    return d.finish("bottle", "support", attrs(c, "glass" if glass else "plastic", label, "body"),
-                    supported_by=("table", "desk", "cabinet", "shelf", "nightstand"))
+    return d.finish(
+        "bottle",
+        "support",
+        attrs(c, "glass" if glass else "plastic", label, "body"),
+        supported_by=("table", "desk", "cabinet", "shelf", "nightstand"),
+    )
 
 
 def _bowl(rng, colour):
@@ -203,8 +228,9 @@ def _bowl(rng, colour):
             a = 2 * np.pi * i / 4 + rng.uniform(-0.3, 0.3)
             rr = (R - fr) * 0.5 if i else 0.0
             d.sphere((rr * math.cos(a), rr * math.sin(a), th + fr + (H * 0.15 if i else 0.0)), fr, key)
-    return d.finish("bowl", "support", attrs(c, "ceramic", label, "body"), supported_by=("table", "desk", "cabinet",
-                                                                                          "shelf"))
+    return d.finish(
+        "bowl", "support", attrs(c, "ceramic", label, "body"), supported_by=("table", "desk", "cabinet", "shelf")
+    )
 
 
 def _pillow(rng, colour):
@@ -225,6 +251,13 @@ def _pillow(rng, colour):
 
 #: The categories built here, in the registry's order.
 BUILDERS = {
-    "monitor": _monitor, "laptop": _laptop, "tv": _tv, "mug": _mug, "book": _book, "vase": _vase, "bottle": _bottle,
-    "bowl": _bowl, "pillow": _pillow,
+    "monitor": _monitor,
+    "laptop": _laptop,
+    "tv": _tv,
+    "mug": _mug,
+    "book": _book,
+    "vase": _vase,
+    "bottle": _bottle,
+    "bowl": _bowl,
+    "pillow": _pillow,
 }

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -10,7 +10,10 @@ from sim_scenes.assets import decor, furniture, objects
 from sim_scenes.assets.model import Asset
 
 _BUILDERS: dict[str, Callable[[np.random.Generator, str | None], Asset]] = {
-    **furniture.BUILDERS, **decor.BUILDERS, **objects.BUILDERS}
+    **furniture.BUILDERS,
+    **decor.BUILDERS,
+    **objects.BUILDERS,
+}
 CATEGORIES: tuple[str, ...] = tuple(_BUILDERS)
 
 
@@ -23,4 +26,3 @@ def make_asset(category: str, rng: np.random.Generator, colour: str | None = Non
     except KeyError:
         raise ValueError(f"unknown category {category!r}; known: {CATEGORIES}") from None
     return builder(rng, colour)
-

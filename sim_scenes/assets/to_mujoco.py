@@ -6,8 +6,14 @@ import numpy as np
 
 from sim_scenes.assets.model import Asset
 
-_GEOM_TYPES = {"box": "mjGEOM_BOX", "cylinder": "mjGEOM_CYLINDER", "sphere": "mjGEOM_SPHERE",
-               "capsule": "mjGEOM_CAPSULE", "ellipsoid": "mjGEOM_ELLIPSOID", "mesh": "mjGEOM_MESH"}
+_GEOM_TYPES = {
+    "box": "mjGEOM_BOX",
+    "cylinder": "mjGEOM_CYLINDER",
+    "sphere": "mjGEOM_SPHERE",
+    "capsule": "mjGEOM_CAPSULE",
+    "ellipsoid": "mjGEOM_ELLIPSOID",
+    "mesh": "mjGEOM_MESH",
+}
 
 
 def add_asset_to_body(spec, body, asset: Asset, prefix: str, *, group: int | None = None) -> list[str]:
@@ -26,23 +32,33 @@ def add_asset_to_body(spec, body, asset: Asset, prefix: str, *, group: int | Non
             img = np.ascontiguousarray(m.texture, dtype=np.uint8)
             tex_name = f"{prefix}/tex/{key}"
             kind = mujoco.mjtTexture.mjTEXTURE_CUBE if m.texture_kind == "cube" else mujoco.mjtTexture.mjTEXTURE_2D
-            tex = spec.add_texture(name=tex_name, type=kind, width=int(img.shape[1]), height=int(img.shape[0]),
-                                   nchannel=3)
+            tex = spec.add_texture(
+                name=tex_name, type=kind, width=int(img.shape[1]), height=int(img.shape[0]), nchannel=3
+            )
             tex.data = img.tobytes()
-        mat = spec.add_material(name=f"{prefix}/mat/{key}", rgba=list(m.rgba), specular=float(m.specular),
-                                shininess=float(m.shininess))
+        mat = spec.add_material(
+            name=f"{prefix}/mat/{key}", rgba=list(m.rgba), specular=float(m.specular), shininess=float(m.shininess)
+        )
         mat.texrepeat = list(m.texrepeat)
         if tex_name is not None:
             mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex_name
     names = []
     for i, p in enumerate(asset.parts):
         gname = f"{prefix}/{i}"
-        kw = dict(name=gname, type=getattr(mujoco.mjtGeom, _GEOM_TYPES[p.kind]), pos=list(p.pos),
-                  quat=list(p.quat_wxyz), material=f"{prefix}/mat/{p.material}")
+        kw = dict(
+            name=gname,
+            type=getattr(mujoco.mjtGeom, _GEOM_TYPES[p.kind]),
+            pos=list(p.pos),
+            quat=list(p.quat_wxyz),
+            material=f"{prefix}/mat/{p.material}",
+        )
         if p.kind == "mesh":
             mesh_name = f"{prefix}/mesh/{i}"
-            spec.add_mesh(name=mesh_name, uservert=np.asarray(p.mesh_vertices, float).ravel().tolist(),
-                          userface=np.asarray(p.mesh_faces, np.int32).ravel().tolist())
+            spec.add_mesh(
+                name=mesh_name,
+                uservert=np.asarray(p.mesh_vertices, float).ravel().tolist(),
+                userface=np.asarray(p.mesh_faces, np.int32).ravel().tolist(),
+            )
             kw["meshname"] = mesh_name
         else:
             kw["size"] = list(p.size) + [0.0] * (3 - len(p.size))
@@ -51,4 +67,3 @@ def add_asset_to_body(spec, body, asset: Asset, prefix: str, *, group: int | Non
             g.group = int(group)
         names.append(gname)
     return names
-
