@@ -183,6 +183,14 @@ def rotation_angles_rad(R: Any) -> np.ndarray:
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
+def rotation_angles_between_rad(R_a: Any, R_b: Any) -> np.ndarray:
+    """Geodesic angles (…) in radians between rotations R_a and R_b (…, 3, 3), broadcasting:
+    the angle of R_aᵀ R_b by the formula of `rotation_angles_rad`, with tr(R_aᵀ R_b) summed as
+    Σ_ij R_a,ij R_b,ij (no product is formed, so one set against many costs one pass)."""
+    c = (np.einsum("...ij,...ij->...", np.asarray(R_a, dtype=np.float64), np.asarray(R_b, dtype=np.float64)) - 1) / 2
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
 def rotation_angle_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
     """Geodesic angle between two rotations in degrees (docs/METRICS.md §2).
 

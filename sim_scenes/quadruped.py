@@ -23,7 +23,7 @@ z forward), i.e. ``R_cv = R_mujoco · diag(1, −1, −1)``. World z is up, metr
 
 Determinism: no global RNG, no threads; the same inputs give byte-identical arrays.
 
-Measured with the defaults (one core; see tests/test_quadruped.py):
+Measured with the defaults (one core; see tests/test_sim_scenes_quadruped.py):
 * physics: 3 m + 2 m L path, max tracking error 0.04 m on the straights and 0.05 m at the 90°
   corner; 16 random paths with corners up to 150° and random start headings, max 0.09 m, no falls;
   40–60× real time (a 67 s walk in 1.3–1.7 s). Camera 0.295 m above the floor; high-passed (one

@@ -162,3 +162,30 @@ def test_the_installed_command_table_is_the_one_in_pyproject():
 
     installed = {f"{top}.{sub}" if sub else top for top, subs in command_table().items() for sub in subs}
     assert installed == set(_command_table())
+
+
+def test_every_docs_section_the_code_cites_exists():
+    """Docstrings cite the repository's docs (`docs/FORMAT.md §9.1`), never notes outside it; each
+    cited file exists and each cited section is a heading of it."""
+    import re
+
+    cite = re.compile(r"docs/([A-Za-z_]+\.md)(?: §(\d+(?:\.\d+)*))?")
+    outside = re.compile(r"\.\./shared|DESIGN §|DESIGN\.md|(?:metrics|method|generation|calibration|feasibility)\.md §")
+    bad, n = [], 0
+    for path in [*MODULES.values(), *sorted((ROOT / "bench").glob("*.py"))]:
+        text = path.read_text(encoding="utf-8")
+        rel = path.relative_to(ROOT)
+        if outside.search(text):
+            bad.append(f"{rel}: cites a document outside the repository ({outside.search(text).group(0)})")
+        for m in cite.finditer(text):
+            n += 1
+            doc = ROOT / "docs" / m.group(1)
+            if not doc.is_file():
+                bad.append(f"{rel}: docs/{m.group(1)} does not exist")
+                continue
+            if m.group(2):
+                heading = re.compile(rf"^#+ {re.escape(m.group(2))}[. ]", re.M)
+                if not heading.search(doc.read_text(encoding="utf-8")):
+                    bad.append(f"{rel}: docs/{m.group(1)} has no section §{m.group(2)}")
+    assert n > 50  # the check reads the citations
+    assert not bad, "\n".join(bad)

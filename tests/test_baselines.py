@@ -1,8 +1,7 @@
-"""Runnable registration baselines (identity, ICP, FPFH + RANSAC), their CLI and the report."""
+"""Runnable registration baselines (identity, ICP, FPFH + RANSAC) and their command."""
 
 import json
 import math
-import re
 
 import numpy as np
 import pytest
@@ -167,16 +166,3 @@ def test_registry_is_extensible_and_confs_override():
         get("nosuch")
     with pytest.raises(BaselineError):
         get("semantic-only").conf("default", {"policy": "x"})  # not a setting of the referring baselines
-
-
-def test_report_writes_a_markdown_leaderboard(toy_root, tmp_path):
-    from pipelines.benchmark import leaderboard
-
-    for name in ("identity", "icp"):
-        assert coquad_main(["run", "baseline", name, str(toy_root), "--out", str(tmp_path / name), "--quiet"]) == 0
-    md = leaderboard(toy_root, [tmp_path / "identity", tmp_path / "icp"], tmp_path / "board", reported=False)
-    text = md.read_text()
-    # the Method column's header (pandas pads the Markdown columns)
-    assert "baseline:identity" in text and "baseline:icp" in text and re.search(r"^\| Method +\|", text, re.M)
-    assert (tmp_path / "board" / "identity" / "results.json").is_file()
-    assert (tmp_path / "board" / "icp" / "results.json").is_file()

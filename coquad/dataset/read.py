@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from coquad import DATASET_FORMAT
-from coquad.dataset.layout import ANNOTATIONS, MANIFEST, frame_name, scene_key
+from coquad.dataset.layout import ANNOTATIONS, MANIFEST, SCENE_FILE, frame_name, is_finished_scene, scene_key
 from coquad.dataset.records import (
     MASK_TYPES,
     Camera,
@@ -39,10 +39,10 @@ class Scene:
         self.root = Path(root)
         self.split, self.name = split, scene
         self.dir = self.root / split / scene
-        if not (self.dir / "scene.json").is_file():
-            raise DatasetError(f"{self.dir / 'scene.json'}: file not found")
+        if not is_finished_scene(self.root, scene_key(split, scene)):
+            raise DatasetError(f"{self.dir / SCENE_FILE}: file not found")
         try:
-            self.info = SceneInfo.from_json(read_json(self.dir / "scene.json"), str(self.dir / "scene.json"))
+            self.info = SceneInfo.from_json(read_json(self.dir / SCENE_FILE), str(self.dir / SCENE_FILE))
         except IOFormatError as e:
             raise DatasetError(str(e)) from None
         self._cameras: dict[str, Camera] = {}

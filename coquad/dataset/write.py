@@ -16,6 +16,7 @@ from coquad.dataset.layout import (
     MANIFEST,
     NAME_RE,
     QUERY_ID_RE,
+    SCENE_FILE,
     finished_scene_keys,
     frame_name,
     view_name,
@@ -158,7 +159,7 @@ class SceneWriter:
 
     def close(self, info: SceneInfo) -> None:
         """Write scene.json and move the scene into place (annotations first)."""
-        atomic_write_json(self.pub / "scene.json", info.to_json())
+        atomic_write_json(self.pub / SCENE_FILE, info.to_json())
         for tmp, final in ((self.ann, self.final_ann), (self.pub, self.final_pub)):
             if final.exists():
                 shutil.rmtree(final)
@@ -201,11 +202,11 @@ def write_scene_queries(
     asked are removed. For adding queries to a scene after it was written (drawn annotations);
     every check of `SceneWriter` is made, on everything, before anything is written.
     """
-    from coquad.dataset.layout import annotations_dir, scene_dir
+    from coquad.dataset.layout import annotations_dir, has_annotations, is_finished_scene, scene_dir
 
     root = Path(root)
     pub, ann = scene_dir(root, key), annotations_dir(root, key)
-    if not (pub / "scene.json").is_file() or not ann.is_dir():
+    if not is_finished_scene(root, key) or not has_annotations(root, key):
         raise DatasetError(f"{root}: no finished scene {key!r} with annotations")
     qids = [q.query_id for q in queries]
     if len(set(qids)) != len(qids):

@@ -24,7 +24,7 @@ def torch_load(path: Path, what: str):
     weights_only=True accepts tensors, nn.Parameter, dicts, lists, tuples, ints, floats, strings
     and None; that covers RegGS's [N,4,4] tensor and an Inria-3DGS checkpoint
     `(capture_tuple, iteration)` including its Adam `state_dict()` (verified with torch 2.13 in
-    tests/test_adapters.py), so no `add_safe_globals` is needed. A file holding other pickled
+    tests/test_interop_adapters.py), so no `add_safe_globals` is needed. A file holding other pickled
     objects is refused rather than executed.
     """
     import pickle

@@ -129,125 +129,23 @@ _MAX_PHRASE = max(len(k) for k in LEXICON)
 
 #: Words that describe an object rather than name its class.
 COLOURS = frozenset(
-    [
-        "red",
-        "green",
-        "blue",
-        "yellow",
-        "white",
-        "black",
-        "grey",
-        "gray",
-        "brown",
-        "orange",
-        "purple",
-        "pink",
-        "beige",
-        "cream",
-        "navy",
-        "teal",
-        "tan",
-        "golden",
-        "gold",
-        "silver",
-        "dark",
-        "light",
-        "violet",
-        "turquoise",
-        "maroon",
-    ]
+    "red green blue yellow white black grey gray brown orange purple pink beige cream navy teal tan "
+    "golden gold silver dark light violet turquoise maroon".split()
 )
 ATTRIBUTE_WORDS = COLOURS | frozenset(
-    [
-        "wooden",
-        "wood",
-        "metal",
-        "metallic",
-        "glass",
-        "plastic",
-        "leather",
-        "fabric",
-        "ceramic",
-        "marble",
-        "stone",
-        "velvet",
-        "steel",
-        "big",
-        "large",
-        "small",
-        "little",
-        "tiny",
-        "tall",
-        "short",
-        "huge",
-        "long",
-        "wide",
-        "narrow",
-        "round",
-        "square",
-        "rectangular",
-        "striped",
-        "patterned",
-        "plain",
-        "open",
-        "closed",
-        "empty",
-        "old",
-        "new",
-        "modern",
-        "bright",
-        "pale",
-        "colourful",
-        "colorful",
-    ]
+    "wooden wood metal metallic glass plastic leather fabric ceramic marble stone velvet steel big large "
+    "small little tiny tall short huge long wide narrow round square rectangular striped patterned plain "
+    "open closed empty old new modern bright pale colourful colorful".split()
 )
 #: Class names that begin with an attribute word and must stay whole (the generator's "small plant").
 COMPOUND_NOUNS = frozenset({"small plant"})
 
-_DETERMINERS = frozenset(
-    ["the", "a", "an", "this", "that", "these", "those", "some", "any", "my", "your", "its", "their"]
-)
+_DETERMINERS = frozenset("the a an this that these those some any my your its their".split())
 #: Words between a target and its relation phrase ("the mug that is sitting right on …").
 _FILLERS = frozenset(
-    [
-        "that",
-        "which",
-        "who",
-        "is",
-        "are",
-        "was",
-        "be",
-        "being",
-        "it",
-        "located",
-        "sitting",
-        "standing",
-        "placed",
-        "positioned",
-        "situated",
-        "lying",
-        "resting",
-        "hanging",
-        "kept",
-        "stored",
-        "found",
-        "set",
-        "put",
-        "seated",
-        "mounted",
-        "there",
-        "here",
-        "directly",
-        "just",
-        "immediately",
-        "right",
-        "exactly",
-        "somewhere",
-        "currently",
-        "the",
-        "a",
-        "an",
-    ]
+    "that which who is are was be being it located sitting standing placed positioned situated lying "
+    "resting hanging kept stored found set put seated mounted there here directly just immediately right "
+    "exactly somewhere currently the a an".split()
 )
 _IRREGULAR_PLURALS = {
     "shelves": "shelf",

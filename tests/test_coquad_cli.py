@@ -1,3 +1,5 @@
+import json
+
 import pytest
 from conftest import run_cli
 
@@ -121,3 +123,41 @@ def test_train_corefgs_reproduces_both_learned_parts(tmp_path):
     m[0, 10:30, 20:40] = True
     e = models.embed_fn(rgb, m, np.full((48, 64), 2.0), np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]))
     assert e.shape == (1, 384) and abs(np.linalg.norm(e) - 1) < 1e-5
+
+
+def _without(module: str, *argv, cwd=None):
+    """`coquad ARGV` in a Python where `module` cannot be imported (as without its extra)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        f"import sys; sys.modules[{module!r}] = None\n"
+        "from coquad.cli import main\n"
+        f"sys.exit(main({[str(a) for a in argv]!r}))"
+    )
+    env = dict(os.environ)
+    env.pop("MUJOCO_GL", None)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
+
+
+def test_a_missing_extra_is_one_line_naming_it(tmp_path):
+    r = _without("mujoco", "generate", "--split", "sim", "--scenes", "S1", "--out", tmp_path / "data")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert (
+        r.stderr.strip()
+        == "coquad generate: error: this needs the optional dependency 'mujoco': pip install \"coquad[sim]\""
+    )
+    assert not (tmp_path / "data").exists()
+    r = _without("torch", "run", "corefgs", tmp_path / "data", "--out", tmp_path / "sub")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and 'pip install "coquad[method]"' in r.stderr
+
+
+def test_demo_without_the_sim_extra_runs_on_the_toy_scene(tmp_path):
+    r = _without("mujoco", "demo", "--fast", "--out", tmp_path / "demo")
+    assert r.returncode == 0, r.stderr
+    assert "toy scene" in r.stdout and "not run: MuJoCo scene, CoRef-GS and the baselines" in r.stdout
+    assert 'pip install "coquad[sim]"' in r.stdout
+    res = json.loads((tmp_path / "demo" / "results" / "oracle" / "results.json").read_text())
+    assert res["splits"]["sim"]["referring"]["fused"]["amodal"]["mIoU"] == 1.0
+    assert (tmp_path / "demo" / "report.html").is_file() and (tmp_path / "demo" / "leaderboard.html").is_file()
