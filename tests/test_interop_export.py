@@ -338,31 +338,18 @@ def truth_sub(toy, tmp_path_factory) -> Path:
     return _write_sub(tmp_path_factory.mktemp("sub") / "truth", {"sim/T0": {"registration": {"T_B_to_A": S}}})
 
 
+def _export_qv_argv(toy, out, truth_sub) -> list[str]:
+    """`coquad export` of agent A with its query views, placed by the true transforms."""
+    return ["export", str(toy), "--scene", "sim/T0", "--agent", "A", "--format", "colmap", "--out", str(out),
+            "--query-views", "--transform", str(truth_sub)]  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def qv_A(toy, truth_sub, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("qv") / "A"
     from coquad.cli import main as cli_main
 
-    assert (
-        cli_main(
-            [
-                "export",
-                str(toy),
-                "--scene",
-                "sim/T0",
-                "--agent",
-                "A",
-                "--format",
-                "colmap",
-                "--out",
-                str(out),
-                "--query-views",
-                "--transform",
-                str(truth_sub),
-            ]
-        )
-        == 0
-    )
+    assert cli_main(_export_qv_argv(toy, out, truth_sub)) == 0
     return out
 
 
@@ -657,26 +644,7 @@ def test_query_views_cli(toy, truth_sub, tmp_path, capsys):
     from coquad.cli import main as cli_main
 
     out = tmp_path / "e"
-    assert (
-        cli_main(
-            [
-                "export",
-                str(toy),
-                "--scene",
-                "sim/T0",
-                "--agent",
-                "A",
-                "--format",
-                "colmap",
-                "--out",
-                str(out),
-                "--query-views",
-                "--transform",
-                str(truth_sub),
-            ]
-        )
-        == 0
-    )
+    assert cli_main(_export_qv_argv(toy, out, truth_sub)) == 0
     printed = capsys.readouterr().out.strip().splitlines()
     assert len(printed) == 1 and "query-view camera(s)" in printed[0]
     assert (out / "query_views" / "query_views.json").is_file()
