@@ -4,6 +4,7 @@ body, `baselines.run_baseline`)."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from coquad.clikit import Command, parse_key_values
 
@@ -36,9 +37,28 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-scene lines")
 
 
+def _check_output(args: argparse.Namespace) -> None:
+    """Refuse, before any work, an `--out` that is a file, cannot be written, or lies on, inside or
+    around the dataset or the `--init` submission (docs/FORMAT.md §1.1); one line, exit code 2.
+
+    With --merge the submission in --out is read and updated by design, so an --init naming that
+    same submission (e.g. a CoRef-GS run whose referring a baseline replaces) is its own input."""
+    from coquad.io import check_output_file, check_output_folder
+    from coquad.submission import check_submission_writable
+
+    out = Path(args.out)
+    init = args.init
+    if init is not None and args.merge and Path(init).resolve() in (out.resolve(), (out / "submission.json").resolve()):
+        init = None
+    check_output_folder(out, (args.dataset, init), option="--out")
+    check_output_file(out / "submission.json", (args.dataset, init), option="--out")
+    check_submission_writable(out, args.merge)
+
+
 def _run(args: argparse.Namespace) -> int:
     from baselines.run import run_baseline
 
+    _check_output(args)
     res = run_baseline(
         args.name,
         args.dataset,

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,17 @@ class BoardSpec:
     dictionary: str = "DICT_4X4_250"
 
     def __post_init__(self) -> None:
+        # the types first: a board.json with "7" or 7.5 squares must be one line, not a TypeError
+        for k in ("squares_x", "squares_y"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise BoardError(f"{k} must be an integer, got {v!r}")
+        for k in ("square_m", "marker_m"):
+            v = getattr(self, k)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise BoardError(f"{k} must be a finite number of metres, got {v!r}")
+        if not isinstance(self.dictionary, str) or not self.dictionary.startswith("DICT_"):
+            raise BoardError(f"dictionary must be an OpenCV ArUco dictionary name (DICT_…), got {self.dictionary!r}")
         if self.kind not in ("chessboard", "charuco"):
             raise BoardError(f"board kind must be 'chessboard' or 'charuco', got {self.kind!r}")
         if self.squares_x < 3 or self.squares_y < 3:
@@ -73,6 +84,8 @@ class BoardSpec:
 
         if self.kind != "charuco":
             raise BoardError("only a ChArUco board has an OpenCV board object")
+        if not isinstance(getattr(cv2.aruco, self.dictionary, None), int):
+            raise BoardError(f"unknown ArUco dictionary {self.dictionary!r} (e.g. DICT_4X4_250)")
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_m, self.marker_m, d)
 
@@ -88,9 +101,14 @@ class BoardSpec:
 
     @staticmethod
     def from_json(obj: dict, where: str = "board") -> BoardSpec:
+        if not isinstance(obj, dict):
+            raise BoardError(f"{where}: a board must be a JSON object (kind, squares_x, squares_y, square_m, …)")
+        unknown = sorted(set(obj) - {f.name for f in fields(BoardSpec)})
+        if unknown:
+            raise BoardError(f"{where}: unknown board field(s) {', '.join(unknown)}")
         try:
             return BoardSpec(**obj)
-        except TypeError as e:
+        except BoardError as e:
             raise BoardError(f"{where}: {e}") from None
 
     @staticmethod
@@ -99,8 +117,8 @@ class BoardSpec:
         p = Path(text)
         if p.suffix == ".json" or p.is_file():
             try:
-                return BoardSpec.from_json(json.loads(p.read_text()), str(p))
-            except (OSError, json.JSONDecodeError) as e:
+                return BoardSpec.from_json(json.loads(p.read_text(encoding="utf-8")), str(p))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
                 raise BoardError(f"{p}: cannot read board file ({e})") from None
         parts = text.split(":")
         try:
@@ -308,6 +326,11 @@ def solve_pnp(
     n = len(obj)
     if n < 6:
         return PnPResult(np.eye(4), math.inf, 0.0, n, False, "fewer than 6 corners")
+    # corners on one line (a single ChArUco row) do not fix a plane: IPPE returns NaN poses
+    centred = obj - obj.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[1] < 1e-3 * max(sv[0], 1e-12):
+        return PnPResult(np.eye(4), math.inf, 0.0, n, False, "corners on one line")
     nsol, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist_cv, flags=cv2.SOLVEPNP_IPPE)
     if not nsol:
         return PnPResult(np.eye(4), math.inf, 0.0, n, False, "PnP failed")
@@ -318,10 +341,13 @@ def solve_pnp(
     rms = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
     ratio = float(errs[1] / max(errs[0], 1e-12)) if len(errs) > 1 else math.inf
     reason = ""
-    if T[2, 3] <= 0:
+    # every gate is written so that NaN fails it (a NaN comparison is False)
+    if not (np.all(np.isfinite(T)) and math.isfinite(rms)) or math.isnan(ratio):
+        reason = "PnP failed (non-finite pose)"
+    elif not T[2, 3] > 0:
         reason = "board behind the camera"
-    elif rms > max_rms_px:
+    elif not rms <= max_rms_px:
         reason = f"reprojection RMS {rms:.2f} px > {max_rms_px} px"
-    elif ratio < min_ambiguity:
+    elif not ratio >= min_ambiguity:
         reason = f"planar flip ambiguity (IPPE ratio {ratio:.2f} < {min_ambiguity})"
     return PnPResult(T, rms, ratio, n, not reason, reason)

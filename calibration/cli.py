@@ -1,8 +1,10 @@
 """The commands `coquad calibrate extrinsic | sync | poses | simulate` and `coquad import capture |
 annotations` (docs/CALIBRATION.md, Commands).
 
-Each writes JSON plus a Markdown report (with plots) into `--out`, reports only after the
-computation succeeded, so bad input (one line, exit code 2) leaves nothing half-written.
+Each checks its `--out` before any work (a folder where a file is expected, a file where a folder
+is expected, a read-only folder, an output that is one of its inputs: one line, exit code 2), then
+writes JSON plus a Markdown report (with plots) into `--out` only after the computation
+succeeded, so bad input leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -19,7 +21,11 @@ class CalibrationCliError(CoquadError):
     """Command-line input of `coquad calibrate` / `coquad import` that does not fit."""
 
 
-def _log(lines) -> None:
+def _log(lines, args: argparse.Namespace) -> None:
+    """What the readers found (stamps, gaps, usable frames), unless --quiet: then an error is
+    the only line on standard error."""
+    if getattr(args, "quiet", False):
+        return
     for line in lines:
         print(line, file=sys.stderr)
 
@@ -30,6 +36,28 @@ def _out_dir(p: str) -> Path:
         raise CalibrationCliError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def _check_out_files(out: str | Path, names: tuple[str, ...], inputs) -> None:
+    """Before any work: `--out` must be a folder that can be made and written, and none of the
+    files the command writes there may be a folder or one of its inputs (one line, exit 2)."""
+    from coquad.io import check_output_file, check_output_folder
+
+    check_output_folder(out, option="--out")
+    for n in names:
+        check_output_file(Path(out) / n, inputs=inputs, option="--out")
+
+
+def _recording_inputs(rec, args: argparse.Namespace, *extra: str) -> list[str]:
+    """Every path a command reads: the recording's, its capture.json and the named options."""
+    from calibration.inputs import RECORDING_FIELDS
+
+    paths = [getattr(rec, k) for k in RECORDING_FIELDS if k not in ("mocap_format", "camera_body", "board_body")]
+    if args.capture:
+        c = Path(args.capture)
+        paths.append(str(c / "capture.json" if c.is_dir() else c))
+    paths += [getattr(args, k, None) for k in extra]
+    return [p for p in paths if p]
 
 
 # --------------------------------------------------------------------------- the recording options
@@ -69,7 +97,7 @@ def _mocap(rec, args: argparse.Namespace):
 
     cam, board, rel = read_mocap(rec, args.max_gap_ms / 1000)
     for s in [cam] + ([board] if board else []):
-        _log(s.report.lines(f"MoCap {s.name}"))
+        _log(s.report.lines(f"MoCap {s.name}"), args)
     return cam, board, rel
 
 
@@ -77,7 +105,7 @@ def _observations(rec, args: argparse.Namespace):
     from calibration.inputs import read_observations
 
     obs, lines = read_observations(rec, getattr(args, "detector", "sb"), progress=not args.quiet)
-    _log(lines)
+    _log(lines, args)
     return obs
 
 
@@ -115,7 +143,7 @@ def _extrinsic_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ransac", action="store_true", help="skip RANSAC (all frames initialise the solvers)")
     p.add_argument("--seed", type=int, default=0, help="RANSAC seed (default: 0)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no reading reports")
 
 
 def _extrinsic(args: argparse.Namespace) -> int:
@@ -126,6 +154,10 @@ def _extrinsic(args: argparse.Namespace) -> int:
     from coquad.io import atomic_write_json
 
     rec = _recording(args)
+    _check_out_files(
+        args.out, ("extrinsic.json", "extrinsic.md", "extrinsic_residuals.png"), _recording_inputs(rec, args, "sync")
+    )
+    delta = _delta(args)
     _, _, rel = _mocap(rec, args)
     obs = _observations(rec, args)
     methods = split_list(args.methods)
@@ -133,7 +165,7 @@ def _extrinsic(args: argparse.Namespace) -> int:
     res, cs = calibrate(
         obs,
         rel,
-        _delta(args),
+        delta,
         refine_delta=not args.fixed_delta,
         loss=args.loss,
         residual=args.residual,
@@ -183,7 +215,7 @@ def _sync_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--events-camera", help="trigger events seen in the images: one camera-clock time (s) per line")
     p.add_argument("--events-mocap", help="the same events seen by the MoCap: one MoCap-clock time (s) per line")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no reading reports")
 
 
 def _sync(args: argparse.Namespace) -> int:
@@ -195,6 +227,15 @@ def _sync(args: argparse.Namespace) -> int:
     from coquad.io import atomic_write_json
 
     rec = _recording(args)
+    _check_out_files(
+        args.out,
+        ("sync.json", "sync.md", "sync_xcorr.png", "sync_traces.png"),
+        _recording_inputs(rec, args, "extrinsic", "gyro", "events_camera", "events_mocap"),
+    )
+    if bool(args.events_camera) != bool(args.events_mocap):
+        raise CalibrationCliError("the trigger check needs both --events-camera and --events-mocap")
+    events = (read_event_times(args.events_camera), read_event_times(args.events_mocap)) if args.events_camera else None
+    saved = read_extrinsic(args.extrinsic) if args.extrinsic and not args.gyro else None
     cam_series, _, rel = _mocap(rec, args)
     max_lag = args.max_lag_ms / 1000 if args.max_lag_ms else None
     fine = None
@@ -207,10 +248,7 @@ def _sync(args: argparse.Namespace) -> int:
         obs = _observations(rec, args)
         cs = coarse_sync(obs, rel, max_lag_s=max_lag)
         signal = "PnP rotations vs MoCap T_B_C"
-        X = Y = None
-        if args.extrinsic:
-            e = read_extrinsic(args.extrinsic)
-            X, Y = e.X, e.Y
+        X, Y = (saved.X, saved.Y) if saved is not None else (None, None)
         fine = refine_delta(problem(obs, rel), cs.delta_s, X=X, Y=Y, window_s=args.window_ms / 1000, frame_ok=obs.ok)
         delta, method = fine["delta_s"], "cross-correlation + pose-consistency refinement"
     j = {
@@ -223,12 +261,8 @@ def _sync(args: argparse.Namespace) -> int:
         "fine": {k: val for k, val in fine.items() if not k.startswith("curve")} if fine else None,
         "confidence": cs.confidence,
     }
-    if args.events_camera or args.events_mocap:
-        if not (args.events_camera and args.events_mocap):
-            raise CalibrationCliError("the trigger check needs both --events-camera and --events-mocap")
-        tc = read_event_times(args.events_camera)
-        tm = read_event_times(args.events_mocap)
-        j["trigger"] = trigger_check(tc, tm, delta, 1.0 / args.fps).to_json()
+    if events is not None:
+        j["trigger"] = trigger_check(*events, delta, 1.0 / args.fps).to_json()
     out = _out_dir(args.out)
     atomic_write_json(out / "sync.json", j)
     md = sync_report(out, j, cs, fine)
@@ -261,6 +295,7 @@ def _poses_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync", help="sync.json (its δ)")
     p.add_argument("--delta-ms", type=float, help="clock offset δ in ms")
     p.add_argument("--out", required=True, help="output folder, or FILE.txt")
+    p.add_argument("--quiet", action="store_true", help="no reading reports")
 
 
 def _poses(args: argparse.Namespace) -> int:
@@ -269,17 +304,23 @@ def _poses(args: argparse.Namespace) -> int:
     from coquad.io import atomic_write_json
 
     rec = _recording(args)
+    out = Path(args.out)
+    folder, first = (out.parent, out.name) if out.suffix == ".txt" else (out, "poses.txt")
+    stem = Path(first).stem
+    _check_out_files(
+        folder,
+        (first, f"{stem}_validity.csv", f"{stem}_summary.json"),
+        _recording_inputs(rec, args, "extrinsic", "sync"),
+    )
     cam = read_camera_body(rec, args.max_gap_ms / 1000)
-    _log(cam.report.lines(f"MoCap {cam.name}"))
+    _log(cam.report.lines(f"MoCap {cam.name}"), args)
     e = read_extrinsic(args.extrinsic)
     delta = _delta(args)
     if delta is None:
         delta = e.delta_s
     stamps = read_camera_stamps(rec)
     ref = reference_poses(cam, stamps, e.X, delta, args.max_gap_ms / 1000)
-    out = Path(args.out)
-    if out.suffix != ".txt":
-        out = _out_dir(args.out) / "poses.txt"
+    out = _out_dir(str(folder)) / first
     write_reference_poses(out, ref)
     s = ref.summary()
     atomic_write_json(out.with_name(out.stem + "_summary.json"), s)
@@ -318,8 +359,15 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
 
 def _simulate(args: argparse.Namespace) -> int:
     from calibration.boards import BoardSpec
-    from calibration.simulate import SimConfig, make_capture, write_capture
+    from calibration.simulate import SimConfig, make_capture, replaceable_capture, write_capture
+    from coquad.io import check_output_folder
 
+    check_output_folder(
+        args.out, inputs=(args.board,) if args.board and Path(args.board).exists() else (), option="--out"
+    )
+    why = replaceable_capture(args.out)
+    if why:
+        raise CalibrationCliError(f"--out {args.out}: will not replace it: {why}")
     kw = {}
     if args.board:
         kw["board"] = BoardSpec.parse(args.board)
@@ -387,6 +435,7 @@ def _import_capture_arguments(p: argparse.ArgumentParser) -> None:
 
 def _import_capture(args: argparse.Namespace) -> int:
     from calibration.importer import import_capture
+    from coquad.io import check_output_folder
 
     calib = {}
     for spec in args.calib:
@@ -394,6 +443,8 @@ def _import_capture(args: argparse.Namespace) -> int:
             raise CalibrationCliError(f"--calib {spec!r}: expected AGENT=DIR")
         k, d = spec.split("=", 1)
         calib[k.strip()] = Path(d)
+    # the dataset must not be, hold or lie inside the capture or a calibration folder
+    check_output_folder(args.out, inputs=(args.capture, *calib.values()), option="--out")
     res = import_capture(
         args.capture,
         calib,
@@ -432,7 +483,10 @@ def _import_annotations_arguments(p: argparse.ArgumentParser) -> None:
 
 def _import_annotations(args: argparse.Namespace) -> int:
     from calibration.importer import import_annotations
+    from coquad.io import check_output_folder
 
+    if Path(args.dataset).is_dir():  # a missing dataset is the reader's one line
+        check_output_folder(args.dataset, option="dataset")
     print(import_annotations(args.dataset, args.scene, args.coco, replace=args.replace).summary())
     return 0
 

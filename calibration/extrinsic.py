@@ -30,6 +30,10 @@ HANDEYE_METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 ALL_METHODS = RWHE_METHODS + HANDEYE_METHODS
 #: how far the joint refinement may move δ from its start without frames losing their MoCap
 DELTA_MARGIN_S = 0.03
+#: RANSAC must find at least this fraction of the frames consistent with one X. Measured on
+#: 3–6 s synthetic captures (5 % corrupt frames allowed for): a right δ gives 69–99 % inliers, a
+#: wrong coarse-sync peak (δ off by 0.7–3 s) 7–45 %, and then a result 30–120 mm off.
+MIN_INLIER_FRACTION = 0.5
 
 
 class ExtrinsicError(CoquadError):
@@ -499,6 +503,13 @@ def solve_extrinsic(
     if use_ransac:
         rs = ransac(A, B, rng, thresh_m, thresh_deg)
         inl = rs.inliers
+        if inl.mean() < MIN_INLIER_FRACTION:
+            raise ExtrinsicError(
+                f"only {int(inl.sum())} of {len(inl)} frames agree on one extrinsic (RANSAC, "
+                f"{thresh_m * 1e3:.0f} mm / {thresh_deg:g}°; need ≥ {MIN_INLIER_FRACTION:.0%}): the clock offset "
+                f"δ = {delta_s * 1e3:.1f} ms is probably wrong — give it (--delta-ms, or --sync from "
+                "`coquad calibrate sync --max-lag-ms`), or record longer with brisk rotations about several axes"
+            )
         notes.append(f"RANSAC: {int(inl.sum())}/{len(inl)} inlier frames after {rs.iterations} samples")
     else:
         inl = np.ones(len(frames), bool)

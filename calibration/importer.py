@@ -105,7 +105,14 @@ def import_capture(
     if stride < 1 or query_every < 0:
         raise CaptureImportError("--stride must be ≥ 1 and --query-every ≥ 0")
     mocap = cap.get("mocap") or {}
-    mpath = Path(mocap.get("path", ""))
+    where = Path(capture) if Path(capture).is_file() else Path(capture) / "capture.json"
+    if not mocap.get("path"):
+        raise CaptureImportError(f"{where}: mocap.path missing (the MoCap log to import)")
+    for ag in sorted(agents):
+        for k in ("intrinsics", "camera_body"):
+            if not agents[ag].get(k):
+                raise CaptureImportError(f"{where}: agents.{ag}.{k} missing")
+    mpath = Path(mocap["path"])
     mpath = mpath if mpath.is_absolute() else root / mpath
     plan, size, fps = {}, None, []
     for ag in sorted(agents):
@@ -242,20 +249,55 @@ _VIEW_RE = re.compile(r"(?:agent_([A-Z])/(?:.*/)?|(?:^|/)([A-Z])[_-])?(v\d{3})\.
 
 
 def _mask_from_segmentation(seg, H: int, W: int, where: str) -> np.ndarray:
+    """The boolean H×W mask of a COCO segmentation (polygons or RLE), every value checked first:
+    pycocotools hangs on NaN or huge polygon coordinates and reads whatever a corrupt RLE says."""
     from pycocotools import mask as mask_utils
 
+    from coquad.io import IOFormatError, rle_to_coco
+
     if isinstance(seg, list):
-        if not seg or not all(isinstance(p, list) and len(p) >= 6 for p in seg):
-            raise CaptureImportError(f"{where}: polygon segmentation needs lists of ≥ 3 points")
-        rles = mask_utils.frPyObjects(seg, H, W)
-        rle = mask_utils.merge(rles)
-    elif isinstance(seg, dict) and "counts" in seg:
-        if list(seg.get("size", [])) != [H, W]:
-            raise CaptureImportError(f"{where}: RLE size {seg.get('size')} ≠ image [{H}, {W}]")
-        rle = mask_utils.frPyObjects(seg, H, W) if isinstance(seg["counts"], list) else seg
+        if not seg or not all(isinstance(p, list) and len(p) >= 6 and len(p) % 2 == 0 for p in seg):
+            raise CaptureImportError(f"{where}: segmentation: polygons must be lists of ≥ 3 x, y points")
+        for p in seg:
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p):
+                raise CaptureImportError(f"{where}: segmentation: polygon coordinates must be numbers")
+            xy = np.asarray(p, dtype=np.float64).reshape(-1, 2)
+            # a point far outside the image is a wrong unit or a corrupt export, not a drawing
+            if not np.all(np.isfinite(xy)) or np.any(np.abs(xy - [W / 2, H / 2]) > [1.5 * W, 1.5 * H]):
+                raise CaptureImportError(
+                    f"{where}: segmentation: polygon point outside the image ({W}×{H}) or not finite"
+                )
+        rle = mask_utils.merge(mask_utils.frPyObjects(seg, H, W))
+    elif isinstance(seg, dict):
+        try:
+            rle = rle_to_coco(seg, f"{where}: segmentation", expected_size=(H, W))
+        except IOFormatError as e:
+            raise CaptureImportError(str(e)) from None
     else:
         raise CaptureImportError(f"{where}: segmentation must be polygons or an RLE")
     return mask_utils.decode(rle).astype(bool)
+
+
+def _int_field(v, where: str, field: str) -> int:
+    """An integer attribute: an int, an integral float or a decimal string (CVAT writes its
+    attributes as text); anything else, a bool included, is refused."""
+    if isinstance(v, bool):
+        raise CaptureImportError(f"{where}: {field} must be an integer, got {v!r}")
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    if isinstance(v, str) and re.fullmatch(r"\s*-?\d{1,18}\s*", v):
+        return int(v)
+    raise CaptureImportError(f"{where}: {field} must be an integer, got {v!r}")
+
+
+def _str_field(v, where: str, field: str, default: str | None = None) -> str | None:
+    if v is None:
+        return default
+    if not isinstance(v, str):
+        raise CaptureImportError(f"{where}: {field} must be a string, got {type(v).__name__}")
+    return v
 
 
 @dataclass(frozen=True)
@@ -280,9 +322,10 @@ def import_annotations(
     `X_vNNN.png` or `vNNN.png`); `attributes.text` (or `query`, `description`, `caption`) holds the
     referring text; `attributes.mask` = "visible" marks the visible part of a query whose amodal
     mask is another annotation with the same `attributes.query_id`; a single mask serves as both.
-    The queries are added to the scene's (or replace them, `replace`); queries.json, gt.json and
-    the masks are written by `coquad.dataset.write_scene_queries` (every SceneWriter check, on
-    every query, before anything is written), then the manifest is rewritten.
+    The queries are added to the scene's (or replace them, `replace`). Every annotation of the
+    export is checked first; then queries.json, gt.json, the masks and the manifest's entries are
+    written by `coquad.dataset.write_scene_queries` as one unit (a kill leaves the old scene or
+    the new one, whole).
     """
     from coquad.clikit import resolve_scenes
     from coquad.dataset import (
@@ -293,7 +336,6 @@ def import_annotations(
         QueryTruth,
         SceneTruth,
         check_query_masks,
-        write_manifest,
         write_scene_queries,
     )
     from coquad.io import IOFormatError, read_json
@@ -307,14 +349,27 @@ def import_annotations(
         coco = read_json(coco_path)
     except (DatasetError, IOFormatError) as e:
         raise CaptureImportError(str(e)) from None
+    # every check on every input first: nothing is written until the whole export is good
     if not isinstance(coco, dict) or not all(isinstance(coco.get(k), list) for k in ("images", "annotations")):
         raise CaptureImportError(f"{coco_path}: not a COCO JSON (needs 'images' and 'annotations' lists)")
+    if not isinstance(coco.get("categories", []), list):
+        raise CaptureImportError(f"{coco_path}: 'categories' must be a list")
     H, W = sc.info.height, sc.info.width
-    cats = {c.get("id"): c.get("name", "object") for c in coco.get("categories", []) if isinstance(c, dict)}
+    cats = {}
+    for i, c in enumerate(coco.get("categories", [])):
+        if isinstance(c, dict) and isinstance(c.get("id"), (int, str)) and not isinstance(c.get("id"), bool):
+            cats[c["id"]] = _str_field(c.get("name"), f"{coco_path}: categories[{i}]", "name", "object")
     images = {}
     single = sc.agents[0] if len(sc.agents) == 1 else None
-    for im in coco["images"]:
-        fn = str(im.get("file_name", "")).replace("\\", "/")
+    for i, im in enumerate(coco["images"]):
+        if not isinstance(im, dict):
+            raise CaptureImportError(f"{coco_path}: images[{i}] must be an object")
+        iid = im.get("id")
+        if not isinstance(iid, (int, str)) or isinstance(iid, bool):
+            raise CaptureImportError(f"{coco_path}: images[{i}]: 'id' must be an integer or a string")
+        if iid in images:
+            raise CaptureImportError(f"{coco_path}: images[{i}]: image id {iid!r} listed twice")
+        fn = _str_field(im.get("file_name"), f"{coco_path}: images[{i}]", "file_name", "").replace("\\", "/")
         m = _VIEW_RE.search(fn)
         if not m:
             raise CaptureImportError(
@@ -333,17 +388,40 @@ def import_annotations(
             raise CaptureImportError(
                 f"{coco_path}: image {fn!r} is {im.get('width')}×{im.get('height')}, scene is {W}×{H}"
             )
-        images[im.get("id")] = (agent, view)
+        images[iid] = (agent, view)
     groups: dict[str, dict] = {}
-    for a in coco["annotations"]:
-        where = f"{coco_path}: annotation {a.get('id')}"
-        if a.get("image_id") not in images:
-            raise CaptureImportError(f"{where}: unknown image_id {a.get('image_id')!r}")
-        agent, view = images[a["image_id"]]
-        attr = a.get("attributes") or {}
-        text = attr.get("text") or attr.get("query") or attr.get("description") or a.get("caption")
-        qid = str(attr.get("query_id") or f"{agent}-{view}-{int(a.get('id', 0)):03d}")
+    for n, a in enumerate(coco["annotations"]):
+        if not isinstance(a, dict):
+            raise CaptureImportError(f"{coco_path}: annotations[{n}] must be an object")
+        aid = a.get("id", n)
+        if not isinstance(aid, (int, str)) or isinstance(aid, bool):
+            raise CaptureImportError(f"{coco_path}: annotations[{n}]: 'id' must be an integer or a string")
+        where = f"{coco_path}: annotation {aid}"
+        img = a.get("image_id")
+        if not isinstance(img, (int, str)) or isinstance(img, bool) or img not in images:
+            raise CaptureImportError(f"{where}: unknown image_id {img!r}")
+        agent, view = images[img]
+        attr = a.get("attributes")
+        attr = {} if attr is None else attr
+        if not isinstance(attr, dict):
+            raise CaptureImportError(f"{where}: attributes must be an object")
+        # CVAT exports an attribute nobody set as "": the same as leaving it out
+        attr = {k: v for k, v in attr.items() if not (isinstance(v, str) and not v.strip())}
+        text = None
+        for k, v in (*((k, attr.get(k)) for k in ("text", "query", "description")), ("caption", a.get("caption"))):
+            field = k if k == "caption" else f"attributes.{k}"
+            text = text or _str_field(v, where, field)
+        qid = attr.get("query_id")
+        if qid is None:
+            qid = f"{agent}-{view}-{aid:03d}" if isinstance(aid, int) else f"{agent}-{view}-{aid}"
+        elif isinstance(qid, bool) or not isinstance(qid, (int, str)):
+            raise CaptureImportError(f"{where}: attributes.query_id must be a string")
+        qid = str(qid)
         mask = _mask_from_segmentation(a.get("segmentation"), H, W, where)
+        kind = _str_field(attr.get("mask"), where, "attributes.mask", "amodal").lower()
+        if kind not in ("amodal", "visible"):
+            raise CaptureImportError(f"{where}: attributes.mask must be 'amodal' or 'visible', got {kind!r}")
+        cat = a.get("category_id")
         g = groups.setdefault(
             qid,
             {
@@ -352,21 +430,18 @@ def import_annotations(
                 "text": None,
                 "amodal": None,
                 "visible": None,
-                "instance": attr.get("instance_id", a.get("track_id", a.get("id"))),
-                "category": cats.get(a.get("category_id"), "object"),
-                "attr": attr,
+                "instance": (attr.get("instance_id", a.get("track_id", aid)), where),
+                "category": cats.get(cat, "object") if isinstance(cat, (int, str)) else "object",
+                "attr": (attr, where),
             },
         )
         if (g["agent"], g["view"]) != (agent, view):
             raise CaptureImportError(f"{where}: query {qid} spans two images")
-        kind = str(attr.get("mask", "amodal")).lower()
-        if kind not in ("amodal", "visible"):
-            raise CaptureImportError(f"{where}: attributes.mask must be 'amodal' or 'visible', got {kind!r}")
         if g[kind] is not None:
             raise CaptureImportError(f"{where}: query {qid} has two {kind} masks")
         g[kind] = mask
         if text:
-            g["text"] = str(text)
+            g["text"] = text
     queries = [] if replace else list(sc.queries())
     qtruth = {} if replace else dict(truth.queries)
     instances = {i.id: i for i in ([] if replace else truth.instances)}
@@ -375,7 +450,7 @@ def import_annotations(
     for qid, g in groups.items():
         if qid in taken:
             raise CaptureImportError(f"{coco_path}: query {qid} already exists in {scene_key} (use --replace)")
-        if not g["text"]:
+        if not g["text"] or not g["text"].strip():
             raise CaptureImportError(f"{coco_path}: query {qid} has no referring text (attributes.text)")
         amodal = g["amodal"] if g["amodal"] is not None else g["visible"]
         visible = g["visible"] if g["visible"] is not None else amodal
@@ -383,37 +458,37 @@ def import_annotations(
             amodal, visible = check_query_masks(qid, amodal, visible)
         except DatasetError as e:
             raise CaptureImportError(f"{coco_path}: {e}") from None
-        try:
-            iid = int(g["instance"])
-        except (TypeError, ValueError):
-            raise CaptureImportError(f"{coco_path}: query {qid}: instance_id must be an integer") from None
+        at, where = g["attr"]
+        iid = _int_field(g["instance"][0], g["instance"][1], "instance_id")
         instances.setdefault(iid, Instance(iid, g["category"]))
-        at = g["attr"]
-        kind = str(at.get("kind", "local"))
-        rtype = str(at.get("relation_type", "none"))
+        kind = _str_field(at.get("kind"), where, "attributes.kind", "local")
+        rtype = _str_field(at.get("relation_type"), where, "attributes.relation_type", "none")
         if kind not in ("local", "cooperative") or rtype not in ("view-dependent", "view-independent", "none"):
             raise CaptureImportError(
-                f"{coco_path}: query {qid}: kind must be local|cooperative and relation_type "
+                f"{where}: query {qid}: kind must be local|cooperative and relation_type "
                 "view-dependent|view-independent|none"
             )
+        landmark = at.get("landmark_id")
+        distractors = _int_field(at.get("num_distractors", 0), where, "attributes.num_distractors")
+        if distractors < 0:
+            raise CaptureImportError(f"{where}: attributes.num_distractors must be ≥ 0")
         queries.append(Query(qid, g["agent"], g["view"], g["text"]))
         qtruth[qid] = QueryTruth(
             qid,
             iid,
             kind,
             rtype,
-            at.get("relation"),
-            at.get("landmark_id"),
-            int(at.get("num_distractors", 0)),
+            _str_field(at.get("relation"), where, "attributes.relation"),
+            None if landmark is None else _int_field(landmark, where, "attributes.landmark_id"),
+            distractors,
             float(visible.sum() / amodal.sum()),
             {"target": g["category"]},
         )
         masks[qid] = (amodal, visible)
-    try:
+    try:  # checks everything again, then queries.json, gt.json, masks and manifest as one unit
         write_scene_queries(
             dataset, scene_key, queries, SceneTruth(truth.S_W_L, list(instances.values()), qtruth), masks
         )
     except DatasetError as e:
         raise CaptureImportError(str(e)) from None
-    write_manifest(dataset)
     return ImportedQueries(scene_key, Path(dataset), len(groups), len(queries))

@@ -7,6 +7,7 @@ together as docs/CALIBRATION.md (Commands) describes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -43,7 +44,38 @@ def read_capture(path: str | Path) -> tuple[Path, dict]:
         raise CalibrationInputError(str(e)) from None
     if not isinstance(cap, dict) or cap.get("format") != CAPTURE_FORMAT or not isinstance(cap.get("agents"), dict):
         raise CalibrationInputError(f"{p}: not a coquad capture description (format {CAPTURE_FORMAT} with 'agents')")
+    _check_capture(p, cap)
     return p.parent, cap
+
+
+#: The fields of capture.json that hold text (paths, body and topic names), per level.
+_CAPTURE_TEXT = ("board", "board_body")
+_MOCAP_TEXT = ("path", "format")
+_AGENT_TEXT = ("images", "timestamps", "intrinsics", "camera_body", "depth", "bag", "image_topic")
+
+
+def _check_capture(p: Path, cap: dict) -> None:
+    """Every field a step reads has the documented type, so no reader meets a number or a list
+    where it expects a path (one line naming the file and the field)."""
+
+    def text(obj: dict, keys: tuple[str, ...], where: str) -> None:
+        for k in keys:
+            v = obj.get(k)
+            if v is not None and (not isinstance(v, str) or not v.strip()):
+                raise CalibrationInputError(f"{p}: {where}{k} must be a non-empty string, got {v!r}")
+
+    if not cap["agents"]:
+        raise CalibrationInputError(f"{p}: 'agents' is empty")
+    text(cap, _CAPTURE_TEXT, "")
+    mocap = cap.get("mocap")
+    if mocap is not None:
+        if not isinstance(mocap, dict):
+            raise CalibrationInputError(f"{p}: mocap must be an object {{path, format}}")
+        text(mocap, _MOCAP_TEXT, "mocap.")
+    for a, v in cap["agents"].items():
+        if not isinstance(v, dict):
+            raise CalibrationInputError(f"{p}: agents.{a} must be an object")
+        text(v, _AGENT_TEXT, f"agents.{a}.")
 
 
 @dataclass(frozen=True)
@@ -100,9 +132,42 @@ def read_camera(path: str | Path) -> Camera:
     from coquad.io import IOFormatError, read_json
 
     try:
-        return Camera.from_json(read_json(path), str(path))
-    except (IOFormatError, DatasetError) as e:
+        obj = read_json(path)
+    except IOFormatError as e:
         raise CalibrationInputError(str(e)) from None
+    _check_camera_json(path, obj)
+    try:
+        return Camera.from_json(obj, str(path))
+    except DatasetError as e:
+        raise CalibrationInputError(str(e)) from None
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_camera_json(path: str | Path, obj) -> None:
+    """The fields of camera.json that `Camera.from_json` converts, checked first: a ragged or
+    textual K, or a distortion of strings, must be one line naming the field, not a numpy error."""
+    if not isinstance(obj, dict):
+        raise CalibrationInputError(f"{path}: must be a JSON object (K, width, height, distortion)")
+    K = obj.get("K")
+    if not (
+        isinstance(K, list)
+        and len(K) == 3
+        and all(isinstance(r, list) and len(r) == 3 and all(_is_number(v) for v in r) for r in K)
+    ):
+        raise CalibrationInputError(f"{path}: K must be a 3×3 matrix of finite numbers")
+    for k in ("width", "height"):
+        v = obj.get(k)
+        if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+            raise CalibrationInputError(f"{path}: {k} must be a positive integer, got {v!r}")
+    d = obj.get("distortion", [0.0] * 5)
+    if not isinstance(d, list) or len(d) not in (4, 5, 8, 12, 14) or not all(_is_number(v) for v in d):
+        raise CalibrationInputError(f"{path}: distortion must be 4, 5, 8, 12 or 14 finite numbers (OpenCV order)")
+    s = obj.get("depth_scale_m_per_unit", 0.001)
+    if not _is_number(s) or s <= 0:
+        raise CalibrationInputError(f"{path}: depth_scale_m_per_unit must be a positive number")
 
 
 def read_camera_body(rec: Recording, max_gap_s: float) -> PoseSeries:
@@ -111,7 +176,17 @@ def read_camera_body(rec: Recording, max_gap_s: float) -> PoseSeries:
 
     if not rec.mocap or not rec.camera_body:
         raise CalibrationInputError("need --mocap and --camera-body (or --capture)")
-    return read_poses(rec.mocap, rec.mocap_format, rec.camera_body, max_gap_s)
+    return _enough_samples(rec.mocap, read_poses(rec.mocap, rec.mocap_format, rec.camera_body, max_gap_s))
+
+
+def _enough_samples(path: str, s: PoseSeries) -> PoseSeries:
+    """Interpolation needs two tracked samples; say so naming the file, not only the body."""
+    n = int(s.valid.sum())
+    if n < 2:
+        raise CalibrationInputError(
+            f"{path}: body {s.name!r} has {n} tracked sample(s) of {len(s)} (occluded or zero quaternions); need ≥ 2"
+        )
+    return s
 
 
 def read_mocap(rec: Recording, max_gap_s: float) -> tuple[PoseSeries, PoseSeries | None, RelativeMoCap]:
@@ -120,7 +195,11 @@ def read_mocap(rec: Recording, max_gap_s: float) -> tuple[PoseSeries, PoseSeries
     from calibration.readers import read_poses
 
     cam = read_camera_body(rec, max_gap_s)
-    board = read_poses(rec.mocap, rec.mocap_format, rec.board_body, max_gap_s) if rec.board_body else None
+    board = (
+        _enough_samples(rec.mocap, read_poses(rec.mocap, rec.mocap_format, rec.board_body, max_gap_s))
+        if rec.board_body
+        else None
+    )
     return cam, board, RelativeMoCap(cam, board, max_gap_s)
 
 
@@ -141,7 +220,13 @@ def read_observations(rec: Recording, detector: str = "sb", progress: bool = Fal
     folder = read_image_folder(rec.images, rec.timestamps)
     lines = folder.report.lines("images")
     obs = observations_from_images(
-        folder, spec, np.asarray(cam.K), np.asarray(cam.distortion), detector=detector, progress=progress
+        folder,
+        spec,
+        np.asarray(cam.K),
+        np.asarray(cam.distortion),
+        detector=detector,
+        progress=progress,
+        size=(cam.height, cam.width),
     )
     lines.append(
         f"board: {int(obs.ok.sum())}/{len(obs.ok)} frames usable "
@@ -186,8 +271,8 @@ def read_extrinsic(path: str | Path) -> SavedExtrinsic:
     d = _read_json(path)
     if not isinstance(d, dict) or d.get("format") != EXTRINSIC_FORMAT:
         raise CalibrationInputError(f"{path}: not an extrinsic result (format {EXTRINSIC_FORMAT})")
-    if not isinstance(d.get("delta_s"), (int, float)):
-        raise CalibrationInputError(f"{path}: no number 'delta_s'")
+    if not _is_number(d.get("delta_s")):
+        raise CalibrationInputError(f"{path}: delta_s must be a finite number of seconds")
     return SavedExtrinsic(
         T_from_json(d.get("X_T_C_O"), f"{path}: X_T_C_O"),
         T_from_json(d.get("Y_T_B_P"), f"{path}: Y_T_B_P"),
@@ -198,6 +283,8 @@ def read_extrinsic(path: str | Path) -> SavedExtrinsic:
 def read_sync_delta(path: str | Path) -> float:
     """δ (s) of sync.json from `coquad calibrate sync`."""
     d = _read_json(path)
-    if not isinstance(d, dict) or not isinstance(d.get("delta_s"), (int, float)):
+    if not isinstance(d, dict) or "delta_s" not in d:
         raise CalibrationInputError(f"{path}: no 'delta_s' (expected the sync.json of `coquad calibrate sync`)")
+    if not _is_number(d["delta_s"]):
+        raise CalibrationInputError(f"{path}: delta_s must be a finite number of seconds")
     return float(d["delta_s"])

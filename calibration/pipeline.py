@@ -71,15 +71,17 @@ def observations_from_images(
     dist: np.ndarray | None = None,
     detector: str = "sb",
     progress: bool = False,
+    size: tuple[int, int] | None = None,
     **kw,
 ) -> Observations:
-    """Detect the board in every image, then PnP with the per-frame gates."""
+    """Detect the board in every image, then PnP with the per-frame gates; with `size` (h, w,
+    the intrinsics') an image of another size is an error."""
     it = range(len(folder))
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, desc="detect board", unit="img", leave=False)
-    dets = [detect_board(folder.read(i), spec, detector) for i in it]
+    dets = [detect_board(folder.read(i, size), spec, detector) for i in it]
     return observations_from_detections(folder.stamps, dets, K, dist, names=folder.names, **kw)
 
 

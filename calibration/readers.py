@@ -505,6 +505,10 @@ def read_stamps(path: str | Path) -> np.ndarray:
             vals.append(float(f[-1]))
         except ValueError:
             raise ReaderError(f"{path}:{lineno}: not a time: {s!r}") from None
+        if not math.isfinite(vals[-1]):  # float() takes "nan" and "inf"
+            raise ReaderError(f"{path}:{lineno}: not a finite time: {s!r}")
+    if not vals:
+        raise ReaderError(f"{path}: no timestamps")
     return np.sort(np.asarray(vals))
 
 
@@ -521,6 +525,8 @@ def read_event_times(path: str | Path) -> np.ndarray:
             vals.append(float(s[0]))
         except ValueError:
             raise ReaderError(f"{path}:{lineno}: not a time in seconds: {line.strip()!r}") from None
+        if not math.isfinite(vals[-1]):  # float() takes "nan" and "inf"
+            raise ReaderError(f"{path}:{lineno}: not a finite time in seconds: {line.strip()!r}")
     if not vals:
         raise ReaderError(f"{path}: no event times")
     return np.asarray(vals)
@@ -705,14 +711,15 @@ class ImageFolder:
     def path(self, i: int) -> Path:
         return self.root / self.names[i]
 
-    def read(self, i: int) -> np.ndarray:
-        """RGB uint8 image i."""
+    def read(self, i: int, size: tuple[int, int] | None = None) -> np.ndarray:
+        """RGB uint8 image i; with `size` (h, w) another size is an error (the intrinsics are for
+        one size). 16-bit images are refused: the detectors take 8-bit pixels only."""
         from coquad.io import IOFormatError, read_png
 
         p = self.path(i)
         if p.suffix.lower() == ".png":
             try:
-                img = read_png(p)
+                img = read_png(p, dtype=np.uint8, size=size)
             except IOFormatError as e:
                 raise ReaderError(str(e)) from None
         else:
@@ -722,9 +729,13 @@ class ImageFolder:
             if bgr is None:
                 raise ReaderError(f"{p}: cannot read image")
             img = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            if size is not None and img.shape[:2] != tuple(size):
+                raise ReaderError(f"{p}: image is {img.shape[0]}×{img.shape[1]} (h×w), expected {size[0]}×{size[1]}")
+        if img.ndim == 3 and img.shape[2] == 2:  # grey + alpha
+            img = img[..., 0]
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
-        return img[..., :3]
+        return np.ascontiguousarray(img[..., :3])
 
     def __len__(self) -> int:
         return len(self.names)

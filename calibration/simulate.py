@@ -69,8 +69,16 @@ class SimConfig:
     def __post_init__(self) -> None:
         if self.cameras not in (1, 2):
             raise SimulateError("cameras must be 1 or 2")
-        if self.duration_s < 3 or self.fps <= 0 or self.mocap_hz <= 0:
-            raise SimulateError("need duration ≥ 3 s and positive rates")
+        # NaN passes every comparison below unless each is written to fail on it
+        if not (3 <= self.duration_s <= 3600) or not (0 < self.fps <= 1000) or not (0 < self.mocap_hz <= 10000):
+            raise SimulateError("need 3 s ≤ duration ≤ 3600 s and rates in (0, 1000] fps / (0, 10000] Hz")
+        if self.delta_s is not None and not abs(self.delta_s) <= 3600:
+            raise SimulateError("the clock offset δ must be a finite number of seconds (|δ| ≤ 3600)")
+        for k in ("mocap_noise_mm", "mocap_noise_deg", "stamp_jitter_s", "image_noise_grey"):
+            if not 0 <= getattr(self, k) < 1e6:
+                raise SimulateError(f"{k} must be a finite number ≥ 0")
+        if not (self.width >= 16 and self.height >= 16):
+            raise SimulateError(f"resolution {self.width}×{self.height}: need at least 16×16 pixels")
         if not 0 <= self.corrupt_fraction < 0.5:
             raise SimulateError("corrupt_fraction must be in [0, 0.5)")
 
@@ -255,6 +263,23 @@ def mocap_truth_json(cap: SyntheticCapture) -> dict:
     }
 
 
+def replaceable_capture(path: str | Path) -> str | None:
+    """Why an existing folder must not be replaced by a new capture (None: it may be): only an
+    empty folder or an earlier capture (its capture.json) is, so `--out` pointed at a dataset
+    or a home folder never erases it."""
+    path = Path(path)
+    if not path.is_dir() or not any(path.iterdir()):
+        return None
+    c = path / "capture.json"
+    try:
+        import json
+
+        ok = c.is_file() and json.loads(c.read_text(encoding="utf-8")).get("format") == "coquad-capture/1"
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        ok = False
+    return None if ok else "it is not empty and not a capture (no capture.json of format coquad-capture/1)"
+
+
 def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True, progress: bool = False) -> Path:
     """Write a capture folder as a real recording would look (and `truth.json` beside it):
 
@@ -270,7 +295,7 @@ def write_capture(cap: SyntheticCapture, out: str | Path, render: bool = True, p
     out = Path(out)
     cfg = cap.config
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 7]))
-    with atomic_directory(out, overwrite=True) as tmp:
+    with atomic_directory(out, overwrite=True, replaceable=replaceable_capture) as tmp:
         write_motive_csv(
             tmp / "mocap.csv",
             cap.mocap,

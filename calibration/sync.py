@@ -156,6 +156,11 @@ def coarse_offset(
     )
     ma = near <= 1.5 * h
     gm = np.arange(mocap_span[0] + h, mocap_span[1] - h, grid_s)
+    if gm.size < 10:  # too short for one finite difference over h either side
+        raise SyncError(
+            f"the MoCap recording spans {mocap_span[1] - mocap_span[0]:.3f} s: too short for an angular speed "
+            f"over one camera period ({h * 1e3:.1f} ms)"
+        )
     b, mb = mocap_speed(gm)
     if smooth_s > 0:
         a = gaussian_filter1d(a, smooth_s / grid_s)
@@ -287,10 +292,27 @@ def _refine_delta(
     curve_d = np.linspace(lo, hi, 41)
     curve = np.array([cost(x) for x in curve_d])
     at_edge = min(d - lo, hi - d) < 0.05 * window_s
+    # the fine stage finds the best δ near the coarse one even when that is a false peak; a
+    # right δ leaves most frames consistent with one X, a wrong one few (extrinsic.MIN_INLIER_FRACTION)
+    from calibration.extrinsic import MIN_INLIER_FRACTION, ransac
+
+    A = prob.A_at(d)[0][fr]
+    if X is None or Y is None:
+        inl = ransac(A, B, np.random.default_rng(0)).inliers
+    else:
+        et, er = consistency(A, B, X, Y)
+        inl = (et < 0.02) & (er < math.radians(2.0))
+    if inl.mean() < MIN_INLIER_FRACTION:
+        raise SyncError(
+            f"only {int(inl.sum())} of {len(fr)} frames agree on one extrinsic at δ = {d * 1e3:.1f} ms "
+            f"(need ≥ {MIN_INLIER_FRACTION:.0%}): the correlation peak is probably a false one — bound the "
+            "search (--max-lag-ms), or record longer with brisk rotations about several axes"
+        )
     return {
         "delta_s": d,
         "cost": float(res.fun),
         "frames": int(len(fr)),
+        "consistent_frames": int(inl.sum()),
         "at_window_edge": bool(at_edge),
         "curve_delta_s": curve_d,
         "curve_cost": curve,

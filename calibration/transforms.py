@@ -5,6 +5,8 @@ The geometry itself (4×4 stacks, quaternions, rotation angles) is `coquad.geome
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coquad.errors import CoquadError
@@ -35,13 +37,20 @@ def T_to_json(T: np.ndarray) -> dict:
 
 def T_from_json(obj: dict, where: str) -> np.ndarray:
     """Inverse of `T_to_json` (the translation + quaternion are authoritative, the matrix is not read)."""
-    try:
-        p = np.asarray(obj["translation"], dtype=np.float64)
-        q = np.asarray(obj["rotation_xyzw"], dtype=np.float64)
-    except (KeyError, TypeError, ValueError):
-        raise TransformJSONError(f"{where}: a transform needs 'translation' and 'rotation_xyzw'") from None
-    if p.shape != (3,) or q.shape != (4,) or not np.all(np.isfinite(p)) or not np.all(np.isfinite(q)):
-        raise TransformJSONError(f"{where}: translation must be 3 numbers and rotation_xyzw 4 numbers")
+    if not isinstance(obj, dict) or "translation" not in obj or "rotation_xyzw" not in obj:
+        raise TransformJSONError(f"{where}: a transform needs 'translation' and 'rotation_xyzw'")
+    vals = {}
+    for k, n in (("translation", 3), ("rotation_xyzw", 4)):
+        v = obj[k]
+        # numbers only: numpy would take "abc" → error, True → 1.0 and ragged lists → objects
+        if not (
+            isinstance(v, list)
+            and len(v) == n
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+        ):
+            raise TransformJSONError(f"{where}: {k} must be {n} finite numbers")
+        vals[k] = np.asarray(v, dtype=np.float64)
+    p, q = vals["translation"], vals["rotation_xyzw"]
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > 1e-5:
         raise TransformJSONError(f"{where}: rotation_xyzw is not a unit quaternion (norm {n:.6g})")

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -24,6 +26,7 @@ EXIT_CHECK_FAILED = 1
 #: Bad input or usage: one line on standard error.
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 
 #: The optional dependencies and the extra of pyproject.toml that installs each (top-level module).
 EXTRA_OF = {
@@ -105,9 +108,21 @@ def is_available(module: str) -> bool:
         return False
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt, so that every
+    temporary file and folder is removed on the way out (docs/FORMAT.md §1.1)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
 def guarded(prog: str, call: Callable[[], int | None]) -> int:
-    """Run `call()`: bad input (CoquadError) and a missing extra are one line with exit code 2,
-    Ctrl-C exit 130; anything else is a bug and keeps its traceback."""
+    """Run `call()`: bad input (CoquadError), an unusable path (OSError) and a missing extra are
+    one line with exit code 2; Ctrl-C exits 130, SIGTERM 143, both after the cleanup of every
+    `with` and `finally` on the way; anything else is a bug and keeps its traceback."""
+    in_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
     try:
         return int(call() or 0)
     except CoquadError as e:
@@ -119,9 +134,19 @@ def guarded(prog: str, call: Callable[[], int | None]) -> int:
             raise
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as e:  # a path the user gave that cannot be read or written
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"{prog}: error: {where}{e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated:
+        print(f"{prog}: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
+    finally:
+        if in_main and old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 def run_command(command: Command, argv: list[str], prog: str) -> int:

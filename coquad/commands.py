@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from coquad.clikit import (
     EXIT_BAD_INPUT,
@@ -22,13 +21,18 @@ from coquad.errors import CoquadError
 
 def _check_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", help="dataset root (the folder holding coquad.json)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="decode only 3 images per folder (first, middle, last); checksums are still all verified",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _check(args: argparse.Namespace) -> int:
     from coquad.dataset import check_dataset
 
-    rep = check_dataset(args.dataset, progress=not args.quiet)
+    rep = check_dataset(args.dataset, progress=not args.quiet, quick=args.quick)
     print(rep.summary())
     return 0 if rep.ok else EXIT_CHECK_FAILED
 
@@ -37,8 +41,8 @@ check = Command(
     "verify a dataset's format and checksums",
     _check_arguments,
     _check,
-    description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest (presence, sha256) "
-    "and each scene's format. Exit 0 if clean, 1 if not.",
+    description="Check every file of a CoQuad-Ref dataset against its coquad.json manifest (presence, sha256), "
+    "each scene's format, and decode every image (type, channels, size). Exit 0 if clean, 1 if not.",
 )
 
 # --------------------------------------------------------------------------- validate-submission
@@ -91,25 +95,39 @@ validate_submission = Command(
 def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root (with annotations/)")
     p.add_argument("--submission", required=True, help="submission folder, .zip or submission.json")
-    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument(
+        "--out", required=True, help="results folder (new, empty, or an earlier results folder, replaced whole)"
+    )
     add_scenes_argument(p, "scenes to score")
+    p.add_argument(
+        "--allow-modified",
+        action="store_true",
+        help="score a dataset whose files differ from its manifest (listed in results.json) instead of refusing",
+    )
     p.add_argument("--quiet", action="store_true", help="no table, no progress bar")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
     from coquad.dataset import Dataset
-    from coquad.evaluate import Evaluator
+    from coquad.evaluate import EvaluationError, Evaluator, not_a_results_folder
+    from coquad.io import check_output_folder
     from coquad.submission import load_submission
 
+    # every reason not to write there, before any work (docs/FORMAT.md §1.1)
+    out = check_output_folder(args.out, inputs=(args.data, args.submission))
+    if out.is_dir() and (why := not_a_results_folder(out)):
+        raise EvaluationError(f"--out {out}: will not replace it: {why}")
     ds = Dataset(args.data)
     keys = resolve_scenes(ds.scene_keys, args.scenes, str(ds.root)) if args.scenes else None
     with load_submission(args.submission) as sub:
-        ev = Evaluator(ds, sub, keys, progress=not args.quiet)
+        ev = Evaluator(ds, sub, keys, progress=not args.quiet, allow_modified=args.allow_modified)
         ev.load().evaluate()
         ev.accumulate()
         if not args.quiet:
             print(ev.summarize())
         out = ev.write(args.out)
+    for f in ev.modified_files:
+        print(f"warning: scored a file that differs from the manifest: {f}", file=sys.stderr)
     print(f"wrote {out / 'results.json'} and {out / 'per_query.csv'}")
     return 0
 
@@ -163,9 +181,10 @@ def _toy_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _toy(args: argparse.Namespace) -> int:
+    from coquad.io import check_output_folder
     from coquad.toyscene import ToyConfig, make_toy_dataset
 
-    out = Path(args.out)
+    out = check_output_folder(args.out)
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise CoquadError(f"{out}: exists and is not empty (pass --overwrite)")
     names = tuple(split_list(args.scenes) or ["T0", "T1"])
@@ -193,8 +212,10 @@ def _reference_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _reference(args: argparse.Namespace) -> int:
+    from coquad.io import check_output_folder
     from coquad.sanity import reference_submission as make
 
+    check_output_folder(args.out, inputs=(args.data,))
     out = make(args.data, args.out, args.kind, seed=args.seed)
     print(f"wrote {out / 'submission.json'}")
     return 0

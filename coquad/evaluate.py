@@ -20,7 +20,7 @@ import math
 import os
 from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,7 @@ from coquad import RESULTS_FORMAT, __version__
 from coquad.dataset import MASK_TYPES, Dataset, SceneTruth
 from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3, umeyama_alignment
-from coquad.io import atomic_directory, atomic_write_text, dumps_json, rle_to_coco
+from coquad.io import IOFormatError, atomic_directory, atomic_write_text, dumps_json, rle_to_coco
 from coquad.metrics import (
     ACC50_IOU_THRESHOLD,
     joint_ate,
@@ -86,6 +86,7 @@ class RegistrationRecord:
     scale_err: float
     induced_rmse: float
     missing: bool
+    undefined: dict[str, str] = field(default_factory=dict)  # metric → why it is undefined here
 
 
 @dataclass
@@ -140,17 +141,25 @@ def _group_order(v: str) -> tuple:
 
 class Evaluator:
     def __init__(
-        self, dataset: Dataset, submission: Submission, scene_keys: list[str] | None = None, progress: bool = False
+        self,
+        dataset: Dataset,
+        submission: Submission,
+        scene_keys: list[str] | None = None,
+        progress: bool = False,
+        allow_modified: bool = False,
     ):
         self.ds = dataset
         self.sub = submission
         self.progress = progress
+        self.allow_modified = allow_modified
         if scene_keys is None:
             scene_keys = list(dataset.scene_keys)
         for k in scene_keys:
             if k not in dataset.scene_keys:
                 raise EvaluationError(f"no scene {k!r} in {dataset.root} (scenes: {', '.join(dataset.scene_keys)})")
-        self.scene_keys = scene_keys
+        self.scene_keys = list(dict.fromkeys(scene_keys))  # a scene named twice is scored once
+        #: files read whose sha256 differs from the manifest (only with allow_modified)
+        self.modified_files: list[str] = []
         self.query_records: list[QueryRecord] = []
         self.registration_records: list[SceneRegistration] = []
         self.results: dict | None = None
@@ -190,7 +199,41 @@ class Evaluator:
         for key in keys:
             self.registration_records.append(self._evaluate_registration(key))
             self.query_records.extend(self._evaluate_referring(key))
+        self._check_read_files()
         return self
+
+    def _check_read_files(self) -> None:
+        """Every dataset file the evaluation read must be the one the manifest lists (by the
+        sha256 of the bytes read, docs/FORMAT.md §12.1): an edited truth is refused, or with
+        `allow_modified` scored and listed in results.json."""
+        bad = []
+        for path, digest in sorted(self.ds.ledger.sha256.items()):
+            if Path(path).name == "coquad.json" and Path(path).parent == self.ds.root:
+                continue
+            listed = self.ds.manifest_digest(path)
+            if listed != digest:
+                rel = (
+                    Path(path).relative_to(self.ds.root).as_posix() if Path(path).is_relative_to(self.ds.root) else path
+                )
+                bad.append(f"{rel} ({'not in the manifest' if listed is None else 'sha256 differs from the manifest'})")
+        if bad and not self.allow_modified:
+            more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+            raise EvaluationError(
+                f"{self.ds.root}: {bad[0]}{more}; the dataset was changed after it was written "
+                "(run `coquad check`; --allow-modified scores it anyway)"
+            )
+        self.modified_files = bad
+
+    def read_sha256(self) -> str:
+        """One digest of every dataset file the evaluation read (sorted 'path sha256' lines)."""
+        import hashlib
+
+        lines = []
+        for path, digest in sorted(self.ds.ledger.sha256.items()):
+            p = Path(path)
+            rel = p.relative_to(self.ds.root).as_posix() if p.is_relative_to(self.ds.root) else path
+            lines.append(f"{rel} {digest}\n")
+        return hashlib.sha256("".join(sorted(lines)).encode()).hexdigest()
 
     def _evaluate_registration(self, key: str) -> SceneRegistration:
         L = self._loaded[key]
@@ -200,7 +243,7 @@ class Evaluator:
         # missing transform over the dataset's own local poses
         rgb_track = self.sub.method.track == "rgb" and ss is not None
         where = f"submission.json: scenes.{key}"
-        local, world, T_est, missing = {}, {}, {}, {}
+        local, world, T_est, missing, unfit = {}, {}, {}, {}, {}
         frames_without_pose = 0
         S_W_L_truth = dict(truth.S_W_L)
         for a in sc.agents:
@@ -214,7 +257,7 @@ class Evaluator:
                 try:
                     S_W_L_truth[a] = umeyama_alignment(local[a], world[a], with_scale=True)
                 except GeometryError as e:
-                    raise EvaluationError(f"{where}.registration.trajectories.{a}: {e}") from None
+                    unfit[a] = f"agent {a}'s trajectory cannot be fitted to the truth: {e}"
             else:
                 local[a], world[a] = sc.poses(a).positions, W
         for a in sc.agents:
@@ -225,6 +268,12 @@ class Evaluator:
             T_est[a] = T if T is not None else Sim3.identity()
         per_agent = []
         for a in T_est:
+            why = unfit.get("A") or unfit.get(a)
+            if why:  # no truth to compare with: every registration metric of this agent undefined
+                nan = float("nan")
+                undefined = dict.fromkeys(("rot_deg", "tdir_deg", "scale_err", "registration_induced_rmse"), why)
+                per_agent.append(RegistrationRecord(key, a, nan, nan, nan, nan, missing[a], undefined))
+                continue
             T_gt = S_W_L_truth["A"].inverse() @ S_W_L_truth[a]
             e = registration_errors(T_est[a], T_gt)
             per_agent.append(
@@ -236,6 +285,7 @@ class Evaluator:
                     e.scale_err,
                     registration_induced_rmse(local[a], T_est[a], T_gt),
                     missing[a],
+                    e.undefined(),
                 )
             )
         note = ""
@@ -244,6 +294,8 @@ class Evaluator:
             ate_rmse, n = ate.rmse, ate.num_poses
         except GeometryError as e:
             ate_rmse, n, note = float("nan"), 0, f"ATE undefined: {e}"
+        if not math.isfinite(ate_rmse) and not note:
+            note = "ATE undefined: not finite"
         return SceneRegistration(key, per_agent, ate_rmse, n, frames_without_pose, note)
 
     def _evaluate_referring(self, key: str) -> list[QueryRecord]:
@@ -342,6 +394,9 @@ class Evaluator:
                 "format": self.ds.manifest.get("format"),
                 "generator": self.ds.manifest.get("generator", {}),
                 "manifest_sha256": self.ds.manifest_sha256,
+                "read_sha256": self.read_sha256(),
+                "files_read": len(self.ds.ledger.sha256),
+                "modified_files": list(self.modified_files),
                 "scenes": list(self.scene_keys),
             },
             "units": {
@@ -363,6 +418,11 @@ class Evaluator:
                     r.scene: r.frames_without_pose for r in self.registration_records if r.frames_without_pose
                 },
                 "ate_undefined": [r.scene for r in self.registration_records if not math.isfinite(r.ate_rmse)],
+                "undefined_metrics": {
+                    r.scene: u
+                    for r in self.registration_records
+                    if (u := self._scene_registration_json(r).get("undefined"))
+                },
                 "predictions": dict(missing_pred),
                 "occluded_targets_not_in_visible_scores": list(self.occluded_queries),
                 "queries_per_setting": {
@@ -375,24 +435,38 @@ class Evaluator:
 
     @staticmethod
     def _scene_registration_json(reg: SceneRegistration) -> dict:
+        undefined: dict[str, str] = {}
+        for p in reg.per_agent:
+            for m, why in p.undefined.items():
+                undefined.setdefault(m, f"agent {p.agent}: {why}")
+        if not math.isfinite(reg.ate_rmse):
+            undefined["ate_rmse"] = reg.note or "ATE undefined"
+
+        # a scene metric is defined only when it is for every agent (a mean over part of them
+        # would compare differently with other scenes)
+        def scene_mean(m: str) -> float | None:
+            return None if m in undefined else _mean(getattr(p, m) for p in reg.per_agent)
+
         return {
-            "rot_deg": _mean(p.rot_deg for p in reg.per_agent),
-            "tdir_deg": _mean(p.tdir_deg for p in reg.per_agent),
-            "scale_err": _mean(p.scale_err for p in reg.per_agent),
+            "rot_deg": scene_mean("rot_deg"),
+            "tdir_deg": scene_mean("tdir_deg"),
+            "scale_err": scene_mean("scale_err"),
             "ate_rmse": _nan_to_none(reg.ate_rmse),
             "ate_num_poses": reg.ate_num_poses,
             "frames_without_pose": reg.frames_without_pose,
             "missing": any(p.missing for p in reg.per_agent),
             "per_agent": {
                 p.agent: {
-                    "rot_deg": p.rot_deg,
-                    "tdir_deg": p.tdir_deg,
-                    "scale_err": p.scale_err,
-                    "registration_induced_rmse": p.induced_rmse,
+                    "rot_deg": _nan_to_none(p.rot_deg),
+                    "tdir_deg": _nan_to_none(p.tdir_deg),
+                    "scale_err": _nan_to_none(p.scale_err),
+                    "registration_induced_rmse": _nan_to_none(p.induced_rmse),
                     "missing": p.missing,
+                    **({"undefined": dict(p.undefined)} if p.undefined else {}),
                 }
                 for p in reg.per_agent
             },
+            **({"undefined": undefined} if undefined else {}),
             **({"note": reg.note} if reg.note else {}),
         }
 
@@ -456,22 +530,40 @@ class Evaluator:
         return buf.getvalue()
 
     def write(self, out_dir: str | os.PathLike, overwrite: bool = True) -> Path:
-        """Write results.json and per_query.csv into `out_dir`, all or nothing."""
+        """Write results.json and per_query.csv into `out_dir` as one unit (docs/FORMAT.md §1.1):
+        the folder is built aside and exchanged with the old one in a step, so it always holds
+        one run's pair. An existing folder is replaced only if it is an earlier results folder."""
         if self.results is None:
             self.accumulate()
         out = Path(out_dir)
         text = dumps_json(self.results)  # fails before anything is written
         csv_text = self.per_query_csv()
-        if out.exists() and not out.is_dir():
-            raise EvaluationError(f"{out}: exists and is not a folder")
-        if out.is_dir():
-            atomic_write_text(out / "per_query.csv", csv_text)
-            atomic_write_text(out / "results.json", text)
-        else:
-            with atomic_directory(out) as tmp:
+        try:
+            with atomic_directory(out, overwrite=overwrite, replaceable=not_a_results_folder) as tmp:
                 atomic_write_text(tmp / "per_query.csv", csv_text)
                 atomic_write_text(tmp / "results.json", text)
+        except IOFormatError as e:
+            raise EvaluationError(f"--out {e}") from None
+        except OSError as e:
+            raise EvaluationError(f"--out {out}: cannot write there ({e.strerror or e})") from None
         return out
+
+
+#: What a results folder holds (and the plots and tables `coquad leaderboard` may put next to it).
+RESULTS_FILES = ("results.json", "per_query.csv")
+
+
+def not_a_results_folder(path: Path) -> str | None:
+    """Why `path` may not be replaced by a results folder (None: it is empty or an earlier one)."""
+    names = {p.name for p in path.iterdir()}
+    if not names:
+        return None
+    if "results.json" not in names:
+        return "it is not empty and holds no results.json (not an earlier results folder)"
+    other = sorted(names - set(RESULTS_FILES))  # dot-files too: a .git is not ours to erase
+    if other:
+        return f"it holds files that are not results ({', '.join(other[:3])})"
+    return None
 
 
 def _fmt(x: Any, pct: bool = False, nd: int = 3) -> str:
@@ -532,13 +624,14 @@ def evaluate(
     out_dir: str | os.PathLike | None = None,
     scene_keys: list[str] | None = None,
     progress: bool = False,
+    allow_modified: bool = False,
 ) -> dict:
     """Load, evaluate, accumulate and (if `out_dir`) write; returns the results dict."""
     from coquad.submission import load_submission
 
     ds = Dataset(dataset_root)
     with load_submission(submission_path) as sub:
-        ev = Evaluator(ds, sub, scene_keys, progress=progress)
+        ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified)
         ev.load().evaluate()
         res = ev.accumulate()
         if out_dir is not None:

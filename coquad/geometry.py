@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from coquad import limits
 from coquad.errors import CoquadError
 
 #: A unit quaternion may be off by this much in norm (JSON rounding); it is renormalised.
@@ -481,23 +482,57 @@ class Sim3:
         if not isinstance(obj, Mapping):
             raise GeometryError("a Sim(3) must be a JSON object")
         if "matrix" in obj:
-            return Sim3.from_matrix(obj["matrix"])
+            return sim3_from_json_matrix(obj["matrix"])
         missing = [k for k in ("scale", "rotation_xyzw", "translation") if k not in obj]
         if missing:
             raise GeometryError(f"a Sim(3) lacks {', '.join(missing)}")
         s = obj["scale"]
         if isinstance(s, bool) or not isinstance(s, (int, float)):
             raise GeometryError(f"scale must be a number, got {s!r}")
-        if not math.isfinite(float(s)) or float(s) <= 0:
-            raise GeometryError(f"scale must be finite and > 0, got {s!r}")
-        try:
-            q = np.asarray(obj["rotation_xyzw"], dtype=np.float64)
-            t = np.asarray(obj["translation"], dtype=np.float64)
-        except (TypeError, ValueError):
-            raise GeometryError("rotation_xyzw and translation must be lists of numbers") from None
-        if t.shape != (3,) or not np.all(np.isfinite(t)):
-            raise GeometryError("translation must be 3 finite numbers")
-        return Sim3(float(s), quat_xyzw_to_matrix(q), t)
+        q = _json_numbers(obj["rotation_xyzw"], 4, "rotation_xyzw")
+        t = _json_numbers(obj["translation"], 3, "translation")
+        return _bounded(Sim3(_json_scale(s), quat_xyzw_to_matrix(q), t))
+
+
+def _json_numbers(v: Any, n: int, what: str) -> np.ndarray:
+    """`n` finite JSON numbers; strings, booleans and nested lists are refused (numpy would
+    quietly turn "1" and true into 1.0)."""
+    if not isinstance(v, list) or len(v) != n:
+        raise GeometryError(f"{what} must be a list of {n} numbers")
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise GeometryError(f"{what} must be a list of {n} numbers, got {v!r:.80}")
+    try:
+        a = np.array(v, dtype=np.float64)
+    except OverflowError:
+        raise GeometryError(f"{what}: a number out of range") from None
+    if not np.all(np.isfinite(a)):
+        raise GeometryError(f"{what} must be finite numbers")
+    return a
+
+
+def _json_scale(s: float) -> float:
+    s = float(s)
+    if not math.isfinite(s) or s <= 0:
+        raise GeometryError(f"scale must be finite and > 0, got {s!r}")
+    if not limits.MIN_SCALE <= s <= limits.MAX_SCALE:
+        raise GeometryError(f"scale {s!r} is outside [{limits.MIN_SCALE:g}, {limits.MAX_SCALE:g}]")
+    return s
+
+
+def _bounded(T: Sim3) -> Sim3:
+    if float(np.max(np.abs(T.t))) > limits.MAX_TRANSLATION_M:
+        raise GeometryError(f"translation beyond ±{limits.MAX_TRANSLATION_M:g} m")
+    return T
+
+
+def sim3_from_json_matrix(rows: Any) -> Sim3:
+    """A submitted 4×4 `matrix` (a list of 4 lists of 4 numbers), within the limits."""
+    if not isinstance(rows, list) or len(rows) != 4:
+        raise GeometryError("matrix must be 4 rows of 4 numbers")
+    M = np.stack([_json_numbers(r, 4, f"matrix row {i}") for i, r in enumerate(rows)])
+    T = Sim3.from_matrix(M)
+    _json_scale(T.scale)
+    return _bounded(T)
 
 
 # --------------------------------------------------------------------------- alignment

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from coquad import limits
 from coquad.errors import CoquadError
 from coquad.geometry import SE3, matrix_to_quat_xyzw, quat_xyzw_to_matrix, quats_xyzw_to_matrices
 
@@ -78,47 +79,268 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2)
     atomic_write_text(path, dumps_json(obj, indent=indent))
 
 
-def read_json(path: str | os.PathLike) -> Any:
-    """Parse a JSON file; NaN / Infinity literals are refused, errors name the file and line."""
-    path = Path(path)
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
+    """JSON objects with a key twice are refused: which value is meant is not ours to guess."""
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(f"duplicate key {k!r}")
+        out[k] = v
+    return out
+
+
+def _parse_int(s: str) -> int:
+    if len(s.lstrip("-")) > limits.MAX_INT_DIGITS:
+        raise ValueError(f"integer with {len(s.lstrip('-'))} digits (limit {limits.MAX_INT_DIGITS})")
+    return int(s)
+
+
+def _parse_float(s: str) -> float:
+    if len(s) > limits.MAX_FLOAT_CHARS:
+        raise ValueError(f"number literal of {len(s)} characters (limit {limits.MAX_FLOAT_CHARS})")
+    v = float(s)
+    if not math.isfinite(v):  # 1e999: Python reads it as infinity
+        raise ValueError(f"number {s} is beyond the range of a double")
+    return v
+
+
+def _parse_float_lenient(s: str) -> float:
+    if len(s) > limits.MAX_FLOAT_CHARS:
+        raise ValueError(f"number literal of {len(s)} characters (limit {limits.MAX_FLOAT_CHARS})")
+    return float(s)
+
+
+def _depth_exceeds(obj: Any, limit: int) -> bool:
+    """True when arrays / objects nest deeper than `limit` (iterative: no recursion to exhaust)."""
+    stack = [(obj, 1)]
+    while stack:
+        o, d = stack.pop()
+        if isinstance(o, (list, dict)):
+            if d > limit:
+                return True
+            stack.extend((v, d + 1) for v in (o.values() if isinstance(o, dict) else o))
+    return False
+
+
+def parse_json_text(text: str | bytes, where: str, allow_nan: bool = False) -> Any:
+    """Parse JSON under the limits of docs/FORMAT.md §1.2, or raise IOFormatError naming `where`.
+
+    Refused: invalid JSON, NaN / Infinity (unless `allow_nan`, for a validator that wants to say
+    where they are), duplicate keys, integers over MAX_INT_DIGITS digits, nesting deeper than
+    MAX_JSON_DEPTH, more than MAX_JSON_BYTES."""
+    if len(text) > limits.MAX_JSON_BYTES:
+        raise IOFormatError(f"{where}: {len(text)} bytes, more than the limit {limits.MAX_JSON_BYTES} for a JSON file")
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise IOFormatError(f"{where}: not UTF-8 text ({e.reason} at byte {e.start})") from None
 
     def _no_constants(name: str) -> Any:
         raise ValueError(f"{name} is not valid JSON")
 
+    kw: dict[str, Any] = {} if allow_nan else {"parse_constant": _no_constants}
     try:
-        text = path.read_text(encoding="utf-8")
+        obj = json.loads(
+            text,
+            object_pairs_hook=_no_duplicates,
+            parse_int=_parse_int,
+            parse_float=_parse_float_lenient if allow_nan else _parse_float,
+            **kw,
+        )
+    except json.JSONDecodeError as e:
+        raise IOFormatError(f"{where}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise IOFormatError(f"{where}: nested deeper than the limit {limits.MAX_JSON_DEPTH}") from None
+    except ValueError as e:
+        raise IOFormatError(f"{where}: {e}") from None
+    if _depth_exceeds(obj, limits.MAX_JSON_DEPTH):
+        raise IOFormatError(f"{where}: nested deeper than the limit {limits.MAX_JSON_DEPTH}")
+    return obj
+
+
+class ReadLedger:
+    """The sha256 of every file a reader took its data from, as it read it (the evaluator records
+    what it scored against, not what the folder holds later)."""
+
+    def __init__(self) -> None:
+        self.sha256: dict[str, str] = {}
+
+    def record(self, path: str | os.PathLike, data: bytes) -> None:
+        self.sha256[os.fspath(path)] = hashlib.sha256(data).hexdigest()
+
+
+def read_bytes(path: str | os.PathLike, ledger: ReadLedger | None = None, limit: int | None = None) -> bytes:
+    """A file's bytes (recorded in `ledger`); missing, unreadable or over `limit` bytes: IOFormatError."""
+    path = Path(path)
+    try:
+        if limit is not None and path.stat().st_size > limit:
+            raise IOFormatError(f"{path}: {path.stat().st_size} bytes, more than the limit {limit}")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise IOFormatError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise IOFormatError(f"{path}: cannot read ({e})") from None
+    except IsADirectoryError:
+        raise IOFormatError(f"{path}: is a folder, expected a file") from None
+    except OSError as e:
+        raise IOFormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    if ledger is not None:
+        ledger.record(path, data)
+    return data
+
+
+def read_json(path: str | os.PathLike, ledger: ReadLedger | None = None) -> Any:
+    """Parse a JSON file under the limits of `parse_json_text`; errors name the file and line."""
+    return parse_json_text(read_bytes(path, ledger, limits.MAX_JSON_BYTES), str(path))
+
+
+def read_text(path: str | os.PathLike, ledger: ReadLedger | None = None) -> str:
+    """A UTF-8 text file (recorded in `ledger`); errors name the file."""
+    data = read_bytes(path, ledger, limits.MAX_JSON_BYTES)
     try:
-        return json.loads(text, parse_constant=_no_constants)
-    except json.JSONDecodeError as e:
-        raise IOFormatError(f"{path}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
-    except ValueError as e:
-        raise IOFormatError(f"{path}: {e}") from None
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise IOFormatError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux `renameat2(RENAME_EXCHANGE)`); False where unsupported.
+
+    Python has no binding for it; without it, replacing a folder would leave a moment in which
+    neither the old nor the new one is there."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    r = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), ctypes.c_uint(rename_exchange))
+    if r == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (22, 38, 95):  # EINVAL, ENOSYS, EOPNOTSUPP: the file system cannot, fall back
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def replace_directory(tmp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Put the finished folder `tmp` at `path`, replacing what is there as one step.
+
+    With a folder already at `path` the two are exchanged atomically and the old one (now at
+    `tmp`) removed, so a reader or a kill sees either the old folder or the new one, whole
+    (docs/FORMAT.md §1.1). Where the exchange is not supported, the old folder is first renamed
+    aside (a dot-name, never read as data) and then removed."""
+    tmp, path = Path(tmp), Path(path)
+    if not path.exists() and not path.is_symlink():
+        os.replace(tmp, path)
+        return
+    if _exchange(tmp, path):
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
+    aside = path.with_name(f".{path.name}.old-{os.getpid()}")
+    os.replace(path, aside)
+    os.replace(tmp, path)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 @contextlib.contextmanager
-def atomic_directory(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
-    """Build a directory under a temporary name and rename it into place on success.
+def atomic_directory(path: str | os.PathLike, overwrite: bool = False, replaceable: Any = None) -> Iterator[Path]:
+    """Build a directory under a temporary name and put it in place on success (`replace_directory`).
 
-    On an exception the temporary directory is removed, so `path` is either complete or absent.
+    On an exception (a kill, Ctrl-C, SIGTERM included) the temporary directory is removed, so
+    `path` is its old self or the new one, whole. An existing `path` is an error unless
+    `overwrite`; `replaceable(path) -> str | None` may refuse (the reason) a folder that is not
+    an earlier output of the same kind, so that `--out` pointed at a dataset never erases it.
     """
     path = Path(path)
+    if path.is_symlink():  # replace the folder it points to, not the link
+        path = path.resolve()
+    if path.exists() and not path.is_dir():
+        raise IOFormatError(f"{path}: exists and is not a folder")
     if path.exists() and not overwrite:
         raise IOFormatError(f"{path}: already exists")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    if path.is_dir() and replaceable is not None:
+        why = replaceable(path)
+        if why:
+            raise IOFormatError(f"{path}: will not replace it: {why}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    except OSError as e:
+        raise IOFormatError(f"{path}: cannot write there ({e.strerror or e})") from None
     os.chmod(tmp, _DIR_MODE)  # mkdtemp makes 0700; the result is meant to be shared
     try:
         yield tmp
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
+        replace_directory(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    try:
+        child.resolve().relative_to(parent.resolve())
+        return True
+    except (ValueError, OSError):
+        return False
+
+
+def check_output_file(path: str | os.PathLike, inputs: Any = (), option: str = "--out") -> Path:
+    """Refuse, before any work, an output file that cannot be written or would destroy an input.
+
+    One line naming `option`: `path` is a folder, its parent is a file, it is one of `inputs`
+    (the same file by inode, so links and `./x` count), or its folder is not writable
+    (docs/FORMAT.md §1.1)."""
+    path = Path(path)
+    if path.is_dir():
+        raise IOFormatError(f"{option} {path}: is a folder, expected a file name")
+    for q in inputs or ():
+        if q is not None and _same_file(path, Path(q)):
+            raise IOFormatError(f"{option} {path}: is an input of this command; it would be overwritten")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise IOFormatError(f"{option} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise IOFormatError(f"{option} {path}: {parent} is not writable")
+    return path
+
+
+def check_output_folder(path: str | os.PathLike, inputs: Any = (), option: str = "--out") -> Path:
+    """Refuse, before any work, an output folder that cannot be made or would hold or be an input.
+
+    One line naming `option`: `path` is a file, an ancestor is a file, it is an input folder or
+    lies inside / contains one of `inputs`, or the nearest existing folder is not writable."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise IOFormatError(f"{option} {path}: exists and is not a folder")
+    for q in inputs or ():
+        if q is None:
+            continue
+        q = Path(q)
+        if q.exists() and (_same_file(path, q) or _inside(q, path) or (q.is_dir() and _inside(path, q))):
+            raise IOFormatError(f"{option} {path}: overlaps the input {q}; choose a folder of its own")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise IOFormatError(f"{option} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise IOFormatError(f"{option} {path}: {parent} is not writable")
+    return path
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -170,7 +392,7 @@ class Trajectory:
         )
 
 
-def read_tum(path: str | os.PathLike, allow_unsorted: bool = False) -> Trajectory:
+def read_tum(path: str | os.PathLike, allow_unsorted: bool = False, ledger: ReadLedger | None = None) -> Trajectory:
     """Strict TUM reader: `timestamp tx ty tz qx qy qz qw` per line, `#` comments, blank lines.
 
     Errors name the file and line: wrong field count, a non-number, a non-finite value, a
@@ -179,12 +401,7 @@ def read_tum(path: str | os.PathLike, allow_unsorted: bool = False) -> Trajector
     not ours to guess).
     """
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise IOFormatError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise IOFormatError(f"{path}: cannot read ({e})") from None
+    lines = read_text(path, ledger).splitlines()
     rows, linenos = [], []
     for lineno, line in enumerate(lines, start=1):
         s = line.strip()
@@ -201,6 +418,8 @@ def read_tum(path: str | os.PathLike, allow_unsorted: bool = False) -> Trajector
             raise IOFormatError(f"{path}:{lineno}: not a number in {s!r}") from None
         if not all(math.isfinite(v) for v in vals):
             raise IOFormatError(f"{path}:{lineno}: non-finite value")
+        if max(abs(v) for v in vals[1:4]) > limits.MAX_POSITION_M:
+            raise IOFormatError(f"{path}:{lineno}: a position beyond ±{limits.MAX_POSITION_M:g} m")
         qn = math.sqrt(sum(v * v for v in vals[4:]))
         if abs(qn - 1.0) > 1e-3:
             raise IOFormatError(f"{path}:{lineno}: quaternion norm is {qn:.6g}, not 1")
@@ -277,13 +496,84 @@ def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
-def read_png(path: str | os.PathLike, dtype: Any = None, channels: int | None = None) -> np.ndarray:
-    """Read a PNG unchanged (RGB order for colour); check dtype and channel count if given."""
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@dataclass(frozen=True)
+class PngInfo:
+    width: int
+    height: int
+    bit_depth: int
+    channels: int
+
+
+def png_info(data: bytes, where: str) -> PngInfo:
+    """The header of a PNG, after checking its whole chunk structure (signature, every chunk's
+    CRC, IHDR first, IEND last) and the size limits, without decoding a pixel.
+
+    Written by hand (the PNG spec, §5): OpenCV decodes first and reports a truncated or
+    corrupt file only on standard error, and a 30000×30000 file costs gigabytes before any
+    check of ours could run."""
+    import struct
+    import zlib
+
+    if not data.startswith(_PNG_SIGNATURE):
+        raise IOFormatError(f"{where}: not a PNG file")
+    pos, first, ihdr = 8, True, None
+    while True:
+        if pos + 8 > len(data):
+            raise IOFormatError(f"{where}: truncated PNG (no IEND chunk)")
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        ctype = data[pos + 4 : pos + 8]
+        end = pos + 12 + length
+        if end > len(data):
+            raise IOFormatError(f"{where}: truncated PNG (chunk {ctype!r} runs past the end)")
+        (crc,) = struct.unpack(">I", data[end - 4 : end])
+        if zlib.crc32(data[pos + 4 : end - 4]) != crc:
+            raise IOFormatError(f"{where}: corrupt PNG (CRC of chunk {ctype!r} fails)")
+        if first:
+            if ctype != b"IHDR" or length != 13:
+                raise IOFormatError(f"{where}: corrupt PNG (IHDR is not the first chunk)")
+            ihdr = struct.unpack(">IIBB", data[pos + 8 : pos + 18])
+            w, h = ihdr[0], ihdr[1]
+            if (
+                not (0 < w <= limits.MAX_IMAGE_SIDE and 0 < h <= limits.MAX_IMAGE_SIDE)
+                or w * h > limits.MAX_IMAGE_PIXELS
+            ):
+                raise IOFormatError(
+                    f"{where}: PNG of {w}×{h} pixels, beyond the limit ({limits.MAX_IMAGE_SIDE} a side, "
+                    f"{limits.MAX_IMAGE_PIXELS} pixels)"
+                )
+            first = False
+        if ctype == b"IEND":
+            break
+        pos = end
+    w, h, depth, color = ihdr
+    channels = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}.get(color)
+    if channels is None:
+        raise IOFormatError(f"{where}: corrupt PNG (colour type {color})")
+    return PngInfo(w, h, depth, channels)
+
+
+def read_png(
+    path: str | os.PathLike,
+    dtype: Any = None,
+    channels: int | None = None,
+    size: tuple[int, int] | None = None,
+    ledger: ReadLedger | None = None,
+) -> np.ndarray:
+    """Read a PNG unchanged (RGB order for colour); check dtype, channel count and (h, w) size if
+    given — from the header (`png_info`), before any pixel is decoded."""
     cv2 = _cv2()
     path = Path(path)
-    if not path.is_file():
-        raise IOFormatError(f"{path}: file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    data = read_bytes(path, ledger)
+    info = png_info(data, str(path))
+    if size is not None and (info.height, info.width) != tuple(size):
+        raise IOFormatError(f"{path}: image is {info.height}×{info.width} (h×w), expected {size[0]}×{size[1]}")
+    want_depth = {np.dtype(np.uint8): 8, np.dtype(np.uint16): 16}.get(np.dtype(dtype)) if dtype is not None else None
+    if want_depth is not None and info.bit_depth != want_depth and not (want_depth == 8 and info.bit_depth < 8):
+        raise IOFormatError(f"{path}: expected {np.dtype(dtype)} pixels, got a {info.bit_depth}-bit PNG")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise IOFormatError(f"{path}: not a readable image")
     if img.ndim == 3:
@@ -306,9 +596,11 @@ def write_depth_mm(path: str | os.PathLike, depth_m: np.ndarray) -> None:
     write_png(path, mm)
 
 
-def read_depth_m(path: str | os.PathLike, depth_scale: float = 0.001) -> np.ndarray:
+def read_depth_m(
+    path: str | os.PathLike, depth_scale: float = 0.001, size: tuple[int, int] | None = None
+) -> np.ndarray:
     """z-depth in metres (float32) from a uint16 PNG; 0 (invalid) becomes NaN."""
-    mm = read_png(path, dtype=np.uint16, channels=1)
+    mm = read_png(path, dtype=np.uint16, channels=1, size=size)
     d = mm.astype(np.float32) * np.float32(depth_scale)
     d[mm == 0] = np.nan
     return d
@@ -321,8 +613,8 @@ def write_instance_png(path: str | os.PathLike, ids: np.ndarray) -> None:
     write_png(path, a.astype(np.uint16))
 
 
-def read_instance_png(path: str | os.PathLike) -> np.ndarray:
-    return read_png(path, dtype=np.uint16, channels=1)
+def read_instance_png(path: str | os.PathLike, size: tuple[int, int] | None = None) -> np.ndarray:
+    return read_png(path, dtype=np.uint16, channels=1, size=size)
 
 
 # --------------------------------------------------------------------------- masks
@@ -339,12 +631,15 @@ def rle_encode(mask: np.ndarray) -> dict:
     return {"size": [int(rle["size"][0]), int(rle["size"][1])], "counts": rle["counts"].decode("ascii")}
 
 
-def rle_to_coco(rle: Any, where: str = "mask", check_cover: bool = True) -> dict:
+def rle_to_coco(
+    rle: Any, where: str = "mask", check_cover: bool = True, expected_size: tuple[int, int] | None = None
+) -> dict:
     """Validate a JSON RLE and return the compressed form pycocotools takes (counts as bytes).
 
     Accepts compressed (`counts` a string) and uncompressed (`counts` a list of run lengths
     summing to h·w) RLE, as COCO does. `check_cover=False` skips the run-length sum for trusted
-    masks (a dataset's own, verified by `coquad check`); never for a submission's.
+    masks (a dataset's own, verified by `coquad check`); never for a submission's. With
+    `expected_size` (h, w), another size is refused before anything is decoded.
     """
     from pycocotools import mask as mask_utils
 
@@ -358,20 +653,30 @@ def rle_to_coco(rle: Any, where: str = "mask", check_cover: bool = True) -> dict
     ):
         raise IOFormatError(f"{where}: 'size' must be [height, width] positive integers")
     h, w = int(size[0]), int(size[1])
+    if max(h, w) > limits.MAX_IMAGE_SIDE or h * w > limits.MAX_IMAGE_PIXELS:
+        raise IOFormatError(f"{where}: 'size' {h}×{w} is beyond the image limit ({limits.MAX_IMAGE_SIDE} a side)")
+    if expected_size is not None and (h, w) != tuple(expected_size):
+        raise IOFormatError(f"{where}: mask is {h}×{w} (h×w), the view is {expected_size[0]}×{expected_size[1]}")
     counts = rle["counts"]
+    # every run of a valid RLE takes ≤ 6 characters (h·w ≤ 2³⁰) and there are ≤ h·w + 1 runs
+    if isinstance(counts, (str, list)) and len(counts) > 6 * (h * w + 1):
+        raise IOFormatError(f"{where}: RLE counts longer than any {h}×{w} mask needs")
     if isinstance(counts, str):
         coco = {"size": [h, w], "counts": counts.encode("ascii", errors="replace")}
+        # the run lengths first: pycocotools reads whatever a corrupt string says
+        if check_cover and _rle_total(coco) != h * w:
+            raise IOFormatError(f"{where}: RLE counts do not cover {h}×{w} pixels")
         try:
             area = int(mask_utils.area(coco))
         except Exception:  # pycocotools raises bare exceptions on garbage
             raise IOFormatError(f"{where}: undecodable RLE counts") from None
         # A corrupt string can decode to runs longer than the image; pycocotools does not check.
-        if area < 0 or area > h * w or (check_cover and _rle_total(coco) != h * w):
+        if area < 0 or area > h * w:
             raise IOFormatError(f"{where}: RLE counts do not cover {h}×{w} pixels")
         return coco
     if isinstance(counts, list):
-        if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in counts):
-            raise IOFormatError(f"{where}: uncompressed RLE counts must be non-negative integers")
+        if not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= h * w for c in counts):
+            raise IOFormatError(f"{where}: uncompressed RLE counts must be integers in 0..{h * w}")
         if sum(counts) != h * w:
             raise IOFormatError(f"{where}: RLE counts sum to {sum(counts)}, not {h}×{w}")
         return mask_utils.frPyObjects({"size": [h, w], "counts": counts}, h, w)
@@ -420,9 +725,10 @@ def write_mask_png(path: str | os.PathLike, mask: np.ndarray) -> None:
     write_png(path, np.where(np.asarray(mask, dtype=bool), 255, 0).astype(np.uint8))
 
 
-def read_mask_png(path: str | os.PathLike) -> np.ndarray:
-    """A binary mask from an 8-bit PNG, foreground = value > 127 (docs/FORMAT.md §11.4)."""
-    img = read_png(path)
+def read_mask_png(path: str | os.PathLike, size: tuple[int, int] | None = None) -> np.ndarray:
+    """A binary mask from an 8-bit PNG, foreground = value > 127 (docs/FORMAT.md §11.4); with
+    `size` (h, w), a PNG of another size is refused from its header, before decoding."""
+    img = read_png(path, size=size)
     if img.dtype != np.uint8:
         raise IOFormatError(f"{path}: a mask PNG must be 8-bit, got {img.dtype}")
     if img.ndim == 3:

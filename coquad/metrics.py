@@ -35,6 +35,12 @@ class RegistrationErrors:
     tdir_deg: float
     scale_err: float  # |log(s_e / s_g)|
 
+    def undefined(self) -> dict[str, str]:
+        """Each metric that is undefined here, with the reason."""
+        if math.isnan(self.tdir_deg):
+            return {"tdir_deg": "the true translation is zero: its direction is undefined"}
+        return {}
+
     def to_json(self) -> dict:
         return {"rot_deg": self.rot_deg, "tdir_deg": self.tdir_deg, "scale_err": self.scale_err}
 
@@ -45,12 +51,15 @@ def registration_errors(T_est: Sim3, T_gt: Sim3) -> RegistrationErrors:
     A `Sim3` already holds R with the scale removed (from a matrix it is split by
     `geometry.split_scaled_rotation`: s = det^(1/3), R = polar(sR / s)), so the clip in the
     arccos cannot hide an error. The direction angle is not folded to 0–90°; a zero estimated
-    translation (e.g. the identity a missing transform is scored as) counts as 180°.
+    translation (e.g. the identity a missing transform is scored as) counts as 180°; a zero true
+    translation (agents whose local frames share an origin) leaves it undefined: NaN.
     """
     if not np.linalg.norm(T_gt.t) > 0:
-        raise MetricsError("the true translation is zero: its direction is undefined")
-    # An estimate with no translation has no direction: scored as the worst one, 180°.
-    tdir = direction_angle_deg(T_est.t, T_gt.t) if np.linalg.norm(T_est.t) > 0 else 180.0
+        tdir = float("nan")  # undefined, recorded as such with its reason (docs/METRICS.md §1.3)
+    elif np.linalg.norm(T_est.t) > 0:
+        tdir = direction_angle_deg(T_est.t, T_gt.t)
+    else:  # an estimate with no translation has no direction: scored as the worst one, 180°
+        tdir = 180.0
     return RegistrationErrors(
         rot_deg=rotation_angle_deg(T_est.R, T_gt.R),
         tdir_deg=tdir,

@@ -3,6 +3,7 @@ for the leaderboard, the report and the pipelines."""
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -37,9 +38,91 @@ def read_results(path: str | os.PathLike) -> dict:
         raise ResultsError(str(e)) from None
     if not isinstance(data, dict) or data.get("format") != RESULTS_FORMAT:
         raise ResultsError(f"{p}: not a coquad results file (format must be {RESULTS_FORMAT!r})")
-    if not isinstance(data.get("scenes"), dict) or not isinstance(data.get("splits"), dict):
-        raise ResultsError(f"{p}: results file has no 'scenes'/'splits' objects")
+    for k in ("scenes", "splits"):
+        if not isinstance(data.get(k), dict):
+            raise ResultsError(f"{p}: {k}: expected an object keyed by {k[:-1]}, got {_what(data.get(k))}")
+    check_results(data, p)
     return data
+
+
+_REG_KEYS = ("rot_deg", "tdir_deg", "scale_err", "ate_rmse")  # every registration metric a table or the CSV shows
+_REF_KEYS = ("mIoU", "mAcc")  # the referring metrics they show (fractions 0-1)
+
+
+def _what(v) -> str:
+    """The JSON type of `v`, for an error message."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return f"a boolean ({str(v).lower()})"
+    if isinstance(v, (int, float)):
+        return f"the number {v!r}"
+    if isinstance(v, str):
+        return f"a string ({v[:40]!r})"
+    return "a list" if isinstance(v, list) else "an object"
+
+
+def check_results(data: dict, path: str | Path) -> None:
+    """Check the fields of a results.json (docs/FORMAT.md §12.1) that the tables, the report and
+    the plots read: a wrong type there is one ResultsError naming the file and the field, never a
+    traceback later, nor a value silently shown as missing. Absent metrics are allowed (shown
+    as "–")."""
+
+    def fail(field: str, expected: str, v) -> None:
+        raise ResultsError(f"{path}: {field}: expected {expected}, got {_what(v)}")
+
+    def obj(v, field: str) -> dict:
+        if not isinstance(v, dict):
+            fail(field, "an object", v)
+        return v
+
+    def member(d: dict, key: str, field: str) -> dict:
+        return obj(d[key], f"{field}.{key}") if key in d else {}
+
+    def number(d: dict, key: str, field: str, high: float = math.inf) -> None:
+        v = d.get(key)
+        if key not in d or v is None:
+            return
+        # bool is an int in Python, and json reads 1e999 as infinity: neither is a metric
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            fail(f"{field}.{key}", "a finite number or null", v)
+        if not 0 <= v <= high:
+            fail(f"{field}.{key}", "a fraction 0-1" if high == 1 else "a number >= 0", v)
+
+    def referring(ref: dict, field: str) -> None:
+        for setting, masks in ref.items():
+            for mask, e in obj(masks, f"{field}.{setting}").items():
+                f = f"{field}.{setting}.{mask}"
+                obj(e, f)
+                for k in _REF_KEYS:
+                    number(e, k, f, 1)
+                for grp, vals in member(e, "breakdown", f).items():
+                    for val, be in obj(vals, f"{f}.breakdown.{grp}").items():
+                        bf = f"{f}.breakdown.{grp}.{val}"
+                        obj(be, bf)
+                        for k in _REF_KEYS:
+                            number(be, k, bf, 1)
+
+    if "method" not in data:
+        raise ResultsError(f"{path}: field 'method' is missing (the evaluated submission's method)")
+    name = obj(data["method"], "method").get("name")
+    if not isinstance(name, str) or not name.strip():
+        fail("method.name", "a non-empty string", name)
+    track = data["method"].get("track", "rgbd-posed")
+    if not isinstance(track, str):
+        fail("method.track", "a string", track)
+    for key, sc in data["scenes"].items():
+        f = f"scenes.{key}"
+        reg = member(obj(sc, f), "registration", f)
+        for k in _REG_KEYS:
+            number(reg, k, f"{f}.registration")
+        referring(member(sc, "referring", f), f"{f}.referring")
+    for split, sp in data["splits"].items():
+        f = f"splits.{split}"
+        reg = member(obj(sp, f), "registration", f)
+        for k in _REG_KEYS:
+            number(member(reg, k, f"{f}.registration"), "mean", f"{f}.registration.{k}")
+        referring(member(sp, "referring", f), f"{f}.referring")
 
 
 def method_name(data: dict, path: str | os.PathLike) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 
 from coquad.dataset import Dataset, DatasetError
 from coquad.errors import CoquadError
-from coquad.io import atomic_write_text, rle_decode, write_png
+from coquad.io import atomic_write_text, check_output_file, check_output_folder, rle_decode, write_png
 
 TARGET_RGB = (255, 210, 0)
 LANDMARK_RGB = (0, 220, 255)
@@ -91,7 +91,9 @@ def show(data: str | Path, scene_key: str, out: str | Path, query_id: str | None
     out = Path(out)
     if query_id is not None:
         if out.suffix.lower() != ".png":
+            check_output_folder(out, inputs=(ds.root,))
             out = out / f"{scene_key.replace('/', '_')}_{query_id}.png"
+        check_output_file(out, option="--out")
         img, _ = render_query(ds, scene_key, query_id)
         write_png(out, img)
         return out
@@ -101,6 +103,12 @@ def show(data: str | Path, scene_key: str, out: str | Path, query_id: str | None
 def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) -> Path:
     """index.html with every query of the scene, images inlined as PNG data URLs."""
 
+    out_dir = Path(out_dir)
+    if out_dir.suffix.lower() == ".html":
+        target = check_output_file(out_dir)
+    else:
+        target = check_output_folder(out_dir, inputs=(ds.root,)) / "index.html"
+        check_output_file(target)
     sc = ds.scene(scene_key)
     qs = sc.queries()
     if not qs:
@@ -141,10 +149,5 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
         + "\n".join(cards)
         + "</body></html>\n"
     )
-    out_dir = Path(out_dir)
-    if out_dir.suffix.lower() == ".html":
-        target = out_dir
-    else:
-        target = out_dir / "index.html"
     atomic_write_text(target, page)
     return target

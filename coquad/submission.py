@@ -26,17 +26,26 @@ from typing import Any
 
 import numpy as np
 
-from coquad import SUBMISSION_FORMAT
+from coquad import SUBMISSION_FORMAT, limits
 from coquad.dataset import Dataset, DatasetError, Scene
 from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3
-from coquad.io import IOFormatError, Trajectory, read_mask_png, read_tum, rle_encode, rle_to_coco
+from coquad.io import (
+    IOFormatError,
+    Trajectory,
+    parse_json_text,
+    read_bytes,
+    read_mask_png,
+    read_tum,
+    rle_encode,
+    rle_to_coco,
+)
 
 TRACKS = ("rgbd-posed", "rgb")
 FUSED = "fused"
-#: Limits for a submission archive: total uncompressed bytes and number of members.
-MAX_ZIP_BYTES = 8 << 30
-MAX_ZIP_MEMBERS = 200_000
+#: Limits for a submission archive (docs/FORMAT.md §1.2; all limits live in coquad.limits).
+MAX_ZIP_BYTES = limits.MAX_ZIP_BYTES
+MAX_ZIP_MEMBERS = limits.MAX_ZIP_MEMBERS
 #: A submitted trajectory pose is matched to the frame whose timestamp is within this (s).
 STAMP_TOL_S = 0.01
 
@@ -99,46 +108,92 @@ class Submission:
 # --------------------------------------------------------------------------- reading
 
 
-def _safe_extract(zpath: Path, dest: Path, max_bytes: int = MAX_ZIP_BYTES) -> None:
+def _safe_extract(zpath: Path, dest: Path, max_bytes: int | None = None) -> None:
+    """Extract a submission archive after checking every member against docs/FORMAT.md §1.2:
+    no absolute path, `..`, link, duplicate or over-long name; no member overlapping another's
+    data (a zip bomb's trick); declared sizes within the total and the compression-ratio limit;
+    then every member read with a running bound and its CRC checked. Any fault of the archive
+    is one SubmissionError naming it."""
+    import zlib
+
+    max_bytes = limits.MAX_ZIP_BYTES if max_bytes is None else max_bytes
     try:
         zf = zipfile.ZipFile(zpath)
-    except (zipfile.BadZipFile, OSError) as e:
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError) as e:
         raise SubmissionError(f"{zpath}: not a readable zip archive ({e})") from None
     with zf:
         infos = zf.infolist()
-        if len(infos) > MAX_ZIP_MEMBERS:
-            raise SubmissionError(f"{zpath}: {len(infos)} members, more than the limit {MAX_ZIP_MEMBERS}")
-        total = 0
+        if len(infos) > limits.MAX_ZIP_MEMBERS:
+            raise SubmissionError(f"{zpath}: {len(infos)} members, more than the limit {limits.MAX_ZIP_MEMBERS}")
+        total, seen, spans = 0, set(), []
         for info in infos:
             name = info.filename
             p = PurePosixPath(name)
             if name.startswith("/") or name.startswith("\\") or re.match(r"^[A-Za-z]:", name):
                 raise SubmissionError(f"{zpath}: member {name!r} has an absolute path")
-            if ".." in p.parts or "\\" in name:
+            if ".." in p.parts or "\\" in name or "\x00" in name:
                 raise SubmissionError(f"{zpath}: member {name!r} leaves the archive folder ('..')")
+            if len(name.encode("utf-8", "replace")) > limits.MAX_ZIP_NAME_BYTES or any(
+                len(part.encode("utf-8", "replace")) > limits.MAX_PATH_PART_BYTES for part in p.parts
+            ):
+                raise SubmissionError(f"{zpath}: member {name[:60]!r}… has an over-long name")
+            key = p.as_posix().rstrip("/")
+            if key in seen:
+                raise SubmissionError(
+                    f"{zpath}: member {name!r} appears twice (which one is meant is not ours to guess)"
+                )
+            seen.add(key)
             mode = info.external_attr >> 16
             if stat.S_ISLNK(mode):
                 raise SubmissionError(f"{zpath}: member {name!r} is a symbolic link")
+            if info.flag_bits & 0x1:
+                raise SubmissionError(f"{zpath}: member {name!r} is encrypted")
+            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                raise SubmissionError(
+                    f"{zpath}: member {name!r} uses compression method {info.compress_type} (stored or deflate only)"
+                )
+            if info.file_size > limits.RATIO_MIN_BYTES and info.file_size > limits.MAX_ZIP_RATIO * max(
+                info.compress_size, 1
+            ):
+                raise SubmissionError(
+                    f"{zpath}: member {name!r} expands {info.file_size / max(info.compress_size, 1):.0f}× "
+                    f"(limit {limits.MAX_ZIP_RATIO}×): a zip bomb?"
+                )
             total += info.file_size
             if total > max_bytes:
                 raise SubmissionError(f"{zpath}: uncompressed size exceeds {max_bytes} bytes")
+            if not info.is_dir():
+                spans.append(
+                    (info.header_offset, info.header_offset + 30 + len(info.orig_filename) + info.compress_size, name)
+                )
+        spans.sort()
+        for (_a0, a1, an), (b0, _b1, bn) in zip(spans, spans[1:]):
+            if b0 < a1:
+                raise SubmissionError(f"{zpath}: members {an!r} and {bn!r} share their data (a zip bomb?)")
         for info in infos:
             target = dest / PurePosixPath(info.filename)
-            if info.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
-                continue
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(target, "wb") as dst:
-                # copy with a running bound: a member may lie about its size in the directory
-                written = 0
-                while True:
-                    b = src.read(1 << 20)
-                    if not b:
-                        break
-                    written += len(b)
-                    if written > info.file_size:
-                        raise SubmissionError(f"{zpath}: member {info.filename!r} is larger than declared")
-                    dst.write(b)
+            try:
+                if info.is_dir():
+                    target.mkdir(parents=True, exist_ok=True)
+                    continue
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with zf.open(info) as src, open(target, "wb") as dst:
+                    # copy with a running bound: a member may lie about its size in the directory
+                    written = 0
+                    while True:
+                        b = src.read(1 << 20)
+                        if not b:
+                            break
+                        written += len(b)
+                        if written > info.file_size:
+                            raise SubmissionError(f"{zpath}: member {info.filename!r} is larger than declared")
+                        dst.write(b)
+            except (zipfile.BadZipFile, zlib.error, EOFError, RuntimeError, NotImplementedError, ValueError) as e:
+                raise SubmissionError(f"{zpath}: member {info.filename!r} is corrupt ({e})") from None
+            except OSError as e:
+                raise SubmissionError(
+                    f"{zpath}: member {info.filename!r} cannot be extracted ({e.strerror or e})"
+                ) from None
 
 
 def load_submission(path: str | os.PathLike) -> Submission:
@@ -157,6 +212,9 @@ def load_submission(path: str | os.PathLike) -> Submission:
             subs = [d for d in root.iterdir() if d.is_dir() and (d / "submission.json").is_file()]
             if len(subs) == 1:
                 root = subs[0]
+            elif len(subs) > 1:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise SubmissionError(f"{path}: {len(subs)} folders hold a submission.json; one submission per archive")
     elif path.is_dir():
         root = path
     elif path.is_file() and path.name == "submission.json":
@@ -179,11 +237,9 @@ def _parse(root: Path, tmp: Path | None) -> Submission:
         raise SubmissionError(f"{root}: no submission.json")
     try:
         # NaN is let through here so that validation can say where it is
-        obj = json.loads(sj.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise SubmissionError(f"{sj}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise SubmissionError(f"{sj}: cannot read ({e})") from None
+        obj = parse_json_text(read_bytes(sj, limit=limits.MAX_JSON_BYTES), str(sj), allow_nan=True)
+    except IOFormatError as e:
+        raise SubmissionError(str(e)) from None
     if not isinstance(obj, dict):
         raise SubmissionError(f"{sj}: must be a JSON object")
     if obj.get("format") != SUBMISSION_FORMAT:
@@ -197,7 +253,10 @@ def _parse(root: Path, tmp: Path | None) -> Submission:
     inputs = m.get("inputs", [])
     if not isinstance(inputs, list) or not all(isinstance(i, str) for i in inputs):
         raise SubmissionError(f"{sj}: method.inputs must be a list of strings")
-    method = MethodInfo(m["name"], str(m.get("version", "")), str(m.get("url", "")), track, inputs)
+    for f in ("version", "url"):
+        if not isinstance(m.get(f, ""), str):
+            raise SubmissionError(f"{sj}: method.{f} must be a string")
+    method = MethodInfo(m["name"], m.get("version", ""), m.get("url", ""), track, inputs)
     scenes_obj = obj.get("scenes")
     if not isinstance(scenes_obj, dict):
         raise SubmissionError(f"{sj}: 'scenes' must be an object keyed by 'split/scene'")
@@ -235,20 +294,15 @@ def decode_mask(sub: Submission, mask: Any, where: str, size: tuple[int, int]) -
     """The compressed COCO RLE of one submitted mask, checked against the image size (h, w)."""
     if isinstance(mask, str):
         try:
-            m = read_mask_png(sub.resolve(mask, where))
+            # the size from the PNG header, before any pixel is decoded
+            m = read_mask_png(sub.resolve(mask, where), size=tuple(size))
         except IOFormatError as e:
             raise SubmissionError(f"{where}: {e}") from None
-        coco = rle_to_coco(rle_encode(m), where)
-    else:
-        try:
-            coco = rle_to_coco(mask, where)
-        except IOFormatError as e:
-            raise SubmissionError(str(e)) from None
-    if tuple(coco["size"]) != tuple(size):
-        raise SubmissionError(
-            f"{where}: mask is {coco['size'][0]}×{coco['size'][1]} (h×w), the view is {size[0]}×{size[1]}"
-        )
-    return coco
+        return rle_to_coco(rle_encode(m), where)
+    try:
+        return rle_to_coco(mask, where, expected_size=tuple(size))
+    except IOFormatError as e:
+        raise SubmissionError(str(e)) from None
 
 
 def transform(ss: SceneSubmission, agent: str, where: str) -> Sim3 | None:
@@ -282,6 +336,21 @@ def associate(traj: Trajectory, frame_stamps: np.ndarray, where: str) -> tuple[n
     if len(np.unique(best)) != len(best):
         raise SubmissionError(f"{where}: two poses match the same frame")
     return best, np.arange(len(traj))
+
+
+def check_trajectory_fit(tr: Trajectory, frames: np.ndarray, where: str) -> None:
+    """An rgb-track trajectory must be fittable onto the truth (docs/METRICS.md §1.1): ≥ 3 poses
+    matched to frames, not all at one point or on one line (Umeyama's fit is undefined then).
+    Shared by the validator and the evaluator, so that "valid" means "scores"."""
+    p = tr.positions[np.asarray(frames[1], dtype=np.int64)] if isinstance(frames, tuple) else tr.positions
+    if len(p) < 3:
+        raise SubmissionError(f"{where}: {len(p)} pose(s) matched to frames; at least 3 are needed to score it")
+    c = p - p.mean(axis=0)
+    sv = np.linalg.svd(c, compute_uv=False)
+    if not sv[0] > 0 or sv[1] <= 1e-9 * sv[0]:
+        raise SubmissionError(
+            f"{where}: the positions are all at one point or on one line; a fit to the truth is undefined"
+        )
 
 
 def read_trajectory(sub: Submission, ss: SceneSubmission, agent: str, where: str) -> Trajectory | None:
@@ -351,7 +420,7 @@ def validate_submission(
                 continue
             try:
                 tr = read_trajectory(sub, ss, a, tw)
-                associate(tr, sc.timestamps(a), tw)
+                check_trajectory_fit(tr, associate(tr, sc.timestamps(a), tw), tw)
             except (SubmissionError, DatasetError) as e:
                 rep.problems.append(str(e))
         if sub.method.track == "rgb":

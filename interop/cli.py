@@ -54,8 +54,9 @@ def _export_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from interop.export import main
+    from interop.export import check_output, main
 
+    check_output(args.dataset, args.out, args.transform)  # before anything is read
     key = _one_scene(args.dataset, args.scene)
     res = main(
         args.dataset, key, args.agent, args.format, args.out, query_views=args.query_views, transform=args.transform
@@ -100,15 +101,14 @@ def _adapt_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _adapt(args: argparse.Namespace) -> int:
-    from coquad.submission import check_submission_writable
-    from interop.adapters import ADAPTERS, adapt
+    from interop.adapters import ADAPTERS, adapt, check_output
 
     if not getattr(args, "method", None):
         args.print_usage_help()
         return EXIT_BAD_INPUT
-    check_submission_writable(args.out, args.merge)  # before anything is read
-    key = _one_scene(args.data, args.scene)
     options = {o: getattr(args, o) for o in ADAPTERS[args.method].options}
+    check_output(args.method, args.native, args.data, args.out, args.merge, **options)  # before anything is read
+    key = _one_scene(args.data, args.scene)
     res = adapt(args.method, args.native, args.data, args.out, key, merge=args.merge, **options)
     for ln in res.lines:
         print(ln)

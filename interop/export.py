@@ -20,7 +20,15 @@ from coquad import __version__
 from coquad.dataset import Camera, Dataset, DatasetError, Query, Scene, frame_name
 from coquad.errors import CoquadError
 from coquad.geometry import Sim3, matrix_to_quat_wxyz, quats_wxyz_to_matrices, transform_points, unproject
-from coquad.io import IOFormatError, atomic_directory, dumps_json, read_png, sha256_file, write_depth_mm
+from coquad.io import (
+    IOFormatError,
+    atomic_directory,
+    check_output_folder,
+    dumps_json,
+    read_png,
+    sha256_file,
+    write_depth_mm,
+)
 from interop.query_views import (
     QUERY_VIEWS_DIR,
     QUERY_VIEWS_FORMAT,
@@ -215,6 +223,7 @@ def main(
     """
     if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r} (use one of: {', '.join(FORMATS)})")
+    check_output(dataset, out, transform)
     if transform is not None and not query_views:
         raise ExportError("--transform places the other agents' query views: it needs --query-views")
     try:
@@ -267,6 +276,7 @@ def _export(
     transform_source: str | None = None,
 ) -> _Result:
     out = Path(out)
+    _check_out(out, (scene.root,))  # before any work
     if (
         isinstance(points_per_frame, bool)
         or not isinstance(points_per_frame, (int, np.integer))
@@ -280,9 +290,9 @@ def _export(
         qv = _QueryViews(*query_view_cameras(scene, agent, T_to_A), T_to_A, transform_source) if query_views else None
         if qv is not None:
             _check_query_views(scene, agent, qv)
-        _check_out(out)
-        # built in a hidden sibling and renamed into place only on success (an empty `out` is replaced)
-        with atomic_directory(out, overwrite=True) as tmp:
+        # built in a hidden sibling and renamed into place only on success; only an empty `out`
+        # may be replaced (checked again here: it may have filled since the first check)
+        with atomic_directory(out, overwrite=True, replaceable=_not_empty) as tmp:
             n_frames, n_points = _write(
                 fmt, scene, agent, cam, tmp, int(points_per_frame), rng_seed, hardlink, command, qv
             )
@@ -341,11 +351,28 @@ def _check_camera(scene: Scene, agent: str, cam: Camera) -> Camera:
     return cam
 
 
-def _check_out(out: Path) -> None:
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise ExportError(f"{out}: exists and is not a folder")
+def check_output(
+    dataset: str | os.PathLike, out: str | os.PathLike, transform: str | os.PathLike | None = None
+) -> None:
+    """Refuse, before anything is read, an output folder that is a file, cannot be written, is not
+    empty, or lies on, inside or around the dataset or the `--transform` submission (one
+    ExportError line)."""
+    _check_out(Path(out), (dataset, transform))
+
+
+def _not_empty(out: Path) -> str | None:
+    return "it is not empty; choose a new output folder" if any(out.iterdir()) else None
+
+
+def _check_out(out: Path, inputs=()) -> None:
+    try:
+        check_output_folder(out, inputs, option="--out")
+    except IOFormatError as e:
+        raise ExportError(str(e)) from None
+    if out.is_symlink():  # replacing it would replace the link, not the folder it names
+        raise ExportError(f"--out {out}: is a link, not a folder")
     if out.is_dir() and any(out.iterdir()):
-        raise ExportError(f"{out}: exists and is not empty; choose a new output folder")
+        raise ExportError(f"--out {out}: exists and is not empty; choose a new output folder")
 
 
 def _progress(it: Iterable, total: int, desc: str) -> Iterable:

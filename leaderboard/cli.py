@@ -7,7 +7,7 @@ import sys
 
 from coquad.clikit import Command
 
-from .render import render, write
+from .render import check_outputs, render, write
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
@@ -19,6 +19,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # refused before anything is printed or read, even when the table goes to standard output
+    check_outputs(args.results, args.reported, args.out, args.plots)
     if args.out is None:
         sys.stdout.write(render(args.results, args.reported, args.format))
     for p in write(args.results, args.reported, args.format, args.out, args.plots):

@@ -7,8 +7,12 @@ from __future__ import annotations
 import html
 import io
 import re
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from coquad.io import atomic_write_bytes
 
 from .tables import REPRODUCED, Row, Table
 
@@ -69,9 +73,16 @@ def figure_svg(fig: Figure, label: str = "", ids: str = "") -> str:
     return text
 
 
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
 def _save_png(fig: Figure, out: str | Path) -> Path:
+    """Write the figure atomically: a kill mid-write never leaves half a PNG under its name."""
     out = Path(out)
-    fig.savefig(out, dpi=110)
+    atomic_write_bytes(out, _png(fig))
     return out
 
 
@@ -114,16 +125,20 @@ def page_charts(table: Table) -> list[str]:
     return out
 
 
-def plot_per_scene(table: Table, out: str | Path, metric: str = "mIoU") -> Path:
-    """Grouped bars: one group per scene column (and Mean), one bar per method, for `metric`
-    (published rows marked "(paper)")."""
+def _per_scene_figure(table: Table, metric: str) -> Figure:
     rows = [
         (r.labels[0] + ("" if sec.source == REPRODUCED else " (paper)"), r)
         for sec in table.sections
         for r in sec.rows
         if r.labels[1] == metric
     ]
-    return _save_png(_per_scene(table, f"{table.title}: {metric} per scene", rows, metric), out)
+    return _per_scene(table, f"{table.title}: {metric} per scene", rows, metric)
+
+
+def plot_per_scene(table: Table, out: str | Path, metric: str = "mIoU") -> Path:
+    """Grouped bars: one group per scene column (and Mean), one bar per method, for `metric`
+    (published rows marked "(paper)")."""
+    return _save_png(_per_scene_figure(table, metric), out)
 
 
 def plot_gain(table: Table, out: str | Path) -> Path:
@@ -131,15 +146,35 @@ def plot_gain(table: Table, out: str | Path) -> Path:
     return _save_png(_gain(table), out)
 
 
-def write_plots(tables: list[Table], out_dir: str | Path) -> list[Path]:
-    """All plots for `tables` as PNGs in `out_dir` (created if needed)."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
+def _plot_makers(tables: list[Table]) -> dict[str, Callable[[], Figure]]:
+    """{file name: what draws it} for every plot of `tables`: the one place the names are made."""
+    out: dict[str, Callable[[], Figure]] = {}
     for t in tables:
         if t.key.startswith("referring"):
             for m in ("mIoU", "mAcc"):
-                paths.append(plot_per_scene(t, out_dir / f"{t.key}_{m}.png", m))
+                out[f"{t.key}_{m}.png"] = partial(_per_scene_figure, t, m)
         elif t.key == "cooperation":
-            paths.append(plot_gain(t, out_dir / "cooperative_gain.png"))
+            out["cooperative_gain.png"] = partial(_gain, t)
+    return out
+
+
+def plot_names(tables: list[Table]) -> list[str]:
+    """The file names `write_plots` gives the plots of `tables`, in order (known before drawing)."""
+    return list(_plot_makers(tables))
+
+
+def render_plots(tables: list[Table]) -> dict[str, bytes]:
+    """{file name: PNG bytes} of every plot of `tables`, drawn in memory."""
+    return {name: _png(draw()) for name, draw in _plot_makers(tables).items()}
+
+
+def write_plots(tables: list[Table], out_dir: str | Path) -> list[Path]:
+    """All plots for `tables` as PNGs in `out_dir` (created if needed), each written atomically
+    after all are drawn, so a failed drawing leaves the folder as it was."""
+    out_dir = Path(out_dir)
+    pngs = render_plots(tables)
+    paths = []
+    for name, data in pngs.items():
+        atomic_write_bytes(out_dir / name, data)
+        paths.append(out_dir / name)
     return paths

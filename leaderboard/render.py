@@ -11,9 +11,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coquad.io import atomic_write_text
+from coquad.io import IOFormatError, atomic_write_bytes, atomic_write_text, check_output_file, check_output_folder
+from coquad.results import results_path
 
-from .reported_data import LeaderboardError, check_reported, load_reported
+from .reported_data import REPORTED_CSV, LeaderboardError, check_reported, load_reported
 from .tables import DOWN, REPRODUCED, Result, Table, _get, _pct, build_tables, load_results
 
 if TYPE_CHECKING:
@@ -390,23 +391,67 @@ def render(results: list[str], reported: bool, fmt: str) -> str:
     return _render(*_inputs(results, reported), fmt)
 
 
+def _input_paths(results: list[str], reported: bool) -> list[Path]:
+    """Every file or folder the leaderboard reads: each argument as given, the results.json it
+    names, and the shipped published numbers."""
+    paths: list[Path] = []
+    for r in results or []:
+        paths += [Path(r), results_path(r)]
+    if reported:
+        paths.append(REPORTED_CSV)
+    return paths
+
+
+def _beside(a: Path, b: Path) -> bool:
+    """`a` is `b` or lies under it (by the resolved paths, so `x/../x` and links count)."""
+    a, b = a.resolve(), b.resolve()
+    return a == b or b in a.parents
+
+
+def check_outputs(
+    results: list[str], reported: bool, out: str | Path | None = None, plots: str | Path | None = None
+) -> None:
+    """Refuse, before anything is read or written, an `out` file or `plots` folder that cannot be
+    written or would overwrite an input (the same file by inode), a `plots` folder on, inside or
+    around an input folder, and an `out` and `plots` that take each other's place. One
+    LeaderboardError line naming the option (docs/FORMAT.md §1.1)."""
+    inputs = _input_paths(results, reported)
+    try:
+        if out is not None:
+            check_output_file(out, inputs, option="--out")
+        if plots is not None:
+            check_output_folder(plots, inputs, option="--plots")
+    except IOFormatError as e:
+        raise LeaderboardError(str(e)) from None
+    if out is not None and plots is not None and _beside(Path(plots), Path(out)):
+        raise LeaderboardError(f"--plots {plots}: is the --out file {out} or lies under it")
+
+
 def write(
     results: list[str], reported: bool, fmt: str, out: str | Path | None = None, plots: str | Path | None = None
 ) -> list[Path]:
     """Write the leaderboard in format `fmt` to the file `out` (atomically) if given, and the
     matplotlib plots (per-scene bars per method, the cooperative gain, PNG) into the folder `plots`
-    if given. Returns the files written, the leaderboard first. Raises LeaderboardError."""
+    if given. Returns the files written, the leaderboard first. Raises LeaderboardError.
+
+    Every output is checked (`check_outputs`) before any input is read, and everything is
+    rendered in memory before the first file is written: bad input writes nothing."""
     fmt = _format(fmt)
+    check_outputs(results, reported, out, plots)
     res, rep = _inputs(results, reported)
+    text = _render(res, rep, fmt) if out is not None else None
+    pngs: dict[str, bytes] = {}
+    if plots is not None:
+        from .plots import render_plots
+
+        pngs = render_plots(build_tables(res, rep))
+        if out is not None and any(_beside(Path(out), Path(plots) / n) for n in pngs):
+            raise LeaderboardError(f"--out {out}: a plot of --plots {plots} has that name; choose another")
     written: list[Path] = []
     if out is not None:
-        path = Path(out)
-        if path.parent and not path.parent.is_dir():
-            raise LeaderboardError(f"output folder does not exist: {path.parent}")
-        atomic_write_text(path, _render(res, rep, fmt))
-        written.append(path)
-    if plots is not None:
-        from .plots import write_plots
-
-        written += write_plots(build_tables(res, rep), plots)
+        atomic_write_text(out, text)
+        written.append(Path(out))
+    for name, data in pngs.items():
+        atomic_write_bytes(Path(plots) / name, data)
+        written.append(Path(plots) / name)
     return written

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from coquad.errors import CoquadError
+from coquad.io import atomic_write_text
 
 REPORTED_CSV = Path(__file__).with_name("reported") / "paper_reported.csv"
 COLUMNS = ["table", "split", "method", "scene", "metric", "value", "unit", "provenance"]
@@ -77,11 +79,11 @@ def build_reported(src_dir: str | Path, out: str | Path = REPORTED_CSV) -> Path:
         metric = "ate_rmse" if r["metric"] == "ate" else r["metric"]
         rows.append(_row(t, _ABL_SPLIT.get(t, ""), r["setting"], "mean", metric, r["value"]))
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS, lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(out, buf.getvalue())  # the shipped file is never left half-written
     return out
 
 
@@ -90,14 +92,23 @@ def load_reported(path: str | Path = REPORTED_CSV) -> list[dict]:
     path = Path(path)
     if not path.is_file():
         raise LeaderboardError(f"published numbers not found: {path}")
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise LeaderboardError(f"{path}: cannot read ({e})") from None
     if not rows or set(COLUMNS) - set(rows[0]):
         raise LeaderboardError(f"{path}: not a reported-numbers CSV (columns {', '.join(COLUMNS)})")
-    for r in rows:
-        txt = r["value"]
+    for line, r in enumerate(rows, start=2):  # line 1 is the header
+        txt = (r["value"] or "").strip()
+        try:
+            value = float(txt)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise LeaderboardError(f"{path}:{line}: value: expected a finite number, got {txt!r}")
         r["decimals"] = len(txt.split(".", 1)[1]) if "." in txt else 0
-        r["value"] = float(txt)
+        r["value"] = value
     return rows
 
 

@@ -179,9 +179,10 @@ def _pct(v):
 
 
 def load_results(paths: list[str]) -> list[Result]:
-    """Read results.json files (a directory means DIR/results.json) with `coquad.results`, ranked by
-    the headline (fused amodal mIoU averaged over the splits, best first; ties keep the given order).
-    Each is named by its method; a name given twice gets its folder's name, then a number."""
+    """Read results.json files (a directory means DIR/results.json) with `coquad.results` (which
+    checks every field a table reads), ranked by the headline (fused amodal mIoU averaged over the splits, best
+    first; ties keep the given order). Each is named by its method; a name given twice gets its
+    folder's name, then a number."""
     out: list[Result] = []
     for p in paths:
         try:

@@ -14,7 +14,7 @@ import os
 import re
 from pathlib import Path
 
-from coquad.io import atomic_write_text
+from coquad.io import atomic_write_text, check_output_folder
 
 
 def _slug(path: Path, used: set[str]) -> str:
@@ -35,6 +35,8 @@ def evaluate_all(
     """`coquad evaluate` of each submission into `out_dir/<name>/`; returns the results.json paths."""
     from coquad.evaluate import evaluate
 
+    # before any work: the results folder may not be, hold or lie inside the dataset or a submission
+    check_output_folder(out_dir, (dataset_root, *submissions), option="out_dir")
     out = Path(out_dir)
     used: set[str] = set()
     paths = []

@@ -8,46 +8,108 @@ skipped. The demo says which, and how to install what is missing.
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
 from coquad.clikit import is_available
 from coquad.errors import CoquadError
 
+#: The file that marks a folder as a demo's own output (written last, so only a finished demo has it).
+DEMO_MARKER = "demo.json"
+DEMO_FORMAT = "coquad-demo/1"
+#: Everything the demo writes at the top of its folder: an earlier demo holding anything else was
+#: added to by hand, and is not replaced.
+DEMO_ENTRIES = frozenset(
+    {
+        DEMO_MARKER,
+        "data",
+        "submissions",
+        "results",
+        "queries",
+        "sim_S1_contact_sheet.png",
+        "leaderboard.html",
+        "leaderboard.md",
+        "report.html",
+    }
+)
+
 
 def _slug(label: str) -> str:
     return label.replace(" ", "_").replace("(", "").replace(")", "")
 
 
+def earlier_demo(out: Path) -> str | None:
+    """None where the existing folder `out` may be replaced by a demo (it is empty, or a finished
+    demo's own output: its demo.json and nothing the demo does not write); else why not."""
+    from coquad.io import IOFormatError, read_json
+
+    names = {p.name for p in out.iterdir()}
+    if not names:
+        return None
+    try:
+        marker = read_json(out / DEMO_MARKER) if DEMO_MARKER in names else None
+    except IOFormatError:
+        marker = None
+    if not isinstance(marker, dict) or marker.get("format") != DEMO_FORMAT:
+        return f"it is not an earlier `coquad demo` output (no {DEMO_MARKER}); choose another --out"
+    extra = sorted(names - DEMO_ENTRIES)
+    if extra:
+        return f"it holds files the demo did not write ({', '.join(extra[:3])}); choose another --out"
+    return None
+
+
 def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path]:
-    """Run the demo into `out` (replacing an earlier demo there, never another folder) and return
-    {submission label: results.json path}."""
+    """Run the demo into `out` and return {submission label: results.json path}.
+
+    The demo is built in a hidden sibling folder and put in place whole when it ends
+    (`coquad.io.atomic_directory`), replacing an earlier demo there (`earlier_demo`), never another
+    folder; an error or Ctrl-C leaves `out` as it was."""
+    from coquad import __version__
+    from coquad.io import atomic_directory, atomic_write_json, check_output_folder
+
+    out = Path(out)
+    check_output_folder(out, option="--out")  # a file, a file on the way, a read-only folder: before any work
+    t0 = time.time()
+    with atomic_directory(out, overwrite=True, replaceable=earlier_demo) as tmp:
+        results, done, skipped = _run(tmp, out, fast)
+        atomic_write_json(tmp / DEMO_MARKER, {"format": DEMO_FORMAT, "coquad_version": __version__, "fast": fast})
+    print()
+    print(f"demo finished in {time.time() - t0:.1f} s. Written:")
+    for d in done:
+        print(f"  {d}")
+    for s in skipped:
+        print(f"  not run: {s}")
+    return {label: out / p.relative_to(tmp) for label, p in results.items()}
+
+
+def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], list[str]]:
+    """The demo's stages, writing under `tmp`; what they print names `out`, where it will be."""
     from coquad.dataset import Dataset, check_dataset
     from coquad.evaluate import evaluate, format_results_table
+    from coquad.io import atomic_write_json, read_json
     from coquad.sanity import reference_submission
     from coquad.toyscene import ToyConfig, make_toy_dataset
 
-    out = Path(out)
-    t0 = time.time()
+    def shown(x) -> str:
+        # the stages name the hidden folder they write in; say where the file will be
+        return str(x).replace(str(tmp), str(out))
+
+    def say(x="") -> None:
+        print(shown(x))
+
     done: list[str] = []
     skipped: list[str] = []
-    if out.exists():
-        if not (out / "data" / "coquad.json").is_file() and any(out.iterdir()):
-            raise CoquadError(f"{out}: exists and is not a demo folder; choose another --out")
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
     on_sim = is_available("mujoco")
     with_method = on_sim and is_available("torch")
 
-    data = out / "data"
+    data = tmp / "data"
     if on_sim:
         from coquad.show import show
         from sim_scenes.generate import GenerateConfig
         from sim_scenes.generate import main as generate
         from sim_scenes.sheet import contact_sheet
 
-        print("[1/4] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
+        say("[1/4] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
         gcfg = GenerateConfig(
             frames=24 if fast else 60,
             query_views=6 if fast else 10,
@@ -56,12 +118,12 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
             motion="kinematic" if fast else "physics",
         )
         for line in generate("sim", str(data), ["S1"], gcfg, progress=True).summary_lines():
-            print(line)
-        contact_sheet(data, "sim/S1", out / "sim_S1_contact_sheet.png")
-        done.append(f"contact sheet {out / 'sim_S1_contact_sheet.png'}")
-        done.append(f"query gallery {show(data, 'sim/S1', out / 'queries')}")
+            say(line)
+        contact_sheet(data, "sim/S1", tmp / "sim_S1_contact_sheet.png")
+        done.append(f"contact sheet {tmp / 'sim_S1_contact_sheet.png'}")
+        done.append(f"query gallery {show(data, 'sim/S1', tmp / 'queries')}")
     else:
-        print('[1/4] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
+        say('[1/4] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
         make_toy_dataset(
             data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8, query_views=3)
         )
@@ -70,26 +132,26 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
         )
     done.append(f"dataset      {data}")
 
-    print("[2/4] check: manifest and format")
+    say("[2/4] check: manifest and format")
     rep = check_dataset(data)
-    print("      " + rep.summary().replace("\n", "\n      "))
+    say("      " + rep.summary().replace("\n", "\n      "))
     if not rep.ok:
         raise CoquadError("the demo dataset failed its own check")
 
-    print("[3/4] submissions: evaluator reference submissions (oracle, perturbed, empty)")
+    say("[3/4] submissions: evaluator reference submissions (oracle, perturbed, empty)")
     subs = {
-        kind: reference_submission(data, out / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
+        kind: reference_submission(data, tmp / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
     }
     if with_method:
         from baselines import run_baseline
         from methods.corefgs.run import RunConfig
         from methods.corefgs.run import main as corefgs
 
-        print(
+        say(
             "      CoRef-GS: local Gaussian maps of A and B, coarse Sim(3), rendering refinement, referring "
             "(leaf semantics, instance fusion, relation graph) for the settings A, B and fused"
         )
-        sub = out / "submissions" / "CoRef-GS"
+        sub = tmp / "submissions" / "CoRef-GS"
         # default maps even with --fast: the refinement needs dense maps (sparse ones bias L_CAA)
         run = corefgs(
             str(data),
@@ -98,9 +160,9 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
             RunConfig(stage="full", mapping="default", refine="fast", referring="fast" if fast else "default"),
             progress=True,
         )
-        print("      " + run.summary())
+        say("      " + run.summary())
         subs["CoRef-GS"] = sub
-        print(
+        say(
             "      baselines: identity; point-to-plane ICP from CoRef-GS's estimate; semantic-only referring "
             "(CoRef-GS's maps and candidates, no relation reasoning)"
         )
@@ -110,47 +172,45 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
             ("icp (CoRef-GS init)", "icp", {"init": init}),
             ("semantic-only", "semantic-only", {"init": init, "conf": "fast" if fast else None}),
         ):
-            subs[label] = run_baseline(name, str(data), str(out / "submissions" / _slug(label)), **kw).path
+            subs[label] = run_baseline(name, str(data), str(tmp / "submissions" / _slug(label)), **kw).path
     elif on_sim:
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
-    done.append(f"submissions  {out / 'submissions'}")
+    done.append(f"submissions  {tmp / 'submissions'}")
 
-    print("[4/4] evaluate")
+    say("[4/4] evaluate")
     results, table = {}, {}
     for label, sub in subs.items():
-        table[label] = evaluate(data, sub, out / "results" / label)
-        results[label] = out / "results" / label / "results.json"
-    done.append(f"results      {out / 'results'}/<submission>/results.json, per_query.csv")
+        table[label] = evaluate(data, sub, tmp / "results" / label)
+        results[label] = tmp / "results" / label / "results.json"
+        # results.json records the dataset "as given": name the folder it will be in, not the hidden one
+        rec = read_json(results[label])
+        rec["dataset"]["root"] = str(out / "data")
+        atomic_write_json(results[label], rec)
+    done.append(f"results      {tmp / 'results'}/<submission>/results.json, per_query.csv")
 
-    print()
+    say()
     for res in table.values():
-        print(format_results_table(res))
-        print()
-    print(comparison(table))
+        say(format_results_table(res))
+        say()
+    say(comparison(table))
 
     from leaderboard import write as write_leaderboard
 
     paths = [str(p) for p in results.values()]
-    write_leaderboard(paths, True, "html", str(out / "leaderboard.html"))
-    write_leaderboard(paths, False, "md", str(out / "leaderboard.md"))
-    print()
-    print((out / "leaderboard.md").read_text())
+    write_leaderboard(paths, True, "html", str(tmp / "leaderboard.html"))
+    write_leaderboard(paths, False, "md", str(tmp / "leaderboard.md"))
+    say()
+    say((tmp / "leaderboard.md").read_text())
     done.append(
-        f"leaderboard  {out / 'leaderboard.html'} (with the paper's published numbers), {out / 'leaderboard.md'}"
+        f"leaderboard  {tmp / 'leaderboard.html'} (with the paper's published numbers), {tmp / 'leaderboard.md'}"
     )
 
     from pipelines.report import write_report
 
     key = Dataset(data).scene_keys[0]
-    report = write_report(out / "report.html", data, key, subs, results, out / "leaderboard.html")
+    report = write_report(tmp / "report.html", data, key, subs, results, tmp / "leaderboard.html")
     done.insert(0, f"REPORT       {report}  (open in a browser)")
-    print()
-    print(f"demo finished in {time.time() - t0:.1f} s. Written:")
-    for d in done:
-        print(f"  {d}")
-    for s in skipped:
-        print(f"  not run: {s}")
-    return results
+    return results, [shown(d) for d in done], skipped
 
 
 def comparison(results: dict[str, dict]) -> str:

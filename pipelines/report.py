@@ -71,14 +71,21 @@ def _fmt(x: Any, nd: int = 2, pct: bool = False) -> str:
 
 
 def _link(path: Path | None, base: Path) -> str:
-    """A relative link from the report's folder (absolute if on another drive)."""
+    """A relative link from the report's folder (absolute if on another drive), named by the path
+    as given, or, for a file under the report's folder, as the link reaches it (so a report built
+    in a folder that is then moved into place whole, as the demo's, names no temporary folder)."""
     if path is None:
         return "—"
     try:
         rel = os.path.relpath(Path(path).resolve(), base.resolve())
     except ValueError:
         rel = Path(path).resolve().as_uri()
-    return f'<a href="{_e(Path(rel).as_posix())}"><code>{_e(path)}</code></a>'
+    return f'<a href="{_e(Path(rel).as_posix())}"><code>{_e(_shown(path, base))}</code></a>'
+
+
+def _shown(path: Path, base: Path) -> str:
+    p, b = Path(path).resolve(), base.resolve()
+    return Path(os.path.relpath(p, b)).as_posix() if p == b or b in p.parents else str(path)
 
 
 def colour_ids(ids: np.ndarray) -> np.ndarray:
@@ -485,7 +492,9 @@ def _leaderboard_fragment(path: Path) -> str:
     return f"<div class='leaderboard'>{body}</div>"
 
 
-def leaderboard_section(methods: list[_Method], sc: Scene, leaderboard_html: Path | None) -> str:
+def leaderboard_section(
+    methods: list[_Method], sc: Scene, leaderboard_html: Path | None, base: Path | None = None
+) -> str:
     split = sc.split
     parts = [
         _summary_table(
@@ -508,7 +517,8 @@ def leaderboard_section(methods: list[_Method], sc: Scene, leaderboard_html: Pat
     ]
     if leaderboard_html is not None:
         parts.append(
-            f"<h3>Leaderboard page</h3><p>From {_e(leaderboard_html)}.</p>" + _leaderboard_fragment(leaderboard_html)
+            f"<h3>Leaderboard page</h3><p>From {_e(_shown(leaderboard_html, base or Path.cwd()))}.</p>"
+            + _leaderboard_fragment(leaderboard_html)
         )
     return "\n".join(p for p in parts if p)
 
@@ -624,7 +634,7 @@ def write_report(
                 ("scene", "Scene", scene_section(sc, ann)),
                 ("trajectories", "Trajectories", trajectories_section(sc, ann, methods)),
                 ("queries", "Queries", queries_section(ds, sc, ann, methods, max_queries)),
-                ("leaderboard", "Leaderboard", leaderboard_section(methods, sc, lb)),
+                ("leaderboard", "Leaderboard", leaderboard_section(methods, sc, lb, out_html.parent)),
             ]
         except (DatasetError, SubmissionError, IOFormatError) as e:
             raise ReportError(str(e)) from None

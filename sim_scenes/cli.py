@@ -18,13 +18,24 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="dataset root to write (created if needed)")
     p.add_argument("--scenes", help="comma-separated scenes, e.g. S1,sim/S3 (default: the whole split)")
     p.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
-    p.add_argument("--query-views", type=int, default=10, help="held-out query views per agent (default: 10)")
+    p.add_argument(
+        "--query-views",
+        type=int,
+        default=10,
+        help="held-out query views per agent, at most --frames − 1 (default: 10)",
+    )
     p.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT (default: 640x480)")
     p.add_argument(
         "--workers", type=int, default=1, help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)"
     )
     p.add_argument("--shard", help="i/n: generate every n-th scene starting at i (for cluster schedulers)")
-    p.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
+    done = p.add_mutually_exclusive_group()
+    done.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
+    done.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="regenerate scenes that are already finished (without it or --resume, they are an error)",
+    )
     p.add_argument("--seed", type=int, default=0, help="global seed mixed into every scene's seed (default: 0)")
     p.add_argument(
         "--motion",
@@ -36,17 +47,24 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim_scenes.generate import GenerateConfig, parse_shard, plan, run
+    from sim_scenes.generate import GenerateConfig, max_query_views, parse_shard, plan, run
     from sim_scenes.splits import SPLITS
 
     w, h = parse_resolution(args.resolution)
     if args.frames < 2 or args.query_views < 1:
         raise UsageError("--frames must be ≥ 2 and --query-views ≥ 1")
+    most = max_query_views(args.frames)
+    if args.query_views > most:
+        # said in the options' terms here; GenerateConfig refuses the same for library callers
+        raise UsageError(
+            f"--frames {args.frames} leaves room for at most {most} query views (one between each two "
+            f"mapping frames): use --query-views {most} or fewer, or --frames {args.query_views + 1} or more"
+        )
     keys = resolve_scenes([d.key for d in SPLITS[args.split]], args.scenes, f"split {args.split}")
     cfg = GenerateConfig(
         frames=args.frames, query_views=args.query_views, width=w, height=h, motion=args.motion, seed=args.seed
     )
-    p = plan(args.split, args.out, keys if args.scenes else None, parse_shard(args.shard), args.resume)
+    p = plan(args.split, args.out, keys if args.scenes else None, parse_shard(args.shard), args.resume, args.overwrite)
     print(p.describe(cfg), flush=True)
     result = run(p, cfg, workers=args.workers, progress=not args.quiet)
     for line in result.summary_lines():

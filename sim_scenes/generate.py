@@ -15,7 +15,7 @@ import math
 import platform
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,7 @@ from coquad.dataset import (
 )
 from coquad.errors import CoquadError
 from coquad.geometry import SE3, axis_angle_rotation, invert_T, project_points, transform_points
-from coquad.io import Trajectory
+from coquad.io import Trajectory, check_output_folder
 from sim_scenes.splits import SceneDef, scenes_of
 
 STAGES = ("layout", "materials", "paths", "gait", "frames", "queries")
@@ -61,6 +61,12 @@ class GenerateError(CoquadError):
     """A scene that could not be generated."""
 
 
+def max_query_views(frames: int) -> int:
+    """The most held-out query views `frames` mapping frames leave room for: query views sit
+    strictly between two consecutive mapping frames, at most one per gap (`query_view_samples`)."""
+    return max(0, frames - 1)
+
+
 @dataclass(frozen=True)
 class GenerateConfig:
     frames: int = 200  # mapping frames per agent
@@ -72,6 +78,16 @@ class GenerateConfig:
     seed: int = 0
     shadows: bool = True
     camera_pitch_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        # refused here, before any scene is started: the frame sampler cannot meet these
+        if self.frames < 2:
+            raise GenerateError(f"frames must be ≥ 2, got {self.frames}")
+        if not 1 <= self.query_views <= max_query_views(self.frames):
+            raise GenerateError(
+                f"query_views must be 1–{max_query_views(self.frames)} with {self.frames} frames "
+                f"(one between each two mapping frames), got {self.query_views}"
+            )
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -127,8 +143,25 @@ def _turn_towards(T_W_C: np.ndarray, layout, targets: list[int], rng: np.random.
     return _turn_about_z(T_W_C, float(rng.choice([-1, 1]) * rng.uniform(1.05, 2.6)))
 
 
+def query_view_samples(idx: np.ndarray, n_views: int, rng: np.random.Generator) -> np.ndarray:
+    """Walk samples for `n_views` held-out query views, sorted: each at the middle of a different
+    gap between consecutive mapping frames `idx` (never a mapping frame itself).
+
+    A gap of one sample has no middle, so a walk barely longer than the frames can leave fewer
+    gaps than views: a GenerateError, not numpy's ValueError from half-way through a scene."""
+    mids = (idx[:-1] + idx[1:]) // 2
+    mids = mids[(mids != idx[:-1]) & (mids != idx[1:])]
+    if len(mids) < n_views:
+        raise GenerateError(
+            f"{len(idx)} mapping frames over {int(idx[-1]) + 1} walk samples leave {len(mids)} gaps "
+            f"for {n_views} query views; use fewer --frames or --query-views"
+        )
+    return np.sort(rng.choice(mids, size=n_views, replace=False))
+
+
 def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: bool = True) -> dict:
-    """Generate one scene into `root` (atomically); returns its summary.
+    """Generate one scene into `root` (atomically, replacing the scene if it is there: whether a
+    finished scene may be replaced is `plan`'s decision); returns its summary.
 
     Re-plans the paths (up to MAX_PATH_ATTEMPTS) when the view-angle rule is missed; raises
     GenerateError if no attempt meets it."""
@@ -234,9 +267,10 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
             for a in agents:
                 w, idx = walks[a], mapping_idx[a]
                 others = sorted(set().union(*(seen[b] for b in agents if b != a)) - seen[a])
-                mids = (idx[:-1] + idx[1:]) // 2
-                mids = mids[(mids != idx[:-1]) & (mids != idx[1:])]
-                pick = np.sort(rngs["frames"].choice(mids, size=cfg.query_views, replace=False))
+                try:
+                    pick = query_view_samples(idx, cfg.query_views, rngs["frames"])
+                except GenerateError as e:
+                    raise GenerateError(f"{scene.key}: walk of {a}: {e}") from None
                 qT = []
                 for j, i in enumerate(pick):
                     T = w.T_W_C[i]
@@ -451,21 +485,25 @@ def parse_shard(s: str | tuple[int, int] | None) -> tuple[int, int]:
 
 @dataclass
 class GeneratePlan:
-    """What `main` will do: the scenes to make, those already finished (`resume`), the GL backend."""
+    """What `main` will do: the scenes to make, those already finished (`resume`), the GL backend,
+    and which of the scenes to make replace finished ones (`overwrite`)."""
 
     split: str
     root: Path
     todo: list[SceneDef]
     skipped: list[SceneDef]
     gl_backend: str
+    replaced: list[SceneDef] = field(default_factory=list)
 
     def describe(self, cfg: GenerateConfig) -> str:
         """The one line said before the work starts."""
-        n_skip = len(self.skipped)
+        n_skip, n_repl = len(self.skipped), len(self.replaced)
         return (
             f"generating {len(self.todo)} scene(s) of split {self.split} into {self.root} "
             f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
-            f"{cfg.motion} motion, GL {self.gl_backend})" + (f"; {n_skip} already done (--resume)" if n_skip else "")
+            f"{cfg.motion} motion, GL {self.gl_backend})"
+            + (f"; {n_skip} already done (--resume)" if n_skip else "")
+            + (f"; {n_repl} finished scene(s) replaced (--overwrite)" if n_repl else "")
         )
 
 
@@ -516,21 +554,32 @@ def plan(
     scenes: list[str] | None = None,
     shard: str | tuple[int, int] | None = None,
     resume: bool = False,
+    overwrite: bool = False,
 ) -> GeneratePlan:
     """Resolve the scenes (names `S1` or keys `sim/S1`; None: the whole split), take every n-th
-    from the i-th (`shard`), choose the GL backend (failing early and clearly, before any work),
-    create the root and set aside the finished scenes (`resume`, `coquad.dataset.is_finished_scene`)."""
+    from the i-th (`shard`), choose the GL backend, create the root and decide the finished scenes
+    (`coquad.dataset.is_finished_scene`): `resume` skips them, `overwrite` regenerates them, and
+    with neither they are a GenerateError. Every refusal comes before any work or write."""
     from sim_scenes.render import select_gl_backend
 
-    root = Path(out)
+    if resume and overwrite:
+        raise GenerateError("--resume and --overwrite exclude each other: skip finished scenes or regenerate them")
+    root = check_output_folder(out, option="--out")
     names = None if scenes is None else [s.split("/", 1)[1] if s.startswith(f"{split}/") else s for s in scenes]
     defs = scenes_of(split, names)
     i, n = parse_shard(shard)
     defs = defs[i::n]
+    finished = [d for d in defs if is_finished_scene(root, d.key)]
+    # a finished scene may hold work done since (imported annotations, edits): never replaced unasked
+    if finished and not (resume or overwrite):
+        raise GenerateError(
+            f"{root}: {', '.join(d.key for d in finished)} already finished; "
+            "--resume to skip finished scenes, --overwrite to regenerate them"
+        )
     backend = select_gl_backend()
     root.mkdir(parents=True, exist_ok=True)
-    done = [d for d in defs if resume and is_finished_scene(root, d.key)]
-    return GeneratePlan(split, root, [d for d in defs if d not in done], done, backend)
+    done = finished if resume else []
+    return GeneratePlan(split, root, [d for d in defs if d not in done], done, backend, finished if overwrite else [])
 
 
 def run(
@@ -592,13 +641,16 @@ def main(
     shard: str | tuple[int, int] | None = None,
     resume: bool = False,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> GenerateResult:
     """Generate scenes of a split into the dataset root `out` (the library entry of `coquad generate`).
 
     `scenes`: names (`S1`) or keys (`sim/S1`), None for the whole split; `shard` `"i/n"` or (i, n):
-    every n-th scene from the i-th; `resume`: skip finished scenes. With `progress`, a line saying
-    what will be made, then progress bars. Raises GenerateError / SplitError on bad input."""
-    p = plan(split, out, scenes, shard, resume)
+    every n-th scene from the i-th; `resume`: skip finished scenes, `overwrite`: regenerate them
+    (with neither, a finished scene is a GenerateError, before any work). With `progress`, a line
+    saying what will be made, then progress bars. Raises GenerateError / SplitError /
+    IOFormatError (an unusable `out`) on bad input."""
+    p = plan(split, out, scenes, shard, resume, overwrite)
     if progress:
         print(p.describe(cfg), flush=True)
     return run(p, cfg, workers=workers, progress=progress)

@@ -66,6 +66,40 @@ def run_cli(*args, cwd=None):
     )
 
 
+def tree_digest(*roots) -> dict:
+    """{path: sha256} of every file (dot-names included) under each root, plus the folders, so
+    that a test can say "nothing written, nothing changed" of a dataset or an output folder."""
+    import hashlib
+
+    out = {}
+    for root in map(Path, roots):
+        if not root.exists():
+            out[str(root)] = None
+            continue
+        if root.is_file():
+            out[str(root)] = hashlib.sha256(root.read_bytes()).hexdigest()
+            continue
+        for p in sorted(root.rglob("*")):
+            out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir"
+    return out
+
+
+def assert_refused(args, *trees, names=None, cwd=None, code=2):
+    """Run the CLI; assert exit 2, exactly one line on stderr (containing each of `names`, e.g.
+    the file and the field), no traceback, and no file written or changed under `trees`.
+    Returns the stderr line."""
+    before = tree_digest(*trees)
+    r = run_cli(*args, cwd=cwd)
+    err = r.stderr.strip()
+    assert r.returncode == code, f"exit {r.returncode}, stderr: {r.stderr[-2000:]}"
+    assert "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert len(err.splitlines()) == 1, f"expected one line on stderr, got: {r.stderr[-2000:]}"
+    for n in names or ():
+        assert str(n) in err, f"{n!r} not in {err!r}"
+    assert tree_digest(*trees) == before, "files were written or changed"
+    return err
+
+
 # a small generated MuJoCo scene, shared by the simulation and query tests
 def _small_sim_config():
     from sim_scenes.generate import GenerateConfig

@@ -13,7 +13,7 @@ from coquad.dataset.layout import ANNOTATIONS, MANIFEST, view_name
 from coquad.dataset.read import Dataset
 from coquad.dataset.records import MASK_TYPES, DatasetError
 from coquad.dataset.write import _walk_files
-from coquad.io import IOFormatError, rle_to_coco, sha256_file
+from coquad.io import IOFormatError, read_png, rle_to_coco, sha256_file
 
 
 @dataclass
@@ -41,9 +41,14 @@ class CheckReport:
         return "\n".join(lines)
 
 
-def check_dataset(root: str | os.PathLike, progress: bool = False) -> CheckReport:
+#: Images per folder that `--quick` decodes (evenly spaced, first and last included).
+QUICK_SAMPLE = 3
+
+
+def check_dataset(root: str | os.PathLike, progress: bool = False, quick: bool = False) -> CheckReport:
     """Check format and checksums: every listed file present and intact, nothing unlisted,
-    every scene's JSON valid and its frame counts matching the files."""
+    every scene's JSON valid, its frame counts matching the files, and every image decoded with
+    the type and size the format gives it (`quick`: QUICK_SAMPLE per folder)."""
     ds = Dataset(root)  # raises DatasetError for a root that is not a dataset at all
     rep = CheckReport(ds.root)
     man = ds.manifest
@@ -84,7 +89,57 @@ def check_dataset(root: str | os.PathLike, progress: bool = False) -> CheckRepor
                 if rel not in listed:
                     rep.problems.append(f"not in manifest: {rel}")
         rep.problems.extend(_check_scene_structure(ds, k, rep.annotations_present))
+        rep.problems.extend(_check_images(ds, k, rep.annotations_present, progress, quick))
     return rep
+
+
+def _sample(n: int, quick: bool) -> list[int]:
+    if not quick or n <= QUICK_SAMPLE:
+        return list(range(n))
+    return sorted({round(i * (n - 1) / (QUICK_SAMPLE - 1)) for i in range(QUICK_SAMPLE)})
+
+
+def _check_images(ds: Dataset, key: str, with_annotations: bool, progress: bool, quick: bool) -> list[str]:
+    """Decode the scene's images (docs/FORMAT.md §8.4, §8.5, §9.4): RGB 8-bit × 3, depth and
+    segment / instance maps 16-bit × 1, each of the scene's size. A manifest that matches says
+    the bytes are the ones written, not that they were a valid image (a truncated or 8-bit PNG)."""
+    try:
+        sc = ds.scene(key)
+    except (DatasetError, IOFormatError):
+        return []  # already reported by the structure check
+    size = sc.size
+    todo = []
+    for a in sc.agents:
+        ad, n, nq = sc.agent_dir(a), sc.info.agents[a].num_frames, sc.info.agents[a].num_query_views
+        an = ds.root / ANNOTATIONS / key / f"agent_{a}"
+        for i in _sample(n, quick):
+            f = f"{i:06d}.png"
+            todo += [
+                (ad / "rgb" / f, np.uint8, 3),
+                (ad / "depth" / f, np.uint16, 1),
+                (ad / "masks2d" / f, np.uint16, 1),
+            ]
+            if with_annotations:
+                todo.append((an / "instance" / f, np.uint16, 1))
+        for i in _sample(nq, quick):
+            v = f"{view_name(i)}.png"
+            todo.append((ad / "query_views" / "rgb" / v, np.uint8, 3))
+            if with_annotations and (an / "query_views" / "instance").is_dir():
+                todo.append((an / "query_views" / "instance" / v, np.uint16, 1))
+    it: Iterable = todo
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(todo, desc=f"images {key}", unit="img", leave=False)
+    out = []
+    for path, dtype, channels in it:
+        if not path.is_file():
+            continue  # missing files are reported by the manifest and structure checks
+        try:
+            read_png(path, dtype, channels, size)
+        except IOFormatError as e:
+            out.append(str(e))
+    return out
 
 
 def _check_scene_structure(ds: Dataset, key: str, with_annotations: bool) -> list[str]:
@@ -120,10 +175,6 @@ def _check_scene_structure(ds: Dataset, key: str, with_annotations: bool) -> lis
                         + (f", missing {miss[:3]}{'…' if len(miss) > 3 else ''}" if miss else "")
                         + (f", unexpected {extra[:3]}" if extra else "")
                     )
-            if sc.info.agents[a].num_frames:
-                img = sc.rgb(a, 0)
-                if img.shape[:2] != (H, W):
-                    out.append(f"{key}: agent_{a}/rgb/000000.png is {img.shape[1]}×{img.shape[0]}, scene is {W}×{H}")
         views = {a: {view_name(i) for i in range(sc.info.agents[a].num_query_views)} for a in sc.agents}
         for q in qs:
             if q.view not in views[q.agent]:

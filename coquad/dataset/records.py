@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from coquad import limits
 from coquad.dataset.layout import AGENT_RE, scene_key
 from coquad.errors import CoquadError
 from coquad.geometry import GeometryError, Sim3, project_points
@@ -37,6 +38,33 @@ def _need(obj: Any, key: str, where: str, types: Any = None) -> Any:
     return v
 
 
+def _float(obj: Any, key: str, where: str, default: float) -> float:
+    """A finite number field (default when absent), or a DatasetError naming the file and field."""
+    v = obj.get(key, default) if isinstance(obj, dict) else default
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise DatasetError(f"{where}: field '{key}' must be a finite number")
+    return float(v)
+
+
+def _floats(obj: Any, key: str, where: str, default: Any, n: int | None = None) -> tuple[float, ...]:
+    """A list of finite numbers (of length n if given), or a DatasetError naming the field."""
+    v = obj.get(key, default) if isinstance(obj, dict) else default
+    if (
+        not isinstance(v, (list, tuple))
+        or (n is not None and len(v) != n)
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    ):
+        raise DatasetError(f"{where}: field '{key}' must be a list of {n or 'some'} finite numbers")
+    return tuple(float(x) for x in v)
+
+
+def _dict(obj: Any, key: str, where: str) -> dict:
+    v = obj.get(key, {}) if isinstance(obj, dict) else {}
+    if not isinstance(v, dict):
+        raise DatasetError(f"{where}: field '{key}' must be an object")
+    return dict(v)
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """Pinhole intrinsics, OpenCV convention (pixel centres at integer coordinates)."""
@@ -61,15 +89,18 @@ class Camera:
 
     @staticmethod
     def from_json(obj: Any, where: str = "camera.json") -> Camera:
-        K = np.asarray(_need(obj, "K", where, list), dtype=np.float64)
+        rows = _need(obj, "K", where, list)
+        if len(rows) != 3:
+            raise DatasetError(f"{where}: K must be a 3×3 matrix with positive focal lengths")
+        K = np.array([_floats({"K": r}, "K", where, None, 3) for r in rows], dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise DatasetError(f"{where}: K must be a 3×3 matrix with positive focal lengths")
         w = _need(obj, "width", where, int)
         h = _need(obj, "height", where, int)
         if w <= 0 or h <= 0:
             raise DatasetError(f"{where}: width and height must be positive")
-        dist = tuple(float(v) for v in obj.get("distortion", [0.0] * 5))
-        scale = float(obj.get("depth_scale_m_per_unit", 0.001))
+        dist = _floats(obj, "distortion", where, [0.0] * 5)
+        scale = _float(obj, "depth_scale_m_per_unit", where, 0.001)
         if not math.isfinite(scale) or scale <= 0:
             raise DatasetError(f"{where}: depth_scale_m_per_unit must be > 0")
         return Camera(K, w, h, dist, scale)
@@ -136,22 +167,31 @@ class SceneInfo:
                 _need(v, "num_frames", f"{where}: agents.{a}", int),
                 _need(v, "num_query_views", f"{where}: agents.{a}", int),
             )
+            if agents[a].num_frames < 0 or agents[a].num_query_views < 0:
+                raise DatasetError(f"{where}: agents.{a}: frame counts must be ≥ 0")
         if "A" not in agents:
             raise DatasetError(f"{where}: agent A (the reference frame) is missing")
         source = _need(obj, "source", where, str)
         if source not in ("sim", "real"):
             raise DatasetError(f"{where}: source must be 'sim' or 'real', got {source!r}")
+        w = _need(size, "width", f"{where}: image_size", int)
+        h = _need(size, "height", f"{where}: image_size", int)
+        if not (0 < w <= limits.MAX_IMAGE_SIDE and 0 < h <= limits.MAX_IMAGE_SIDE):
+            raise DatasetError(f"{where}: image_size must be 1–{limits.MAX_IMAGE_SIDE} pixels a side")
+        tracks = obj.get("tracks", ["rgbd-posed", "rgb"])
+        if not isinstance(tracks, list) or not all(isinstance(t, str) for t in tracks):
+            raise DatasetError(f"{where}: field 'tracks' must be a list of strings")
         return SceneInfo(
             split=_need(obj, "split", where, str),
             scene=_need(obj, "scene", where, str),
             source=source,
-            width=_need(size, "width", f"{where}: image_size", int),
-            height=_need(size, "height", f"{where}: image_size", int),
+            width=w,
+            height=h,
             agents=agents,
-            tracks=list(obj.get("tracks", ["rgbd-posed", "rgb"])),
-            fps=float(obj.get("fps", 10.0)),
-            query_stats=dict(obj.get("query_stats", {})),
-            extra=dict(obj.get("extra", {})),
+            tracks=list(tracks),
+            fps=_float(obj, "fps", where, 10.0),
+            query_stats=_dict(obj, "query_stats", where),
+            extra=_dict(obj, "extra", where),
         )
 
 
@@ -191,14 +231,14 @@ class Instance:
 
     @staticmethod
     def from_json(o: Any, where: str) -> Instance:
-        obb = o.get("obb", {})
+        obb = _dict(o, "obb", where)
         return Instance(
             id=_need(o, "id", where, int),
             category=_need(o, "category", where, str),
-            attributes=dict(o.get("attributes", {})),
-            center=tuple(float(v) for v in obb.get("center", (0, 0, 0))),
-            size=tuple(float(v) for v in obb.get("size", (0, 0, 0))),
-            yaw=float(obb.get("yaw_rad", 0.0)),
+            attributes=_dict(o, "attributes", where),
+            center=_floats(obb, "center", f"{where}: obb", (0, 0, 0), 3),
+            size=_floats(obb, "size", f"{where}: obb", (0, 0, 0), 3),
+            yaw=_float(obb, "yaw_rad", f"{where}: obb", 0.0),
             support_parent=o.get("support_parent"),
         )
 
@@ -250,9 +290,9 @@ class QueryTruth:
             relation_type=rtype,
             relation=o.get("relation"),
             landmark_id=o.get("landmark_id"),
-            num_distractors=int(o.get("num_distractors", 0)),
-            visible_fraction=float(o.get("visible_fraction", 1.0)),
-            parse=dict(o.get("parse", {})),
+            num_distractors=int(_float(o, "num_distractors", where, 0)),
+            visible_fraction=_float(o, "visible_fraction", where, 1.0),
+            parse=_dict(o, "parse", where),
         )
 
 
@@ -293,7 +333,10 @@ class SceneTruth:
                     raise DatasetError(f"{where}: {k}: {e}") from None
         if "A" not in S_W_L:
             raise DatasetError(f"{where}: missing field 'S_W_LA'")
-        inst = [Instance.from_json(o, f"{where}: instances[{i}]") for i, o in enumerate(obj.get("instances", []))]
+        insts = obj.get("instances", [])
+        if not isinstance(insts, list) or not all(isinstance(o, dict) for o in insts):
+            raise DatasetError(f"{where}: field 'instances' must be a list of objects")
+        inst = [Instance.from_json(o, f"{where}: instances[{i}]") for i, o in enumerate(insts)]
         qs = {
             q: QueryTruth.from_json(q, o, f"{where}: queries.{q}")
             for q, o in _need(obj, "queries", where, dict).items()

@@ -29,6 +29,7 @@ from coquad.io import (
     atomic_write_json,
     atomic_write_text,
     read_json,
+    replace_directory,
     rle_encode,
     sha256_file,
     write_depth_mm,
@@ -161,9 +162,7 @@ class SceneWriter:
         """Write scene.json and move the scene into place (annotations first)."""
         atomic_write_json(self.pub / SCENE_FILE, info.to_json())
         for tmp, final in ((self.ann, self.final_ann), (self.pub, self.final_pub)):
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(tmp, final)
+            replace_directory(tmp, final)  # an old scene is exchanged whole, never half-deleted
         self._closed = True
 
 
@@ -199,31 +198,123 @@ def write_scene_queries(
 ) -> None:
     """Give a finished scene a new set of queries: `queries.json`, gt.json (`truth`) and the truth
     masks of the queries in `masks` (query id → (amodal, visible)); masks of queries no longer
-    asked are removed. For adding queries to a scene after it was written (drawn annotations);
-    every check of `SceneWriter` is made, on everything, before anything is written.
+    asked are removed, and the manifest's sha256 entries of these files are updated. For adding
+    queries to a scene after it was written (drawn annotations).
+
+    Everything is checked before anything is written (`_plan_scene_queries`: every check of
+    `SceneWriter` and of `coquad check` on these files); then the files are replaced as one unit
+    (`coquad.dataset.transaction`), so after a kill at any point the dataset is its old state or
+    its new one, whole.
     """
-    from coquad.dataset.layout import annotations_dir, has_annotations, is_finished_scene, scene_dir
+    from coquad.dataset.transaction import Transaction, _recover_locked, dataset_lock
 
     root = Path(root)
-    pub, ann = scene_dir(root, key), annotations_dir(root, key)
+    if not (root / MANIFEST).is_file():
+        raise DatasetError(f"{root / MANIFEST}: file not found (not a CoQuad-Ref dataset root)")
+    with dataset_lock(root):
+        _recover_locked(root)  # an earlier edit that a kill interrupted is finished first
+        writes, removes = _plan_scene_queries(root, key, queries, truth, masks)
+        tx = Transaction(root)
+        for rel, data in writes.items():
+            tx.write(rel, data)
+        for rel in removes:
+            tx.remove(rel)
+        tx.commit()
+
+
+def _plan_scene_queries(
+    root: Path,
+    key: str,
+    queries: list[Query],
+    truth: SceneTruth,
+    masks: dict[str, tuple[np.ndarray, np.ndarray]],
+) -> tuple[dict[str, bytes], list[str]]:
+    """What `write_scene_queries` writes ({path relative to root: bytes}, masks first, the manifest
+    last) and removes, after checking all of it; a DatasetError names the first problem."""
+    import hashlib
+    import json
+
+    from coquad.dataset.layout import GT_FILE, QUERIES_FILE, annotations_dir, has_annotations, is_finished_scene
+    from coquad.io import dumps_json
+
+    parts = key.split("/") if isinstance(key, str) else []
+    if len(parts) != 2 or not all(NAME_RE.match(x) for x in parts) or parts[0] == ANNOTATIONS:
+        raise DatasetError(f"scene key {key!r} is not 'split/scene'")
+    pub, ann = root / key, annotations_dir(root, key)
     if not is_finished_scene(root, key) or not has_annotations(root, key):
         raise DatasetError(f"{root}: no finished scene {key!r} with annotations")
-    qids = [q.query_id for q in queries]
+    for d in (root, pub, ann, ann / "masks"):  # where the journal and the staged files go
+        if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+            raise DatasetError(f"{d}: not writable")
+    try:
+        info = SceneInfo.from_json(read_json(pub / SCENE_FILE), str(pub / SCENE_FILE))
+        manifest = read_json(root / MANIFEST)
+    except IOFormatError as e:
+        raise DatasetError(str(e)) from None
+    if not isinstance(manifest, dict) or not all(
+        isinstance(manifest.get(f), dict) for f in ("files", "annotation_files")
+    ):
+        raise DatasetError(f"{root / MANIFEST}: 'files' and 'annotation_files' must be objects")
+    views = {a: {view_name(i) for i in range(n.num_query_views)} for a, n in info.agents.items()}
+    qids = []
+    for i, q in enumerate(queries):
+        where = f"{key}: query {i}"
+        if not isinstance(q, Query) or not all(isinstance(v, str) for v in (q.query_id, q.agent, q.view, q.text)):
+            raise DatasetError(f"{where}: query_id, agent, view and text must be strings")
+        if not QUERY_ID_RE.match(q.query_id):
+            raise DatasetError(f"{where}: query id {q.query_id!r} must match {QUERY_ID_RE.pattern}")
+        if q.agent not in views or q.view not in views[q.agent]:
+            raise DatasetError(f"{key}: query {q.query_id} names view {q.view!r} that agent {q.agent!r} lacks")
+        if not q.text.strip():
+            raise DatasetError(f"{key}: query {q.query_id} has an empty text")
+        qids.append(q.query_id)
     if len(set(qids)) != len(qids):
         raise DatasetError(f"{key}: duplicate query ids")
     if set(truth.queries) != set(qids):
         raise DatasetError(f"{key}: the truth's queries differ from the queries")
+    unasked = sorted(set(masks) - set(qids))
+    if unasked:
+        raise DatasetError(f"{key}: masks for queries that are not asked: {', '.join(unasked[:5])}")
     checked = {q: check_query_masks(q, *m) for q, m in masks.items()}
+    for q, (amodal, _) in checked.items():
+        if amodal.shape != (info.height, info.width):
+            raise DatasetError(
+                f"{key}: query {q}: masks are {amodal.shape[1]}×{amodal.shape[0]}, scene is {info.width}×{info.height}"
+            )
     missing = [q for q in qids if q not in checked and not (ann / "masks" / f"{q}.json").is_file()]
     if missing:
         raise DatasetError(f"{key}: no truth masks for {', '.join(missing[:5])}")
-    for q, (amodal, visible) in checked.items():
-        _write_masks(ann, q, amodal, visible)
-    for p in sorted((ann / "masks").glob("*.json")) if (ann / "masks").is_dir() else []:
-        if p.stem not in truth.queries:
-            p.unlink()
-    atomic_write_json(pub / "queries.json", [q.to_json() for q in queries])
-    atomic_write_json(ann / "gt.json", truth.to_json())
+    try:  # what the readers will see: valid JSON (no NaN) that reads back as the same records
+        gt_text = dumps_json(truth.to_json())
+        SceneTruth.from_json(json.loads(gt_text), f"{key}: {GT_FILE}")
+        q_text = dumps_json([q.to_json() for q in queries])
+    except (TypeError, ValueError) as e:
+        raise DatasetError(f"{key}: {GT_FILE}: {e}") from None
+
+    def rel(p: Path) -> str:
+        return p.relative_to(root).as_posix()
+
+    writes = {
+        rel(ann / "masks" / f"{q}.json"): dumps_json(
+            {"amodal": rle_encode(a), "visible": rle_encode(v)}, indent=None
+        ).encode()
+        for q, (a, v) in checked.items()
+    }
+    writes[rel(ann / GT_FILE)] = gt_text.encode()
+    writes[rel(pub / QUERIES_FILE)] = q_text.encode()
+    old = sorted((ann / "masks").glob("*.json")) if (ann / "masks").is_dir() else []
+    removes = [rel(p) for p in old if p.stem not in truth.queries and not p.name.startswith(".")]
+    # the manifest: the entries of exactly these files change (a full rewrite would also bless
+    # any unrelated file that changed since the manifest was written)
+    files, ann_files = dict(manifest["files"]), dict(manifest["annotation_files"])
+    for r, data in writes.items():
+        (ann_files if r.startswith(f"{ANNOTATIONS}/") else files)[r] = hashlib.sha256(data).hexdigest()
+    for r in removes:
+        files.pop(r, None)
+        ann_files.pop(r, None)
+    new_manifest = {**manifest, "coquad_version": __version__, "files": files, "annotation_files": ann_files}
+    writes[MANIFEST] = dumps_json(new_manifest).encode()
+    return writes, removes
 
 
 def _walk_files(root: Path) -> Iterator[Path]:

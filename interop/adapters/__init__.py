@@ -21,7 +21,7 @@ from interop.adapters.registration import REGISTRATION_ADAPTERS
 
 ADAPTERS: dict[str, Adapter] = {**REGISTRATION_ADAPTERS, **MASK_ADAPTERS}
 
-__all__ = ["ADAPTERS", "AdaptResult", "Adapter", "AdapterError", "AdapterOutput", "adapt", "get"]
+__all__ = ["ADAPTERS", "AdaptResult", "Adapter", "AdapterError", "AdapterOutput", "adapt", "check_output", "get"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,27 @@ def get(method: str) -> Adapter:
     if method not in ADAPTERS:
         raise AdapterError(f"unknown method {method!r} (adapters: {', '.join(ADAPTERS)})")
     return ADAPTERS[method]
+
+
+def check_output(
+    method: str,
+    native: str | os.PathLike,
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    merge: bool = False,
+    **options: Any,
+) -> None:
+    """Refuse, before anything is read, an `out` that cannot take the submission: a file, a folder
+    that cannot be written, on, inside or around the dataset, the native output or a file an
+    option names, or one holding a submission already (unless `merge`). One CoquadError line."""
+    from coquad.io import check_output_file, check_output_folder
+    from coquad.submission import check_submission_writable
+
+    ad = get(method)
+    inputs = [dataset, native, *(options.get(o) for o in ad.path_options)]
+    check_output_folder(out, inputs, option="--out")
+    check_output_file(Path(out) / "submission.json", inputs, option="--out")
+    check_submission_writable(out, merge)
 
 
 def adapt(
@@ -57,13 +78,13 @@ def adapt(
     """
     from coquad import __version__
     from coquad.dataset import Dataset
-    from coquad.submission import check_submission_writable, write_submission
+    from coquad.submission import write_submission
 
     ad = get(method)
     unknown = sorted(set(options) - set(ad.options))
     if unknown:
         raise AdapterError(f"{method}: unknown option(s) {', '.join(unknown)} (options: {', '.join(ad.options)})")
-    check_submission_writable(out, merge)
+    check_output(method, native, dataset, out, merge, **options)
     scene = Dataset(dataset).scene(scene_key)
     res = ad.read(Path(native), scene, **options)
     info = {

@@ -30,7 +30,8 @@ class Adapter:
     """One published method: `read(native, scene, **options)` and the command-line options it takes.
 
     `add_arguments(p)` adds NATIVE_OUTPUT and the method's own options to its `coquad adapt METHOD`
-    parser; `options` names their destinations, passed to `read` as keywords.
+    parser; `options` names their destinations, passed to `read` as keywords; `path_options` are
+    those of them that name files read (so `--out` may not overwrite or hold them).
     """
 
     key: str  # the METHOD word of `coquad adapt METHOD`
@@ -39,6 +40,7 @@ class Adapter:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     read: Callable[..., AdapterOutput]
     options: tuple[str, ...] = ()
+    path_options: tuple[str, ...] = ()
 
 
 def as_path(p: str | Path | None) -> Path | None:

@@ -313,6 +313,7 @@ MASK_ADAPTERS: dict[str, Adapter] = {
         partial(_mask_arguments, mm),
         partial(read_masks, key),
         ("setting", "view_order"),
+        ("view_order",),
     )
     for key, mm in MASK_LAYOUTS.items()
 }

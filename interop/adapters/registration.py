@@ -224,6 +224,7 @@ REGISTRATION_ADAPTERS: dict[str, Adapter] = {
         _reggs_arguments,
         read_reggs,
         ("frames",),
+        ("frames",),
     ),
     "photoreg": Adapter(
         "photoreg",
@@ -232,5 +233,6 @@ REGISTRATION_ADAPTERS: dict[str, Adapter] = {
         _photoreg_arguments,
         read_photoreg,
         ("source1", "source2", "agent1", "agent2"),
+        ("source1", "source2"),
     ),
 }

@@ -22,7 +22,9 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     from methods.corefgs.run import STAGES
 
     p.add_argument("dataset", help="dataset root (format 1)")
-    p.add_argument("--out", required=True, help="submission folder to write (must not hold a submission.json)")
+    p.add_argument(
+        "--out", required=True, help="submission folder to write (new or empty; put in place whole when the run ends)"
+    )
     add_scenes_argument(p)
     p.add_argument("--stage", choices=STAGES, default="full", help="coarse: two-view geometry only; full: + refinement")
     p.add_argument("--mapping-conf", choices=sorted(mapping.confs), default=mapping.DEFAULT_CONF)
@@ -44,9 +46,25 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     add_quiet_argument(p)
 
 
+def _fresh(out: Path) -> str | None:
+    """Why the folder `out` may not be replaced by a run's output (None: it is empty)."""
+    if (out / "submission.json").exists():
+        return "it holds a submission.json; choose a new folder"
+    return "it is not empty; choose a new or empty folder" if any(out.iterdir()) else None
+
+
 def _run(a: argparse.Namespace) -> int:
+    import dataclasses
+
+    from coquad.io import atomic_directory, check_output_folder
     from methods.corefgs.run import RunConfig, main
 
+    out = Path(a.out)
+    # before any work: --out must not be, hold or lie inside an input (the dataset, the weights)
+    check_output_folder(out, (a.dataset, a.visual_weights, a.gnn_weights, WEIGHTS_DIR), option="--out")
+    why = _fresh(out) if out.is_dir() else None
+    if why:
+        raise UsageError(f"--out {out}: {why}")
     cfg = RunConfig(
         stage=a.stage,
         mapping="fast" if a.fast else a.mapping_conf,
@@ -58,7 +76,11 @@ def _run(a: argparse.Namespace) -> int:
         visual_weights=a.visual_weights,
         gnn_weights=a.gnn_weights,
     )
-    print(main(a.dataset, a.out, a.scenes, cfg, progress=not a.quiet).summary())
+    # built in a hidden sibling folder and put in place whole when the run ends, so an error or
+    # Ctrl-C leaves no half-written maps (the files record no path of their folder)
+    with atomic_directory(out, overwrite=True, replaceable=_fresh) as tmp:
+        res = main(a.dataset, str(tmp), a.scenes, cfg, progress=not a.quiet)
+    print(dataclasses.replace(res, path=out).summary())
     return 0
 
 
@@ -93,13 +115,18 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _train(a: argparse.Namespace) -> int:
-    from coquad.io import sha256_file
+    from coquad.io import check_output_file, check_output_folder, sha256_file
     from methods.corefgs import relation_train, visual, visual_train
 
     out = Path(a.out)
+    # before any work: the weights' folder and files must be writable and apart from the dataset
+    check_output_folder(out, (a.data,), option="--out")
+    for name, part in (("visual_head.pt", "visual"), ("relation_gnn.pt", "gnn")):
+        if a.only in (None, part):
+            check_output_file(out / name, (a.data,), option="--out")
     if not (Path(a.data) / "train").is_dir():
         raise UsageError(f"{a.data}: no train split (make one with: coquad generate --split train --out {a.data})")
-    out.mkdir(parents=True, exist_ok=True)
+    # no mkdir here: each weights file is written atomically, its folder made then (nothing on error)
     if a.only in (None, "visual"):
         s = visual_train.main(a.data, out / "visual_head.pt", a.visual_conf, progress=not a.quiet)
         print(f"wrote {out / 'visual_head.pt'}: {s}")
