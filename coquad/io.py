@@ -297,6 +297,17 @@ def _inside(child: Path, parent: Path) -> bool:
         return False
 
 
+def _check_writable_from(start: Path, path: Path, option: str) -> None:
+    """The nearest existing folder at or above `start` must be a folder we may write in."""
+    parent = start
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise IOFormatError(f"{option} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise IOFormatError(f"{option} {path}: {parent} is not writable")
+
+
 def check_output_file(path: str | os.PathLike, inputs: Any = (), option: str = "--out") -> Path:
     """Refuse, before any work, an output file that cannot be written or would destroy an input.
 
@@ -309,13 +320,7 @@ def check_output_file(path: str | os.PathLike, inputs: Any = (), option: str = "
     for q in inputs or ():
         if q is not None and _same_file(path, Path(q)):
             raise IOFormatError(f"{option} {path}: is an input of this command; it would be overwritten")
-    parent = path.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise IOFormatError(f"{option} {path}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise IOFormatError(f"{option} {path}: {parent} is not writable")
+    _check_writable_from(path.parent, path, option)
     return path
 
 
@@ -333,13 +338,7 @@ def check_output_folder(path: str | os.PathLike, inputs: Any = (), option: str =
         q = Path(q)
         if q.exists() and (_same_file(path, q) or _inside(q, path) or (q.is_dir() and _inside(path, q))):
             raise IOFormatError(f"{option} {path}: overlaps the input {q}; choose a folder of its own")
-    parent = path
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise IOFormatError(f"{option} {path}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise IOFormatError(f"{option} {path}: {parent} is not writable")
+    _check_writable_from(path, path, option)
     return path
 
 
