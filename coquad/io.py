@@ -519,6 +519,7 @@ def png_info(data: bytes, where: str) -> PngInfo:
     if not data.startswith(_PNG_SIGNATURE):
         raise IOFormatError(f"{where}: not a PNG file")
     pos, first, ihdr = 8, True, None
+    inflate = zlib.decompressobj()
     while True:
         if pos + 8 > len(data):
             raise IOFormatError(f"{where}: truncated PNG (no IEND chunk)")
@@ -535,6 +536,8 @@ def png_info(data: bytes, where: str) -> PngInfo:
                 raise IOFormatError(f"{where}: corrupt PNG (IHDR is not the first chunk)")
             ihdr = struct.unpack(">IIBB", data[pos + 8 : pos + 18])
             w, h = ihdr[0], ihdr[1]
+            # filtered rows: one filter byte plus ≤ 8 bytes a pixel (16-bit RGBA); Adam7 adds rows
+            max_raw, inflated = 2 * h * (1 + 8 * w) + (1 << 20), 0
             if (
                 not (0 < w <= limits.MAX_IMAGE_SIDE and 0 < h <= limits.MAX_IMAGE_SIDE)
                 or w * h > limits.MAX_IMAGE_PIXELS
@@ -544,7 +547,20 @@ def png_info(data: bytes, where: str) -> PngInfo:
                     f"{limits.MAX_IMAGE_PIXELS} pixels)"
                 )
             first = False
+        if ctype == b"IDAT":
+            # the compressed pixels must inflate cleanly: libpng would print its complaint on
+            # standard error; the output is discarded in pieces, so memory stays bounded
+            try:
+                inflated += len(inflate.decompress(data[pos + 8 : end - 4], 1 << 20))
+                while inflate.unconsumed_tail and inflated <= max_raw:
+                    inflated += len(inflate.decompress(inflate.unconsumed_tail, 1 << 20))
+            except zlib.error:
+                raise IOFormatError(f"{where}: corrupt PNG (its compressed pixel data does not inflate)") from None
+            if inflated > max_raw:
+                raise IOFormatError(f"{where}: corrupt PNG (its pixel data inflates beyond its {w}×{h} header)")
         if ctype == b"IEND":
+            if not inflate.eof:
+                raise IOFormatError(f"{where}: corrupt PNG (its compressed pixel data ends early)")
             break
         pos = end
     w, h, depth, color = ihdr

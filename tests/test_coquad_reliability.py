@@ -260,14 +260,46 @@ def _png_header_only(w: int, h: int) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
 
 
-def test_huge_png_mask_is_refused_from_its_header(toy_root, oracle, tmp_path):
-    (oracle / "huge.png").write_bytes(_png_header_only(30000, 30000))
+def _png_corrupt_pixels() -> bytes:
+    """A 64×48 PNG whose chunks all pass their CRC but whose pixel data does not inflate."""
+
+    def chunk(t, d):
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d))
+
+    idat = bytearray(zlib.compress(np.random.default_rng(0).bytes(48 * 65)))
+    idat[10:30] = b"\xff" * 20
+    ihdr = struct.pack(">IIBBBBB", 64, 48, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", bytes(idat)) + chunk(b"IEND", b"")
+
+
+def _png_inflate_bomb() -> bytes:
+    """A 64×48 header over 200 MB of pixel data, compressed to ~200 kB."""
+
+    def chunk(t, d):
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d))
+
+    ihdr = struct.pack(">IIBBBBB", 64, 48, 8, 0, 0, 0, 0)
+    idat = zlib.compress(b"\0" * (200 << 20), 9)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize(
+    "png,expect",
+    [
+        (lambda: _png_header_only(30000, 30000), "30000×30000"),
+        (_png_corrupt_pixels, "does not inflate"),
+        (_png_inflate_bomb, "inflates beyond"),
+    ],
+    ids=["huge header", "corrupt pixels", "inflate bomb"],
+)
+def test_bad_png_masks_are_refused_before_decoding(png, expect, toy_root, oracle, tmp_path):
+    (oracle / "huge.png").write_bytes(png())
     _edit_json(
         oracle / "submission.json",
         lambda o: o["scenes"]["sim/T0"]["referring"]["fused"].__setitem__(_qid(o), "huge.png"),
     )
     out = tmp_path / "R"
-    err = assert_refused(_evaluate(toy_root, oracle, out), oracle, names=["huge.png", "30000×30000"])
+    err = assert_refused(_evaluate(toy_root, oracle, out), oracle, names=["huge.png", expect])
     assert not out.exists(), err
     r = run_cli("validate-submission", oracle, "--data", toy_root)
     assert r.returncode == 2 and "huge.png" in r.stdout and "Traceback" not in r.stderr
@@ -560,7 +592,9 @@ def test_edited_truth_is_refused_and_with_a_flag_recorded(toy_copy, oracle, tmp_
 # --------------------------------------------------------------------------- 15 / 16: check
 
 
-@pytest.mark.parametrize("damage", ["8-bit depth", "truncated rgb", "wrong size mask", "last frame only"])
+@pytest.mark.parametrize(
+    "damage", ["8-bit depth", "truncated rgb", "wrong size mask", "last frame only", "corrupt pixels"]
+)
 def test_check_decodes_every_image(damage, toy_copy):
     ad = toy_copy / "sim" / "T1" / "agent_B"
     n = len(list((ad / "rgb").glob("*.png")))
@@ -575,6 +609,15 @@ def test_check_decodes_every_image(damage, toy_copy):
     elif damage == "wrong size mask":
         write_png(ad / "masks2d" / "000003.png", np.zeros((5, 7), np.uint16))
         expect = "masks2d/000003.png"
+    elif damage == "corrupt pixels":
+        p = ad / "query_views" / "rgb" / "v001.png"
+        b = bytearray(p.read_bytes())
+        i = b.find(b"IDAT")
+        (length,) = struct.unpack(">I", b[i - 4 : i])
+        b[i + 4 + length // 2] ^= 0x5A  # a pixel byte, and a CRC recomputed so only inflating can tell
+        b[i + 4 + length : i + 8 + length] = struct.pack(">I", zlib.crc32(bytes(b[i : i + 4 + length])))
+        p.write_bytes(bytes(b))
+        expect = "query_views/rgb/v001.png"
     else:
         p = ad / "rgb" / f"{n - 2:06d}.png"
         p.write_bytes(p.read_bytes()[:-40])
