@@ -43,9 +43,6 @@ from coquad.io import (
 
 TRACKS = ("rgbd-posed", "rgb")
 FUSED = "fused"
-#: Limits for a submission archive (docs/FORMAT.md §1.2; all limits live in coquad.limits).
-MAX_ZIP_BYTES = limits.MAX_ZIP_BYTES
-MAX_ZIP_MEMBERS = limits.MAX_ZIP_MEMBERS
 #: A submitted trajectory pose is matched to the frame whose timestamp is within this (s).
 STAMP_TOL_S = 0.01
 
@@ -338,11 +335,11 @@ def associate(traj: Trajectory, frame_stamps: np.ndarray, where: str) -> tuple[n
     return best, np.arange(len(traj))
 
 
-def check_trajectory_fit(tr: Trajectory, frames: np.ndarray, where: str) -> None:
+def check_trajectory_fit(tr: Trajectory, pose_idx: np.ndarray, where: str) -> None:
     """An rgb-track trajectory must be fittable onto the truth (docs/METRICS.md §1.1): ≥ 3 poses
-    matched to frames, not all at one point or on one line (Umeyama's fit is undefined then).
-    Shared by the validator and the evaluator, so that "valid" means "scores"."""
-    p = tr.positions[np.asarray(frames[1], dtype=np.int64)] if isinstance(frames, tuple) else tr.positions
+    matched to frames (`pose_idx`, from `associate`), not all at one point or on one line
+    (Umeyama's fit is undefined then). The validator's check, which the evaluator runs first."""
+    p = tr.positions[np.asarray(pose_idx, dtype=np.int64)]
     if len(p) < 3:
         raise SubmissionError(f"{where}: {len(p)} pose(s) matched to frames; at least 3 are needed to score it")
     c = p - p.mean(axis=0)
@@ -420,7 +417,8 @@ def validate_submission(
                 continue
             try:
                 tr = read_trajectory(sub, ss, a, tw)
-                check_trajectory_fit(tr, associate(tr, sc.timestamps(a), tw), tw)
+                _, pose_idx = associate(tr, sc.timestamps(a), tw)
+                check_trajectory_fit(tr, pose_idx, tw)
             except (SubmissionError, DatasetError) as e:
                 rep.problems.append(str(e))
         if sub.method.track == "rgb":
