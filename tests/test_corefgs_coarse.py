@@ -78,3 +78,28 @@ def test_too_few_pairs_is_a_clear_error():
     pairs, TA, TB = _scene(rng, Sim3.identity(), n=3)
     with pytest.raises(CoarseAlignmentError, match="need ≥ 2"):
         estimate_sim3(pairs[:1], TA, TB)
+
+
+def test_a_repeated_texture_cannot_outweigh_more_pairs_that_agree():
+    # sim/S2 under the D435i model: both robots start facing walls with the same wallpaper, and
+    # four pairs of those frames agree on one wrong rotation with 250–630 inliers each, against
+    # eight to eleven right pairs with 30–110. Counting agreeing pairs, not inliers, keeps the truth.
+    rng = np.random.default_rng(4)
+    S = Sim3(1.0, random_rotation(rng), rng.normal(size=3) * 3)
+    pairs, TA, TB = _scene(rng, S, n=10)
+    right = [
+        PairGeometry(
+            p.frame_a, p.frame_b, axis_angle_rotation(rng.normal(size=3), 0.3) @ p.R_ab, p.tau_ab, 200, 40 + 7 * k
+        )
+        for k, p in enumerate(pairs)
+    ]
+    wrong_S = Sim3(1.0, axis_angle_rotation([0, 0, 1], 140.0) @ S.R, S.t + [2.0, -1.0, 0.0])
+    wrong = []  # each agrees with one wrong transform, rotation and direction alike
+    for k, (a, b) in enumerate([(0, 0), (0, 1), (1, 0), (1, 1)]):
+        R_ab = TA[a][:3, :3].T @ wrong_S.R @ TB[b][:3, :3]
+        d = wrong_S.apply(TB[b][:3, 3]) - TA[a][:3, 3]
+        wrong.append(PairGeometry(a, b, R_ab, TA[a][:3, :3].T @ d / np.linalg.norm(d), 900, 630 - 100 * k))
+    est, _ = estimate_sim3(right + wrong, TA, TB)
+    assert rotation_angle_deg(est.R, S.R) < 0.5
+    by_inliers, _ = estimate_sim3(right + wrong, TA, TB, consensus="inliers")
+    assert rotation_angle_deg(by_inliers.R, S.R) > 100.0  # what the inlier-weighted vote did

@@ -390,3 +390,27 @@ def test_open_clip_crop_embedder_errors_are_visual_errors(tmp_path):
     # without open_clip (this machine kind) the import guard answers; with it, the missing file does
     with pytest.raises(VisualError, match="open_clip"):
         V.OpenClipCropEmbedder("ViT-B-16", tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("folder", ["", "d435i"])
+def test_each_shipped_weight_set_is_a_pair_trained_on_its_own_train_split(folder, capsys):
+    # the GNN records the sha256 of the head whose embeddings it was trained on (load_models warns
+    # on a mismatch), and the head records the sensor of the train split it saw
+    import hashlib
+    from pathlib import Path
+
+    import torch
+
+    from methods.corefgs.referring import load_models
+
+    d = Path(V.__file__).with_name("weights") / folder
+    load_models(str(d / "visual_head.pt"), str(d / "relation_gnn.pt"))
+    assert "warning" not in capsys.readouterr().err
+    gnn = torch.load(d / "relation_gnn.pt", weights_only=True)
+    meta = gnn.get("meta", gnn)
+    meta = meta.get("meta", meta)
+    assert meta["embedder_weights_sha256"] == hashlib.sha256((d / "visual_head.pt").read_bytes()).hexdigest()
+    head = torch.load(d / "visual_head.pt", weights_only=True)
+    cfg = head["meta"]["dataset"]["generator"]["config"]
+    assert cfg.get("sensor", "ideal") == (folder or "ideal")
+    assert all(s.startswith("train/") for s in head["meta"]["train_scenes"])

@@ -45,6 +45,10 @@ confs = {
         "min_inlier_ratio": 0.25,  # paper: inlier ratio ≥ 0.25
         "ratio_test": 0.8,
         "ransac_threshold_px": 1.0,
+        # the rotation consensus keeps the set with most agreeing pairs ("pairs", inliers break
+        # ties) or most inliers ("inliers"): one textured wall seen twice is one piece of evidence
+        # however many inliers it has (docs/METHOD.md §2, sim/S2 under the D435i model)
+        "consensus": "pairs",
         # the paper estimates a Sim(3); with metric depth on both sides (rgbd-posed) the scale is
         # known to be 1 and estimating it only adds noise, so "auto" fixes it there
         "estimate_scale": "auto",
@@ -255,11 +259,18 @@ def refine_sim3(
     return Sim3(s, R, t)
 
 
-def rotation_consensus(Rk: np.ndarray, w: np.ndarray, thresh_deg: float) -> np.ndarray:
-    """Indices of the largest (inlier-weighted) set of pairs whose rotation samples R_k agree with one
-    of them within `thresh_deg`: a wrong pair (repeated texture, a poster seen twice) gives a wild R_k."""
+def rotation_consensus(Rk: np.ndarray, w: np.ndarray, thresh_deg: float, by: str = "pairs") -> np.ndarray:
+    """Indices of the largest set of pairs whose rotation samples R_k agree with one of them within
+    `thresh_deg`: a wrong pair (repeated texture, a poster seen twice) gives a wild R_k. Largest by
+    the number of pairs, inliers breaking ties (`by="pairs"`), or by the inliers (`by="inliers"`)."""
+    if by not in ("pairs", "inliers"):
+        raise CoarseAlignmentError(f"consensus must be 'pairs' or 'inliers', got {by!r}")
     agree = rotation_angles_between_rad(Rk[:, None], Rk[None]) <= np.radians(thresh_deg)
-    best = int(np.argmax(agree.astype(float) @ w))
+    if by == "inliers":
+        best = int(np.argmax(agree.astype(float) @ w))
+    else:
+        score = agree.sum(axis=1) + (agree.astype(float) @ w) / (w.sum() + 1.0)
+        best = int(np.argmax(score))
     return np.nonzero(agree[best])[0]
 
 
@@ -292,6 +303,7 @@ def estimate_sim3(
     keep: int | None = None,
     rot_thresh_deg: float = 2.0,
     dir_thresh_deg: float = 5.0,
+    consensus: str = "pairs",
 ) -> tuple[Sim3, dict]:
     """Consensus over pairs, closed-form initialisation, then joint refinement; returns S_B_to_A and
     diagnostics. `keep`: at most this many consistent pairs (most inliers first) enter the estimate."""
@@ -299,7 +311,7 @@ def estimate_sim3(
         raise CoarseAlignmentError(f"only {len(pairs)} cross-agent pair(s) passed verification (need ≥ 2)")
     Rk, U, Ca, Cb = pair_constraints(pairs, T_A_cams, T_B_cams)
     w = np.array([p.num_inliers for p in pairs], float)
-    cons = rotation_consensus(Rk, w, rot_thresh_deg)
+    cons = rotation_consensus(Rk, w, rot_thresh_deg, consensus)
     R0 = robust_rotation_mean(Rk[cons], w[cons])
     if len(cons) >= 3:
         cons = cons[direction_consensus(R0, U[cons], Ca[cons], Cb[cons], w[cons], dir_thresh_deg, estimate_scale)]
@@ -369,7 +381,14 @@ def main(
     est_scale = conf["estimate_scale"]
     if est_scale == "auto":
         est_scale = not scene_has_metric_depth(scene, agents)
-    S, diag = estimate_sim3(verified, T_cams[a_name], T_cams[b_name], bool(est_scale), keep=conf["keep_pairs"])
+    S, diag = estimate_sim3(
+        verified,
+        T_cams[a_name],
+        T_cams[b_name],
+        bool(est_scale),
+        keep=conf["keep_pairs"],
+        consensus=conf.get("consensus", "pairs"),
+    )
     kept = diag.pop("used_pairs")
     stats = {
         "candidate_pairs": len(cands),

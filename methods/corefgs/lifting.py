@@ -39,6 +39,9 @@ confs = {
         "min_overlap": 0.5,
         "min_vote_frac": 0.5,
         "min_leaf_gaussians": 20,
+        # statistical outlier removal within each leaf (`prune_leaf_outliers`); None: off
+        "outlier_k": 8,
+        "outlier_std": 2.0,
     },
 }
 confs["fast"] = {**confs["default"], "frame_stride": 4}
@@ -176,4 +179,26 @@ def main(gmap, scene, agent: str, conf: dict | str = "default") -> np.ndarray:
     """Leaf ids (N,) of an agent's GaussianMap (in its local frame) from its masks2d."""
     conf = resolve_conf(confs, conf, what="lifting conf")
     frames = list(range(0, len(scene.timestamps(agent)), conf["frame_stride"]))
-    return lift_segments(len(gmap), project_frames(gmap.means, scene, agent, frames, conf), conf)
+    leaf = lift_segments(len(gmap), project_frames(gmap.means, scene, agent, frames, conf), conf)
+    if conf.get("outlier_std"):
+        leaf = prune_leaf_outliers(gmap.means, leaf, conf["outlier_k"], conf["outlier_std"])
+    return leaf
+
+
+def prune_leaf_outliers(means: np.ndarray, leaf: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
+    """Leaf ids with each leaf's stray Gaussians set to −1: those whose mean distance to their k
+    nearest Gaussians of the same leaf exceeds the leaf's mean of that distance by `std_ratio`
+    standard deviations (the statistical outlier removal of PCL / Open3D, applied per leaf). A
+    noisy depth pixel that landed inside an object's segment in a few frames is a lone splat away
+    from the object, and every amodal mask of the object would carry it."""
+    from scipy.spatial import cKDTree
+
+    out = leaf.copy()
+    for lid in np.unique(leaf[leaf >= 0]):
+        idx = np.nonzero(leaf == lid)[0]
+        if len(idx) <= k + 1:
+            continue
+        d, _ = cKDTree(means[idx]).query(means[idx], k=k + 1)
+        m = d[:, 1:].mean(axis=1)
+        out[idx[m > m.mean() + std_ratio * m.std()]] = -1
+    return out

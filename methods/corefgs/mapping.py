@@ -43,6 +43,11 @@ confs = {
         "pixel_stride": 4,  # 640×480 → one Gaussian per 4×4 pixel block
         "voxel_m": 0.02,  # de-duplication grid
         "max_depth_m": 8.0,
+        # multi-view depth agreement before seeding (depth_filter.py, docs/METHOD.md §4.11); None: off
+        "depth_filter": "default",
+        # drop a seed when one observed with at most half its depth noise lies within k·σ(z) of it
+        # (`drop_redundant`; needs the depth filter's noise fit; None: off)
+        "redundant_k": 2.0,
         "opacity_init": 0.8,
         # flatten each seed along its depth normal to 0.1·σ (None: isotropic blobs, SplaTAM's).
         # Measured on train T01–T03 (registration from the same coarse transforms): rotation error
@@ -130,21 +135,35 @@ def backproject(
     return pts, z, np.stack([v, u], axis=1)
 
 
-def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> GaussianMap:
+def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict, stats: dict | None = None) -> GaussianMap:
     """One Gaussian per strided valid-depth pixel, voxel-deduplicated (nearest observation kept).
 
     Scale σ = z·stride/f (the pixel footprint, SplaTAM). With `surfel_thickness` (a fraction of
     σ) each Gaussian whose pixel has a reliable depth tangent plane is flattened along the surface
     normal (docs/METHOD.md §4.3's option): a flat splat renders the surface's depth from any viewpoint,
-    where an isotropic blob's depth depends on where it is seen from."""
+    where an isotropic blob's depth depends on where it is seen from. With `depth_filter` the
+    keyframe depths first pass the multi-view agreement of depth_filter.py; its fitted noise and
+    kept fraction go into `stats` (when given) under "depth_filter"."""
     K = np.asarray(scene.camera(agent).K, float)
     f = 0.5 * (K[0, 0] + K[1, 1])
     traj = scene.poses(agent)
     thin = conf.get("surfel_thickness")
+    depths = [scene.depth_m(agent, i) for i in keyframes]
+    noise, fstats = None, {}
+    if conf.get("depth_filter"):
+        from methods.corefgs import depth_filter
+
+        fconf = resolve_conf(depth_filter.confs, conf["depth_filter"], what="depth filter conf")
+        T_L_C = [traj.pose(i).matrix() for i in keyframes]
+        depths, noise, fstats = depth_filter.filter_keyframes(
+            depths, T_L_C, K, conf["pixel_stride"], conf["max_depth_m"], fconf
+        )
+        if stats is not None:
+            stats["depth_filter"] = fstats
     P, Z, RGB, N = [], [], [], []
-    for i in keyframes:
+    for i, depth in zip(keyframes, depths, strict=True):
         got = backproject(
-            scene.depth_m(agent, i),
+            depth,
             K,
             traj.pose(i).matrix(),
             conf["pixel_stride"],
@@ -166,6 +185,11 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
     vox = np.floor(P[order] / conf["voxel_m"]).astype(np.int64)
     _, first = np.unique(vox, axis=0, return_index=True)
     keep = order[np.sort(first)]
+    if noise is not None and fstats.get("applied") and conf.get("redundant_k"):
+        red = drop_redundant(P[keep], noise.sigma(Z[keep]), conf["redundant_k"], conf["voxel_m"])
+        if stats is not None:
+            stats["depth_filter"]["redundant_dropped"] = int(red.size - red.sum())
+        keep = keep[red]
     P, Z, RGB = P[keep], Z[keep], RGB[keep]
     sigma = np.maximum(Z * conf["pixel_stride"] / f, conf["voxel_m"] * 0.5)
     log_scales = np.repeat(np.log(sigma)[:, None], 3, axis=1).astype(np.float32)
@@ -185,6 +209,30 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict) -> Gauss
         colors=RGB,
         frame=f"local_{agent}",
     )
+
+
+def drop_redundant(P: np.ndarray, sigma: np.ndarray, k: float, voxel_m: float) -> np.ndarray:
+    """Keep-mask (N,) of seeds: a seed is redundant when a seed of a lower noise band lies within
+    k·σ of it (bands: k·σ in [voxel·2^l, voxel·2^(l+1)), so a lower band's σ is below this one's,
+    by up to half). The nearest-observation voxel rule alone keeps the far,
+    noisy observations of a surface in every voxel off it that they scatter into, so the
+    surface's thickness is set by its worst observations; this keeps the best (surfel fusion's
+    rule that a better measurement replaces a worse one within its noise, e.g. ElasticFusion).
+    Seeds with k·σ below the voxel are never dropped: exact depth keeps everything."""
+    from scipy.spatial import cKDTree
+
+    keep = np.ones(len(P), bool)
+    radius = k * sigma
+    level = np.where(radius < voxel_m, -1, np.floor(np.log2(np.maximum(radius, voxel_m) / voxel_m))).astype(int)
+    for lv in range(0, int(level.max(initial=-1)) + 1):
+        me = np.nonzero(level == lv)[0]
+        good = np.nonzero(level < lv)[0]  # σ below this band's lower edge
+        if len(me) == 0 or len(good) == 0:
+            continue
+        tree = cKDTree(P[good])
+        d, _ = tree.query(P[me], k=1, distance_upper_bound=float(radius[me].max()))
+        keep[me[d <= radius[me]]] = False
+    return keep
 
 
 # --------------------------------------------------------------------------- refinement
@@ -333,7 +381,8 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
     t0 = time.time()
     n = len(scene.timestamps(agent))
     keyframes = list(range(0, n, conf["keyframe_stride"]))
-    seeded = seed_gaussians(scene, agent, keyframes, conf)
+    seed_stats: dict = {}
+    seeded = seed_gaussians(scene, agent, keyframes, conf, seed_stats)
     t1 = time.time()
     gmap, rstats = refine_map(seeded, scene, agent, keyframes, conf, progress)
     t2 = time.time()
@@ -349,6 +398,7 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
         "keyframes": len(keyframes),
         "leaves": int(len(np.unique(gmap.leaf_ids[gmap.leaf_ids >= 0]))),
         "seconds": {"seed": t1 - t0, "refine": t2 - t1, "leaves": time.time() - t2},
+        **seed_stats,
         **rstats,
     }
     return LocalMap(agent, gmap, keyframes, stats)
