@@ -45,8 +45,8 @@ confs = {
         "max_depth_m": 8.0,
         # multi-view depth agreement before seeding (depth_filter.py, docs/METHOD.md §4.11); None: off
         "depth_filter": "default",
-        # drop a seed when one observed with at most half its depth noise lies within k·σ(z) of it
-        # (`drop_redundant`; needs the depth filter's noise fit; None: off)
+        # drop a seed when a seed of a lower depth-noise band lies within k·σ(z) of it
+        # (`drop_redundant`; only where the depth filter found noise; None: off)
         "redundant_k": 2.0,
         "opacity_init": 0.8,
         # flatten each seed along its depth normal to 0.1·σ (None: isotropic blobs, SplaTAM's).
