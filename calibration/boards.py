@@ -257,12 +257,73 @@ def _fix_chessboard_order(gray: np.ndarray, corners: np.ndarray, spec: BoardSpec
     return grid.reshape(-1, 2), "+".join(how)
 
 
+#: chessboard detectors of `detect_board`
+DETECTORS = ("sb", "sb-exhaustive", "classic")
+#: the fast path detects on the image downscaled to at most this width (960×540 → 480×270)
+FAST_WIDTH = 480
+#: cornerSubPix half-window: 0.2 × the corner spacing, 2–5 px (5 is the classic detector's; on
+#: rendered views a wider one, 0.3–0.4 × spacing up to 7–10 px, pulled a slanted view's PnP to 0.11–0.16°)
+SUBPIX_FRAC, SUBPIX_MAX = 0.2, 5
+
+
+def _exhaustive_chessboard(gray: np.ndarray, size: tuple[int, int]):
+    import cv2
+
+    return cv2.findChessboardCornersSB(
+        gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    )
+
+
+def _fast_chessboard(gray: np.ndarray, size: tuple[int, int], width: int) -> np.ndarray | None:
+    """SB detection without the exhaustive / accuracy flags on the image downscaled to `width` px
+    (no larger than it is), `cornerSubPix` at full resolution; None if the detection fails or a
+    refined corner strays from it by more than a pixel of the detection image. Measured on
+    realistic 960×540 frames (docs/CALIBRATION.md "Board detection"): ~14 ms a frame at 480 px
+    against ~210–330 ms for the exhaustive detector, with a lower corner error (cornerSubPix fits
+    the saddle at full resolution)."""
+    import cv2
+
+    H, W = gray.shape
+    small = gray
+    if width < W:
+        small = cv2.resize(gray, (width, round(H * width / W)), interpolation=cv2.INTER_AREA)
+    scale = np.array([small.shape[1] / W, small.shape[0] / H])
+    ok, c = cv2.findChessboardCornersSB(small, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not ok:
+        return None
+    coarse = (c.reshape(-1, 2).astype(np.float64) + 0.5) / scale - 0.5  # pixel centres at integers
+    grid = coarse.reshape(size[1], size[0], 2)
+    spacing = min(
+        np.linalg.norm(np.diff(grid, axis=0), axis=2).min(), np.linalg.norm(np.diff(grid, axis=1), axis=2).min()
+    )
+    half = int(np.clip(SUBPIX_FRAC * spacing, 2, SUBPIX_MAX))  # inside the corner's own four squares
+    fine = cv2.cornerSubPix(
+        gray,
+        coarse.astype(np.float32).reshape(-1, 1, 2),
+        (half, half),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3),
+    ).reshape(-1, 2)
+    if not np.all(np.isfinite(fine)) or np.abs(fine - coarse).max() > 1.0 / scale.min():
+        return None
+    return fine.astype(np.float64)
+
+
 def detect_board(img: np.ndarray, spec: BoardSpec, detector: str = "sb") -> Detection | None:
     """Corners of `spec` in an image (RGB or grey), sub-pixel; None if the board is not found.
 
-    Chessboard: `findChessboardCornersSB` (sub-pixel built in, Duda & Frese BMVC 2018) or the
-    classic detector + `cornerSubPix` (`detector="classic"`); one detector per run (the two
-    return opposite orders). ChArUco: `CharucoDetector.detectBoard` + `matchImagePoints`.
+    Chessboard, `detector="sb"` (default, the fast path): `findChessboardCornersSB` (Duda & Frese
+    BMVC 2018) without its exhaustive / accuracy flags on the image downscaled to `FAST_WIDTH`
+    px, the corners then refined at full resolution by `cornerSubPix` (window from the corner
+    spacing); a frame where that finds nothing, or where the refinement moves a corner by more
+    than a pixel of the coarse image, has no detection. `"sb-exhaustive"`:
+    `findChessboardCornersSB` with `CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY` at full resolution,
+    the detector before the fast path. docs/CALIBRATION.md "Board detection" compares them (on
+    realistic frames the exhaustive detector, or a retry at full resolution, finds 2 of the 22
+    frames of 150 the fast path misses, at a third of its frame rate or less).
+    `"classic"`: the classic detector + `cornerSubPix`. One detector per run (they may return
+    opposite orders; the order is fixed from the image below). ChArUco:
+    `CharucoDetector.detectBoard` + `matchImagePoints`.
     """
     import cv2
 
@@ -277,9 +338,10 @@ def detect_board(img: np.ndarray, spec: BoardSpec, detector: str = "sb") -> Dete
         return Detection(cc.reshape(-1, 2).astype(np.float64), obj, ids)
     size = spec.inner
     if detector == "sb":
-        ok, corners = cv2.findChessboardCornersSB(
-            gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-        )
+        corners = _fast_chessboard(gray, size, FAST_WIDTH)
+        ok = corners is not None
+    elif detector == "sb-exhaustive":
+        ok, corners = _exhaustive_chessboard(gray, size)
     elif detector == "classic":
         ok, corners = cv2.findChessboardCorners(
             gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
@@ -289,7 +351,7 @@ def detect_board(img: np.ndarray, spec: BoardSpec, detector: str = "sb") -> Dete
                 gray, corners, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
             )
     else:
-        raise BoardError(f"detector must be 'sb' or 'classic', got {detector!r}")
+        raise BoardError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
     if not ok:
         return None
     pts, how = _fix_chessboard_order(gray, corners.reshape(-1, 2).astype(np.float64), spec)

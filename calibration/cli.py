@@ -78,7 +78,13 @@ def add_recording_arguments(p: argparse.ArgumentParser, need_board: bool = True)
     )
     if need_board:
         g.add_argument("--board", help="board: chessboard:10x7:0.03, charuco:7x5:0.04:0.03[:DICT] or board.json")
-        g.add_argument("--detector", choices=["sb", "classic"], default="sb", help="chessboard detector (default: sb)")
+        g.add_argument(
+            "--detector",
+            choices=["sb", "sb-exhaustive", "classic"],
+            default="sb",
+            help="chessboard detector (default: sb, the fast path: coarse detection at half width, "
+            "sub-pixel refinement at full resolution, the exhaustive detector where that fails)",
+        )
     g.add_argument("--mocap", help="MoCap log: Motive CSV, Vicon CSV, TUM/CSV, or a bag")
     g.add_argument("--mocap-format", default="auto", choices=["auto", "motive", "vicon", "tum", "csv", "bag"])
     g.add_argument("--camera-body", help="rigid body / segment / topic of the camera markers")

@@ -5,6 +5,7 @@ The library functions the commands, the tests and the benchmark call, so all run
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,12 +77,20 @@ def observations_from_images(
 ) -> Observations:
     """Detect the board in every image, then PnP with the per-frame gates; with `size` (h, w,
     the intrinsics') an image of another size is an error."""
-    it = range(len(folder))
-    if progress:
-        from tqdm import tqdm
+    from concurrent.futures import ThreadPoolExecutor
 
-        it = tqdm(it, desc="detect board", unit="img", leave=False)
-    dets = [detect_board(folder.read(i, size), spec, detector) for i in it]
+    def one(i: int):
+        return detect_board(folder.read(i, size, grey=True), spec, detector)
+
+    # OpenCV releases the GIL: a thread per core reads and detects (docs/CALIBRATION.md "Board
+    # detection": ~10 % over one thread, OpenCV already runs two of its own)
+    with ThreadPoolExecutor(max(1, min(os.cpu_count() or 1, 8))) as ex:
+        it = ex.map(one, range(len(folder)))
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(it, total=len(folder), desc="detect board", unit="img", leave=False)
+        dets = list(it)
     return observations_from_detections(folder.stamps, dets, K, dist, names=folder.names, **kw)
 
 

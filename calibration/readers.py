@@ -711,9 +711,11 @@ class ImageFolder:
     def path(self, i: int) -> Path:
         return self.root / self.names[i]
 
-    def read(self, i: int, size: tuple[int, int] | None = None) -> np.ndarray:
-        """RGB uint8 image i; with `size` (h, w) another size is an error (the intrinsics are for
-        one size). 16-bit images are refused: the detectors take 8-bit pixels only."""
+    def read(self, i: int, size: tuple[int, int] | None = None, grey: bool = False) -> np.ndarray:
+        """RGB uint8 image i (with `grey`: a grey image stays (h, w), what the board detectors
+        take, without the copy to three channels); with `size` (h, w) another size is an error
+        (the intrinsics are for one size). 16-bit images are refused: the detectors take 8-bit
+        pixels only."""
         from coquad.io import IOFormatError, read_png
 
         p = self.path(i)
@@ -733,6 +735,8 @@ class ImageFolder:
                 raise ReaderError(f"{p}: image is {img.shape[0]}×{img.shape[1]} (h×w), expected {size[0]}×{size[1]}")
         if img.ndim == 3 and img.shape[2] == 2:  # grey + alpha
             img = img[..., 0]
+        if img.ndim == 2 and grey:
+            return np.ascontiguousarray(img)
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
         return np.ascontiguousarray(img[..., :3])

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from calibration.boards import BoardSpec, detect_board, render_board, render_view, solve_pnp
+from calibration.boards import BoardError, BoardSpec, detect_board, render_board, render_view, solve_pnp
 from calibration.extrinsic import ALL_METHODS, ExtrinsicError, consistency, refine, solve_extrinsic, solve_linear
 from calibration.pipeline import calibrate, coarse_sync, observations_from_detections, problem
 from calibration.poses import RelativeMoCap
@@ -159,7 +159,7 @@ def test_rendered_board_detection_order_and_pnp(spec):
         t = -R @ [(x0 + x1) / 2, (y0 + y1) / 2, 0] + [0, 0, rng.uniform(0.5, 0.7)]
         T = make_T(R, t)
         view = render_view(img, S, K, T, 960, 540, rng)
-        for det_name in ("sb", "classic") if spec.kind == "chessboard" else ("sb",):
+        for det_name in ("sb", "sb-exhaustive", "classic") if spec.kind == "chessboard" else ("sb",):
             d = detect_board(view, spec, det_name)
             if d is None:
                 continue
@@ -176,3 +176,25 @@ def test_refine_rejects_bad_residual_kind(noise_free):
     cap, cam, obs, rel = noise_free
     with pytest.raises(ExtrinsicError, match="residual must be"):
         refine(problem(obs, rel), np.nonzero(obs.ok)[0][:10], cam.X, cap.Y, cam.delta_s, residual="nope")
+
+
+def test_fast_path_matches_the_exhaustive_detector_and_keeps_small_frames_whole():
+    """The default chessboard path (coarse SB at 480 px, cornerSubPix at full size) against the
+    truth and against the exhaustive detector, at 960×540 and at 320×240 (no downscaling)."""
+    spec = BoardSpec("chessboard", 10, 7, 0.04)
+    img, S = render_board(spec)
+    rng = np.random.default_rng(5)
+    x0, y0, x1, y1 = spec.outline_m()
+    for w, h, f, z in ((960, 540, 690.0, 0.7), (320, 240, 230.0, 0.7)):
+        K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
+        T = make_T(np.eye(3), [-(x0 + x1) / 2, -(y0 + y1) / 2, z])
+        view = render_view(img, S, K, T, w, h, rng, supersample=4)
+        truth = project_points(K, transform_points(T, spec.object_points()))
+        fast = detect_board(view, spec, "sb")
+        slow = detect_board(view, spec, "sb-exhaustive")
+        assert fast is not None and slow is not None
+        e_fast = np.sqrt(np.mean(np.sum((fast.image_points - truth) ** 2, axis=1)))
+        e_slow = np.sqrt(np.mean(np.sum((slow.image_points - truth) ** 2, axis=1)))
+        assert e_fast < 0.15 and e_fast < 1.5 * e_slow + 0.02, (w, e_fast, e_slow)
+    with pytest.raises(BoardError, match="sb, sb-exhaustive, classic"):
+        detect_board(view, spec, "fast")
