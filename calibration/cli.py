@@ -82,8 +82,9 @@ def add_recording_arguments(p: argparse.ArgumentParser, need_board: bool = True)
             "--detector",
             choices=["sb", "sb-exhaustive", "classic"],
             default="sb",
-            help="chessboard detector (default: sb, the fast path: coarse detection at half width, "
-            "sub-pixel refinement at full resolution, the exhaustive detector where that fails)",
+            help="chessboard detector (default: sb, the fast path: coarse detection at 480 px wide, "
+            "sub-pixel refinement at full resolution; sb-exhaustive: OpenCV's exhaustive SB detector, "
+            "slower, finds a few more blurred frames)",
         )
     g.add_argument("--mocap", help="MoCap log: Motive CSV, Vicon CSV, TUM/CSV, or a bag")
     g.add_argument("--mocap-format", default="auto", choices=["auto", "motive", "vicon", "tum", "csv", "bag"])
