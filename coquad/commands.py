@@ -75,6 +75,12 @@ def _validate(args: argparse.Namespace) -> int:
                     if miss or rep.missing_transforms
                     else ""
                 )
+                + (
+                    f"; {len(rep.unregistered_agents)} agent(s) with under 3 registered frames "
+                    f"(scored as failed registrations): {', '.join(rep.unregistered_agents)}"
+                    if rep.unregistered_agents
+                    else ""
+                )
             )
             return 0
         print(f"FAILED: {len(rep.problems)} problem(s)", file=sys.stderr)

@@ -34,6 +34,7 @@ from coquad.geometry import GeometryError, Sim3, umeyama_alignment
 from coquad.io import IOFormatError, atomic_directory, atomic_write_text, dumps_json, rle_to_coco
 from coquad.metrics import (
     ACC50_IOU_THRESHOLD,
+    fill_unregistered,
     joint_ate,
     macc,
     miou,
@@ -97,6 +98,9 @@ class SceneRegistration:
     ate_num_poses: int
     frames_without_pose: int
     note: str = ""
+    #: the ATE over the registered frames only (= ate_rmse when all are; rgb track §1.5.1)
+    ate_rmse_registered: float = float("nan")
+    registered_fraction: dict[str, float] = field(default_factory=dict)  # agent → fraction of frames
 
 
 def _nan_to_none(x: float) -> float | None:
@@ -244,18 +248,31 @@ class Evaluator:
         rgb_track = self.sub.method.track == "rgb" and ss is not None
         where = f"submission.json: scenes.{key}"
         local, world, T_est, missing, unfit = {}, {}, {}, {}, {}
+        registered: dict[str, np.ndarray] = {}  # rgb track: which frames have a submitted pose
         frames_without_pose = 0
         S_W_L_truth = dict(truth.S_W_L)
         for a in sc.agents:
-            W = ann.world_poses(a, sc.info.agents[a].num_frames).positions
+            n_frames = sc.info.agents[a].num_frames
+            W = ann.world_poses(a, n_frames).positions
             if rgb_track:
-                tr = read_trajectory(self.sub, ss, a, f"{where}.registration.trajectories.{a}")
-                fi, pi = associate(tr, sc.timestamps(a), f"{where}.registration.trajectories.{a}")
-                frames_without_pose += sc.info.agents[a].num_frames - len(fi)
-                local[a], world[a] = tr.positions[pi], W[fi]
+                tw = f"{where}.registration.trajectories.{a}"
+                tr = read_trajectory(self.sub, ss, a, tw)
+                reg = np.zeros(n_frames, bool)
+                pos = np.zeros((n_frames, 3))
+                if tr is not None:
+                    fi, pi = associate(tr, sc.timestamps(a), tw)
+                    reg[fi] = True
+                    pos[fi] = tr.positions[pi]
+                frames_without_pose += n_frames - int(reg.sum())
+                registered[a] = reg
+                # every frame counts in the ATE: one without a pose holds the nearest registered
+                # one's (docs/METRICS.md §1.5.1)
+                local[a], world[a] = fill_unregistered(sc.timestamps(a), reg, pos), W
                 # the truth for this estimate's frames: its own local frame fitted onto the world
                 try:
-                    S_W_L_truth[a] = umeyama_alignment(local[a], world[a], with_scale=True)
+                    if reg.sum() < 3:
+                        raise GeometryError(f"{int(reg.sum())} registered frame(s), at least 3 are needed")
+                    S_W_L_truth[a] = umeyama_alignment(pos[reg], W[reg], with_scale=True)
                 except GeometryError as e:
                     unfit[a] = f"agent {a}'s trajectory cannot be fitted to the truth: {e}"
             else:
@@ -269,13 +286,17 @@ class Evaluator:
         per_agent = []
         for a in T_est:
             why = unfit.get("A") or unfit.get(a)
-            if why:  # no truth to compare with: every registration metric of this agent undefined
+            if why:
+                # no truth to compare with. In the rgb track that is a registration failure of the
+                # method (too few frames registered): scored as the worst rotation and direction,
+                # so that failing never improves a mean (§1.5.1); scale and the diagnostic undefined
                 nan = float("nan")
-                undefined = dict.fromkeys(("rot_deg", "tdir_deg", "scale_err", "registration_induced_rmse"), why)
-                per_agent.append(RegistrationRecord(key, a, nan, nan, nan, nan, missing[a], undefined))
+                undefined = dict.fromkeys(("scale_err", "registration_induced_rmse"), why)
+                per_agent.append(RegistrationRecord(key, a, 180.0, 180.0, nan, nan, missing[a], undefined))
                 continue
             T_gt = S_W_L_truth["A"].inverse() @ S_W_L_truth[a]
             e = registration_errors(T_est[a], T_gt)
+            ca = local[a][registered[a]] if rgb_track else local[a]
             per_agent.append(
                 RegistrationRecord(
                     key,
@@ -283,20 +304,22 @@ class Evaluator:
                     e.rot_deg,
                     e.tdir_deg,
                     e.scale_err,
-                    registration_induced_rmse(local[a], T_est[a], T_gt),
+                    registration_induced_rmse(ca, T_est[a], T_gt),
                     missing[a],
                     e.undefined(),
                 )
             )
         note = ""
+        ate_reg = float("nan")
         try:
-            ate = joint_ate(local, world, T_est)
-            ate_rmse, n = ate.rmse, ate.num_poses
+            ate = joint_ate(local, world, T_est, registered if rgb_track else None)
+            ate_rmse, n, ate_reg = ate.rmse, ate.num_poses, ate.rmse_registered
         except GeometryError as e:
             ate_rmse, n, note = float("nan"), 0, f"ATE undefined: {e}"
         if not math.isfinite(ate_rmse) and not note:
             note = "ATE undefined: not finite"
-        return SceneRegistration(key, per_agent, ate_rmse, n, frames_without_pose, note)
+        fractions = {a: float(registered[a].mean()) for a in sc.agents} if rgb_track else dict.fromkeys(sc.agents, 1.0)
+        return SceneRegistration(key, per_agent, ate_rmse, n, frames_without_pose, note, ate_reg, fractions)
 
     def _evaluate_referring(self, key: str) -> list[QueryRecord]:
         from pycocotools import mask as mask_utils
@@ -462,6 +485,8 @@ class Evaluator:
             "ate_rmse": _nan_to_none(reg.ate_rmse),
             "ate_num_poses": reg.ate_num_poses,
             "frames_without_pose": reg.frames_without_pose,
+            "ate_rmse_registered": _nan_to_none(reg.ate_rmse_registered),
+            "registered_fraction": _mean(reg.registered_fraction.values()),
             "missing": any(p.missing for p in reg.per_agent),
             "per_agent": {
                 p.agent: {
@@ -469,6 +494,7 @@ class Evaluator:
                     "tdir_deg": _nan_to_none(p.tdir_deg),
                     "scale_err": _nan_to_none(p.scale_err),
                     "registration_induced_rmse": _nan_to_none(p.induced_rmse),
+                    "registered_fraction": reg.registered_fraction.get(p.agent),
                     "missing": p.missing,
                     **({"undefined": dict(p.undefined)} if p.undefined else {}),
                 }
@@ -481,7 +507,7 @@ class Evaluator:
     @staticmethod
     def _split_summary(keys: list[str], by_scene: dict, groups: dict) -> dict:
         reg = {}
-        for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse"):
+        for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse", "ate_rmse_registered", "registered_fraction"):
             vals = [by_scene[k]["registration"][m] for k in keys]
             reg[m] = {"mean": _mean(vals), "median": _median(vals), "num_undefined": sum(v is None for v in vals)}
         ref: dict[str, dict] = {}

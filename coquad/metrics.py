@@ -73,35 +73,73 @@ class ATEResult:
     alignment: Sim3  # estimate → truth
     num_poses: int
     errors: np.ndarray  # per-pose ‖s R p + t − q‖
+    #: RMSE over the registered poses only (= rmse when every pose is registered: evo's value)
+    rmse_registered: float = float("nan")
+    num_registered: int = 0
 
 
-def aligned_ate(est_positions: np.ndarray, ref_positions: np.ndarray) -> ATEResult:
+def aligned_ate(est_positions: np.ndarray, ref_positions: np.ndarray, fit: np.ndarray | None = None) -> ATEResult:
     """Aligned ATE RMSE: one Umeyama Sim(3) of the estimate onto the truth, then the RMSE.
 
     `sqrt(mean ‖s R p_i + t − q_i‖²)` over all poses, estimate → reference, with scale — evo's
-    `-a -s` (docs/METRICS.md §1.5).
+    `-a -s` (docs/METRICS.md §1.5). With `fit` (bool per pose) the alignment is fitted on those
+    poses only and the RMSE taken over all (the rgb track's unregistered frames, §1.5.1).
     """
-    S = umeyama_alignment(est_positions, ref_positions, with_scale=True)
-    e = np.linalg.norm(S.apply(est_positions) - np.asarray(ref_positions, dtype=np.float64), axis=1)
-    return ATEResult(float(np.sqrt(np.mean(e * e))), S, int(e.size), e)
+    est = np.asarray(est_positions, dtype=np.float64)
+    ref = np.asarray(ref_positions, dtype=np.float64)
+    fit = np.ones(len(est), bool) if fit is None else np.asarray(fit, bool)
+    S = umeyama_alignment(est[fit], ref[fit], with_scale=True)
+    e = np.linalg.norm(S.apply(est) - ref, axis=1)
+    return ATEResult(
+        float(np.sqrt(np.mean(e * e))), S, int(e.size), e, float(np.sqrt(np.mean(e[fit] ** 2))), int(fit.sum())
+    )
+
+
+def fill_unregistered(stamps: np.ndarray, registered: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Positions for every frame (docs/METRICS.md §1.5.1): a frame without a pose takes the position
+    of its agent's registered frame nearest in time (the earlier on a tie), as a tracker that
+    holds its last estimate would; `positions` (n, 3) holds valid rows where `registered`."""
+    stamps = np.asarray(stamps, dtype=np.float64)
+    reg = np.flatnonzero(registered)
+    out = np.array(positions, dtype=np.float64, copy=True)
+    if not len(reg) or len(reg) == len(stamps):
+        return out
+    t = stamps[reg]
+    j = np.searchsorted(t, stamps)  # first registered frame at or after each stamp
+    lo, hi = np.clip(j - 1, 0, len(t) - 1), np.clip(j, 0, len(t) - 1)
+    k = np.where(np.abs(stamps - t[lo]) <= np.abs(t[hi] - stamps), lo, hi)
+    miss = ~np.asarray(registered, bool)
+    out[miss] = out[reg[k[miss]]]
+    return out
 
 
 def joint_ate(
     centres_local: dict[str, np.ndarray],
     centres_world: dict[str, np.ndarray],
     T_to_A: dict[str, Sim3],
+    registered: dict[str, np.ndarray] | None = None,
 ) -> ATEResult:
     """ATE of the cooperative trajectory (docs/METRICS.md §1.5): A's centres in L_A plus every other agent's
     centres mapped into L_A by its estimated `T_<X>_to_A`, aligned jointly onto the world truth.
 
-    Aligning B alone would absorb the registration error entirely (docs/METRICS.md §1.5).
+    Aligning B alone would absorb the registration error entirely (docs/METRICS.md §1.5). With
+    `registered` (agent → bool per centre; the rgb track) the alignment is fitted on the
+    registered centres and the RMSE taken over all; the unregistered ones are already filled
+    (`fill_unregistered`), except those of an agent with no registered frame at all, which are
+    put at the centroid of every registered estimated centre (§1.5.1).
     """
-    est, ref = [], []
+    est, ref, fit = [], [], []
     for a in sorted(centres_local):
         p = np.asarray(centres_local[a], dtype=np.float64)
         est.append(p if a == "A" else T_to_A[a].apply(p))
         ref.append(np.asarray(centres_world[a], dtype=np.float64))
-    return aligned_ate(np.concatenate(est), np.concatenate(ref))
+        fit.append(np.ones(len(p), bool) if registered is None else np.asarray(registered[a], bool))
+    est_all, fit_all = np.concatenate(est), np.concatenate(fit)
+    if fit_all.any():
+        for k, f in enumerate(fit):
+            if not f.any():
+                est[k] = np.broadcast_to(est_all[fit_all].mean(axis=0), est[k].shape)
+    return aligned_ate(np.concatenate(est), np.concatenate(ref), fit_all)
 
 
 def registration_induced_rmse(centres_B: np.ndarray, T_est: Sim3, T_gt: Sim3) -> float:

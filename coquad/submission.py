@@ -368,6 +368,8 @@ class ValidationReport:
     problems: list[str] = field(default_factory=list)
     missing_predictions: dict[str, int] = field(default_factory=dict)  # setting → count
     missing_transforms: list[str] = field(default_factory=list)
+    #: rgb track: agents with fewer than 3 usable poses (no trajectory, or too few / collinear)
+    unregistered_agents: list[str] = field(default_factory=list)
     num_masks: int = 0
 
     @property
@@ -418,13 +420,19 @@ def validate_submission(
             try:
                 tr = read_trajectory(sub, ss, a, tw)
                 _, pose_idx = associate(tr, sc.timestamps(a), tw)
-                check_trajectory_fit(tr, pose_idx, tw)
             except (SubmissionError, DatasetError) as e:
                 rep.problems.append(str(e))
+                continue
+            try:
+                check_trajectory_fit(tr, pose_idx, tw)
+            except SubmissionError as e:
+                # a method that registered too few frames has failed on that agent: a result,
+                # scored as such (docs/METRICS.md §1.5.1), not a malformed submission
+                rep.unregistered_agents.append(f"{key}:{a} ({e})")
         if sub.method.track == "rgb":
             for a in sc.agents:
                 if a not in ss.trajectories:
-                    rep.problems.append(f"{w}.registration.trajectories.{a}: required in the rgb track")
+                    rep.unregistered_agents.append(f"{key}:{a} (no trajectory: no frame registered)")
         qids = {q.query_id for q in sc.queries()}
         size = (sc.info.height, sc.info.width)
         settings = _settings(sc)

@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 REPRODUCED = "reproduced with coquad"
 SETTING, MASK = "fused", "amodal"  # the official headline numbers (results.json `official`)
 REG_METRICS = [("rot_deg", "Rot."), ("tdir_deg", "T-dir"), ("ate_rmse", "ATE")]
+#: The rgb track adds the scale error and the fraction of frames registered (docs/METRICS.md §1.5.1).
+RGB_REG_METRICS = [*REG_METRICS, ("scale_err", "Scale"), ("registered_fraction", "Reg.")]
 SPLIT_NAMES = {"sim": "Simulation", "real": "Real-world"}
 BREAKDOWN = [
     ("kind", "local", "Local"),
@@ -157,6 +159,12 @@ class Result:
         """The sensor condition it was scored on (results.json `sensor_condition`)."""
         return sensor_condition(self.data)
 
+    @property
+    def track(self) -> str:
+        """The submission's track (`rgbd-posed` or `rgb`): rows of different tracks never share
+        a table (docs/FORMAT.md §11.2)."""
+        return str((self.data.get("method") or {}).get("track") or "rgbd-posed")
+
     def headline(self) -> float:
         vals = [_get(self.split(s), "referring", SETTING, MASK, "mIoU") for s in self.splits()]
         vals = [v for v in vals if v is not None]
@@ -199,16 +207,16 @@ def load_results(paths: list[str]) -> list[Result]:
     # and the robustness table pairs a method's rows across conditions by its name
     seen: dict[tuple, int] = {}
     for r in out:
-        seen[(r.name, r.condition)] = seen.get((r.name, r.condition), 0) + 1
+        seen[(r.name, r.condition, r.track)] = seen.get((r.name, r.condition, r.track), 0) + 1
     for r in out:  # same method name twice: tell them apart by their folder
-        if seen[(r.name, r.condition)] > 1:
+        if seen[(r.name, r.condition, r.track)] > 1:
             r.name = f"{r.name} [{Path(r.path).parent.name}]"
     counts: dict[tuple, int] = {}
     for r in out:
-        counts[(r.name, r.condition)] = counts.get((r.name, r.condition), 0) + 1
+        counts[(r.name, r.condition, r.track)] = counts.get((r.name, r.condition, r.track), 0) + 1
     numbered: dict[tuple, int] = {}
     for r in out:  # the same folder name too: a table row needs a unique label
-        k = (r.name, r.condition)
+        k = (r.name, r.condition, r.track)
         if counts[k] > 1:
             numbered[k] = numbered.get(k, 0) + 1
             r.name = f"{r.name} ({numbered[k]})"
@@ -234,21 +242,21 @@ def _rcell(idx, key):
 # ------------------------------------------------------------------ builders
 
 
-def registration_table(results: list[Result], reported: list[dict] | None) -> Table:
+def registration_table(results: list[Result], reported: list[dict] | None, metrics=REG_METRICS) -> Table:
     splits = []
     if reported:
         splits += [r["split"] for r in reported if r["table"] == "1"]
     for res in results:
         splits += res.splits()
     splits = list(dict.fromkeys(splits))
-    cols = [Column(f"{lab}", SPLIT_NAMES.get(s, s), True) for s in splits for _, lab in REG_METRICS]
+    cols = [Column(f"{lab}", SPLIT_NAMES.get(s, s), k != "registered_fraction") for s in splits for k, lab in metrics]
     sections = []
     if reported:
         idx, order = _reported_index(reported)
         sec = Section("reported in the CoRef-GS paper, Table 1")
         for m in order.get("1", []):
             sec.rows.append(
-                Row([m, sec.source], [_rcell(idx, ("1", s, m, "mean", k)) for s in splits for k, _ in REG_METRICS])
+                Row([m, sec.source], [_rcell(idx, ("1", s, m, "mean", k)) for s in splits for k, _ in metrics])
             )
         sections.append(sec)
     if results:
@@ -257,7 +265,7 @@ def registration_table(results: list[Result], reported: list[dict] | None) -> Ta
             sec.rows.append(
                 Row(
                     [res.name, REPRODUCED],
-                    [Cell(_get(res.split(s), "registration", k, "mean"), 3) for s in splits for k, _ in REG_METRICS],
+                    [Cell(_get(res.split(s), "registration", k, "mean"), 3) for s in splits for k, _ in metrics],
                 )
             )
         sections.append(sec)
@@ -265,7 +273,12 @@ def registration_table(results: list[Result], reported: list[dict] | None) -> Ta
         "registration",
         "Gaussian map registration",
         "Rot. and T-dir in degrees, ATE RMSE (paper: scene units; coquad: metres); "
-        "mean over the split's scenes; lower is better. Best per column in bold, "
+        + (
+            "Scale = |log(s_e/s_g)|, Reg. = fraction of frames registered (higher is better); "
+            if metrics is not REG_METRICS
+            else ""
+        )
+        + "mean over the split's scenes; lower is better. Best per column in bold, "
         "within published and within reproduced rows separately.",
         ["Method", "Source"],
         cols,
@@ -480,9 +493,9 @@ def ablation_tables(reported: list[dict]) -> list[Table]:
     return out
 
 
-def _condition_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
+def _condition_tables(results: list[Result], reported: list[dict] | None, track: str = "rgbd-posed") -> list[Table]:
     tables = [
-        registration_table(results, reported),
+        registration_table(results, reported, RGB_REG_METRICS if track == "rgb" else REG_METRICS),
         *referring_tables(results, reported),
         cooperation_table(results, reported),
     ]
@@ -566,20 +579,41 @@ def robustness_table(groups: dict[str, list[Result]]) -> Table:
 def build_tables(results: list[Result], reported: list[dict] | None) -> list[Table]:
     """All tables for the given inputs, in the paper's order; empty tables are left out.
 
-    Results of different sensor conditions never share a table: each condition gets its own set
-    (keys and titles name the condition; the published numbers go with `ideal`), followed by the
-    robustness table that sets them side by side."""
+    Results of different tracks never share a table: the rgbd-posed results' tables come first,
+    then the rgb track's, whose keys and titles say so (the published numbers go with rgbd-posed,
+    the paper's registration setting being compared on given maps). Within a track, results of
+    different sensor conditions never share a table either (`_track_tables`)."""
+    tracks: dict[str, list[Result]] = {}
+    for r in sorted(results, key=lambda r: r.track != "rgbd-posed"):
+        tracks.setdefault(r.track, []).append(r)
+    if not tracks:
+        return _track_tables([], reported)
+    out = []
+    for track, rs in tracks.items():
+        part = _track_tables(rs, reported if track == "rgbd-posed" else None, track)
+        if track != "rgbd-posed":
+            for t in part:
+                t.key += f"-{_slug(track)}-track"
+                t.title += f" ({track} track)"
+        out += part
+    return out
+
+
+def _track_tables(results: list[Result], reported: list[dict] | None, track: str = "rgbd-posed") -> list[Table]:
+    """The tables of one track: each sensor condition its own set (keys and titles name the
+    condition; the published numbers go with `ideal`), then the robustness table that sets
+    them side by side."""
     groups = conditions_of(results)
     if len(groups) <= 1:
         cond = next(iter(groups), "ideal")
-        tables = _condition_tables(results, reported)
+        tables = _condition_tables(results, reported, track)
         if cond != "ideal":
             for t in tables:
                 t.title += f" (sensor {cond})"
     else:
         tables = []
         for cond, rs in groups.items():
-            part = _condition_tables(rs, reported if cond == "ideal" else None)
+            part = _condition_tables(rs, reported if cond == "ideal" else None, track)
             for t in part:
                 t.key += f"-{_slug(cond)}"
                 t.title += f" (sensor {cond})"

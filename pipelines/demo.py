@@ -101,6 +101,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
 
     done: list[str] = []
     skipped: list[str] = []
+    rgb_subs: dict[str, Path] = {}
     on_sim = is_available("mujoco")
     with_method = on_sim and is_available("torch")
 
@@ -152,6 +153,12 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
             "(CoRef-GS's maps and candidates, no relation reasoning)"
         )
         subs.update(_run_methods(data, tmp / "submissions", fast, say))
+        say(
+            "      rgb track (images only): local SfM per robot (pycolmap; the identity row), then "
+            "CoRef-GS on the SfM poses and points with the scale estimated"
+        )
+        rgb_subs = _run_rgb_track(data, tmp / "submissions", fast, say)
+        subs.update(rgb_subs)
     elif on_sim:
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
     done.append(f"submissions  {tmp / 'submissions'}")
@@ -192,7 +199,9 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     from pipelines.report import write_report
 
     key = Dataset(data).scene_keys[0]
-    report = write_report(tmp / "report.html", data, key, subs, results, tmp / "leaderboard.html")
+    # the report draws trajectories in A's local frame: the rgb track's frames are the methods' own
+    rgbd_subs = {k: v for k, v in subs.items() if k not in rgb_subs}
+    report = write_report(tmp / "report.html", data, key, rgbd_subs, results, tmp / "leaderboard.html")
     done.insert(0, f"REPORT       {report}  (open in a browser)")
     return results, [shown(d) for d in done], skipped
 
@@ -221,6 +230,24 @@ def _run_methods(data: Path, root: Path, fast: bool, say) -> dict[str, Path]:
     ):
         subs[label] = run_baseline(name, str(data), str(root / _slug(label)), **kw).path
     return subs
+
+
+def _run_rgb_track(data: Path, root: Path, fast: bool, say) -> dict[str, Path]:
+    """The rgb track on `data`: `coquad run sfm` (scored as the identity) and CoRef-GS from it."""
+    from methods.corefgs.run import RunConfig
+    from methods.corefgs.run import main as corefgs
+    from methods.sfm.run import main as sfm
+
+    sub_sfm = root / "SfM_rgb"
+    run = sfm(str(data), str(sub_sfm), conf="fast" if fast else "default", progress=True)
+    say("      " + run.summary())
+    sub = root / "CoRef-GS_rgb"
+    cfg = RunConfig(
+        stage="full", mapping="default", refine="fast", referring="fast" if fast else "default", track="rgb",
+        sfm=str(sub_sfm),
+    )  # fmt: skip
+    say("      " + corefgs(str(data), str(sub), None, cfg, progress=True).summary())
+    return {"SfM identity (rgb)": sub_sfm, "CoRef-GS (rgb)": sub}
 
 
 def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) -> list[str]:
@@ -274,6 +301,8 @@ def comparison(results: dict[str, dict]) -> str:
         return "—" if x is None else f"{x:.3f}"
 
     for name, res in results.items():
+        if res.get("method", {}).get("track", "rgbd-posed") != "rgbd-posed" and "rgb" not in name:
+            name = f"{name} [{res['method']['track']}]"
         for split, sp in res["splits"].items():
             r = sp["registration"]
             f = sp["referring"].get("fused", {}).get("amodal", {})

@@ -128,3 +128,17 @@ def sim_root(tmp_path_factory) -> Path:
     generate_scene(root, SceneDef("sim", "S1", "living", 1000), SMALL_SIM, progress=False)
     write_manifest(root)
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_root(tmp_path_factory) -> Path:
+    """sim/S1 at 320×240, 40 frames per robot (kinematic walk): SIFT still finds cross-agent pairs."""
+    from coquad.dataset import write_manifest
+    from sim_scenes.generate import GenerateConfig, generate_scene
+    from sim_scenes.splits import SceneDef
+
+    root = tmp_path_factory.mktemp("tiny") / "data"
+    cfg = GenerateConfig(frames=40, query_views=2, width=320, height=240, motion="kinematic", shadows=False)
+    generate_scene(root, SceneDef("sim", "S1", "living", 1000), cfg, progress=False)
+    write_manifest(root)
+    return root

@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 from conftest import run_cli
 
@@ -62,6 +63,15 @@ def test_demo_runs_every_stage_end_to_end(tmp_path):
     assert d435["scenes"]["sim/S1"]["registration"]["rot_deg"] < 5.0
     board = (tmp_path / "demo" / "leaderboard.md").read_text()
     assert "Robustness to the sensor: ideal vs d435i" in board
+    # the rgb track: SfM and CoRef-GS on it, scored, in tables of their own
+    sfm = json.loads((tmp_path / "demo" / "submissions" / "SfM_rgb" / "sfm_stats.json").read_text())["sim/S1"]
+    for name in ("SfM identity (rgb)", "CoRef-GS (rgb)"):
+        res = json.loads((tmp_path / "demo" / "results" / name / "results.json").read_text())
+        assert res["method"]["track"] == "rgb"
+        assert res["scenes"]["sim/S1"]["registration"]["registered_fraction"] == pytest.approx(
+            np.mean([sfm[a]["registered_fraction"] for a in "AB"])
+        )
+    assert "(rgb track)" in board
     assert (tmp_path / "demo" / "sensor_contact_sheet.png").stat().st_size > 10_000
     # it refuses to delete a folder that is not its own
     other = tmp_path / "mine"

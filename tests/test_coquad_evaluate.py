@@ -156,13 +156,17 @@ def test_rgb_track_uses_submitted_trajectories(toy_root, tmp_path):
         assert s["registration"]["ate_rmse"] > 1e-3
 
 
-def test_rgb_track_requires_trajectories(toy_root, tmp_path):
+def test_rgb_track_missing_trajectory_is_a_failed_registration(toy_root, tmp_path):
     sub = _rgb_track_submission(toy_root, tmp_path / "s")
     obj = json.loads((sub / "submission.json").read_text())
     del obj["scenes"]["sim/T0"]["registration"]["trajectories"]["B"]
     (sub / "submission.json").write_text(json.dumps(obj))
-    r = run_cli("evaluate", "--data", toy_root, "--submission", sub, "--out", tmp_path / "r", "--quiet")
-    assert r.returncode == 2 and "required in the rgb track" in r.stderr
+    r = run_cli("validate-submission", "--data", toy_root, sub)
+    assert r.returncode == 0 and "sim/T0:B (no trajectory" in r.stdout
+    res = evaluate(toy_root, sub, tmp_path / "r")
+    reg = res["scenes"]["sim/T0"]["registration"]
+    assert reg["rot_deg"] == 180.0 and reg["per_agent"]["B"]["registered_fraction"] == 0.0
+    assert res["scenes"]["sim/T1"]["registration"]["rot_deg"] < 1e-4
 
 
 def test_scenes_filter_and_unknown_scene(toy_root, tmp_path):

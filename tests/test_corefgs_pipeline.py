@@ -17,20 +17,6 @@ if not is_available("mujoco"):
 pytest.importorskip("torch")
 
 
-@pytest.fixture(scope="module")
-def tiny_root(tmp_path_factory):
-    """sim/S1 at 320×240, 40 frames per robot (kinematic walk): SIFT still finds cross-agent pairs."""
-    from coquad.dataset import write_manifest
-    from sim_scenes.generate import GenerateConfig, generate_scene
-    from sim_scenes.splits import SceneDef
-
-    root = tmp_path_factory.mktemp("tiny") / "data"
-    cfg = GenerateConfig(frames=40, query_views=2, width=320, height=240, motion="kinematic", shadows=False)
-    generate_scene(root, SceneDef("sim", "S1", "living", 1000), cfg, progress=False)
-    write_manifest(root)
-    return root
-
-
 def _errors(S, gt):
     return rotation_angle_deg(S.R, gt.R), direction_angle_deg(S.t, gt.t)
 

@@ -378,3 +378,51 @@ def test_malformed_mask_files_are_one_line(toy_root, tmp_path, capsys):
     assert len(err) == 4 and all(e.startswith("coquad adapt: error:") for e in err)
     assert "not a readable image" in err[0] and "H×W×1" in err[1] and "no LangSplat mask files" in err[2]
     assert not any((tmp_path / f"s{i}").exists() for i in range(1, 5))
+
+
+# --------------------------------------------------------------------------- the rgb track
+
+
+def test_reggs_rgb_track_submits_its_own_poses(toy_root, tmp_path):
+    """`--track rgb`: RegGS's poses are the trajectories (A's every second frame, so half of A
+    registered), T the identity; no poses.txt is read, and the evaluator finds the truth."""
+    G = Sim3(0.37, random_rotation(np.random.default_rng(5)), [0.5, -1.0, 2.0])
+    native = _reggs_output(toy_root, tmp_path / "r", G)
+    assert _adapt("reggs", native, "--track", "rgb", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s") == 0
+    with load_submission(tmp_path / "s") as sub:
+        assert sub.method.track == "rgb" and set(sub.scenes[KEY].trajectories) == {"A", "B"}
+    reg = _reg(toy_root, tmp_path / "s")
+    assert reg["rot_deg"] < 1e-3 and reg["scale_err"] < 1e-5 and reg["ate_rmse_registered"] < 1e-4
+    assert reg["per_agent"]["B"]["registered_fraction"] == 1.0
+    n = Dataset(toy_root).scene(KEY).info.agents["A"].num_frames
+    assert reg["registered_fraction"] == pytest.approx((len(range(0, n, 2)) / n + 1) / 2)
+
+
+def test_photoreg_rgb_track_on_sfm_frames(toy_root, tmp_path):
+    """`--sfm SUB`: PhotoReg's two maps live in the agents' SfM frames M_A, M_B (arbitrary
+    similarities of the local frames); the submission carries SUB's trajectories and the
+    transform between those frames."""
+    from coquad.io import write_tum
+
+    rng = np.random.default_rng(6)
+    sc = Dataset(toy_root).scene(KEY)
+    M = {a: Sim3(float(rng.uniform(0.3, 3)), random_rotation(rng), rng.normal(size=3)) for a in "AB"}
+    for a in "AB":
+        loc = sc.poses(a)
+        tr = type(loc).from_poses(loc.stamps, [M[a].apply_to_pose(loc.pose(i)) for i in range(len(loc))])
+        write_tum(tmp_path / "sfm" / "trajectories" / KEY / f"{a}.txt", tr)
+    T_M = M["A"] @ _truth(toy_root) @ M["B"].inverse()  # M_B → M_A
+    g1, g2 = rng.normal(size=(300, 3)) * 2, rng.normal(size=(200, 3)) * 2  # means in M_A, M_B
+    S1 = Sim3(1.0, random_rotation(rng), rng.normal(size=3))
+    _checkpoint(g1, tmp_path / "c1.pth", 30000)
+    _checkpoint(g2, tmp_path / "c2.pth", 30000)
+    _checkpoint(np.concatenate([S1.apply(g1), (S1 @ T_M).apply(g2)]), tmp_path / "gnew.pth", 10000)
+    args = ["photoreg", tmp_path / "gnew.pth", "--source1", tmp_path / "c1.pth", "--source2", tmp_path / "c2.pth"]
+    assert _adapt(*args, "--sfm", tmp_path / "sfm", "--data", toy_root, "--scene", KEY, "--out", tmp_path / "s") == 0
+    with load_submission(tmp_path / "s") as sub:
+        assert sub.method.track == "rgb"
+        T = Sim3.from_json(sub.scenes[KEY].transforms["B"])
+    # the checkpoints' Adam step moved every mean by ~1e-3: a few mm at this scale of ~4
+    assert np.allclose(T.matrix(), T_M.matrix(), atol=0.02)
+    reg = _reg(toy_root, tmp_path / "s")
+    assert reg["rot_deg"] < 0.01 and reg["scale_err"] < 1e-4 and reg["tdir_deg"] < 0.2

@@ -389,3 +389,30 @@ def test_conditions_never_share_a_table_and_the_robustness_table_pairs_them(two_
 def test_one_condition_keeps_the_plain_tables(two_results):
     tables = L.build_tables(L.load_results(two_results), None)
     assert not any(t.key == "robustness" or t.key.endswith("-ideal") for t in tables)
+
+
+def test_tracks_never_share_a_table_and_the_rgb_track_shows_scale_and_registration(two_results, tmp_path):
+    """An rgb-track result gets its own tables (keys and titles say the track), with the scale
+    error and the registered fraction; the rgbd-posed rows keep theirs, with the published rows."""
+    rgb = []
+    for p in two_results:
+        with open(p) as f:
+            d = json.load(f)
+        d["method"]["track"] = "rgb"
+        d["splits"]["sim"]["registration"]["scale_err"] = {"mean": 0.02, "median": 0.02, "num_undefined": 0}
+        d["splits"]["sim"]["registration"]["registered_fraction"] = {"mean": 0.9, "median": 0.9, "num_undefined": 0}
+        q = tmp_path / "rgb" / d["method"]["name"] / "results.json"
+        q.parent.mkdir(parents=True)
+        q.write_text(json.dumps(d))
+        rgb.append(str(q))
+    tables = L.build_tables(L.load_results(two_results + rgb), L.load_reported())
+    reg = _table(tables, "registration")
+    reg_rgb = _table(tables, "registration-rgb-track")
+    assert "rgb track" in reg_rgb.title and "rgb track" not in reg.title
+    assert [c.name for c in reg_rgb.columns] == ["Rot.", "T-dir", "ATE", "Scale", "Reg."]
+    assert not reg_rgb.columns[-1].lower_better and reg_rgb.columns[0].lower_better
+    good = next(r for sec in reg_rgb.sections for r in sec.rows if r.labels[0] == "good")
+    assert good.cells[3].value == pytest.approx(0.02) and good.cells[4].value == pytest.approx(0.9)
+    # the published rows go with rgbd-posed only; each table holds one track's rows
+    assert not any(sec.source != REPRODUCED for t in tables if t.key.endswith("-rgb-track") for sec in t.sections)
+    assert sum(len(sec.rows) for sec in reg.sections if sec.source == REPRODUCED) == 2

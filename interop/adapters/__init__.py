@@ -87,11 +87,23 @@ def adapt(
     check_output(method, native, dataset, out, merge, **options)
     scene = Dataset(dataset).scene(scene_key)
     res = ad.read(Path(native), scene, **options)
+    if merge and res.track != "rgbd-posed":
+        from coquad.submission import read_submission_json
+
+        old = read_submission_json(out) if Path(out).is_dir() else None
+        if old is not None and old.get("method", {}).get("track", "rgbd-posed") != res.track:
+            raise AdapterError(
+                f"--merge: {out} is a {old['method'].get('track', 'rgbd-posed')} submission, this is {res.track}"
+            )
+    from coquad.io import atomic_write_text
+
+    for rel, text in res.files.items():  # the trajectories first: the submission names them
+        atomic_write_text(Path(out) / rel, text)
     info = {
         "name": ad.name,
         "version": f"coquad-adapt {__version__}",
         "url": "",
-        "track": "rgbd-posed",
+        "track": res.track,
         "inputs": res.inputs,
     }
     path = write_submission(out, info, {scene.key: res.body}, merge=merge)

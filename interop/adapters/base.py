@@ -23,6 +23,8 @@ class AdapterOutput:
     body: dict[str, Any]  # {"registration": {...}} or {"referring": {setting: {query_id: RLE}}}
     inputs: list[str]  # the submission's method.inputs
     lines: list[str] = field(default_factory=list)  # what the command prints (matches, transforms)
+    track: str = "rgbd-posed"  # the submission's track
+    files: dict[str, str] = field(default_factory=dict)  # path in the submission → text (trajectories)
 
 
 @dataclass(frozen=True)

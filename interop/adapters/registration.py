@@ -89,7 +89,7 @@ def reggs_transforms(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scen
     return {a: S["A"] @ S[a].inverse() for a in scene.agents if a != "A"}
 
 
-def load_reggs(native: Path, frames_path: Path | None, scene: Scene) -> tuple[dict[str, Sim3], dict]:
+def _reggs_poses(native: Path, frames_path: Path | None, scene: Scene) -> tuple[np.ndarray, list[tuple[str, int]]]:
     native = Path(native)
     ckpt = native / "estimated_c2w.ckpt" if native.is_dir() else native
     c2w = torch_load(ckpt, "RegGS estimated_c2w.ckpt")
@@ -106,8 +106,13 @@ def load_reggs(native: Path, frames_path: Path | None, scene: Scene) -> tuple[di
     frames = read_frame_list(frames_path, scene)
     if len(frames) != len(c2w):
         raise AdapterError(f"{frames_path}: {len(frames)} frames listed, {ckpt.name} has {len(c2w)} poses")
+    return c2w, frames
+
+
+def load_reggs(native: Path, frames_path: Path | None, scene: Scene) -> tuple[dict[str, Sim3], dict]:
+    c2w, frames = _reggs_poses(native, frames_path, scene)
     T = reggs_transforms(c2w, frames, scene)
-    return T, {"poses": len(c2w), "frames": frames_path.as_posix()}
+    return T, {"poses": len(c2w)}
 
 
 # --------------------------------------------------------------------------- PhotoReg
@@ -182,19 +187,81 @@ def _output(name: str, native: Path, scene: Scene, T: dict[str, Sim3]) -> Adapte
     return AdapterOutput(body, [f"{name} native output ({Path(native).name})"], [line])
 
 
-def read_reggs(native: str | Path, scene: Scene, frames: str | Path | None = None) -> AdapterOutput:
+def reggs_rgb_track(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scene) -> AdapterOutput:
+    """The rgb track from RegGS's own poses (docs/BASELINES.md §2): every agent's trajectory is
+    its rows of `estimated_c2w` (camera centres and orientations in RegGS's one frame, stamped with
+    the frames' times), so `T_<X>_to_A` is the identity; no `poses.txt` is read."""
+    from coquad.geometry import SE3, project_to_so3
+    from coquad.io import Trajectory, format_tum
+
+    files, trajs = {}, {}
+    for a in scene.agents:
+        rows = sorted((i, k) for k, (b, i) in enumerate(frames) if b == a)
+        if len(rows) < 3:
+            raise AdapterError(
+                f"{scene.key}: the frame list has {len(rows)} frame(s) of agent {a}; at least 3 are needed"
+            )
+        st = scene.timestamps(a)
+        poses = [SE3(project_to_so3(c2w[k, :3, :3]), c2w[k, :3, 3]) for _, k in rows]
+        rel = f"trajectories/{scene.key}/{a}.txt"
+        files[rel] = format_tum(
+            Trajectory.from_poses(st[[i for i, _ in rows]], poses), f"RegGS camera-to-world of agent {a}"
+        )
+        trajs[a] = rel
+    body = {
+        "registration": {
+            "trajectories": trajs,
+            **{f"T_{a}_to_A": Sim3.identity().to_json() for a in scene.agents if a != "A"},
+        }
+    }
+    line = f"RegGS → {scene.key}: rgb track, " + ", ".join(
+        f"{a}: {files[trajs[a]].count(chr(10)) - 1} poses" for a in trajs
+    )
+    return AdapterOutput(body, ["RegGS native output (estimated_c2w.ckpt)"], [line], "rgb", files)
+
+
+def read_reggs(
+    native: str | Path, scene: Scene, frames: str | Path | None = None, track: str = "rgbd-posed"
+) -> AdapterOutput:
     """RegGS's `estimated_c2w.ckpt` (folder or file) and its frame list (default
-    NATIVE/coquad_frames.txt) → `T_<X>_to_A`."""
+    NATIVE/coquad_frames.txt) → `T_<X>_to_A` (rgbd-posed: fitted onto each agent's `poses.txt`) or,
+    with `track="rgb"`, RegGS's own trajectories (`reggs_rgb_track`)."""
+    if track == "rgb":
+        c2w, frames_list = _reggs_poses(Path(native), as_path(frames), scene)
+        return reggs_rgb_track(c2w, frames_list, scene)
     T, _ = load_reggs(Path(native), as_path(frames), scene)
     return _output("RegGS", Path(native), scene, T)
 
 
 def read_photoreg(
-    native: str | Path, scene: Scene, source1: str | Path, source2: str | Path, agent1: str = "A", agent2: str = "B"
+    native: str | Path,
+    scene: Scene,
+    source1: str | Path,
+    source2: str | Path,
+    agent1: str = "A",
+    agent2: str = "B",
+    sfm: str | Path | None = None,
 ) -> AdapterOutput:
-    """PhotoReg's `gnew.pth` (or its folder) and the two source checkpoints → `T_<X>_to_A`."""
+    """PhotoReg's `gnew.pth` (or its folder) and the two source checkpoints → `T_<X>_to_A`. With
+    `sfm` (a `coquad run sfm` output whose frames the two maps were trained in: the rgb track),
+    the transform relates those SfM frames and the submission carries their trajectories."""
     T, _ = load_photoreg(Path(native), Path(source1), Path(source2), scene, agent1, agent2)
-    return _output("PhotoReg", Path(native), scene, T)
+    out = _output("PhotoReg", Path(native), scene, T)
+    if sfm is None:
+        return out
+    sub = Path(sfm).parent if Path(sfm).name == "submission.json" else Path(sfm)
+    files, trajs = {}, {}
+    for a in scene.agents:
+        src = sub / "trajectories" / scene.key / f"{a}.txt"
+        if not src.is_file():
+            raise AdapterError(f"{src}: no trajectory of agent {a} (--sfm takes a `coquad run sfm` output)")
+        rel = f"trajectories/{scene.key}/{a}.txt"
+        files[rel] = src.read_text(encoding="utf-8")
+        trajs[a] = rel
+    out.body["registration"]["trajectories"] = trajs
+    out.inputs.append(f"SfM trajectories from {sub.name}")
+    out.track, out.files = "rgb", files
+    return out
 
 
 def _reggs_arguments(p: argparse.ArgumentParser) -> None:
@@ -206,6 +273,13 @@ def _reggs_arguments(p: argparse.ArgumentParser) -> None:
         help="frame list, one 'AGENT FRAME' line per row of estimated_c2w.ckpt "
         "(default: NATIVE_OUTPUT/coquad_frames.txt)",
     )
+    p.add_argument(
+        "--track",
+        choices=("rgbd-posed", "rgb"),
+        default="rgbd-posed",
+        help="rgbd-posed: T fitted onto each agent's poses.txt; rgb: RegGS's own poses as the "
+        "trajectories, T the identity (one RegGS frame)",
+    )
 
 
 def _photoreg_arguments(p: argparse.ArgumentParser) -> None:
@@ -214,6 +288,12 @@ def _photoreg_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source2", required=True, help="the checkpoint given as --start_checkpoint2")
     p.add_argument("--agent1", default="A", help="agent whose map --source1 is (default: A)")
     p.add_argument("--agent2", default="B", help="agent whose map --source2 is (default: B)")
+    p.add_argument(
+        "--sfm",
+        metavar="SUB",
+        help="rgb track: the `coquad run sfm` output whose frames the two maps were trained in "
+        "(its trajectories go into the submission)",
+    )
 
 
 REGISTRATION_ADAPTERS: dict[str, Adapter] = {
@@ -223,7 +303,7 @@ REGISTRATION_ADAPTERS: dict[str, Adapter] = {
         "RegGS: estimated_c2w.ckpt of a joint run over both agents' frames",
         _reggs_arguments,
         read_reggs,
-        ("frames",),
+        ("frames", "track"),
         ("frames",),
     ),
     "photoreg": Adapter(
@@ -232,7 +312,7 @@ REGISTRATION_ADAPTERS: dict[str, Adapter] = {
         "PhotoReg: gnew.pth and the two source checkpoints",
         _photoreg_arguments,
         read_photoreg,
-        ("source1", "source2", "agent1", "agent2"),
-        ("source1", "source2"),
+        ("source1", "source2", "agent1", "agent2", "sfm"),
+        ("source1", "source2", "sfm"),
     ),
 }

@@ -19,7 +19,7 @@ WEIGHTS_DIR = Path(__file__).with_name("weights")
 
 def _run_arguments(p: argparse.ArgumentParser) -> None:
     from methods.corefgs import coarse, mapping, referring, refine
-    from methods.corefgs.run import STAGES
+    from methods.corefgs.run import STAGES, TRACKS
 
     p.add_argument("dataset", help="dataset root (format 1)")
     p.add_argument(
@@ -43,6 +43,18 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
         "--fast", action="store_true", help="the fast mapping, refinement and referring settings (for a quick look)"
     )
     p.add_argument("--no-maps", action="store_true", help="do not save the maps (stage coarse then builds none)")
+    p.add_argument(
+        "--track",
+        choices=TRACKS,
+        default="rgbd-posed",
+        help="rgbd-posed: the dataset's depth and poses; rgb: images only, poses and sparse points "
+        "from SfM, scale estimated (docs/METHOD.md §5.2)",
+    )
+    p.add_argument(
+        "--sfm",
+        metavar="SUB",
+        help="rgb track: start from this `coquad run sfm` output instead of running SfM per scene",
+    )
     add_quiet_argument(p)
 
 
@@ -61,7 +73,13 @@ def _run(a: argparse.Namespace) -> int:
 
     out = Path(a.out)
     # before any work: --out must not be, hold or lie inside an input (the dataset, the weights)
-    check_output_folder(out, (a.dataset, a.visual_weights, a.gnn_weights, WEIGHTS_DIR), option="--out")
+    check_output_folder(out, (a.dataset, a.visual_weights, a.gnn_weights, WEIGHTS_DIR, a.sfm), option="--out")
+    if a.sfm is not None and a.track != "rgb":
+        raise UsageError("--sfm is for the rgb track: add --track rgb")
+    if a.track == "rgb" and a.sfm is None:
+        from coquad.clikit import require
+
+        require("pycolmap")  # SfM runs here: one line naming the extra if it is missing
     why = _fresh(out) if out.is_dir() else None
     if why:
         raise UsageError(f"--out {out}: {why}")
@@ -75,6 +93,8 @@ def _run(a: argparse.Namespace) -> int:
         fusion=not a.no_fusion,
         visual_weights=a.visual_weights,
         gnn_weights=a.gnn_weights,
+        track=a.track,
+        sfm=a.sfm,
     )
     # built in a hidden sibling folder and put in place whole when the run ends, so an error or
     # Ctrl-C leaves no half-written maps (the files record no path of their folder)

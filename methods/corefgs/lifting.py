@@ -29,6 +29,7 @@ import numpy as np
 from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
 from coquad.geometry import project_points, transform_points
+from methods.corefgs.rgb_track import usable_frames
 
 confs = {
     "default": {
@@ -178,7 +179,7 @@ def lift_segments(num_gaussians: int, projections: list[FrameProjection], conf: 
 def main(gmap, scene, agent: str, conf: dict | str = "default") -> np.ndarray:
     """Leaf ids (N,) of an agent's GaussianMap (in its local frame) from its masks2d."""
     conf = resolve_conf(confs, conf, what="lifting conf")
-    frames = list(range(0, len(scene.timestamps(agent)), conf["frame_stride"]))
+    frames = usable_frames(scene, agent, range(0, len(scene.timestamps(agent)), conf["frame_stride"]))
     leaf = lift_segments(len(gmap), project_frames(gmap.means, scene, agent, frames, conf), conf)
     if conf.get("outlier_std"):
         leaf = prune_leaf_outliers(gmap.means, leaf, conf["outlier_k"], conf["outlier_std"])

@@ -33,6 +33,7 @@ from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
 from coquad.geometry import pixel_grid, quats_wxyz_z_to, transform_points, unproject
 from methods.corefgs.gaussians import GaussianMap
+from methods.corefgs.rgb_track import usable_frames
 
 if TYPE_CHECKING:
     import torch
@@ -211,6 +212,31 @@ def seed_gaussians(scene, agent: str, keyframes: list[int], conf: dict, stats: d
     )
 
 
+def seed_from_points(points: np.ndarray, colors: np.ndarray, conf: dict, frame: str) -> GaussianMap:
+    """One isotropic Gaussian per sparse SfM point (the rgb track: no depth to back-project), of
+    radius the mean distance to its 3 nearest points, clipped to [voxel/2, 8 voxels], so that
+    neighbouring points' splats meet on a surface; points closer than `voxel_m` merged (first kept)."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, np.float64)
+    if len(P) < 4:
+        raise MappingError(f"{frame}: {len(P)} SfM point(s), too few to seed a map")
+    vox = np.floor(P / conf["voxel_m"]).astype(np.int64)
+    _, first = np.unique(vox, axis=0, return_index=True)
+    keep = np.sort(first)
+    P, C = P[keep], np.asarray(colors, np.float32)[keep]
+    d, _ = cKDTree(P).query(P, k=min(4, len(P)))
+    r = np.clip(d[:, 1:].mean(axis=1), 0.5 * conf["voxel_m"], 8 * conf["voxel_m"])
+    o = conf["opacity_init"]
+    return GaussianMap.from_arrays(
+        P,
+        log_scales=np.repeat(np.log(r)[:, None], 3, axis=1).astype(np.float32),
+        opacity_logits=np.full(len(P), math.log(o / (1 - o)), np.float32),
+        colors=C,
+        frame=frame,
+    )
+
+
 def drop_redundant(P: np.ndarray, sigma: np.ndarray, k: float, voxel_m: float) -> np.ndarray:
     """Keep-mask (N,) of seeds: a seed is redundant when a seed of a lower noise band lies within
     k·σ of it (bands: k·σ in [voxel·2^l, voxel·2^(l+1)), so a lower band's σ is below this one's,
@@ -380,12 +406,20 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
     conf = resolve_conf(confs, conf, DEFAULT_CONF, "mapping conf")
     t0 = time.time()
     n = len(scene.timestamps(agent))
-    keyframes = list(range(0, n, conf["keyframe_stride"]))
+    keyframes = usable_frames(scene, agent, range(0, n, conf["keyframe_stride"]))
+    if not keyframes:
+        raise MappingError(f"agent {agent}: no keyframe has a pose")
     seed_stats: dict = {}
-    seeded = seed_gaussians(scene, agent, keyframes, conf, seed_stats)
+    if hasattr(scene, "seed_points"):  # the rgb track: no sensor depth, the SfM points instead
+        seeded = seed_from_points(*scene.seed_points(agent), conf, f"local_{agent}")
+        seed_stats["seeded_from"] = "sfm points"
+    else:
+        seeded = seed_gaussians(scene, agent, keyframes, conf, seed_stats)
     t1 = time.time()
     gmap, rstats = refine_map(seeded, scene, agent, keyframes, conf, progress)
     t2 = time.time()
+    if hasattr(scene, "set_map"):  # the rgb track: lifting's depth test uses this map's rendered depth
+        scene.set_map(agent, gmap)
     if conf.get("leaves", "lifted") == "lifted":
         from methods.corefgs import lifting
 

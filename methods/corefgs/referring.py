@@ -38,6 +38,7 @@ import numpy as np
 from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
 from coquad.geometry import SE3, Sim3
+from methods.corefgs.rgb_track import usable_frames
 
 confs = {
     "default": {
@@ -138,7 +139,7 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
 
     lconf = resolve_conf(lifting.confs, what="lifting conf")
     K = np.asarray(scene.camera(agent).K, float)
-    frames = list(range(0, len(scene.timestamps(agent)), conf["embed_frame_stride"]))
+    frames = usable_frames(scene, agent, range(0, len(scene.timestamps(agent)), conf["embed_frame_stride"]))
     acc: dict[int, np.ndarray] = {}
     wsum: dict[int, float] = {}
     traj = scene.poses(agent)
@@ -541,8 +542,13 @@ def answer_scene(
     poses = {ag: scene.query_view_poses(ag) for ag in ("A", "B")}
     views = {}
     it = tqdm(queries, desc=f"{scene.key}: queries", unit="query", disable=not progress, leave=False)
+    unposed = 0
     for q in it:
         key = (q.agent, q.view)
+        registered = getattr(scene, "query_view_registered", None)
+        if registered is not None and not registered(q.agent, q.view):
+            unposed += 1  # the rgb track: a query view SfM did not register has no pose to answer from
+            continue
         if key not in views:
             views[key] = scene.query_view_rgb(q.agent, q.view)
         rgb = views[key]
@@ -559,6 +565,7 @@ def answer_scene(
         "instances": {ag: len(sem[ag].instances) for ag in sem},
         "fusion": fus.stats,
         "answers": how,
+        "queries_without_view_pose": unposed,
         "seconds": {"semantics": t_sem, "total": time.time() - t0},
     }
     return {"masks": out, "stats": stats}

@@ -15,9 +15,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
+from coquad.io import write_tum
 
 STAGES = ("coarse", "full")
+TRACKS = ("rgbd-posed", "rgb")
 
 
 class RunError(CoquadError):
@@ -35,6 +38,9 @@ class RunConfig:
     fusion: bool = True  # False: the ablation without cross-map instance fusion
     visual_weights: str | None = None  # default: the shipped methods/corefgs/weights/visual_head.pt
     gnn_weights: str | None = None  # default: the shipped methods/corefgs/weights/relation_gnn.pt
+    track: str = "rgbd-posed"  # "rgb": images only, poses and points from SfM (docs/METHOD.md §5.2)
+    sfm: str | None = None  # rgb track: a `coquad run sfm` output to start from (None: run SfM here)
+    sfm_conf: str = "default"  # rgb track without `sfm`: the methods.sfm.local conf
 
 
 def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
@@ -92,6 +98,32 @@ def refer_scene(scene, maps: dict, S_B_to_A, cfg: RunConfig, models, progress: b
     return body, r["stats"]
 
 
+def rgb_scene(scene, cfg: RunConfig, progress: bool = False):
+    """The scene as the rgb track sees it (`rgb_track.RgbScene`): SfM per agent, read from
+    `cfg.sfm` or run now (pycolmap, in a temporary folder)."""
+    import tempfile
+
+    from methods.corefgs.rgb_track import RgbScene
+    from methods.sfm.local import confs as sfm_confs
+    from methods.sfm.run import agent_sfm, read_agent, reconstruct_agent
+
+    sfm = {}
+    for a in scene.agents:
+        if cfg.sfm is not None:
+            sfm[a] = read_agent(cfg.sfm, scene, a)
+            continue
+        with tempfile.TemporaryDirectory(prefix="coquad-sfm-") as work:
+            m = reconstruct_agent(scene, a, Path(work), resolve_conf(sfm_confs, cfg.sfm_conf, "default", "sfm conf"))
+        sfm[a] = agent_sfm(m, scene.timestamps(a))
+        if progress:
+            st = m.stats
+            print(
+                f"  {scene.key} {a}: SfM registered {st.get('registered_frames', 0)}/{len(scene.timestamps(a))} frames",
+                file=sys.stderr,
+            )
+    return RgbScene(scene, sfm)
+
+
 @dataclass
 class RunResult:
     """What `main` wrote: the submission folder, the scenes run (keys, in order), those without a
@@ -132,7 +164,6 @@ def main(
     from tqdm import tqdm
 
     from coquad.clikit import resolve_scenes
-    from coquad.confs import resolve_conf
     from coquad.dataset import Dataset
     from coquad.io import atomic_write_json
     from coquad.submission import MethodInfo, write_submission
@@ -140,6 +171,10 @@ def main(
 
     if cfg.stage not in STAGES:
         raise RunError(f"--stage must be one of {', '.join(STAGES)}, got {cfg.stage!r}")
+    if cfg.track not in TRACKS:
+        raise RunError(f"--track must be one of {', '.join(TRACKS)}, got {cfg.track!r}")
+    if cfg.sfm is not None and cfg.track != "rgb":
+        raise RunError("--sfm is for the rgb track (--track rgb)")
     ds = Dataset(dataset)
     keys = resolve_scenes(ds.scene_keys, scenes, dataset)
     outp = Path(out)
@@ -150,6 +185,7 @@ def main(
     resolve_conf(coarse.confs, cfg.coarse, coarse.DEFAULT_CONF, "coarse conf")
     resolve_conf(refine.confs, cfg.refine, refine.DEFAULT_CONF, "refine conf")
     from methods.corefgs.coarse import CoarseAlignmentError
+    from methods.corefgs.mapping import MappingError
 
     models = None
     if cfg.referring is not None:
@@ -158,20 +194,47 @@ def main(
         resolve_conf(referring.confs, cfg.referring, referring.DEFAULT_CONF, "referring conf")
         models = referring.load_models(cfg.visual_weights, cfg.gnn_weights)
     body, stats, failed = {}, {}, []
+    if cfg.track == "rgb" and cfg.sfm is not None:
+        from methods.sfm.run import read_agent
+
+        for key in keys:  # every scene's SfM readable before any work
+            for a in ds.scene(key).agents:
+                read_agent(cfg.sfm, ds.scene(key), a)
     for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
         sc = ds.scene(key)
+        t_sfm = 0.0
+        if cfg.track == "rgb":
+            t = time.time()
+            sc = rgb_scene(sc, cfg, progress)
+            t_sfm = time.time() - t
+            trajs = {}
+            for a in sc.agents:
+                tr = sc.registered_trajectory(a)
+                if not len(tr):  # nothing registered: no trajectory, scored as not registered
+                    continue
+                rel = f"trajectories/{key}/{a}.txt"
+                write_tum(outp / rel, tr, f"T_M_C of agent {a}: its SfM model frame, rescaled (CoRef-GS rgb track)")
+                trajs[a] = rel
         try:
             r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
-        except CoarseAlignmentError as e:
+        except (CoarseAlignmentError, MappingError) as e:
             # one scene the method cannot register is a result (scored as missing), not a crash
             tqdm.write(f"  {key}: no transform submitted: {e}", file=sys.stderr)
             body[key] = {"registration": {}}
             stats[key] = {"failed": str(e)}
             failed.append(key)
+            if cfg.track == "rgb":
+                body[key]["registration"]["trajectories"] = trajs
+                stats[key]["sfm"] = {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
             continue
         body[key] = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
         maps = r.pop("maps")
         stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
+        if cfg.track == "rgb":
+            body[key]["registration"]["trajectories"] = trajs
+            stats[key]["sfm"] = {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
+            stats[key]["seconds"]["sfm"] = t_sfm
+            stats[key]["seconds"]["total"] += t_sfm
         if models is not None:
             t = time.time()
             body[key]["referring"], stats[key]["referring"] = refer_scene(
@@ -184,9 +247,7 @@ def main(
                 f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
                 f"{stats[key]['seconds']['total']:.0f} s"
             )
-    track = "rgbd-posed"
-    write_submission(
-        outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", track, ["rgb", "depth", "poses", "masks2d"]), body
-    )
+    inputs = ["rgb", "camera", "masks2d"] if cfg.track == "rgb" else ["rgb", "depth", "poses", "masks2d"]
+    write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", cfg.track, inputs), body)
     atomic_write_json(outp / "corefgs_stats.json", stats)
     return RunResult(outp, list(body), failed, stats, cfg)
