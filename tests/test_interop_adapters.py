@@ -392,7 +392,8 @@ def test_reggs_rgb_track_submits_its_own_poses(toy_root, tmp_path):
     with load_submission(tmp_path / "s") as sub:
         assert sub.method.track == "rgb" and set(sub.scenes[KEY].trajectories) == {"A", "B"}
     reg = _reg(toy_root, tmp_path / "s")
-    assert reg["rot_deg"] < 1e-3 and reg["scale_err"] < 1e-5 and reg["ate_rmse_registered"] < 1e-4
+    assert reg["rot_deg"] < 1e-3 and reg["tdir_deg"] < 1e-2 and reg["scale_err"] < 1e-5
+    assert reg["ate_rmse_registered"] < 1e-4
     assert reg["per_agent"]["B"]["registered_fraction"] == 1.0
     n = Dataset(toy_root).scene(KEY).info.agents["A"].num_frames
     assert reg["registered_fraction"] == pytest.approx((len(range(0, n, 2)) / n + 1) / 2)

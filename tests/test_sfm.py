@@ -241,3 +241,22 @@ def test_run_sfm_bad_input_is_one_line_and_writes_nothing(tiny_root, tmp_path):
         tmp_path,
         names=["coquad run sfm"],
     )
+
+
+@needs_sim
+def test_joint_sfm_reads_the_transform_off_one_model(tiny_root, tmp_path):
+    """`--joint`: both robots in one reconstruction; T_B_to_A is there exactly when the model
+    holds frames of both (B's trajectory then in its first camera's frame, T that camera's pose)."""
+    from coquad.io import read_tum
+
+    sub = tmp_path / "joint"
+    p = run_cli("run", "sfm", tiny_root, "--joint", "--out", sub, "--quiet", timeout=900)
+    assert p.returncode == 0, p.stderr
+    stats = json.loads((sub / "sfm_stats.json").read_text())["sim/S1"]
+    body = json.loads((sub / "submission.json").read_text())["scenes"]["sim/S1"]["registration"]
+    holds = stats["A"]["agents_in_model"]
+    assert ("T_B_to_A" in body) == ({"A", "B"} <= set(holds))
+    assert run_cli("validate-submission", sub, "--data", tiny_root).returncode == 0
+    if "B" in body["trajectories"]:
+        tb = read_tum(sub / body["trajectories"]["B"])
+        assert np.allclose(tb.positions[0], 0, atol=1e-9)  # B's first camera is its frame's origin

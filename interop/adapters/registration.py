@@ -189,12 +189,14 @@ def _output(name: str, native: Path, scene: Scene, T: dict[str, Sim3]) -> Adapte
 
 def reggs_rgb_track(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scene) -> AdapterOutput:
     """The rgb track from RegGS's own poses (docs/BASELINES.md §2): every agent's trajectory is
-    its rows of `estimated_c2w` (camera centres and orientations in RegGS's one frame, stamped with
-    the frames' times), so `T_<X>_to_A` is the identity; no `poses.txt` is read."""
+    its rows of `estimated_c2w` (stamped with the frames' times): A's in RegGS's frame, every
+    other agent's in the frame of its first camera, with `T_<X>_to_A` that camera's RegGS pose
+    (one frame for all would make T the identity, with no translation whose direction could be
+    scored). No `poses.txt` is read."""
     from coquad.geometry import SE3, project_to_so3
     from coquad.io import Trajectory, format_tum
 
-    files, trajs = {}, {}
+    files, trajs, T = {}, {}, {}
     for a in scene.agents:
         rows = sorted((i, k) for k, (b, i) in enumerate(frames) if b == a)
         if len(rows) < 3:
@@ -203,17 +205,17 @@ def reggs_rgb_track(c2w: np.ndarray, frames: list[tuple[str, int]], scene: Scene
             )
         st = scene.timestamps(a)
         poses = [SE3(project_to_so3(c2w[k, :3, :3]), c2w[k, :3, 3]) for _, k in rows]
+        if a != "A":
+            G = poses[0].matrix()
+            inv = np.linalg.inv(G)
+            poses = [SE3.from_matrix(inv @ p.matrix()) for p in poses]
+            T[a] = Sim3(1.0, G[:3, :3], G[:3, 3])
         rel = f"trajectories/{scene.key}/{a}.txt"
         files[rel] = format_tum(
             Trajectory.from_poses(st[[i for i, _ in rows]], poses), f"RegGS camera-to-world of agent {a}"
         )
         trajs[a] = rel
-    body = {
-        "registration": {
-            "trajectories": trajs,
-            **{f"T_{a}_to_A": Sim3.identity().to_json() for a in scene.agents if a != "A"},
-        }
-    }
+    body = {"registration": {"trajectories": trajs, **{f"T_{a}_to_A": S.to_json() for a, S in T.items()}}}
     line = f"RegGS → {scene.key}: rgb track, " + ", ".join(
         f"{a}: {files[trajs[a]].count(chr(10)) - 1} poses" for a in trajs
     )

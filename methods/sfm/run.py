@@ -219,6 +219,21 @@ class SfmRun:
         return f"wrote {self.path / 'submission.json'} (rgb track; registered frames: {'; '.join(parts)})"
 
 
+def rebase_to_first_camera(a: AgentSfm):
+    """The same SfM in the frame of its first registered camera C0 (poses, query views, points
+    moved by T_M_C0⁻¹), and T_M_C0 as a Sim3 (scale 1): the transform from the new frame to M."""
+    from coquad.geometry import SE3, Sim3, invert_T
+
+    T0 = a.trajectory.pose(0).matrix()
+    inv = invert_T(T0)
+    poses = [SE3.from_matrix(inv @ a.trajectory.pose(i).matrix()) for i in range(len(a.trajectory))]
+    tr = Trajectory.from_poses(a.trajectory.stamps, poses)
+    qv = {v: inv @ T for v, T in a.query_views.items()}
+    pts = a.points_xyz @ inv[:3, :3].T + inv[:3, 3] if len(a.points_xyz) else a.points_xyz
+    moved = AgentSfm(tr, a.frames, qv, pts, a.points_rgb, a.stats)
+    return moved, Sim3(1.0, T0[:3, :3], T0[:3, 3])
+
+
 def _line(key: str, a: str, st: dict) -> str:
     return (
         f"  {key} {a}: {st['registered_frames']}/{st['num_frames']} frames, "
@@ -248,7 +263,6 @@ def main(
     from coquad.clikit import resolve_scenes
     from coquad.confs import resolve_conf
     from coquad.dataset import Dataset
-    from coquad.geometry import Sim3
     from coquad.io import atomic_write_json
     from coquad.submission import MethodInfo, write_submission
 
@@ -277,8 +291,16 @@ def main(
             else:
                 models = {agent: reconstruct_agent(sc, agent, Path(work), c, progress=step)}
         reg = body.setdefault(key, {"registration": {"trajectories": {}}})["registration"]
+        present = next(iter(models.values())).stats.get("agents_in_model", []) if joint else []
         for a, model in models.items():
             asf = agent_sfm(model, sc.timestamps(a))
+            if joint and a != "A" and len(asf.trajectory):
+                # X's trajectory in the frame of its first registered camera, and T_X_to_A that
+                # camera's pose in the joint model (A's frame): one frame for both would make
+                # T the identity with no translation, whose direction error is undefined
+                asf, G = rebase_to_first_camera(asf)
+                if "A" in present and a in present:
+                    reg[f"T_{a}_to_A"] = G
             st = {**model.stats, "seconds_total": time.time() - t}
             stats.setdefault(key, {})[a] = st
             rel = write_agent(outp, key, a, asf, model.points_error)
@@ -288,13 +310,8 @@ def main(
                 tqdm.write(f"  {key} {a}: nothing registered", file=sys.stderr)
             if progress:
                 tqdm.write(_line(key, a, st))
-        if joint:
-            present = next(iter(models.values())).stats["agents_in_model"]
-            for a in sc.agents:
-                if a != "A" and "A" in present and a in present:
-                    reg[f"T_{a}_to_A"] = Sim3.identity()  # one model frame for both
-            if progress:
-                tqdm.write(f"  {key}: joint model holds {', '.join(present) or 'no agent'}")
+        if joint and progress:
+            tqdm.write(f"  {key}: joint model holds {', '.join(present) or 'no agent'}")
     name = "joint SfM (pycolmap)" if joint else "SfM (pycolmap, per agent)"
     write_submission(outp, MethodInfo(name, "0.1", "", "rgb", ["rgb", "camera"]), body)
     atomic_write_json(outp / "sfm_stats.json", stats)
