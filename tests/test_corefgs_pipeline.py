@@ -55,17 +55,10 @@ def _room_map(rng, n=6000):
     )
 
 
-def test_refinement_reduces_a_perturbed_transform_error():
-    """L_CAA on one room mapped twice (B's copy in its own frame): from the truth moved by 1.5° and
-    8 cm, the refined S_B_to_A is markedly closer, and the loss over all views went down."""
+def _room_views():
+    """A 160×120 camera and 8 views from the middle of `_room_map`'s room, 45° apart in yaw."""
     from coquad.dataset import Camera
-    from coquad.geometry import random_rotation
-    from methods.corefgs import refine
 
-    rng = np.random.default_rng(0)
-    mA = _room_map(rng)
-    gt = Sim3(1.0, random_rotation(rng), rng.normal(size=3))
-    mB = mA.transformed(gt.inverse(), "local_B")
     cam = Camera(np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]]), 160, 120)
     views = []
     for k in range(8):
@@ -76,6 +69,20 @@ def test_refinement_reduces_a_perturbed_transform_error():
         T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
         T[:3, 3] = [0.3 * np.cos(k), 0.3 * np.sin(k), 1.2]
         views.append(T)
+    return cam, views
+
+
+def test_refinement_reduces_a_perturbed_transform_error():
+    """L_CAA on one room mapped twice (B's copy in its own frame): from the truth moved by 1.5° and
+    8 cm, the refined S_B_to_A is markedly closer, and the loss over all views went down."""
+    from coquad.geometry import random_rotation
+    from methods.corefgs import refine
+
+    rng = np.random.default_rng(0)
+    mA = _room_map(rng)
+    gt = Sim3(1.0, random_rotation(rng), rng.normal(size=3))
+    mB = mA.transformed(gt.inverse(), "local_B")
+    cam, views = _room_views()
     dR = axis_angle_rotation(rng.normal(size=3), 1.5)
     S0 = Sim3(1.0, dR @ gt.R, gt.t + np.array([0.06, -0.04, 0.03]))
     # pair_refresh_px 0.5, below the default 3 px: at 80 px wide this 1.5° correction moves B's

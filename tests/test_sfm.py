@@ -87,25 +87,15 @@ def test_coarse_estimates_a_known_scale_between_two_frames():
 def test_refinement_recovers_a_known_scale_between_two_maps():
     """L_CAA with log-scale (the rgb track): B's map is A's room in a frame 2.5× smaller; from the
     truth with its scale 4 % off, the refined scale error drops below 1 %."""
-    from test_corefgs_pipeline import _room_map
+    from test_corefgs_pipeline import _room_map, _room_views
 
-    from coquad.dataset import Camera
     from methods.corefgs import refine
 
     rng = np.random.default_rng(0)
     mA = _room_map(rng)
     gt = Sim3(2.5, random_rotation(rng), rng.normal(size=3))
     mB = mA.transformed(gt.inverse(), "local_B")
-    cam = Camera(np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]]), 160, 120)
-    views = []
-    for k in range(8):
-        yaw = np.radians(45 * k)
-        T = np.eye(4)
-        f = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        r = np.cross(f, [0, 0, 1.0])
-        T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
-        T[:3, 3] = [0.3 * np.cos(k), 0.3 * np.sin(k), 1.2]
-        views.append(T)
+    cam, views = _room_views()
     S0 = Sim3(gt.scale * 1.04, gt.R, gt.t)
     conf = {**refine.confs["fast"], "iters": 150, "render_width": 80, "max_correction_deg": 3.0}
     r = refine.main(mA, mB, S0, views, cam, conf, estimate_scale=True)
