@@ -347,20 +347,35 @@ def test_what_validates_scores(name, edit, expect, toy_root, oracle, tmp_path):
     assert_refused(_evaluate(toy_root, oracle, tmp_path / "R"), oracle, tmp_path, names=[expect])
 
 
+@pytest.mark.parametrize("name,positions,expect", [("1e308", lambda p: p + 1e308, "beyond")])
+def test_rgb_track_trajectories_that_cannot_be_read_are_invalid(name, positions, expect, toy_root, tmp_path):
+    sub = _rgb_submission(toy_root, tmp_path / "s", positions)
+    r = run_cli("validate-submission", sub, "--data", toy_root)
+    assert r.returncode == 2 and expect in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
+    assert_refused(_evaluate(toy_root, sub, tmp_path / "R"), sub, tmp_path, names=[expect])
+
+
 @pytest.mark.parametrize(
     "name,positions,expect",
     [
         ("two poses", lambda p: p[:2], "at least 3"),
         ("one point", lambda p: np.zeros_like(p), "one point or on one line"),
         ("one line", lambda p: np.outer(np.arange(len(p)), [1.0, 2.0, 0.5]), "one point or on one line"),
-        ("1e308", lambda p: p + 1e308, "beyond"),
     ],
 )
-def test_rgb_track_trajectories_that_cannot_score_are_invalid(name, positions, expect, toy_root, tmp_path):
+def test_rgb_track_trajectories_that_cannot_be_fitted_are_failed_registrations(
+    name, positions, expect, toy_root, tmp_path
+):
+    """Too few or degenerate poses are the method's failure (docs/METRICS.md §1.5.1): reported by
+    validate-submission, not refused; scored as the worst rotation and direction."""
+    import json
+
     sub = _rgb_submission(toy_root, tmp_path / "s", positions)
     r = run_cli("validate-submission", sub, "--data", toy_root)
-    assert r.returncode == 2 and expect in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
-    assert_refused(_evaluate(toy_root, sub, tmp_path / "R"), sub, tmp_path, names=[expect])
+    assert r.returncode == 0 and expect in r.stdout and "scored as failed registrations" in r.stdout, r.stdout
+    assert run_cli(*_evaluate(toy_root, sub, tmp_path / "R")).returncode == 0
+    reg = json.loads((tmp_path / "R" / "results.json").read_text())["scenes"]["sim/T0"]["registration"]
+    assert reg["rot_deg"] == 180.0 and reg["tdir_deg"] == 180.0 and reg["scale_err"] is None
 
 
 # --------------------------------------------------------------------------- 11: one line, never a traceback

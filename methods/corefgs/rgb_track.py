@@ -75,6 +75,8 @@ class RgbScene:
         self.scale = {}
         self._maps: dict = {}
         self._depth_cache: dict = {}
+        self._traj: dict[str, Trajectory] = {}
+        self._reg: dict[str, np.ndarray] = {}
         for a in scene.agents:
             s = sfm[a]
             T = s.trajectory.matrices()
@@ -93,9 +95,7 @@ class RgbScene:
             if reg.any():
                 held = fill_unregistered(stamps, reg, np.c_[pos, quat])
                 pos, quat = held[:, :3], held[:, 3:]
-            self._traj = getattr(self, "_traj", {})
             self._traj[a] = Trajectory(np.asarray(stamps, float), pos, quat)
-            self._reg = getattr(self, "_reg", {})
             self._reg[a] = reg
 
     # ------------------------------------------------------------------ the Scene interface
