@@ -280,7 +280,7 @@ def _reggs_arguments(p: argparse.ArgumentParser) -> None:
         choices=("rgbd-posed", "rgb"),
         default="rgbd-posed",
         help="rgbd-posed: T fitted onto each agent's poses.txt; rgb: RegGS's own poses as the "
-        "trajectories, T the identity (one RegGS frame)",
+        "trajectories, T read off RegGS's one frame",
     )
 
 

@@ -23,8 +23,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--joint",
         action="store_true",
-        help="the joint-SfM baseline: all agents of a scene in one reconstruction; T_<X>_to_A is the "
-        "identity when the model holds both agents (docs/BASELINES.md)",
+        help="the joint-SfM baseline: all agents of a scene in one reconstruction; when the model holds "
+        "both, T_<X>_to_A is read off it (docs/BASELINES.md)",
     )
     add_quiet_argument(p)
 

@@ -256,8 +256,9 @@ def main(
     folder `out` (the caller makes it atomic: `coquad.io.atomic_directory`).
 
     `joint`: the joint-SfM baseline instead: all agents of a scene in one reconstruction
-    (`reconstruct_joint`); every trajectory is then in the one model frame, and when that model
-    holds frames of A and of X, `T_<X>_to_A` is the identity read off it (otherwise missing)."""
+    (`reconstruct_joint`): A's trajectory in the model frame, every other agent's in the frame of
+    its first registered camera (`rebase_to_first_camera`), and when the model holds frames of A
+    and of X, `T_<X>_to_A` is that camera's pose in the model (otherwise missing)."""
     from tqdm import tqdm
 
     from coquad.clikit import resolve_scenes
