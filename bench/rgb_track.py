@@ -91,6 +91,26 @@ def main() -> int:
             f"{','.join(rows[k]['joint_holds'] or []) or '—':>11} {f(rows[k]['corefgs_seconds'], 0):>10}"
         )
     print()
+    print("CoRef-GS stage full: the lifted-match Sim(3) (docs/METHOD.md §5.2 step 4) and L_CAA")
+    for k in keys:
+        st = cgs.get(k, {})
+        pa, rf = st.get("point_align"), st.get("refine")
+        pa_s = (
+            "—"
+            if pa is None
+            else f"{pa.get('inliers', 0)}/{pa['correspondences']} agree, "
+            + ("accepted" if pa["accepted"] else f"kept coarse: {pa['reason']}")
+        )
+        rf_s = (
+            "—"
+            if rf is None
+            else ("accepted" if rf.get("accepted") else "rejected")
+            + (f" ({rf['correction_deg']:.2f}°)" if "correction_deg" in rf else "")
+        )
+        rows.setdefault(k, {})["point_align"] = pa
+        rows[k]["l_caa_accepted"] = None if rf is None else rf.get("accepted")
+        print(f"{k:8} points: {pa_s}; L_CAA: {rf_s}")
+    print()
     print(
         f"{'method':16} {'scene':8} {'rot°':>8} {'tdir°':>8} {'scale':>8} {'ATE m':>8} {'ATE reg':>8} "
         f"{'fused mIoU':>10}"
@@ -98,7 +118,7 @@ def main() -> int:
     for name, res in results.items():
         for k in [*keys, "mean"]:
             if k == "mean":
-                sp = res["splits"]["sim"]
+                sp = res["splits"][keys[0].split("/")[0]]  # the split the scenes are in
                 r = {
                     m: sp["registration"][m]["mean"]
                     for m in ("rot_deg", "tdir_deg", "scale_err", "ate_rmse", "ate_rmse_registered")

@@ -243,7 +243,7 @@ def _run_rgb_track(data: Path, root: Path, fast: bool, say) -> dict[str, Path]:
     say("      " + run.summary())
     sub = root / "CoRef-GS_rgb"
     cfg = RunConfig(
-        stage="full", mapping="default", refine="fast", referring="fast" if fast else "default", track="rgb",
+        stage="full", mapping="default", refine="rgb-fast", referring="fast" if fast else "default", track="rgb",
         sfm=str(sub_sfm),
     )  # fmt: skip
     say("      " + corefgs(str(data), str(sub), None, cfg, progress=True).summary())

@@ -104,6 +104,86 @@ def test_refinement_recovers_a_known_scale_between_two_maps():
     assert r.stats["accepted"] and after < 0.01 and after < 0.3 * before
 
 
+class _PointScene:
+    """What `point_align` reads of an rgb-track scene: each agent's SfM points, camera and poses."""
+
+    def __init__(self, points, poses, camera):
+        from coquad.io import Trajectory
+
+        self._pts = points
+        self._traj = {a: Trajectory.from_poses(np.arange(len(p), dtype=float), p) for a, p in poses.items()}
+        self._cam = camera
+
+    def seed_points(self, agent):
+        return self._pts[agent], np.zeros_like(self._pts[agent])
+
+    def camera(self, agent):
+        return self._cam
+
+    def poses(self, agent):
+        return self._traj[agent]
+
+
+def _two_sfm_frames(rng, gt: Sim3, n_pairs=4):
+    """A room's wall points seen by cameras of A and of B (B's SfM frame: the world mapped by
+    gt⁻¹, each model triangulating its own 70 % of the points with 1 mm noise), and cross pairs
+    whose inlier matches are the points both cameras see, 25 % of them wrong."""
+    from coquad.dataset.records import Camera
+    from methods.corefgs.coarse import PairGeometry
+
+    cam = Camera(np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]]), 320, 240)
+    u, v = rng.uniform(-2, 2, (2, 4000))
+    walls = [np.c_[np.full(1000, 2.0), u[:1000], v[:1000]], np.c_[u[1000:2000], np.full(1000, 2.0), v[1000:2000]]]
+    walls += [np.c_[np.full(1000, -2.0), u[2000:3000], v[2000:3000]], np.c_[u[3000:], np.full(1000, -2.0), v[3000:]]]
+    P = np.concatenate(walls)
+    keep_A = rng.random(len(P)) < 0.7
+    pts_A = P[keep_A] + rng.normal(0, 1e-3, (keep_A.sum(), 3))
+    keep_B = rng.random(len(P)) < 0.7
+    pts_B = gt.inverse().apply(P[keep_B] + rng.normal(0, 1e-3, (keep_B.sum(), 3)))
+    poses_A, poses_B, pairs = [], [], []
+    for k in range(n_pairs):
+        yaw = np.radians(90 * k)
+        R = axis_angle_rotation([0, 0, 1], np.degrees(yaw)) @ np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]]).T
+        Ta, Tb_world = SE3(R, rng.normal(0, 0.2, 3)), SE3(axis_angle_rotation([0, 0, 1], 15) @ R, rng.normal(0, 0.2, 3))
+        Tb = gt.inverse().apply_to_pose(Tb_world)
+        poses_A.append(Ta)
+        poses_B.append(Tb)
+        uv = []
+        for T in (Ta, Tb_world):
+            X = (P - T.t) @ T.R
+            uv.append((np.where(X[:, 2:] > 0.1, X @ cam.K.T, np.nan))[:, :2] / X[:, 2:])
+        ok = np.isfinite(uv[0]).all(1) & np.isfinite(uv[1]).all(1)
+        ok &= (uv[0] >= 0).all(1) & (uv[0] < [320, 240]).all(1) & (uv[1] >= 0).all(1) & (uv[1] < [320, 240]).all(1)
+        a, b = uv[0][ok] + rng.normal(0, 0.3, (ok.sum(), 2)), uv[1][ok] + rng.normal(0, 0.3, (ok.sum(), 2))
+        wrong = np.flatnonzero(rng.random(len(b)) < 0.25)
+        b[wrong] = b[rng.permutation(wrong)]  # matched to another point's keypoint
+        pairs.append(PairGeometry(k, k, np.eye(3), np.array([1.0, 0, 0]), len(a), len(a), a, b))
+    return _PointScene({"A": pts_A, "B": pts_B}, {"A": poses_A, "B": poses_B}, cam), pairs
+
+
+def test_point_align_recovers_a_known_scale_from_lifted_matches():
+    """B's SfM frame is 0.4× A's; the coarse transform is 6 % off in scale and 1° in rotation: the
+    lifted matches give the scale within 0.2 % and the rotation within 0.05°. A coarse transform
+    that disagrees beyond the bounds is kept (the points are judged wrong, not it)."""
+    from methods.corefgs import point_align
+
+    rng = np.random.default_rng(3)
+    gt = Sim3(0.4, random_rotation(rng), rng.normal(0, 1, 3))
+    scene, pairs = _two_sfm_frames(rng, gt)
+    S0 = Sim3(gt.scale * 1.06, axis_angle_rotation([1, 0, 0], 1.0) @ gt.R, gt.t)
+    r = point_align.main(scene, pairs, S0)
+    print(r.stats)
+    assert r.accepted and r.stats["correspondences"] > 100
+    assert abs(math.log(r.S_B_to_A.scale / gt.scale)) < 2e-3
+    assert math.degrees(math.acos(np.clip((np.trace(r.S_B_to_A.R.T @ gt.R) - 1) / 2, -1, 1))) < 0.05
+    far = Sim3(gt.scale * 2.0, gt.R, gt.t)
+    r2 = point_align.main(scene, pairs, far)
+    assert not r2.accepted and r2.S_B_to_A is far and "disagrees" in r2.stats["reason"]
+    # no inlier keypoints kept (pairs from an older run): nothing to lift, the coarse transform stays
+    bare = [type(p)(p.frame_a, p.frame_b, p.R_ab, p.tau_ab, p.num_matches, p.num_inliers) for p in pairs]
+    assert point_align.main(scene, bare, S0).S_B_to_A is S0
+
+
 # --------------------------------------------------------------------------- SfM on rendered scenes
 
 needs_sim = pytest.mark.skipif(not is_available("mujoco"), reason="needs mujoco (the sim extra)")
@@ -230,6 +310,9 @@ def test_run_sfm_bad_input_is_one_line_and_writes_nothing(tiny_root, tmp_path):
         ["run", "corefgs", tiny_root, "--out", tmp_path / "o", "--track", "rgb", "--sfm", tmp_path / "none"],
         tmp_path,
         names=["coquad run sfm"],
+    )
+    assert_refused(
+        ["run", "corefgs", tiny_root, "--out", tmp_path / "o", "--no-point-align"], tmp_path, names=["--track rgb"]
     )
 
 

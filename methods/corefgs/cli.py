@@ -29,7 +29,11 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stage", choices=STAGES, default="full", help="coarse: two-view geometry only; full: + refinement")
     p.add_argument("--mapping-conf", choices=sorted(mapping.confs), default=mapping.DEFAULT_CONF)
     p.add_argument("--coarse-conf", choices=sorted(coarse.confs), default=coarse.DEFAULT_CONF)
-    p.add_argument("--refine-conf", choices=sorted(refine.confs), default=refine.DEFAULT_CONF)
+    p.add_argument(
+        "--refine-conf",
+        choices=sorted(refine.confs),
+        help=f"L_CAA settings (default: {refine.DEFAULT_CONF}; with --track rgb: rgb, docs/METHOD.md §5.2)",
+    )
     p.add_argument("--referring-conf", choices=sorted(referring.confs), default=referring.DEFAULT_CONF)
     p.add_argument("--no-referring", action="store_true", help="registration only (no masks)")
     p.add_argument(
@@ -55,6 +59,12 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SUB",
         help="rgb track: start from this `coquad run sfm` output instead of running SfM per scene",
     )
+    p.add_argument(
+        "--no-point-align",
+        action="store_true",
+        help="rgb track, stage full: skip the Sim(3) from matches lifted into the SfM points "
+        "(docs/METHOD.md §5.2 step 4); L_CAA then starts from the coarse transform",
+    )
     add_quiet_argument(p)
 
 
@@ -76,18 +86,23 @@ def _run(a: argparse.Namespace) -> int:
     check_output_folder(out, (a.dataset, a.visual_weights, a.gnn_weights, WEIGHTS_DIR, a.sfm), option="--out")
     if a.sfm is not None and a.track != "rgb":
         raise UsageError("--sfm is for the rgb track: add --track rgb")
-    if a.track == "rgb" and a.sfm is None:
+    if a.no_point_align and a.track != "rgb":
+        raise UsageError("--no-point-align is for the rgb track: add --track rgb")
+    if a.track == "rgb" and (a.sfm is None or (a.stage == "full" and not a.no_point_align)):
         from coquad.clikit import require
 
-        require("pycolmap")  # SfM runs here: one line naming the extra if it is missing
+        require("pycolmap")  # SfM or its LO-RANSAC runs here: one line naming the extra if missing
     why = _fresh(out) if out.is_dir() else None
     if why:
         raise UsageError(f"--out {out}: {why}")
+    refine_conf = a.refine_conf  # given: it wins over --fast; None: the track's own (RunConfig)
+    if refine_conf is None and a.fast:
+        refine_conf = "rgb-fast" if a.track == "rgb" else "fast"
     cfg = RunConfig(
         stage=a.stage,
         mapping="fast" if a.fast else a.mapping_conf,
         coarse=a.coarse_conf,
-        refine="fast" if a.fast else a.refine_conf,
+        refine=refine_conf,
         save_maps=not a.no_maps,
         referring=None if a.no_referring else ("fast" if a.fast else a.referring_conf),
         fusion=not a.no_fusion,
@@ -95,6 +110,7 @@ def _run(a: argparse.Namespace) -> int:
         gnn_weights=a.gnn_weights,
         track=a.track,
         sfm=a.sfm,
+        point_align=None if a.no_point_align else "default",
     )
     # built in a hidden sibling folder and put in place whole when the run ends, so an error or
     # Ctrl-C leaves no half-written maps (the files record no path of their folder)

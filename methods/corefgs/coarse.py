@@ -72,6 +72,10 @@ class PairGeometry:
     tau_ab: np.ndarray  # unit direction of camera b's centre in camera a's frame
     num_matches: int
     num_inliers: int
+    # the inlier keypoints (pixels, OpenCV convention) of a and b, row k matching row k: what a
+    # later stage lifts to 3D (`point_align`)
+    pts_a: np.ndarray | None = field(default=None, repr=False)
+    pts_b: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def inlier_ratio(self) -> float:
@@ -158,7 +162,10 @@ def verify_pair(
     if inl < conf["min_inliers"] or inl / n < conf["min_inlier_ratio"]:
         return None
     t = t.ravel()
-    return PairGeometry(frame_a, frame_b, project_to_so3(R), t / np.linalg.norm(t), n, inl)
+    keep = mask2.ravel() > 0
+    return PairGeometry(
+        frame_a, frame_b, project_to_so3(R), t / np.linalg.norm(t), n, inl, pts_a[keep].copy(), pts_b[keep].copy()
+    )
 
 
 # --------------------------------------------------------------------------- closed form and refinement

@@ -63,6 +63,12 @@ confs = {
     },
 }
 confs["fast"] = {**confs["default"], "iters": 120, "max_views": 6}
+# the rgb track (maps seeded from sparse SfM points, docs/METHOD.md §5.2): L_CAA's minimum is off
+# the true alignment there, so a correction is trusted only within the start's own error. On
+# train T01–T02, from the lifted-match Sim(3) 0.125° / 0.52° off, L_CAA turned 2.5° / 1.9° (both
+# rejected at 1°); on sim S1–S7 it turned 1.4°–3.5° and once 0.99° (S5: 0.47° → 1.32°, accepted)
+confs["rgb"] = {**confs["default"], "max_correction_deg": 0.5}
+confs["rgb-fast"] = {**confs["fast"], "max_correction_deg": 0.5}
 DEFAULT_CONF = "default"
 
 

@@ -32,7 +32,7 @@ class RunConfig:
     stage: str = "full"
     mapping: str = "default"
     coarse: str = "sift"
-    refine: str = "default"
+    refine: str | None = None  # a refine.confs name; None: the track's ("default"; "rgb" on the rgb track)
     save_maps: bool = True
     referring: str | None = "default"  # a referring.confs name; None: registration only
     fusion: bool = True  # False: the ablation without cross-map instance fusion
@@ -41,6 +41,15 @@ class RunConfig:
     track: str = "rgbd-posed"  # "rgb": images only, poses and points from SfM (docs/METHOD.md §5.2)
     sfm: str | None = None  # rgb track: a `coquad run sfm` output to start from (None: run SfM here)
     sfm_conf: str = "default"  # rgb track without `sfm`: the methods.sfm.local conf
+    # rgb track, stage full: the Sim(3) of the pairs' matches lifted into the SfM points
+    # (`point_align`, docs/METHOD.md §5.2) before L_CAA; None: L_CAA from the coarse transform
+    point_align: str | None = "default"
+
+    @property
+    def refine_conf(self) -> str:
+        if self.refine is not None:
+            return self.refine
+        return "rgb" if self.track == "rgb" else "default"
 
 
 def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
@@ -70,6 +79,14 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
                 maps_dir.mkdir(parents=True, exist_ok=True)
                 maps[ag].gmap.save_npz(maps_dir / f"{ag}.npz")
                 maps[ag].gmap.save_ply(maps_dir / f"{ag}.ply")
+    if cfg.stage == "full" and cfg.point_align is not None and getattr(scene, "track", None) == "rgb":
+        from methods.corefgs import point_align
+
+        t = time.time()
+        pa = point_align.main(scene, co.pairs, S, cfg.point_align, (a, b))
+        S = pa.S_B_to_A
+        times["point_align"] = time.time() - t
+        out["point_align"] = pa.stats
     if cfg.stage == "full":
         t = time.time()
         # target views: the cameras of the verified cross-agent pairs, from both agents (B's moved
@@ -78,7 +95,7 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
         views = [TA.pose(p.frame_a).matrix() for p in co.pairs]
         views += [S.apply_to_pose(TB.pose(p.frame_b)).matrix() for p in co.pairs]
         est_scale = not coarse.scene_has_metric_depth(scene, agents)
-        rr = refine.main(maps[a].gmap, maps[b].gmap, S, views, scene.camera(a), cfg.refine, est_scale, progress)
+        rr = refine.main(maps[a].gmap, maps[b].gmap, S, views, scene.camera(a), cfg.refine_conf, est_scale, progress)
         S = rr.S_B_to_A
         times["refine"] = time.time() - t
         out["refine"] = rr.stats
@@ -183,7 +200,11 @@ def main(
     # every conf name checked before any work
     resolve_conf(mapping.confs, cfg.mapping, mapping.DEFAULT_CONF, "mapping conf")
     resolve_conf(coarse.confs, cfg.coarse, coarse.DEFAULT_CONF, "coarse conf")
-    resolve_conf(refine.confs, cfg.refine, refine.DEFAULT_CONF, "refine conf")
+    resolve_conf(refine.confs, cfg.refine_conf, refine.DEFAULT_CONF, "refine conf")
+    if cfg.point_align is not None:
+        from methods.corefgs import point_align
+
+        resolve_conf(point_align.confs, cfg.point_align, point_align.DEFAULT_CONF, "point-align conf")
     from methods.corefgs.coarse import CoarseAlignmentError
     from methods.corefgs.mapping import MappingError
 
@@ -233,7 +254,8 @@ def main(
         if cfg.track == "rgb":
             body[key]["registration"]["trajectories"] = trajs
             stats[key]["sfm"] = {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
-            stats[key]["seconds"]["sfm"] = t_sfm
+            # run here, SfM is part of the scene's time; read from --sfm, its time is in that run's stats
+            stats[key]["seconds"]["sfm" if cfg.sfm is None else "sfm_read"] = t_sfm
             stats[key]["seconds"]["total"] += t_sfm
         if models is not None:
             t = time.time()

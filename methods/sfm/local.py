@@ -83,6 +83,22 @@ def _pycolmap():
     return pycolmap
 
 
+def robust_sim3(src: np.ndarray, dst: np.ndarray, threshold: float, seed: int = -1) -> tuple[Sim3, np.ndarray] | None:
+    """LO-RANSAC Sim(3) with dst ≈ s R src + t over 3D–3D correspondences
+    (`pycolmap.estimate_sim3d_robust`, inlier threshold in dst's units) and its inlier mask; None
+    when it finds none. `seed` ≥ 0 makes a run repeat (−1: pycolmap's random seed)."""
+    pycolmap = _pycolmap()
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = float(threshold)
+    opts.random_seed = int(seed)
+    res = pycolmap.estimate_sim3d_robust(np.asarray(src, float), np.asarray(dst, float), opts)
+    if res is None:
+        return None
+    s = res["tgt_from_src"]
+    S = Sim3(float(s.scale), np.asarray(s.rotation.matrix()), np.asarray(s.translation))
+    return S, np.asarray(res["inlier_mask"], bool)
+
+
 def colmap_camera(K: np.ndarray, width: int, height: int, distortion=(0.0,) * 5) -> tuple[str, list[float]]:
     """The COLMAP camera model and parameters of an OpenCV-convention camera (docs/FORMAT.md §2).
 
@@ -212,19 +228,15 @@ def merge_models(recs: list, db_path: Path, conf: dict) -> tuple[list[Sim3 | Non
             out.append(None)
             if len(src) < int(conf["merge_min_inliers"]):
                 continue
-            opts = pycolmap.RANSACOptions()
-            opts.max_error = float(conf["merge_threshold"]) * spread
-            res = pycolmap.estimate_sim3d_robust(np.array(src), np.array(dst), opts)
-            if res is None:
+            fit = robust_sim3(np.array(src), np.array(dst), float(conf["merge_threshold"]) * spread)
+            if fit is None:
                 continue
-            n_in = int(res["num_inliers"])
+            S, inl = fit
+            n_in = int(inl.sum())
             counts[-1] = n_in
-            inl = np.asarray(res["inlier_mask"], bool)
             # a merge must rest on many agreeing points, most of those proposed, spread over a
             # part of the scene (not a cluster that fits any similarity), at a plausible scale
             spread_in = float(np.median(np.linalg.norm(np.array(dst)[inl] - np.array(dst)[inl].mean(0), axis=1)))
-            s = res["tgt_from_src"]
-            S = Sim3(float(s.scale), np.asarray(s.rotation.matrix()), np.asarray(s.translation))
             if (
                 n_in >= int(conf["merge_min_inliers"])
                 and n_in >= float(conf["merge_min_inlier_ratio"]) * len(src)
