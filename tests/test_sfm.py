@@ -163,8 +163,8 @@ def _two_sfm_frames(rng, gt: Sim3, n_pairs=4):
 
 def test_point_align_recovers_a_known_scale_from_lifted_matches():
     """B's SfM frame is 0.4× A's; the coarse transform is 6 % off in scale and 1° in rotation: the
-    lifted matches give the scale within 0.2 % and the rotation within 0.05°. A coarse transform
-    that disagrees beyond the bounds is kept (the points are judged wrong, not it)."""
+    lifted matches give the scale within 0.2 % and the rotation within 0.05°. A coarse rotation
+    that disagrees beyond the bound is kept (the points are judged wrong, not it)."""
     from methods.corefgs import point_align
 
     rng = np.random.default_rng(3)
@@ -176,9 +176,13 @@ def test_point_align_recovers_a_known_scale_from_lifted_matches():
     assert r.accepted and r.stats["correspondences"] > 100
     assert abs(math.log(r.S_B_to_A.scale / gt.scale)) < 2e-3
     assert math.degrees(math.acos(np.clip((np.trace(r.S_B_to_A.R.T @ gt.R) - 1) / 2, -1, 1))) < 0.05
-    far = Sim3(gt.scale * 2.0, gt.R, gt.t)
-    r2 = point_align.main(scene, pairs, far)
-    assert not r2.accepted and r2.S_B_to_A is far and "disagrees" in r2.stats["reason"]
+    # a coarse scale twice the truth is corrected (the scale is this step's job) ...
+    r2 = point_align.main(scene, pairs, Sim3(gt.scale * 2.0, gt.R, gt.t))
+    assert r2.accepted and abs(math.log(r2.S_B_to_A.scale / gt.scale)) < 2e-3
+    # ... a coarse rotation 10° away is not: the lifted points are then judged wrong
+    far = Sim3(gt.scale, axis_angle_rotation([0, 1, 0], 10.0) @ gt.R, gt.t)
+    r3 = point_align.main(scene, pairs, far)
+    assert not r3.accepted and r3.S_B_to_A is far and "disagrees" in r3.stats["reason"]
     # no inlier keypoints kept (pairs from an older run): nothing to lift, the coarse transform stays
     bare = [type(p)(p.frame_a, p.frame_b, p.R_ab, p.tau_ab, p.num_matches, p.num_inliers) for p in pairs]
     assert point_align.main(scene, bare, S0).S_B_to_A is S0

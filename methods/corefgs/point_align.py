@@ -10,8 +10,9 @@ projection, not by an SfM track (the SfM output keeps no observations): the near
 front of the camera whose projection lies within `radius_px` of the keypoint (the front-most one
 when several do, so a point behind the visible surface is not taken).
 
-The estimate replaces the coarse transform only when it is well supported and agrees with it
-(`confs`): a wrong SfM, or matches on one small patch, leaves the coarse transform in place.
+The estimate replaces the coarse transform only when it is well supported and its rotation agrees
+with the coarse one (`confs`): a wrong SfM, or matches on one small patch, leaves the coarse
+transform in place.
 """
 
 from __future__ import annotations
@@ -34,10 +35,11 @@ confs = {
         "threshold_rel": 0.01,
         "min_inliers": 40,
         "min_inlier_ratio": 0.3,
-        # agreement with the coarse transform (the pairs' rotations fix R well; this step is
-        # for the scale): beyond these the lifted points are judged wrong, not the coarse stage
+        # agreement with the coarse rotation (the pairs' rotations fix R well): beyond this the
+        # lifted points are judged wrong, not the coarse stage. No bound on the scale, which is
+        # what this step is for: a first bound (×1.5) refused sim/S3 in one run where the coarse
+        # scale was ×1.75 off and the lifted one 1.0 % (291 of 309 correspondences agreeing)
         "max_rotation_change_deg": 3.0,
-        "max_log_scale_change": float(np.log(1.5)),
         "seed": 0,  # LO-RANSAC's sampling
     },
 }
@@ -126,6 +128,6 @@ def main(scene, pairs, S_coarse: Sim3, conf: dict | str = DEFAULT_CONF, agents=(
     )
     if inl.sum() < int(conf["min_inliers"]) or inl.mean() < float(conf["min_inlier_ratio"]):
         return keep(f"{int(inl.sum())} of {len(inl)} lifted matches agree")
-    if d_rot > float(conf["max_rotation_change_deg"]) or abs(d_log_s) > float(conf["max_log_scale_change"]):
-        return keep(f"disagrees with the coarse transform ({d_rot:.2f}°, scale ×{np.exp(d_log_s):.3f})")
+    if d_rot > float(conf["max_rotation_change_deg"]):
+        return keep(f"disagrees with the coarse rotation by {d_rot:.2f}°")
     return PointAlignResult(S, True, {**stats, "accepted": True})
