@@ -1,8 +1,8 @@
 """Sim(3) from the verified pairs' matches lifted to 3D in each agent's SfM points (rgb track).
 
 An addition to the paper (docs/METHOD.md §5.2 step 4): its coarse stage fixes the scale from the
-pairs' translation directions alone (§4.6), which measured 3.9 % mean scale error on sim S1–S7,
-and L_CAA on maps seeded from sparse SfM points never improved it. Each agent's SfM already holds
+pairs' translation directions alone (§4.6), 3.9 % and 5.1 % mean scale error on sim S1–S7 in two
+runs (§5.3), and L_CAA on maps seeded from sparse SfM points never improved it. Each agent's SfM already holds
 triangulated points, so every inlier match (x_a, x_b) of a kept cross-agent pair gives a 3D–3D
 correspondence (X_B, X_A) where both keypoints lie on a point of their own agent's model; a robust
 Sim(3) over those fixes the scale metrically in A's frame. The correspondence is found by
