@@ -142,8 +142,7 @@ def _two_sfm_frames(rng, gt: Sim3, n_pairs=4):
     pts_B = gt.inverse().apply(P[keep_B] + rng.normal(0, 1e-3, (keep_B.sum(), 3)))
     poses_A, poses_B, pairs = [], [], []
     for k in range(n_pairs):
-        yaw = np.radians(90 * k)
-        R = axis_angle_rotation([0, 0, 1], np.degrees(yaw)) @ np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]]).T
+        R = axis_angle_rotation([0, 0, 1], 90.0 * k) @ np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]]).T
         Ta, Tb_world = SE3(R, rng.normal(0, 0.2, 3)), SE3(axis_angle_rotation([0, 0, 1], 15) @ R, rng.normal(0, 0.2, 3))
         Tb = gt.inverse().apply_to_pose(Tb_world)
         poses_A.append(Ta)
@@ -165,6 +164,7 @@ def test_point_align_recovers_a_known_scale_from_lifted_matches():
     """B's SfM frame is 0.4× A's; the coarse transform is 6 % off in scale and 1° in rotation: the
     lifted matches give the scale within 0.2 % and the rotation within 0.05°. A coarse rotation
     that disagrees beyond the bound is kept (the points are judged wrong, not it)."""
+    from coquad.geometry import rotation_angle_deg
     from methods.corefgs import point_align
 
     rng = np.random.default_rng(3)
@@ -175,7 +175,7 @@ def test_point_align_recovers_a_known_scale_from_lifted_matches():
     print(r.stats)
     assert r.accepted and r.stats["correspondences"] > 100
     assert abs(math.log(r.S_B_to_A.scale / gt.scale)) < 2e-3
-    assert math.degrees(math.acos(np.clip((np.trace(r.S_B_to_A.R.T @ gt.R) - 1) / 2, -1, 1))) < 0.05
+    assert rotation_angle_deg(r.S_B_to_A.R, gt.R) < 0.05
     # a coarse scale twice the truth is corrected (the scale is this step's job) ...
     r2 = point_align.main(scene, pairs, Sim3(gt.scale * 2.0, gt.R, gt.t))
     assert r2.accepted and abs(math.log(r2.S_B_to_A.scale / gt.scale)) < 2e-3
