@@ -223,7 +223,7 @@ def tidy_rows(results: list[Result], reported: list[dict] | None) -> list[dict]:
             "table": "",
             "method": res.name,
             "sensor_condition": res.condition,
-            "provenance": f"reproduced with coquad from {res.path}",
+            "provenance": f"reproduced with coquad from {'; '.join([res.path, *res.merged_paths])}",
         }
 
         def add(split, scene, metric, value, unit, setting="", mask="", group=""):

@@ -26,7 +26,7 @@ SETTING, MASK = "fused", "amodal"  # the official headline numbers (results.json
 REG_METRICS = [("rot_deg", "Rot."), ("tdir_deg", "T-dir"), ("ate_rmse", "ATE")]
 #: The rgb track adds the scale error and the fraction of frames registered (docs/METRICS.md §1.5.1).
 RGB_REG_METRICS = [*REG_METRICS, ("scale_err", "Scale"), ("registered_fraction", "Reg.")]
-SPLIT_NAMES = {"sim": "Simulation", "real": "Real-world"}
+SPLIT_NAMES = {"sim": "Simulation", "real": "Real-world", "scanned": "Scanned"}
 BREAKDOWN = [
     ("kind", "local", "Local"),
     ("kind", "cooperative", "Cooperative"),
@@ -144,9 +144,18 @@ class Result:
     name: str
     path: str
     data: dict
+    #: the other results.json files merged into this row (`merge`)
+    merged_paths: list = field(default_factory=list)
 
     def split(self, split: str) -> dict:
         return self.data.get("splits", {}).get(split, {})
+
+    def merge(self, other: Result) -> None:
+        """Take in the splits and scenes of another results.json of the same method (other splits)."""
+        self.data = dict(self.data)
+        for k in ("splits", "scenes"):
+            self.data[k] = {**self.data.get(k, {}), **other.data.get(k, {})}
+        self.merged_paths.append(other.path)
 
     def scenes_of(self, split: str) -> list[str]:
         return [k for k in self.data.get("scenes", {}) if _split_of(k) == split]
@@ -194,15 +203,22 @@ def _pct(v):
 def load_results(paths: list[str]) -> list[Result]:
     """Read results.json files (a directory means DIR/results.json) with `coquad.results` (which
     checks every field a table reads), ranked by the headline (fused amodal mIoU averaged over the splits, best
-    first; ties keep the given order). Each is named by its method; a name given twice gets its
-    folder's name, then a number."""
+    first; ties keep the given order). Each is named by its method; results of one method on
+    different splits (sim and scanned, sim and real: each scored on its own dataset) under one
+    sensor condition and track are one row; a name given twice otherwise gets its folder's
+    name, then a number."""
     out: list[Result] = []
     for p in paths:
         try:
             data = read_results(p)
         except ResultsError as e:
             raise LeaderboardError(str(e)) from None
-        out.append(Result(method_name(data, p), str(results_path(p)), data))
+        r = Result(method_name(data, p), str(results_path(p)), data)
+        same = [o for o in out if (o.name, o.condition, o.track) == (r.name, r.condition, r.track)]
+        if len(same) == 1 and not set(same[0].splits()) & set(r.splits()):
+            same[0].merge(r)
+            continue
+        out.append(r)
     # names need to be unique within a sensor condition only: conditions never share a table,
     # and the robustness table pairs a method's rows across conditions by its name
     seen: dict[tuple, int] = {}
@@ -545,8 +561,8 @@ def robustness_table(groups: dict[str, list[Result]]) -> Table:
     sec = Section(REPRODUCED)
     for split in splits:
         for name in names:
-            if sum(name in by_name[c] for c in conds) < 2:
-                continue  # a method under one condition has nothing to compare
+            if sum(name in by_name[c] and split in by_name[c][name].splits() for c in conds) < 2:
+                continue  # a method (on this split) under one condition has nothing to compare
             cells = []
             for key, _, kind in metrics:
                 d = 3 if kind == "reg" else 1

@@ -112,7 +112,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         from sim_scenes.generate import main as generate
         from sim_scenes.sheet import contact_sheet
 
-        say("[1/5] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
+        say("[1/6] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
         gcfg = GenerateConfig(
             frames=24 if fast else 60,
             query_views=6 if fast else 10,
@@ -126,7 +126,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         done.append(f"contact sheet {tmp / 'sim_S1_contact_sheet.png'}")
         done.append(f"query gallery {show(data, 'sim/S1', tmp / 'queries')}")
     else:
-        say('[1/5] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
+        say('[1/6] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
         make_toy_dataset(
             data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8, query_views=3)
         )
@@ -135,13 +135,13 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         )
     done.append(f"dataset      {data}")
 
-    say("[2/5] check: manifest and format")
+    say("[2/6] check: manifest and format")
     rep = check_dataset(data)
     say("      " + rep.summary().replace("\n", "\n      "))
     if not rep.ok:
         raise CoquadError("the demo dataset failed its own check")
 
-    say("[3/5] submissions: evaluator reference submissions (oracle, perturbed, empty)")
+    say("[3/6] submissions: evaluator reference submissions (oracle, perturbed, empty)")
     subs = {
         kind: reference_submission(data, tmp / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
     }
@@ -163,7 +163,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
     done.append(f"submissions  {tmp / 'submissions'}")
 
-    say("[4/5] evaluate")
+    say("[4/6] evaluate")
     results, table = {}, {}
     for label, sub in subs.items():
         table[label] = evaluate(data, sub, tmp / "results" / label)
@@ -183,8 +183,10 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     paths = [str(p) for p in results.values()]
     if on_sim:
         paths += _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out)
+        paths += _scanned_scene(tmp, gcfg, with_method, fast, say, done, out)
     else:
         skipped.append('the D435i sensor condition (it renders the scene again): pip install "coquad[sim]"')
+        skipped.append('the scanned scene (Replica layout, rendered with pyrender): pip install "coquad[sim]"')
 
     from leaderboard import write as write_leaderboard
 
@@ -262,7 +264,7 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
     from sim_scenes.sheet import sensor_sheet
 
     say(
-        "[5/5] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
+        "[5/6] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
         "registration, motion blur, noise, auto exposure), the methods again"
     )
     data2 = tmp / "data_d435i"
@@ -284,6 +286,52 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
         rec["dataset"]["root"] = str(out / "data_d435i")
         atomic_write_json(res / "results.json", rec)
         paths.append(str(res / "results.json"))
+    return paths
+
+
+def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
+    """A scanned scene (docs/GENERATION.md, "Scanned scenes"): a room written in Replica's exact
+    file layout (no dataset download: `sim_scenes.scanned.export`), loaded with trimesh, rendered
+    with pyrender, generated, checked and scored like the procedural scene; the methods run on it
+    unchanged."""
+    from coquad.dataset import check_dataset
+    from coquad.evaluate import evaluate
+    from coquad.io import atomic_write_json, read_json
+    from coquad.sanity import reference_submission
+    from sim_scenes.generate import main as generate
+    from sim_scenes.scanned.export import export_procedural
+    from sim_scenes.sheet import contact_sheet
+    from sim_scenes.splits import scanned_scene
+
+    say(
+        "[6/6] scanned: a room in Replica's file layout (mesh.ply, habitat/mesh_semantic.ply, "
+        "info_semantic.json) loaded with trimesh and rendered with pyrender, the methods again"
+    )
+    src = export_procedural(tmp / "scanned_source" / "room_0", "replica", room_type="office", seed=3)
+    data3 = tmp / "data_scanned"
+    r = generate("scanned", str(data3), None, gcfg, progress=True, defs=[scanned_scene("R01", str(src), "replica")])
+    for line in r.summary_lines():
+        say(line)
+    if not check_dataset(data3).ok:
+        raise CoquadError("the demo's scanned dataset failed its own check")
+    contact_sheet(data3, "scanned/R01", tmp / "scanned_R01_contact_sheet.png")
+    done.append(f"dataset      {data3} (a scanned scene, Replica layout: {src})")
+    done.append(f"contact sheet {tmp / 'scanned_R01_contact_sheet.png'}")
+    subs3 = {kind: reference_submission(data3, tmp / "submissions" / "scanned" / kind, kind) for kind in ("oracle",)}
+    if with_method:
+        subs3.update(_run_methods(data3, tmp / "submissions" / "scanned", fast, say))
+    paths = []
+    for label, sub in subs3.items():
+        res = tmp / "results" / "scanned" / label
+        table = evaluate(data3, sub, res)
+        rec = read_json(res / "results.json")
+        rec["dataset"]["root"] = str(out / "data_scanned")
+        atomic_write_json(res / "results.json", rec)
+        paths.append(str(res / "results.json"))
+        if label != "oracle":
+            reg = table["scenes"]["scanned/R01"]["registration"]
+            fused = table["scenes"]["scanned/R01"]["referring"]["fused"]["amodal"]["mIoU"]
+            say(f"      {label}: rotation {reg['rot_deg']:.3f}°, fused mIoU {100 * fused:.1f}")
     return paths
 
 

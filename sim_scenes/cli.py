@@ -10,14 +10,31 @@ import argparse
 
 from coquad.clikit import Command, UsageError, add_quiet_argument, parse_resolution, resolve_scenes
 
-SPLIT_CHOICES = ("sim", "train")
+SPLIT_CHOICES = ("sim", "train", "scanned")
+FORMAT_CHOICES = ("replica", "hm3d", "gltf")  # sim_scenes.scanned.FORMATS (a test keeps them equal)
 SENSOR_CHOICES = ("ideal", "d435i")  # sim_scenes.sensors.SENSOR_NAMES (a test keeps them equal)
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--split", required=True, choices=list(SPLIT_CHOICES), help="sim (S1–S7, test) or train (T01–T13)")
+    p.add_argument(
+        "--split",
+        required=True,
+        choices=list(SPLIT_CHOICES),
+        help="sim (S1–S7, test), train (T01–T13), or scanned (your Replica / HM3D / glTF scenes: "
+        "--scene-dir and --format, or --scene-list)",
+    )
     p.add_argument("--out", required=True, help="dataset root to write (created if needed)")
     p.add_argument("--scenes", help="comma-separated scenes, e.g. S1,sim/S3 (default: the whole split)")
+    sc = p.add_argument_group("scanned scenes (--split scanned; docs/GENERATION.md)")
+    sc.add_argument("--scene-dir", help="a scanned scene: its folder (Replica, HM3D) or file (glTF / GLB / OBJ / PLY)")
+    sc.add_argument("--format", choices=list(FORMAT_CHOICES), help="the layout of --scene-dir")
+    sc.add_argument("--scene-name", help="the scene's name in the dataset, e.g. R01 (default: from --scene-dir)")
+    sc.add_argument(
+        "--up",
+        choices=["y", "z"],
+        help="glTF / OBJ / PLY only: the file's up axis (default: its stage config, else y for glTF, z for OBJ / PLY)",
+    )
+    sc.add_argument("--scene-list", help='a JSON file {"scenes": [{"name", "format", "path"}, ...]} of many scenes')
     p.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
     p.add_argument(
         "--query-views",
@@ -75,7 +92,9 @@ def _run(args: argparse.Namespace) -> int:
             f"--frames {args.frames} leaves room for at most {most} query views (one between each two "
             f"mapping frames): use --query-views {most} or fewer, or --frames {args.query_views + 1} or more"
         )
-    keys = resolve_scenes([d.key for d in SPLITS[args.split]], args.scenes, f"split {args.split}")
+    defs = _scanned_defs(args)
+    all_keys = [d.key for d in defs] if defs is not None else [d.key for d in SPLITS[args.split]]
+    keys = resolve_scenes(all_keys, args.scenes, f"split {args.split}")
     from sim_scenes.sensors import parse_overrides
 
     cfg = GenerateConfig(
@@ -96,6 +115,7 @@ def _run(args: argparse.Namespace) -> int:
         args.resume,
         args.overwrite,
         cfg.sensor_model().condition,
+        defs,
     )
     print(p.describe(cfg), flush=True)
     result = run(p, cfg, workers=args.workers, progress=not args.quiet)
@@ -105,12 +125,37 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scanned_defs(args: argparse.Namespace):
+    """The scanned split's scenes from the options (None for the fixed splits)."""
+    from pathlib import Path
+
+    from sim_scenes.splits import read_scene_list, scanned_scene
+
+    given = [o for o in ("scene_dir", "format", "scene_name", "scene_list", "up") if getattr(args, o)]
+    if args.split != "scanned":
+        if given:
+            raise UsageError(f"--{given[0].replace('_', '-')} is for --split scanned")
+        return None
+    if args.scene_list:
+        if args.scene_dir or args.format or args.scene_name:
+            raise UsageError("--scene-list or --scene-dir/--format/--scene-name, not both")
+        return read_scene_list(args.scene_list)
+    if not (args.scene_dir and args.format):
+        raise UsageError("--split scanned needs --scene-dir and --format (or --scene-list)")
+    if args.up and args.format != "gltf":
+        raise UsageError("--up is for --format gltf (Replica and HM3D have documented axes)")
+    src = Path(args.scene_dir)
+    name = args.scene_name or "".join(c if c.isascii() and (c.isalnum() or c in "_-") else "_" for c in src.stem)[:64]
+    return [scanned_scene(name, str(src), args.format, args.up)]
+
+
 generate = Command(
-    "generate the simulated split (MuJoCo scenes, two quadrupeds)",
+    "generate the simulated split (MuJoCo rooms, or scanned Replica / HM3D / glTF scenes; two quadrupeds)",
     _arguments,
     _run,
-    description="Procedural rooms, two Go2-sized robots walking complementary paths, "
-    "RGB / depth / instances / poses, written as dataset format 1 with its manifest.",
+    description="Procedural rooms (MuJoCo) or scanned scenes (Replica, HM3D-Semantics, glTF; loaded with trimesh, "
+    "rendered with pyrender), two Go2-sized robots walking complementary paths, RGB / depth / instances / poses, "
+    "written as dataset format 1 with its manifest.",
     needs=("mujoco",),
 )
 

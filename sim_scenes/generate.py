@@ -1,7 +1,8 @@
 """`coquad generate`: the simulated split, scene by scene, into dataset format 1.
 
 Per scene (one `SeedSequence`, a named child stream per stage):
-layout → MuJoCo build → paired paths → each robot walks its path (physics trot by default) →
+world (a procedural layout built into MuJoCo, or a scanned scene loaded with trimesh and rendered
+with pyrender: `make_world`) → paired paths → each robot walks its path (physics trot by default) →
 mapping frames and held-out query views sampled from the walk → RGB, z-depth, instance ids,
 class-agnostic masks2d → poses in each robot's own local frame → queries (when the query
 generator exists) → an atomic scene folder. `--shard i/n`, `--workers N` and `--resume` let a
@@ -121,6 +122,73 @@ def stage_rngs(scene: SceneDef, seed: int, attempt: int = 0) -> dict[str, np.ran
 
 class _ViewRuleMissed(GenerateError):
     """The paths of one attempt gave too few shared objects seen from directions ≥ 90° apart."""
+
+
+@dataclass
+class World:
+    """What a scene's generation walks through and renders, whichever kind of scene it is.
+
+    `layout`: the objects (id, category, attributes, `obb()`, parent, `to_json()`), the room
+    (`to_json()`, `split_axis`) and `occupancy()` for the planner (a `sim_scenes.layout.Layout`, or
+    a `sim_scenes.scanned.floor.ScannedLayout`); `renderer(width, height, fovy_deg, shadows)`
+    gives a `SceneRenderer` or a `MeshRenderer` (one interface); `floor_z` is the height of the
+    floor the robots walk on (0 in a procedural room)."""
+
+    kind: str  # procedural | scanned
+    layout: object
+    renderer: object  # Callable[[int, int, float, bool], renderer]
+    floor_z: float = 0.0
+    info: dict = field(default_factory=dict)
+
+
+def make_world(scene: SceneDef, rngs: dict, buffer_size: tuple[int, int]) -> World:
+    """The scene's world: a procedural layout (from the layout and materials streams) built into
+    MuJoCo, or the scanned scene `scene.source` loaded (sim_scenes.scanned)."""
+    if scene.format is not None:
+        from sim_scenes.render_pyrender import MeshRenderer
+
+        layout = _scanned_layout(scene.source, scene.format, scene.up, scene.name)
+        faces = layout.instance_of_face()
+        return World(
+            "scanned",
+            layout,
+            lambda W, H, fovy, shadows: MeshRenderer(layout.scene, W, H, fovy, faces, shadows=shadows),
+            layout.room.floor_z,
+            {"scanned": layout.scene.summary()},
+        )
+    from sim_scenes.build import build_scene
+    from sim_scenes.layout import make_layout
+    from sim_scenes.render import SceneRenderer
+
+    layout = make_layout(rngs["layout"], scene.room_type)
+    built = build_scene(layout, rngs["materials"], *buffer_size)
+    return World(
+        "procedural",
+        layout,
+        lambda W, H, fovy, shadows: SceneRenderer(built.model, W, H, fovy, built.instance_of_geom, shadows=shadows),
+    )
+
+
+_SCANNED_CACHE: dict = {}
+
+
+def _scanned_layout(source: str, fmt: str, up: str | None, name: str):
+    """A scanned scene loaded once per process (re-planned attempts and the scenes of one worker
+    reuse it: a Replica mesh takes seconds to read)."""
+    from sim_scenes.scanned import load_scanned
+    from sim_scenes.scanned.floor import ScannedLayout
+
+    key = (str(source), fmt, up, name)
+    if key not in _SCANNED_CACHE:
+        kw = {"up": up} if up else {}
+        _SCANNED_CACHE.clear()  # one scene at a time: meshes are large
+        _SCANNED_CACHE[key] = ScannedLayout.from_scene(load_scanned(source, fmt, name, **kw))
+    return _SCANNED_CACHE[key]
+
+
+def _attributes(o) -> dict:
+    """An object's attributes (colour, material, size) from a procedural or a scanned object."""
+    return dict(o.attributes) if hasattr(o, "attributes") else dict(o.asset.attributes)
 
 
 def widest_view_angle_deg(cam_xy_A: np.ndarray, cam_xy_B: np.ndarray, centre_xy: np.ndarray) -> float:
@@ -281,19 +349,17 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
 
 
 def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: bool, attempt: int) -> dict:
-    from sim_scenes.build import build_scene
-    from sim_scenes.layout import make_layout
     from sim_scenes.paths import path_length, plan_paired_paths
     from sim_scenes.quadruped import WalkConfig, walk_path
-    from sim_scenes.render import SceneRenderer, select_gl_backend
+    from sim_scenes.render import select_gl_backend
 
     t0 = time.time()
     backend = select_gl_backend()
     rngs = stage_rngs(scene, cfg.seed, attempt)
     sensor = cfg.sensor_model()
     sensing = _Sensing(sensor, cfg.width, cfg.height, cfg.fovy_deg)
-    layout = make_layout(rngs["layout"], scene.room_type)
-    built = build_scene(layout, rngs["materials"], *sensing.buffer_size)
+    world = make_world(scene, rngs, sensing.buffer_size)
+    layout = world.layout
     plan = plan_paired_paths(layout, rngs["paths"])
     agents = sorted(plan.waypoints)
     walks = {}
@@ -302,13 +368,15 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
         w = walk_path(plan.waypoints[a], rngs["gait"], wc)
         if w.fell:
             raise GenerateError(f"{scene.key}: robot {a} fell while walking its path")
+        if world.floor_z:
+            w.T_W_C[:, 2, 3] += world.floor_z  # walked on the plane z = 0: onto the scene's floor
         walks[a] = w
     S_W_L = {a: random_local_frame(rngs["frames"]) for a in agents}
     W, H = cfg.width, cfg.height
     cam = Camera(np.eye(3), W, H)  # K filled from the renderer below
     summary: dict = {"scene": scene.key, "agents": {}, "path_attempts": attempt + 1}
     px_scale = (W * H) / (640 * 480)
-    with SceneRenderer(built.model, W, H, cfg.fovy_deg, built.instance_of_geom, shadows=cfg.shadows) as rend:
+    with world.renderer(W, H, cfg.fovy_deg, cfg.shadows) as rend:
         cam = Camera(rend.K, W, H, sensor=sensor.record())
         with (
             SceneWriter(root, scene.split, scene.name, overwrite=True) as wr,
@@ -430,10 +498,12 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                 # the widest pair of views of the object, one from each robot
                 max_angles.append(widest_view_angle_deg(xy[0], xy[1], c))
             n_wide = int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG))
-            if n_wide < MIN_WIDE_SHARED:
+            # a scanned room with fewer objects than the rule asks for needs all of them
+            need = min(MIN_WIDE_SHARED, len(layout.objects))
+            if n_wide < need:
                 raise _ViewRuleMissed(
                     f"attempt {attempt}: {n_wide} of {len(shared)} shared objects seen "
-                    f"≥ {WIDE_VIEW_DEG:.0f}° apart, {MIN_WIDE_SHARED} needed"
+                    f"≥ {WIDE_VIEW_DEG:.0f}° apart, {need} needed"
                 )
             instances = []
             for o in layout.objects:
@@ -442,7 +512,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     Instance(
                         o.id,
                         o.category,
-                        dict(o.asset.attributes),
+                        _attributes(o),
                         tuple(map(float, c)),
                         tuple(map(float, s)),
                         float(yaw),
@@ -473,6 +543,9 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                         "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)},
                     },
                     "gl_backend": backend,
+                    "world": world.kind,
+                    "floor_z_m": world.floor_z,
+                    **world.info,
                 }
             )
             info = SceneInfo(
@@ -489,6 +562,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     "coquad_version": __version__,
                     "config": cfg.to_json(),
                     "scene_seed": scene.seed,
+                    **({"scanned_source": {"path": scene.source, "format": scene.format}} if scene.format else {}),
                     "summary": summary,
                     "layout": [o.to_json() for o in layout.objects],
                     "paths": plan.to_json(),
@@ -511,7 +585,7 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
     for o in layout.objects:
         c, s, yaw = o.obb()
         boxes.append(Box(o.id, o.category, c, s, yaw, o.parent))
-    attrs = {o.id: dict(o.asset.attributes) for o in layout.objects}
+    attrs = {o.id: _attributes(o) for o in layout.objects}
     views = []
     for a in agents:
         for v, T in enumerate(query_views[a]):
@@ -581,15 +655,20 @@ def _box_in_frustum(b, T_W_C: np.ndarray, K: np.ndarray, W: int, H: int) -> bool
     return bool(uv[:, 0].max() >= 0 and uv[:, 0].min() < W and uv[:, 1].max() >= 0 and uv[:, 1].min() < H)
 
 
-def _versions() -> dict:
+def _versions(scanned: bool = False) -> dict:
     import mujoco
 
-    return {
+    out = {
         "coquad": __version__,
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "python": platform.python_version(),
     }
+    if scanned:
+        from importlib.metadata import version
+
+        out.update({"trimesh": version("trimesh"), "pyrender2": version("pyrender2")})
+    return out
 
 
 def _worker(args):
@@ -621,6 +700,8 @@ class GeneratePlan:
     skipped: list[SceneDef]
     gl_backend: str
     replaced: list[SceneDef] = field(default_factory=list)
+    #: every scene of the split (for the manifest's seeds; the scanned split's are the user's)
+    split_defs: list[SceneDef] = field(default_factory=list)
 
     def describe(self, cfg: GenerateConfig) -> str:
         """The one line said before the work starts."""
@@ -683,20 +764,31 @@ def plan(
     resume: bool = False,
     overwrite: bool = False,
     sensor_condition: str | None = None,
+    defs: list[SceneDef] | None = None,
 ) -> GeneratePlan:
     """Resolve the scenes (names `S1` or keys `sim/S1`; None: the whole split), take every n-th
     from the i-th (`shard`), choose the GL backend, create the root and decide the finished scenes
     (`coquad.dataset.is_finished_scene`): `resume` skips them, `overwrite` regenerates them, and
     with neither they are a GenerateError. With `sensor_condition` (the config's), a root whose
     finished scenes were made under another sensor condition is a GenerateError too: one dataset,
-    one condition. Every refusal comes before any work or write."""
+    one condition. Every refusal comes before any work or write.
+
+    `defs`: the scenes themselves instead of a fixed split's (the scanned split:
+    `sim_scenes.splits.scanned_scene`); `scenes` then picks among them by name."""
     from sim_scenes.render import select_gl_backend
 
     if resume and overwrite:
         raise GenerateError("--resume and --overwrite exclude each other: skip finished scenes or regenerate them")
     root = check_output_folder(out, option="--out")
     names = None if scenes is None else [s.split("/", 1)[1] if s.startswith(f"{split}/") else s for s in scenes]
-    defs = scenes_of(split, names)
+    if defs is None:
+        split_defs = scenes_of(split, None)
+        defs = scenes_of(split, names)
+    else:
+        split_defs = list(defs)
+        _check_scanned_defs(defs)
+        if names:
+            defs = [d for d in defs if d.name in names]
     i, n = parse_shard(shard)
     defs = defs[i::n]
     finished = [d for d in defs if is_finished_scene(root, d.key)]
@@ -711,7 +803,27 @@ def plan(
     backend = select_gl_backend()
     root.mkdir(parents=True, exist_ok=True)
     done = finished if resume else []
-    return GeneratePlan(split, root, [d for d in defs if d not in done], done, backend, finished if overwrite else [])
+    return GeneratePlan(
+        split, root, [d for d in defs if d not in done], done, backend, finished if overwrite else [], split_defs
+    )
+
+
+def _check_scanned_defs(defs: list[SceneDef]) -> None:
+    """Refuse, before any work, scanned scenes whose names repeat or whose files are missing."""
+    from sim_scenes.scanned import FORMATS, ScannedSceneError, check_files
+
+    seen: set[str] = set()
+    for d in defs:
+        if d.key in seen:
+            raise GenerateError(f"scene {d.key} is listed twice")
+        seen.add(d.key)
+        if d.format is not None:
+            if d.format not in FORMATS:
+                raise GenerateError(f"{d.key}: unknown format {d.format!r} (formats: {', '.join(FORMATS)})")
+            try:
+                check_files(d.source, d.format)
+            except ScannedSceneError as e:
+                raise GenerateError(f"{d.key}: {e}") from None
 
 
 def _check_one_condition(root: Path, condition: str) -> None:
@@ -764,9 +876,9 @@ def run(
             root,
             generator={
                 "name": GENERATOR_NAME,
-                "versions": _versions(),
+                "versions": _versions(any(d.format for d in p.split_defs)),
                 "config": cfg.to_json(),
-                "split_seeds": {d.key: d.seed for d in scenes_of(p.split)},
+                "split_seeds": {d.key: d.seed for d in (p.split_defs or scenes_of(p.split))},
             },
         )
     summaries = {r["scene"]: r for r in results}
@@ -791,15 +903,17 @@ def main(
     resume: bool = False,
     progress: bool = True,
     overwrite: bool = False,
+    defs: list[SceneDef] | None = None,
 ) -> GenerateResult:
     """Generate scenes of a split into the dataset root `out` (the library entry of `coquad generate`).
 
     `scenes`: names (`S1`) or keys (`sim/S1`), None for the whole split; `shard` `"i/n"` or (i, n):
     every n-th scene from the i-th; `resume`: skip finished scenes, `overwrite`: regenerate them
-    (with neither, a finished scene is a GenerateError, before any work). With `progress`, a line
+    (with neither, a finished scene is a GenerateError, before any work); `defs`: scenes of the
+    user's (scanned scenes, `sim_scenes.splits.scanned_scene`). With `progress`, a line
     saying what will be made, then progress bars. Raises GenerateError / SplitError /
     IOFormatError (an unusable `out`) on bad input."""
-    p = plan(split, out, scenes, shard, resume, overwrite, cfg.sensor_model().condition)
+    p = plan(split, out, scenes, shard, resume, overwrite, cfg.sensor_model().condition, defs)
     if progress:
         print(p.describe(cfg), flush=True)
     return run(p, cfg, workers=workers, progress=progress)

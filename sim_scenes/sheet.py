@@ -54,19 +54,27 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
                     ax.set_title(f"robot {a}, frame {i}", fontsize=9)
     ax = fig.add_subplot(gs[:, per_agent:])
     extra = sc.info.extra
-    room = np.array(extra["summary"]["room"]["outline"])
-    ax.plot(*np.r_[room, room[:1]].T, "k-")
-    for x0, x1, y0, y1, _h in extra["summary"]["room"].get("partitions", []):
+    room_info = extra["summary"]["room"]
+    if "outline" in room_info:
+        room = np.array(room_info["outline"])
+        ax.plot(*np.r_[room, room[:1]].T, "k-")
+    else:  # a scanned scene: its mesh's bounds (the walls are in the mesh, not an outline)
+        x0, x1, y0, y1 = room_info["bounds"]
+        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k--", lw=0.8)
+    for x0, x1, y0, y1, _h in room_info.get("partitions", []):
         ax.fill([x0, x1, x1, x0], [y0, y0, y1, y1], color="k")
+    floor_z = extra["summary"].get("floor_z_m", 0.0)
     for o in extra["layout"]:
         c = np.array(o["obb_center"])
+        # a scanned object has no anchor: one whose box starts well above the floor stands on something
+        anchor = o.get("anchor") or ("support" if c[2] - o["obb_size"][2] / 2 > floor_z + 0.3 else "floor")
         fp = Box(o["id"], o["category"], c, o["obb_size"], o["yaw_rad"]).footprint
         ax.fill(
             *np.r_[fp, fp[:1]].T,
-            alpha=0.25 if o["anchor"] != "support" else 0.6,
-            color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(o["anchor"], "grey"),
+            alpha=0.25 if anchor != "support" else 0.6,
+            color={"support": "tab:orange", "wall_hanging": "tab:purple", "rug": "pink"}.get(anchor, "grey"),
         )
-        if o["anchor"] not in ("support",):
+        if anchor not in ("support",):
             ax.text(c[0], c[1], o["category"], fontsize=6, ha="center", va="center")
     for a, col in zip(agents, ("tab:red", "tab:blue", "tab:green")):
         P = ann.world_poses(a).positions

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -416,3 +417,25 @@ def test_tracks_never_share_a_table_and_the_rgb_track_shows_scale_and_registrati
     # the published rows go with rgbd-posed only; each table holds one track's rows
     assert not any(sec.source != REPRODUCED for t in tables if t.key.endswith("-rgb-track") for sec in t.sections)
     assert sum(len(sec.rows) for sec in reg.sections if sec.source == REPRODUCED) == 2
+
+
+def test_one_method_on_two_splits_scored_apart_is_one_row(tmp_path, toy_results):
+    """A method scored on sim and, separately, on scanned scenes (two datasets): one row with both
+    splits' columns, each value the one of its own results.json."""
+    from coquad.evaluate import evaluate
+    from coquad.sanity import reference_submission
+    from coquad.toyscene import ToyConfig, make_toy_dataset
+
+    make_toy_dataset(tmp_path / "data", ("G1",), split="scanned", seed=5, config=ToyConfig(frames=6, query_views=3))
+    reference_submission(tmp_path / "data", tmp_path / "sub", kind="perturbed")
+    evaluate(tmp_path / "data", tmp_path / "sub", tmp_path / "res")
+    results = L.load_results([toy_results, str(tmp_path / "res" / "results.json")])
+    assert len(results) == 1 and sorted(results[0].splits()) == ["scanned", "sim"]
+    t = _table(L.build_tables(results, None), "registration")
+    f = t.frame()
+    assert len(f) == 1
+    own = json.loads((tmp_path / "res" / "results.json").read_text())["splits"]["scanned"]["registration"]
+    sim = json.loads(Path(toy_results).read_text())["splits"]["sim"]["registration"]
+    row = f.iloc[0]
+    assert row[("Scanned", "Rot. ↓")] == pytest.approx(own["rot_deg"]["mean"], abs=1e-3)
+    assert row[("Simulation", "Rot. ↓")] == pytest.approx(sim["rot_deg"]["mean"], abs=1e-3)
