@@ -305,10 +305,7 @@ class Layout:
         return [o for o in self.objects if o.anchor in ("wall", "corner", "middle", "floor")]
 
     def category_counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for o in self.objects:
-            out[o.category] = out.get(o.category, 0) + 1
-        return out
+        return category_counts(self.objects)
 
     def occupancy(self, inflate: float = ROBOT_RADIUS_M, res: float = GRID_M):
         """Free-floor grid for a robot: (free bool (H, W), origin xy, res). Rugs are walkable."""
@@ -335,6 +332,14 @@ class Layout:
             dy = np.maximum(np.maximum(y0 - Y, 0), Y - y1)
             free &= np.hypot(dx, dy) > inflate
         return free, np.array([xmin, ymin]), res
+
+
+def category_counts(objects) -> dict[str, int]:
+    """Instances per category, in the objects' order (a procedural or a scanned layout's)."""
+    out: dict[str, int] = {}
+    for o in objects:
+        out[o.category] = out.get(o.category, 0) + 1
+    return out
 
 
 # --------------------------------------------------------------------------- geometry helpers

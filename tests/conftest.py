@@ -105,6 +105,20 @@ def assert_refused(args, *trees, names=None, cwd=None, code=2):
     return err
 
 
+def look_at(eye, target):
+    """`T_W_C` (4×4) of an OpenCV camera at `eye` looking at `target`, world z up."""
+    import numpy as np
+
+    f = np.asarray(target, float) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, [0, 0, 1.0])
+    r /= np.linalg.norm(r)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
 # a small generated MuJoCo scene, shared by the simulation and query tests
 def _small_sim_config():
     from sim_scenes.generate import GenerateConfig

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 from conftest import SMALL_SIM
+from conftest import look_at as _look_at
 
 from coquad.dataset import Dataset, check_dataset
 from sim_scenes.generate import GenerateConfig, generate_scene, stage_rngs
@@ -21,17 +22,6 @@ def _renderer_for(room_type="office", seed=3, W=160, H=120):
     lay = make_layout(rng, room_type)
     built = build_scene(lay, rng, W, H)
     return lay, built, SceneRenderer(built.model, W, H, 58.0, built.instance_of_geom, shadows=False)
-
-
-def _look_at(eye, target):
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, [0, 0, 1.0])
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 def test_depth_and_instances_agree_with_an_independent_ray_cast():

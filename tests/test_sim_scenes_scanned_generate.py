@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import assert_refused, run_cli
+from conftest import look_at as _look_at
 
 from coquad.clikit import is_available
 from coquad.dataset import Dataset, check_dataset
@@ -23,17 +24,6 @@ if not all(is_available(m) for m in ("mujoco", "pyrender", "trimesh")):
 
 DATA = Path(__file__).parent / "data" / "habitat_test_scenes"
 SMALL = GenerateConfig(frames=12, query_views=4, width=200, height=150, motion="kinematic", shadows=False)
-
-
-def _look_at(eye, target):
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, [0, 0, 1.0])
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from sim_scenes.layout import GRID_M, ROBOT_RADIUS_M
+from sim_scenes.layout import GRID_M, ROBOT_RADIUS_M, category_counts
 from sim_scenes.scanned.model import ScannedInstance, ScannedScene, ScannedSceneError
 
 FLOOR_NORMAL_Z = 0.9
@@ -140,10 +140,7 @@ class ScannedLayout:
         return next(o for o in self.objects if o.id == i)
 
     def category_counts(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for o in self.objects:
-            out[o.category] = out.get(o.category, 0) + 1
-        return out
+        return category_counts(self.objects)
 
     def occupancy(self, inflate: float = ROBOT_RADIUS_M, res: float = GRID_M):
         """Free-floor grid for a robot: (free bool (H, W), origin xy, res), as `Layout.occupancy`."""
