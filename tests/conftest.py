@@ -119,6 +119,22 @@ def look_at(eye, target):
     return T
 
 
+def amodal_covers_visible(rend, poses) -> int:
+    """For each pose, every visible instance's amodal mask contains its visible pixels (both
+    renderers' check); returns how many instances were checked."""
+    import numpy as np
+
+    n = 0
+    for T in poses:
+        rend.set_pose(T)
+        ids = rend.instances()
+        for i in np.unique(ids[ids > 0]):
+            am = rend.amodal(int(i))
+            assert not (ids == i)[~am].any()
+            n += 1
+    return n
+
+
 # a small generated MuJoCo scene, shared by the simulation and query tests
 def _small_sim_config():
     from sim_scenes.generate import GenerateConfig

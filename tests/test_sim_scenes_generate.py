@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SMALL_SIM
+from conftest import SMALL_SIM, amodal_covers_visible
 from conftest import look_at as _look_at
 
 from coquad.dataset import Dataset, check_dataset
@@ -79,22 +79,17 @@ def test_amodal_mask_contains_the_visible_one():
     lay, built, rend = _renderer_for("living", 5)
     with rend:
         xmin, xmax, ymin, ymax = lay.room.bounds
-        n = 0
-        for eye, tgt in (
+        views = (
             ((xmin + 0.7, ymin + 0.7), (xmax, ymax)),
             ((xmax - 0.7, ymax - 0.7), (xmin, ymin)),
             ((xmin + 0.7, ymax - 0.7), (xmax, ymin)),
             ((xmax - 0.7, ymin + 0.7), (xmin, ymax)),
-        ):
-            T = _look_at(np.array([*eye, 0.3]), [*tgt, 0.3])
-            rend.set_pose(T)
-            ids = rend.instances()
-            for i in np.unique(ids[ids > 0]):
-                am = rend.amodal(int(i))
-                assert not (ids == i)[~am].any()
-                n += 1
-        assert n >= 3
-        # the renderer restores the groups: a second pass gives the same instance map
+        )
+        poses = [_look_at(np.array([*eye, 0.3]), [*tgt, 0.3]) for eye, tgt in views]
+        rend.set_pose(poses[-1])
+        ids = rend.instances()
+        assert amodal_covers_visible(rend, poses) >= 3
+        # the renderer restores the groups: after the amodal passes the instance map is as before
         assert np.array_equal(rend.instances(), ids)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_refused, run_cli
+from conftest import amodal_covers_visible, assert_refused, run_cli
 from conftest import look_at as _look_at
 
 from coquad.clikit import is_available
@@ -132,16 +132,9 @@ def test_a_known_point_projects_within_a_third_of_a_pixel():
 def test_amodal_mask_contains_the_visible_one(replica_dir):
     lay, rend = _renderer(replica_dir, "replica")
     xmin, xmax, ymin, ymax = lay.room.bounds
-    n = 0
+    views = (((xmin + 0.8, ymin + 0.8), (xmax, ymax)), ((xmax - 0.8, ymax - 0.8), (xmin, ymin)))
     with rend:
-        for eye, tgt in (((xmin + 0.8, ymin + 0.8), (xmax, ymax)), ((xmax - 0.8, ymax - 0.8), (xmin, ymin))):
-            rend.set_pose(_look_at(np.array([*eye, 0.35]), [*tgt, 0.3]))
-            ids = rend.instances()
-            for i in np.unique(ids[ids > 0]):
-                am = rend.amodal(int(i))
-                assert not (ids == i)[~am].any()
-                n += 1
-    assert n >= 3
+        assert amodal_covers_visible(rend, [_look_at(np.array([*eye, 0.35]), [*tgt, 0.3]) for eye, tgt in views]) >= 3
 
 
 def test_free_floor_avoids_furniture_and_walls(replica_dir):
