@@ -87,15 +87,14 @@ class MeshRenderer:
             if not hasattr(geom, "faces") or len(geom.faces) == 0:
                 continue
             self._vis_nodes.append(vis.add(pr.Mesh.from_trimesh(geom, smooth=False), pose=pose))
-        self._cam = self._camera(self.K, self.width, self.height)
-        self._cam_node = vis.add(self._cam, pose=np.eye(4))
+        self._cam_node = vis.add(self._camera(self.K), pose=np.eye(4))
         if self.lit:
             vis.add(pr.DirectionalLight(color=np.ones(3), intensity=2.5), parent_node=self._cam_node)
         self._vis = vis
         # the semantic mesh in the same pyrender scene, one node per instance id (0 included:
         # structure occludes too), hidden but in the SEG passes: pyrender re-uploads every mesh
-        # when it renders another scene than the last, which for a 2-million-face scan costs more
-        # than the render (0.7 s a view against 0.34 s)
+        # when it renders another scene than the last, which on a 1.9-million-face mesh cost more
+        # than the rendering itself (716 ms a view with two scenes, 282 ms with one)
         mesh = scene.semantic
         self._nodes: dict[int, object] = {}
         V = np.asarray(mesh.vertices, dtype=np.float64)
@@ -117,10 +116,9 @@ class MeshRenderer:
         if self.shadows:
             self._flags |= pr.RenderFlags.SHADOWS_DIRECTIONAL
         self._cache: dict = {}
-        self._T = np.eye(4)
         self._rays = None
 
-    def _camera(self, K: np.ndarray, width: int, height: int):
+    def _camera(self, K: np.ndarray):
         # pixel i's centre is at i + 0.5 in pyrender's projection: the OpenCV principal point + 0.5
         return self.pr.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5, znear=ZNEAR_M, zfar=ZFAR_M)
 
@@ -136,9 +134,7 @@ class MeshRenderer:
         self.close()
 
     def set_pose(self, T_W_C: np.ndarray) -> None:
-        T = np.asarray(T_W_C, dtype=np.float64) @ _FLIP
-        self._T = np.asarray(T_W_C, dtype=np.float64)
-        self._vis.set_pose(self._cam_node, T)
+        self._vis.set_pose(self._cam_node, np.asarray(T_W_C, dtype=np.float64) @ _FLIP)
         self._cache = {}
 
     def _render(self, scene, flags, seg_map=None, semantic: bool = False):
@@ -173,7 +169,7 @@ class MeshRenderer:
         """Planar z-depth (metres, NaN: nothing hit) of another camera of its own size and field of
         view (a sensor's depth imager beside the colour camera); the colour camera is left as it was."""
         self.calls["depth"] += 1
-        cam = self._camera(intrinsics(width, height, fovy_deg), int(width), int(height))
+        cam = self._camera(intrinsics(width, height, fovy_deg))
         node = self._vis.add(cam, pose=np.asarray(T_W_C, dtype=np.float64) @ _FLIP)
         main = self._vis.main_camera_node
         # the same renderer at the other size: a scene's meshes live in one GL context only
