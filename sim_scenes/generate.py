@@ -180,9 +180,8 @@ def _scanned_layout(source: str, fmt: str, up: str | None, name: str):
 
     key = (str(source), fmt, up, name)
     if key not in _SCANNED_CACHE:
-        kw = {"up": up} if up else {}
         _SCANNED_CACHE.clear()  # one scene at a time: meshes are large
-        _SCANNED_CACHE[key] = ScannedLayout.from_scene(load_scanned(source, fmt, name, **kw))
+        _SCANNED_CACHE[key] = ScannedLayout.from_scene(load_scanned(source, fmt, name, up))
     return _SCANNED_CACHE[key]
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coquad.geometry import axis_angle_rotation, matrix_to_quat_xyzw
 from sim_scenes.scanned.model import R_ZUP_FROM_YUP, ScannedSceneError, yaw_box
 
 #: Subdivision of the room surfaces (metres): vertex colours are sampled at this spacing, like a
@@ -269,10 +270,6 @@ def _ply_bytes(vertex_fields: list[tuple[str, str, np.ndarray]], faces: np.ndarr
     return ("\n".join(head) + "\n").encode("ascii") + vd.tobytes() + fd.tobytes()
 
 
-def _quat_xyzw_about_z(yaw: float) -> list[float]:
-    return [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
-
-
 def _boxes(mesh, face_instance, categories, boxes) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
     """(centre, size, yaw) per id: given in `boxes`, else `yaw_box` of the id's faces."""
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
@@ -332,7 +329,10 @@ def write_replica(
                         "min": (centre_box - s / 2).tolist(),
                         "max": (centre_box + s / 2).tolist(),
                     },
-                    "orientation": {"rotation": _quat_xyzw_about_z(yaw), "translation": [0.0, 0.0, 0.0]},
+                    "orientation": {
+                        "rotation": matrix_to_quat_xyzw(axis_angle_rotation([0, 0, 1], math.degrees(yaw))).tolist(),
+                        "translation": [0.0, 0.0, 0.0],
+                    },
                 },
             }
         )

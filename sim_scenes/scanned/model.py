@@ -189,6 +189,15 @@ class ScannedScene:
 R_ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
+def canonical_yaw(yaw: float) -> float:
+    """The same box's yaw in (−π/2, π/2] (a half turn maps a box onto itself)."""
+    while yaw > math.pi / 2:
+        yaw -= math.pi
+    while yaw <= -math.pi / 2:
+        yaw += math.pi
+    return yaw
+
+
 def yaw_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """The smallest box about world z around `points` (N×3): (centre, full size, yaw).
 
@@ -201,12 +210,8 @@ def yaw_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         raise ScannedSceneError("an instance without geometry")
     (cx, cy), (w, h), ang = cv2.minAreaRect(p[:, :2].astype(np.float32))
     z0, z1 = float(p[:, 2].min()), float(p[:, 2].max())
-    yaw = math.radians(ang)
     # one canonical yaw in (−π/2, π/2]: w along the yaw direction
-    while yaw > math.pi / 2:
-        yaw -= math.pi
-    while yaw <= -math.pi / 2:
-        yaw += math.pi
+    yaw = canonical_yaw(math.radians(ang))
     return np.array([cx, cy, (z0 + z1) / 2]), np.array([max(w, 1e-3), max(h, 1e-3), max(z1 - z0, 1e-3)]), yaw
 
 

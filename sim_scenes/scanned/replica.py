@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coquad.geometry import quats_xyzw_to_matrices
 from sim_scenes.scanned.gltf import scene_error
-from sim_scenes.scanned.model import ScannedInstance, ScannedScene, map_category, yaw_box
+from sim_scenes.scanned.model import ScannedInstance, ScannedScene, canonical_yaw, map_category, yaw_box
 
 #: How far a box axis may lean from world z and still count as vertical (degrees).
 VERTICAL_TOL_DEG = 5.0
@@ -135,26 +136,6 @@ def _semantic(path: Path):
     return trimesh.Trimesh(V, F, process=False), ids
 
 
-def _quat_xyzw_to_matrix(q) -> np.ndarray:
-    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def _canonical_yaw(yaw: float) -> float:
-    """The same box's yaw in (−π/2, π/2] (a half turn maps a box onto itself)."""
-    while yaw > math.pi / 2:
-        yaw -= math.pi
-    while yaw <= -math.pi / 2:
-        yaw += math.pi
-    return yaw
-
-
 def obb_world(obb: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centre, sizes, R whose columns are the box axes) in the world, as habitat-sim reads an
     `oriented_bbox`: centre = R·abb.center + translation."""
@@ -166,7 +147,8 @@ def obb_world(obb: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         lo, hi = np.asarray(abb["min"], float), np.asarray(abb["max"], float)
         size, c = hi - lo, (lo + hi) / 2
     ori = obb.get("orientation", {})
-    R = _quat_xyzw_to_matrix(ori.get("rotation", [0.0, 0.0, 0.0, 1.0]))
+    q = np.asarray(ori.get("rotation", [0.0, 0.0, 0.0, 1.0]), float)
+    R = quats_xyzw_to_matrices(q / np.linalg.norm(q))
     t = np.asarray(ori.get("translation", [0.0, 0.0, 0.0]), float)
     if (
         size.shape != (3,)
@@ -184,7 +166,7 @@ def yaw_box_of_obb(centre, size, R, tol_deg: float = VERTICAL_TOL_DEG):
     if abs(R[2, k]) < math.cos(math.radians(tol_deg)):
         return None
     i, j = (a for a in range(3) if a != k)
-    yaw = _canonical_yaw(math.atan2(R[1, i], R[0, i]))
+    yaw = canonical_yaw(math.atan2(R[1, i], R[0, i]))
     return np.asarray(centre, float), np.array([size[i], size[j], size[k]], float), yaw
 
 
