@@ -198,7 +198,32 @@ def main() -> int:
             f"{paper['per_scene'].get('mIoU', {}).get('mean', np.nan):.1f})"
         )
     print("targets: fused mean mIoU ≥ 46; fused ≥ best local + 5; w/o fusion below fused; ≤ 300 s per scene")
-    atomic_write_json(out / "figures.json", {"rows": rows, "mean": mean, "paper": paper, "stats": stats})
+
+    # seen vs unseen phrasing (docs/GENERATION.md "Query language"), and by relation kind
+    def bd(key, group, val, metric="mIoU"):
+        b = results["full"]["scenes"][key]["referring"].get("fused", {}).get("amodal", {}).get("breakdown", {})
+        g = b.get(group, {}).get(val)
+        return (float("nan"), 0) if g is None or g[metric] is None else (100 * g[metric], g["num_queries"])
+
+    kinds = ("attribute", "pairwise", "unary", "negated")
+    print(
+        f"\n{'scene':8} {'seen':>11} {'unseen':>11} {'drop':>6} | fused mIoU by kind: "
+        + " ".join(f"{k:>12}" for k in kinds)
+    )
+    phr_rows = []
+    for key in keys:
+        (sm, sn), (um, un) = bd(key, "phrasing", "seen"), bd(key, "phrasing", "unseen")
+        by_kind = {k: bd(key, "relation_kind", k) for k in kinds}
+        phr_rows.append({"scene": key, "seen": sm, "unseen": um, "n_seen": sn, "n_unseen": un, "kinds": by_kind})
+        print(
+            f"{key:8} {sm:6.1f} ({sn:3d}) {um:6.1f} ({un:3d}) {sm - um:6.1f} | {'':19}"
+            + " ".join(f"{m:6.1f} ({n:3d})" for m, n in by_kind.values())
+        )
+    ms, mu = (float(np.nanmean([r[k] for r in phr_rows])) for k in ("seen", "unseen"))
+    print(f"{'mean':8} {ms:6.1f}       {mu:6.1f}       {ms - mu:6.1f}   (target: drop ≤ 3 mIoU)")
+    atomic_write_json(
+        out / "figures.json", {"rows": rows, "mean": mean, "paper": paper, "stats": stats, "phrasing": phr_rows}
+    )
     print(f"figures and submissions in {out}")
     return 0
 

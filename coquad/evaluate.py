@@ -76,6 +76,8 @@ class QueryRecord:
     relation: str
     num_distractors: int
     text: str
+    phrasing: str = "unrecorded"  # seen | unseen (truth parse["phrasing"]; docs/METRICS.md)
+    relation_kind: str = "unrecorded"  # attribute | pairwise | unary | negated
 
 
 @dataclass
@@ -136,7 +138,19 @@ BREAKDOWNS = {
     "kind": lambda r: r.kind,
     "relation_type": lambda r: r.relation_type,
     "num_distractors": lambda r: str(r.num_distractors),
+    "phrasing": lambda r: r.phrasing,
+    "relation_kind": lambda r: r.relation_kind,
 }
+
+
+def _relation_kind(qt) -> str:
+    """attribute | pairwise | unary | negated, from the truth (older truths: from relation_type)."""
+    p = qt.parse or {}
+    if p.get("negated"):
+        return "negated"
+    if "relation_kind" in p:
+        return str(p["relation_kind"])
+    return "attribute" if qt.relation is None else "pairwise"
 
 
 def _group_order(v: str) -> tuple:
@@ -371,6 +385,8 @@ class Evaluator:
                             qt.relation or "",
                             qt.num_distractors,
                             q.text,
+                            str((qt.parse or {}).get("phrasing", "unrecorded")),
+                            _relation_kind(qt),
                         )
                     )
         return out

@@ -70,8 +70,17 @@ View-independent:
 * ``bigger_than(t, a)``: box volume ratio ``V(t) / V(a) ≥ 1.5`` [SIZE_RATIO_MIN]; margin
   ``ln(V(t)/V(a)) − ln 1.5``. ``smaller_than`` is the mirror.
 
-"Hanging on the wall" is unary (no anchor object) and not decidable from boxes alone without the
-room's walls, so it is not here; "between", "closest" and "farthest" need more than two objects.
+Unary relations (`UNARY_RELATIONS`, `unique_unary`) pick one object among its same-class peers in
+the querying view, with no anchor: leftmost / rightmost (box centre along r), the n-th from the
+left / right, closest to / farthest from me (ground distance camera → box centre), biggest /
+smallest (box volume), and the egocentric to my left / right (the whole box 0.05 m to that side
+of the optical-axis line). Ranked ones need a margin between the answer and both its neighbours
+[RANK_LATERAL_MARGIN_M 0.3 m, RANK_DISTANCE_MARGIN_M 0.4 m, RANK_SIZE_RATIO 1.5]. Negated queries
+("the chair not next to the table") use `unique_negated_referent`, the mirror of
+`unique_referent`: the target fails, every other candidate holds by the margin.
+
+"Hanging on the wall" is not decidable from boxes alone without the room's walls, so it is not
+here; "between", "closest to X" and "farthest from X" need more than two objects.
 
 Footprint overlaps of oriented boxes are exact convex-polygon intersections (a Sutherland–Hodgman
 clip, below), and since the boxes turn only about z, the volume shared by two boxes is exactly
@@ -957,6 +966,199 @@ def unique_referent(
     return winner
 
 
+# --------------------------------------------------------------------------- unary relations
+# "the leftmost chair", "the second box from the right", "the mug closest to me", "the chair to
+# my left", "the biggest box": one object picked among the same-class objects in the querying
+# view, with no landmark (docs/GENERATION.md, "Query language").
+
+#: Ranked relations: consecutive values must differ by at least this (in `UnaryRelation.unit`).
+RANK_LATERAL_MARGIN_M = 0.3
+RANK_DISTANCE_MARGIN_M = 0.4
+RANK_SIZE_RATIO = 1.5
+#: left/right of me: the box clears the camera's optical-axis line by this (metres); a distractor
+#: must reach at least EGO_SIDE_MARGIN_M past the line on the other side.
+EGO_SIDE_MARGIN_M = 0.05
+
+
+def _centre_r(b: Box, view: ViewFrame) -> float:
+    return float(np.asarray(b.center[:2]) @ view.right)
+
+
+def _distance_to_viewer(b: Box, view: ViewFrame) -> float:
+    if view.position is None:
+        raise RelationError("a relation to the viewer needs the camera position (ViewFrame.from_pose)")
+    return float(np.linalg.norm(np.asarray(b.center[:2]) - view.position[:2]))
+
+
+def _viewer_r(view: ViewFrame) -> float:
+    if view.position is None:
+        raise RelationError("a relation to the viewer needs the camera position (ViewFrame.from_pose)")
+    return float(view.position[:2] @ view.right)
+
+
+def _left_of_me_m(b: Box, view: ViewFrame) -> float:
+    return (_viewer_r(view) - EGO_SIDE_MARGIN_M) - view.r_interval(b)[1]
+
+
+def _right_of_me_m(b: Box, view: ViewFrame) -> float:
+    return view.r_interval(b)[0] - (_viewer_r(view) + EGO_SIDE_MARGIN_M)
+
+
+@dataclass(frozen=True)
+class UnaryRelation:
+    """A relation of one object among its same-class peers in the querying view.
+
+    `kind` "superlative" (the extreme of `value`: min if `order` is "min"), "ordinal" (the n-th
+    by `value` in `order`, n ≥ 2) or "egocentric" (a predicate towards the viewer: `value` is its
+    margin, > 0 holds). `margin` is the least gap between the ranked values that make the
+    answer (ranked kinds) or by which every distractor must fail (egocentric), in `unit`.
+    """
+
+    name: str
+    kind: str
+    view_dependent: bool
+    value: Callable[[Box, ViewFrame], float]
+    order: str = "min"
+    margin: float = 0.0
+    unit: str = "m"
+    doc: str = ""
+
+    @property
+    def relation_type(self) -> str:
+        return "view-dependent" if self.view_dependent else "view-independent"
+
+
+def _log_volume(b: Box, view: ViewFrame | None = None) -> float:
+    return math.log(b.volume)
+
+
+def _build_unary() -> dict[str, UnaryRelation]:
+    U = UnaryRelation
+    lat, dist, size = RANK_LATERAL_MARGIN_M, RANK_DISTANCE_MARGIN_M, math.log(RANK_SIZE_RATIO)
+    rels = [
+        U("leftmost", "superlative", True, _centre_r, "min", lat, doc="least centre coordinate along r"),
+        U("rightmost", "superlative", True, _centre_r, "max", lat, doc="greatest centre coordinate along r"),
+        U("nth_from_left", "ordinal", True, _centre_r, "min", lat, doc="n-th centre along r, from the left"),
+        U("nth_from_right", "ordinal", True, _centre_r, "max", lat, doc="n-th centre along r, from the right"),
+        U(
+            "closest_to_me",
+            "superlative",
+            True,
+            _distance_to_viewer,
+            "min",
+            dist,
+            doc="least ground distance camera–centre",
+        ),
+        U("farthest_from_me", "superlative", True, _distance_to_viewer, "max", dist, doc="greatest ground distance"),
+        U(
+            "left_of_me",
+            "egocentric",
+            True,
+            _left_of_me_m,
+            "max",
+            0.1,
+            doc="box left of the optical-axis line by 0.05 m",
+        ),
+        U(
+            "right_of_me",
+            "egocentric",
+            True,
+            _right_of_me_m,
+            "max",
+            0.1,
+            doc="box right of the optical-axis line by 0.05 m",
+        ),
+        U("biggest", "superlative", False, _log_volume, "max", size, "log-ratio", doc="greatest box volume"),
+        U("smallest", "superlative", False, _log_volume, "min", size, "log-ratio", doc="least box volume"),
+    ]
+    return {r.name: r for r in rels}
+
+
+#: The unary relations, by name.
+UNARY_RELATIONS: dict[str, UnaryRelation] = _build_unary()
+
+
+def unique_unary(
+    name: str, candidates: Sequence[Any], view: ViewFrame, ordinal: int | None = None, margin_m: float | None = None
+) -> Any:
+    """The one candidate that "the <name> one" (the `ordinal`-th for ordinal relations) picks out
+    of `candidates` (every same-class object in the view) with margins, or None.
+
+    Ranked kinds: sort by `value` (ascending for order "min"); the candidate at rank k (0 for
+    superlatives, `ordinal` − 1 for ordinals) is the answer when its value differs from both
+    neighbours' by ≥ the margin (a log ratio for sizes), so no other reading of the ranking is
+    near. Egocentric kind: exactly one candidate with value > 0, every other ≤ −margin (as
+    `unique_referent` asks of pairwise relations) with its centre on the other side of the
+    optical-axis line by ≥ the margin. At least two candidates are needed, and an
+    ordinal n needs n of them.
+    """
+    rel = UNARY_RELATIONS.get(name)
+    if rel is None:
+        raise RelationError(f"unknown unary relation {name!r}; known: {', '.join(UNARY_RELATIONS)}")
+    if not isinstance(view, ViewFrame):
+        raise RelationError(f"{name}: pass the querying camera's ViewFrame")
+    need = rel.margin if margin_m is None else float(margin_m)
+    boxes = [as_box(c) for c in candidates]
+    if len(boxes) < 2:
+        return None
+    vals = [float(rel.value(b, view)) for b in boxes]
+    if rel.kind == "egocentric":
+        holding_k = [k for k, v in enumerate(vals) if v > 0]
+        if len(holding_k) != 1:
+            return None
+        # every other object fails by the margin and has its centre across the axis by as much
+        # (so one standing on the axis, in front of the viewer, makes it ambiguous)
+        sign = 1.0 if name == "left_of_me" else -1.0
+        for k, b in enumerate(boxes):
+            across = sign * (_centre_r(b, view) - _viewer_r(view))
+            if k != holding_k[0] and (vals[k] > -need or across < need):
+                return None
+        return candidates[holding_k[0]]
+    if rel.kind == "ordinal":
+        if ordinal is None or ordinal < 2:
+            raise RelationError(f"{name} needs an ordinal ≥ 2 (use the superlative for the first)")
+        k = ordinal - 1
+    else:
+        k = 0
+    if k >= len(boxes):
+        return None
+    order = sorted(range(len(boxes)), key=lambda i: vals[i], reverse=rel.order == "max")
+    v = vals[order[k]]
+    for j in (k - 1, k + 1):
+        if 0 <= j < len(order) and abs(vals[order[j]] - v) < need:
+            return None
+    return candidates[order[k]]
+
+
+def unique_negated_referent(
+    name: str, target_candidates: Sequence[Any], anchor: Box | Instance, view: ViewFrame | None = None, margin_m=None
+) -> Any:
+    """The one candidate of which "the t *not* <name> the a" is true: it fails the relation,
+    while every other candidate holds it by at least the margin (the mirror of
+    `unique_referent`'s rule); None otherwise. Needs at least one other candidate."""
+    rel = get_relation(name)
+    if rel.view_dependent and not isinstance(view, ViewFrame):
+        raise RelationError(f"{rel.name} is view-dependent: pass the querying camera's ViewFrame")
+    need = rel.distractor_margin if margin_m is None else float(margin_m)
+    if rel.unit == "log-ratio":
+        need = math.log1p(need)
+    ab = as_box(anchor)
+    winner, others = None, 0
+    for c in target_candidates:
+        cb = as_box(c)
+        if cb.id == ab.id:
+            continue
+        if not rel.test(cb, ab, view):
+            if winner is not None:
+                return None
+            winner = c
+        elif float(rel.margin_fn(cb, ab, view)) < need:
+            return None
+        else:
+            others += 1
+    return winner if others else None
+
+
 __all__ = [
     "ABOVE_OVERLAP_MIN",
     "ALIASES",
@@ -978,6 +1180,8 @@ __all__ = [
     "SEP_MARGIN_MIN_M",
     "SIZE_RATIO_MIN",
     "VERTICAL_GAP_M",
+    "UNARY_RELATIONS",
+    "UnaryRelation",
     "VIEW_DEPENDENT",
     "VIEW_INDEPENDENT",
     "ViewFrame",
@@ -1011,6 +1215,8 @@ __all__ = [
     "shared_volume",
     "smaller_than",
     "under",
+    "unique_negated_referent",
     "unique_referent",
+    "unique_unary",
     "vertical_gap",
 ]

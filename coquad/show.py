@@ -80,6 +80,9 @@ def render_query(ds: Dataset, scene_key: str, query_id: str) -> tuple[np.ndarray
         "landmark_id": t.landmark_id,
         "num_distractors": t.num_distractors,
         "visible_fraction": t.visible_fraction,
+        "family": (t.parse or {}).get("family"),
+        "phrasing": (t.parse or {}).get("phrasing"),
+        "negated": bool((t.parse or {}).get("negated")),
     }
     return np.concatenate([bar, img], axis=0), rec
 
@@ -114,6 +117,7 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
     if not qs:
         raise ShowError(f"{scene_key}: no queries to show")
     cards = []
+    families: set[str] = set()
     for q in qs:
         try:
             img, rec = render_query(ds, scene_key, q.query_id)
@@ -121,22 +125,39 @@ def gallery(ds: Dataset, scene_key: str, out_dir: Path, max_width: int = 320) ->
             raise ShowError(str(e)) from None
         # thumbnails only (the masks themselves are never JPEG): keeps a 100-query page ~2 MB
         uri = jpeg_data_uri(img, max_width, 82)
-        tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rec['relation']}" if rec["relation"] else "")
+        rel = ("not " if rec["negated"] else "") + (rec["relation"] or "")
+        tags = f"{rec['kind']} · {rec['relation_type']}" + (f" · {rel}" if rec["relation"] else "")
+        if rec["family"]:
+            tags += f" · family {rec['family']} ({rec['phrasing']} phrasing)"
+        classes = f"{rec['kind']} {rec['relation_type']} {rec['phrasing'] or ''}".strip()
+        if rec["family"]:
+            classes += f" fam-{rec['family']}"
+            families.add(rec["family"])
         cards.append(
-            f'<figure class="{rec["kind"]} {rec["relation_type"]}"><img src="{uri}" alt="{html.escape(q.text)}">'
+            f'<figure class="{classes}"><img src="{uri}" alt="{html.escape(q.text)}">'
             f"<figcaption><b>{html.escape(q.text)}</b><br><small>{html.escape(q.query_id)} · {tags} · "
             f"{rec['num_distractors']} distractor(s) · visible {rec['visible_fraction']:.0%}</small>"
             f"</figcaption></figure>"
         )
-    st = sc.info.query_stats
+    st = {k: v for k, v in sc.info.query_stats.items() if k != "phrasing"}  # families: on each card
     head = (
         f"<h1>{html.escape(scene_key)}: {len(qs)} queries</h1><p>{html.escape(str(st))}</p>"
         "<p>Yellow outline: the target's amodal mask (official truth); yellow fill: its visible part; "
         "cyan: the landmark.</p>"
         "<p>Show: <button onclick=\"f('')\">all</button> <button onclick=\"f('local')\">local</button> "
         "<button onclick=\"f('cooperative')\">cooperative</button> <button onclick=\"f('view-dependent')\">"
-        "view-dependent</button> <button onclick=\"f('none')\">attribute-only</button></p>"
+        "view-dependent</button> <button onclick=\"f('none')\">attribute-only</button> "
+        "<button onclick=\"f('seen')\">seen phrasing</button> "
+        "<button onclick=\"f('unseen')\">unseen phrasing</button></p>"
     )
+    if families:
+        head += (
+            "<p>Phrasing family: "
+            + " ".join(
+                f"<button onclick=\"f('fam-{html.escape(n)}')\">{html.escape(n)}</button>" for n in sorted(families)
+            )
+            + "</p>"
+        )
     page = (
         "<!doctype html><html><head><meta charset='utf-8'><title>coquad queries "
         + html.escape(scene_key)

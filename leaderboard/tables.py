@@ -33,6 +33,8 @@ BREAKDOWN = [
     ("relation_type", "view-dependent", "View-dep."),
     ("relation_type", "view-independent", "View-indep."),
     ("relation_type", "none", "Attribute-only"),
+    ("phrasing", "seen", "Seen phr."),
+    ("phrasing", "unseen", "Unseen phr."),
 ]
 
 
@@ -445,7 +447,7 @@ def cooperation_table(results: list[Result], reported: list[dict] | None) -> Tab
 
 def breakdown_table(results: list[Result]) -> Table:
     """coquad's breakdowns: local vs cooperative queries; view-dependent vs view-independent
-    relations vs attribute-only (no relation). Split means, fused setting, amodal masks."""
+    relations vs attribute-only (no relation); seen vs unseen phrasing. Split means, fused setting, amodal masks."""
     cols = [Column(lab, metric, False) for metric in ("mIoU", "mAcc") for _, _, lab in BREAKDOWN]
     sec = Section(REPRODUCED)
     for res in results:
@@ -463,9 +465,10 @@ def breakdown_table(results: list[Result]) -> Table:
             )
     return Table(
         "breakdown",
-        "Breakdown by query kind and relation type",
+        "Breakdown by query kind, relation type and phrasing",
         "mIoU / mAcc in %, higher is better; mean over the scenes that have such queries "
-        f"({SETTING} setting, {MASK} masks). Attribute-only = no spatial relation. "
+        f"({SETTING} setting, {MASK} masks). Attribute-only = no spatial relation. Seen / unseen "
+        "phr. = queries in a phrasing family the train split is / is not written with. "
         "'–': no such query in the split.",
         ["Method", "Split", "Source"],
         cols,

@@ -336,10 +336,11 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
 
 
 def comparison(results: dict[str, dict]) -> str:
-    """One line per submission: split means of registration and fused referring."""
+    """One line per submission: split means of registration and fused referring (all queries,
+    then those in seen and in unseen phrasing, docs/GENERATION.md "Query language")."""
     lines = [
         f"{'submission':<22} {'Rot°':>7} {'T-dir°':>7} {'ATE m':>7} {'fused mIoU':>11} {'fused mAcc':>11} "
-        f"{'A mIoU':>7} {'B mIoU':>7}"
+        f"{'A mIoU':>7} {'B mIoU':>7} {'seen phr.':>10} {'unseen phr.':>12}"
     ]
 
     def p(x):
@@ -356,9 +357,11 @@ def comparison(results: dict[str, dict]) -> str:
             f = sp["referring"].get("fused", {}).get("amodal", {})
             a = sp["referring"].get("A", {}).get("amodal", {})
             b = sp["referring"].get("B", {}).get("amodal", {})
+            ph = f.get("breakdown", {}).get("phrasing", {})
             lines.append(
                 f"{name + ' (' + split + ')':<22} {g(r['rot_deg']['mean']):>7} {g(r['tdir_deg']['mean']):>7} "
                 f"{g(r['ate_rmse']['mean']):>7} {p(f.get('mIoU')):>11} {p(f.get('mAcc')):>11} "
-                f"{p(a.get('mIoU')):>7} {p(b.get('mIoU')):>7}"
+                f"{p(a.get('mIoU')):>7} {p(b.get('mIoU')):>7} {p(ph.get('seen', {}).get('mIoU')):>10} "
+                f"{p(ph.get('unseen', {}).get('mIoU')):>12}"
             )
     return "\n".join(lines)

@@ -442,7 +442,7 @@ def _breakdown_table(methods: list[_Method], scene_key: str) -> str:
             .get("amodal", {})
             .get("breakdown", {})
         )
-        for name in ("kind", "relation_type"):
+        for name in ("kind", "relation_type", "phrasing"):
             for v in bd.get(name, {}):
                 if (name, v) not in groups:
                     groups.append((name, v))

@@ -519,7 +519,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     )
                 )
             qstats = _write_queries(
-                wr, layout, agents, query_views, query_instance_maps, seen, rend, rngs["queries"], W * H
+                wr, layout, agents, query_views, query_instance_maps, seen, rend, rngs["queries"], W * H, scene.split
             )
             wr.write_truth(SceneTruth(S_W_L, instances, qstats.pop("_truths")))
             summary["queries"] = qstats
@@ -574,11 +574,11 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     return summary
 
 
-def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, rng, image_px) -> dict:
+def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, rng, image_px, split) -> dict:
     """Generate, balance and write the scene's queries (sim_scenes.queries); returns the counts."""
     from coquad.dataset import Query, QueryTruth, view_name
     from coquad.relations import Box
-    from sim_scenes.queries import QueryView, balance_report, generate_candidates, select
+    from sim_scenes.queries import QueryView, balance_report, generate_candidates, select, write_texts
 
     boxes = []
     for o in layout.objects:
@@ -605,6 +605,7 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
 
     cands = generate_candidates(boxes, attrs, views, seen, amodal, rng, image_px)
     chosen = select(cands, rng)
+    write_texts(chosen, split, rng)
     queries, truths = [], {}
     counter: dict = {}
     for c in sorted(chosen, key=lambda c: (c.agent, c.view, c.target, c.relation or "")):
@@ -620,7 +621,6 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
         wr.write_query_masks(c.qid, am, vis)
         queries.append(Query(c.qid, c.agent, view_name(c.view), c.text))
         parse = dict(c.parse)
-        parse["template"] = c.template
         if c.paired_with is not None and c.paired_with in by_key:
             parse["paired_with"] = by_key[c.paired_with].qid
         truths[c.qid] = QueryTruth(
@@ -638,6 +638,13 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
     wr.write_queries(queries)
     rep = balance_report(chosen)
     rep["candidates"] = len(cands)
+    # public: which phrasing family wrote each query (docs/GENERATION.md, "Query language")
+    from sim_scenes.language import phrasing_split
+
+    rep["phrasing"] = {
+        "split": phrasing_split(split),
+        "families": {c.qid: c.family for c in sorted(chosen, key=lambda c: c.qid)},
+    }
     rep["_truths"] = truths
     return rep
 

@@ -1,50 +1,83 @@
-"""methods.corefgs.parse: every generator phrasing parses back to its (target, relation, landmark);
-hand-written paraphrases the generator never produces parse to what a reader means."""
-
-import itertools
+"""methods.corefgs.parse: every seen generator phrasing parses back to its structure (target,
+relation, landmark, negation, ordinal); hand-written paraphrases the generator never produces
+parse to what a reader means (more in test_corefgs_parse_natural.py)."""
 
 import numpy as np
 import pytest
 
 from coquad.relations import RELATIONS, Box
-from methods.corefgs.parse import EXTRA_RELATIONS, ParseError, parse_query, singular
+from methods.corefgs.parse import EXTRA_RELATIONS, UNARY_RELATIONS, ParseError, parse_query, singular
+from sim_scenes import language as L
 from sim_scenes import queries as Q
-from sim_scenes.assets import CATEGORIES
+from sim_scenes.language import CATEGORY_NAMES
 from sim_scenes.textures import colour_names
 
-WORDS = [Q.category_word(c) for c in CATEGORIES]
 COLOURS = sorted(colour_names())
 
 
-def test_generator_relational_templates_round_trip():
-    """Every (template, relation phrase, target class) the generator can emit, with plain and
-    coloured landmarks of every class."""
+def _check(p, target, relation, landmark=None, negated=False, ordinal=None, text=""):
+    assert p.target_category == target, text
+    assert p.relation == relation, text
+    assert p.landmark_category == landmark, text
+    assert p.negated == negated, text
+    if ordinal is not None:
+        assert p.ordinal == ordinal, text
+
+
+def test_every_seen_phrasing_round_trips():
+    """The train split's whole phrasing (every seen family, relation and category, without typos)
+    parses back to its structure: what a method trained on train can rely on."""
+    rng = np.random.default_rng(0)
     n = 0
-    for tpl in Q.TEMPLATES_REL + Q.TEMPLATES_REL_VIEW:
-        for name, rel in RELATIONS.items():
-            for phrase in rel.phrases:
-                for k, tw in enumerate(WORDS):
-                    aw = WORDS[(k * 7 + 3) % len(WORDS)]
-                    col = COLOURS[k % len(COLOURS)] if k % 2 else None
-                    lp = f"{col} {aw}" if col else aw
-                    text = tpl.format(t=tw, r=phrase, a=lp)
-                    p = parse_query(text)
-                    assert (p.target, p.relation, p.landmark) == (tw, name, aw), text
-                    assert p.attributes == [] and p.landmark_phrase == lp, text
-                    assert p.viewpoint == tpl.startswith(("from here", "looking")), text
-                    n += 1
-    assert n > 5000
-
-
-def test_generator_attribute_templates_round_trip():
-    for tpl, tw, col in itertools.product(Q.TEMPLATES_ATTR, WORDS, COLOURS):
-        text = tpl.format(c=col, t=tw)
-        p = parse_query(text)
-        assert (p.target, p.attributes, p.relation, p.landmark) == (tw, [col], None, None), text
+    cats = list(CATEGORY_NAMES)
+    for k in range(3000):
+        t, lm = cats[k % len(cats)], cats[(k * 7 + 3) % len(cats)]
+        if lm == t:
+            continue
+        kind = ("attribute", "pairwise", "unary")[k % 3]
+        if kind == "attribute":
+            col = COLOURS[k % len(COLOURS)]
+            w = L.write_query(rng, target=t, relation=None, relation_kind=kind, colour=col)
+            if w.typo:
+                continue
+            p = parse_query(w.text)
+            _check(p, t, None, text=w.text)
+            assert p.attributes == [col], w.text
+        elif kind == "pairwise":
+            rel = Q.QUERY_RELATIONS[k % len(Q.QUERY_RELATIONS)]
+            neg = rel in L.NEGATABLE and k % 4 == 0
+            col = COLOURS[k % len(COLOURS)] if k % 5 == 0 else None
+            w = L.write_query(
+                rng,
+                target=t,
+                relation=rel,
+                relation_kind=kind,
+                landmark=lm,
+                landmark_colour=col,
+                negated=neg,
+                view_dependent=RELATIONS[rel].view_dependent,
+                target_on_floor=bool(k % 2),
+            )
+            if w.typo:
+                continue
+            p = parse_query(w.text)
+            _check(p, t, rel, lm, neg, text=w.text)
+            if col:
+                assert p.landmark_attributes == [col], w.text
+        else:
+            rel, ordinal = Q.QUERY_UNARY[k % len(Q.QUERY_UNARY)]
+            w = L.write_query(rng, target=t, relation=rel, relation_kind=kind, ordinal=ordinal)
+            if w.typo:
+                continue
+            _check(parse_query(w.text), t, rel, ordinal=ordinal, text=w.text)
+        assert w.phrasing == "seen"
+        n += 1
+    assert n > 2500
 
 
 def test_generator_candidates_parse_back():
-    """Run the generator's own candidate code on a hand-made room and parse what it emits."""
+    """Run the generator's own candidate and writing code on a hand-made room and parse what it
+    emits, in train (seen) and test (with held-out) phrasing."""
     T = np.eye(4)
     T[:3, :3] = np.column_stack([[0, -1, 0], [0, 0, -1], [1, 0, 0]])  # looks along +x, right = −y
     T[:3, 3] = [0, 0, 0.5]
@@ -60,25 +93,28 @@ def test_generator_candidates_parse_back():
     ]
     attrs = {1: {"colour": "red"}, 2: {"colour": "blue"}, 3: {"colour": "grey"}, 7: {"colour": "green"}}
     qv = Q.QueryView("A", 0, T, np.zeros((4, 4), np.uint16))
-    cands = []
-    for seed in range(12):  # different phrasings and templates
-        cands += Q.generate_candidates(
-            boxes,
-            attrs,
-            [qv],
-            {"A": {b.id for b in boxes}, "B": set()},
-            lambda v, i: np.ones((30, 30), bool),
-            np.random.default_rng(seed),
-            image_px=900,
-        )
-    assert len(cands) > 20 and any(c.relation for c in cands) and any(c.relation is None for c in cands)
-    for c in cands:
-        p = parse_query(c.text)
-        assert p.target == c.parse["target"], c.text
-        assert p.relation == c.relation, c.text
-        assert p.landmark_phrase == c.parse["landmark"], c.text
-        if c.relation is None:
-            assert p.attributes == [c.parse["attribute"]], c.text
+    n_kinds = set()
+    for seed in range(12):  # different phrasings
+        for split in ("train", "sim"):
+            cands = Q.generate_candidates(
+                boxes,
+                attrs,
+                [qv],
+                {"A": {b.id for b in boxes}, "B": set()},
+                lambda v, i: np.ones((30, 30), bool),
+                np.random.default_rng(seed),
+                image_px=900,
+            )
+            Q.write_texts(cands, split, np.random.default_rng(seed))
+            for c in cands:
+                n_kinds.add((c.relation_kind, c.negated))
+                if c.parse["typo"]:
+                    continue
+                p = parse_query(c.text)
+                _check(p, c.target_category, c.relation, c.landmark_category, c.negated, c.ordinal, c.text)
+                if c.relation is None:
+                    assert p.attributes == [c.colour], c.text
+    assert {("attribute", False), ("pairwise", False), ("unary", False), ("pairwise", True)} <= n_kinds
 
 
 # (text, target, attributes, relation, landmark, landmark attributes[, second landmark])
@@ -96,7 +132,7 @@ PARAPHRASES = [
     ("the rug underneath the bed", "rug", [], "beneath", "bed", []),
     ("the cat under the blue table", "cat", [], "beneath", "table", ["blue"]),
     ("the box placed in front of the cabinet", "box", [], "in_front_of", "cabinet", []),
-    ("a bottle inside the cupboard", "bottle", [], "inside", "cupboard", []),
+    ("a bottle inside the cupboard", "bottle", [], "inside", "cabinet", []),  # synonym → category (issue 21)
     ("the books within the shelf", "book", [], "inside", "shelf", []),
     ("the floor lamp close to the armchair", "floor lamp", [], "next_to", "armchair", []),
     ("the stool right next to the bed", "stool", [], "next_to", "bed", []),
@@ -123,8 +159,9 @@ PARAPHRASES = [
     ("I'm looking for the nightstand adjacent to the bed", "nightstand", [], "next_to", "bed", []),
     ("the mug on the table next to the sofa", "mug", [], "on", "table", []),
     ("the black-colored monitor at the back of the desk", "monitor", ["black"], "behind", "desk", []),
-    ("the chair on the left", "chair", [], "left_of", None, []),
-    ("the lamp to the right, from here", "lamp", [], "right_of", None, []),
+    # no landmark: the unary relations among the same class (issue 21)
+    ("the chair on the left", "chair", [], "leftmost", None, []),
+    ("the lamp to the right, from here", "lamp", [], "rightmost", None, []),
 ]
 
 
@@ -138,7 +175,7 @@ def test_paraphrases(case):
     else:
         assert p.second_landmark is None
     assert p.raw == text
-    assert p.relation is None or p.relation in RELATIONS or p.relation in EXTRA_RELATIONS
+    assert p.relation is None or p.relation in RELATIONS or p.relation in EXTRA_RELATIONS + UNARY_RELATIONS
 
 
 def test_paraphrase_list_is_large_and_covers_relations():

@@ -1,7 +1,5 @@
 """Referring queries: uniqueness, kinds, masks, text ↔ truth, and the evaluator's end points."""
 
-import re
-
 import numpy as np
 import pytest
 from conftest import run_cli
@@ -9,9 +7,18 @@ from conftest import run_cli
 from coquad.dataset import Dataset
 from coquad.evaluate import evaluate
 from coquad.io import rle_decode
-from coquad.relations import RELATIONS, Box, ViewFrame, unique_referent
+from coquad.relations import (
+    RELATIONS,
+    UNARY_RELATIONS,
+    Box,
+    ViewFrame,
+    unique_negated_referent,
+    unique_referent,
+    unique_unary,
+)
 from coquad.sanity import reference_submission
-from sim_scenes.queries import QueryView, category_word, generate_candidates
+from sim_scenes.language import COLOUR_VARIANTS, FAMILIES, HELD_OUT_FAMILIES
+from sim_scenes.queries import QueryView, generate_candidates
 
 
 def _world_view_pose(ds, key, agent, view):
@@ -47,6 +54,7 @@ def test_generated_queries_are_unique_kinds_right_and_masks_sound(sim_root):
     W, H = sc.info.width, sc.info.height
     seen = _seen(ds, key, 400 * W * H / (640 * 480))
     kinds = set()
+    unary_seen = False
     for q in qs:
         t = ann.truth.queries[q.query_id]
         target = boxes[t.target_id]
@@ -54,11 +62,26 @@ def test_generated_queries_are_unique_kinds_right_and_masks_sound(sim_root):
         assert 1 <= len(same) - 1 <= 5 and t.num_distractors == len(same) - 1
         if t.relation is None:
             col = attrs[t.target_id]["colour"]
-            assert col in q.text and sum(attrs[b.id].get("colour") == col for b in same) == 1
+            words = {col, *COLOUR_VARIANTS.get(col, ()), col + "ish", col[:-1] + "ish", col[:-1] + "dish"}
+            assert any(w in q.text for w in words), q.text
+            assert sum(attrs[b.id].get("colour") == col for b in same) == 1
+        elif t.relation in UNARY_RELATIONS:
+            view = ViewFrame.from_pose(_world_view_pose(ds, key, q.agent, q.view))
+            # the generator ranks every same-class object in the view; the visible ones are a
+            # subset of those, and removing objects keeps a superlative or a side its answer
+            inst = ann.query_view_instance_map(q.agent, q.view)
+            here = [b for b in same if b.id == t.target_id or (inst == b.id).any()]
+            if UNARY_RELATIONS[t.relation].kind != "ordinal" and len(here) >= 2:
+                assert unique_unary(t.relation, here, view) is target, q.text
+            assert t.landmark_id is None
+            unary_seen = True
         else:
             view = ViewFrame.from_pose(_world_view_pose(ds, key, q.agent, q.view))
             # re-checked against every instance of the class in the scene
-            assert unique_referent(t.relation, same, boxes[t.landmark_id], view) is target
+            if t.parse.get("negated"):
+                assert unique_negated_referent(t.relation, same, boxes[t.landmark_id], view) is target
+            else:
+                assert unique_referent(t.relation, same, boxes[t.landmark_id], view) is target
             assert t.view_dependent == RELATIONS[t.relation].view_dependent
         ids = {t.target_id} | ({t.landmark_id} if t.landmark_id else set())
         other = set().union(*(seen[b] for b in sc.agents if b != q.agent))
@@ -73,46 +96,64 @@ def test_generated_queries_are_unique_kinds_right_and_masks_sound(sim_root):
         assert t.visible_fraction == pytest.approx(vis.sum() / am.sum())
         inst = ann.query_view_instance_map(q.agent, q.view)
         assert np.array_equal(vis, inst == t.target_id)
+    assert unary_seen
 
 
-# the reference parser: an independent reading of the surface forms (not the generator's code)
-_REL_PHRASES = sorted({p for r in RELATIONS.values() for p in r.phrases}, key=len, reverse=True)
-_REL_RE = "|".join(re.escape(p) for p in _REL_PHRASES)
-PATTERNS = [
-    re.compile(
-        rf"^(?:from here, |looking from this view, |find )?the (?P<t>.+?) (?:that is |located )?"
-        rf"(?P<r>{_REL_RE}) the (?P<a>.+)$"
-    ),
-    re.compile(r"^the (?P<c>\w+) one among the (?P<t>.+)s$"),
-    re.compile(r"^the (?P<t>.+) that is (?P<c>\w+)$"),
-    re.compile(r"^the (?P<c>\w+) (?P<t>.+)$"),
-]
-
-
-def reference_parse(text: str) -> dict:
-    for p in PATTERNS:
-        m = p.match(text)
-        if m:
-            d = m.groupdict()
-            return {"target": d.get("t"), "relation": d.get("r"), "landmark": d.get("a"), "attribute": d.get("c")}
-    raise AssertionError(f"unparsable: {text!r}")
-
-
-def test_text_parses_back_to_the_stored_truth(sim_root):
+def test_text_carries_the_stored_words_and_phrasing(sim_root):
+    """Each query's text holds the words its truth says it was written with (the target's noun
+    up to a typo, the relation and landmark phrases), its family is one the phrasing allows, and a
+    test split has ≥ 30 % of its queries in held-out families."""
     ds = Dataset(sim_root)
     for key in ds.scene_keys:
         sc, ann = ds.scene(key), ds.annotations(key)
         cats = {i.id: i.category for i in ann.truth.instances}
+        families = sc.info.query_stats["phrasing"]["families"]
+        unseen = 0
         for q in sc.queries():
             t = ann.truth.queries[q.query_id]
-            p = reference_parse(q.text)
-            assert p["target"] == t.parse["target"] == category_word(cats[t.target_id])
-            if t.relation is None:
-                assert p["relation"] is None and p["attribute"] == t.parse["attribute"]
-            else:
-                assert p["relation"] == t.parse["relation"] and p["relation"] in RELATIONS[t.relation].phrases
-                assert p["landmark"] == t.parse["landmark"]
-                assert p["landmark"].split()[-1] == category_word(cats[t.landmark_id]).split()[-1]
+            p = t.parse
+            assert p["target"] == cats[t.target_id] and families[q.query_id] == p["family"]
+            assert FAMILIES[p["family"]].held_out == (p["phrasing"] == "unseen")
+            unseen += p["phrasing"] == "unseen"
+            if not p["typo"]:
+                assert p["target_words"].split()[-1] in q.text, q.text
+                if p["relation_words"] and p["relation_kind"] == "pairwise" and p["family"] != "possessive":
+                    assert p["relation_words"] in q.text or "nowhere near" in q.text, q.text
+            if t.landmark_id is not None:
+                assert p["landmark"] == cats[t.landmark_id] and p["landmark_words"] in q.text
+        assert unseen >= 0.3 * len(sc.queries())
+
+
+def test_the_train_split_is_written_in_seen_phrasing_only():
+    from sim_scenes.language import UNARY_PHRASES, write_query
+    from sim_scenes.queries import Candidate, write_texts
+
+    cands = []
+    for k in range(300):
+        kind = ("attribute", "pairwise", "unary")[k % 3]
+        rel = {"attribute": None, "pairwise": "next_to", "unary": "leftmost"}[kind]
+        c = Candidate("A", k // 8, k, 7 if kind == "pairwise" else None, rel, "none", "local", 1, 500, 400)
+        c.relation_kind, c.target_category, c.colour = kind, "sofa", "grey"
+        c.landmark_category = "table" if kind == "pairwise" else None
+        c.key = ("A", k // 8, k)
+        cands.append(c)
+    write_texts(cands, "train", np.random.default_rng(0))
+    assert all(not FAMILIES[c.family].held_out for c in cands)
+    assert not any(w in c.text for c in cands for w in ("couch", "settee", "gray", "far left"))
+    write_texts(cands, "sim", np.random.default_rng(0))
+    fams = {c.family for c in cands}
+    assert sum(c.parse["phrasing"] == "unseen" for c in cands) == int(np.ceil(0.4 * len(cands)))
+    assert fams & set(HELD_OUT_FAMILIES) and fams - set(HELD_OUT_FAMILIES)
+    assert any(w in c.text for c in cands for w in ("couch", "settee"))
+    # typos are rare (3 %) and recorded
+    n_typo = sum(c.parse["typo"] for c in cands)
+    assert 0 < n_typo < 0.1 * len(cands)
+    # a held-out unary phrasing never appears in seen writing
+    held = {p.split("{t}")[0] for p in UNARY_PHRASES["leftmost"][1]}
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        w = write_query(rng, target="chair", relation="leftmost", relation_kind="unary")
+        assert w.family == "unary" and not any(w.text.startswith(h) and h != "the " for h in held)
 
 
 def test_uniqueness_rejects_a_borderline_distractor():
@@ -188,7 +229,9 @@ def test_selection_meets_the_balance_quotas_when_candidates_allow():
             kind = "cooperative" if rng.random() < 0.15 else "local"  # scarce, as in open rooms
             rt = ["view-dependent", "view-independent", "none"][int(rng.integers(3))]
             a = "AB"[v % 2]
-            cands.append(Candidate(a, v, k, None, None, rt, kind, "t", "", {}, 1, 100, 50, key=(a, v, k)))
+            c = Candidate(a, v, k, None, None, rt, kind, 1, 100, 50, key=(a, v, k))
+            c.relation_kind = "attribute" if rt == "none" else "pairwise"
+            cands.append(c)
     rep = balance_report(select(cands, rng))
     assert rep["num_queries"] >= MIN_QUERIES
     assert rep["fraction_cooperative"] >= QUOTAS["cooperative"] - 1e-9

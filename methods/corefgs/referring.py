@@ -16,11 +16,17 @@ Stages (each a function; `answer_scene` composes them):
    feature affinity ≥ τ_inst (and touching boxes); best first.
 4. `render_candidate` — each candidate rendered from the query view alone (amodal mask =
    α > τ_α, its depth); a candidate is in view when its mask is not empty.
-5. `answer_query` — attribute-only queries take the most relevant in-view target; relational
-   ones build the view-conditioned relation graph over in-view targets ∪ landmarks
-   (`relation_graph.build_relation_graph`, node embeddings from masked crops of the query image)
-   and take the best target→landmark edge of the GNN (paper Eq. relation_grounding), rejected
-   below τ_R (then: the most relevant target). The answer is the candidate's amodal mask.
+5. `answer_query` — attribute-only queries take the most relevant in-view target; unary ones
+   (`UNARY_RELATIONS`: leftmost, 2nd from the right, closest to me, to my left, biggest, …) rank
+   the in-view targets by their 3D centroids in the query camera (x right, z forward) or their
+   box volumes (`_unary_choice`, no landmark, no GNN); relational ones build the view-conditioned
+   relation graph over in-view targets ∪ landmarks (`relation_graph.build_relation_graph`, node
+   embeddings from masked crops of the query image) and take the best target→landmark edge of
+   the GNN (paper Eq. relation_grounding), rejected below τ_R (then: the most relevant target);
+   between / closest_to / farthest_from by 3D centroids (`_geometric_choice`). A negated query
+   ("the chair not next to the table") takes the target whose best edge score to the most
+   relevant in-view landmark is lowest (`_negated_choice`; the geometric relations: the
+   opposite choice). The answer is the candidate's amodal mask.
 
 Only public inputs are read: the agents' frames, depth, masks2d, poses, query-view images and
 poses, and queries.json.
@@ -38,6 +44,7 @@ import numpy as np
 from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
 from coquad.geometry import SE3, Sim3
+from coquad.relations import UNARY_RELATIONS as _UNARY
 from methods.corefgs.rgb_track import usable_frames
 
 confs = {
@@ -57,6 +64,9 @@ confs = {
         "silhouette_sigma": 0.45,  # splat σ × 0.45 for silhouettes (see `_silhouette`)
         "min_visible_pixels": 4,  # in-view test, at select scale
         "relevancy_weight": 0.5,  # edge score + w·(cos_target + cos_landmark)
+        # unary / negated queries rank the targets of the named class only: in-view candidates
+        # within this cosine of the best one (a "chair" query retrieves tables at rel ≥ τ_rel too)
+        "class_cos_margin": 0.2,
         "policy": "corefgs",  # or a referring baseline's rule: see POLICIES
     },
 }
@@ -69,6 +79,9 @@ SETTINGS = ("A", "B", "fused")
 #: the in-view target whose 3D centroid is nearest the most relevant landmark, "random-candidate"
 #: a uniformly drawn in-view target (seeded by the query text and view).
 POLICIES = ("corefgs", "semantic-only", "nearest-landmark", "random-candidate")
+#: Relations without a landmark (coquad.relations.UNARY_RELATIONS), chosen among the in-view
+#: targets from their geometry in the query camera (`_unary_choice`).
+UNARY_RELATIONS = tuple(_UNARY)
 
 EmbedFn = Callable[[np.ndarray, np.ndarray, "np.ndarray | None", np.ndarray], np.ndarray]
 
@@ -364,7 +377,7 @@ class Models:
 class Answer:
     mask: np.ndarray  # (H, W) bool, full resolution
     target: list[int] | None  # instance indices of the chosen candidate
-    how: str  # "relation", "relevancy", "fallback", "none"
+    how: str  # "relation", "negated", "geometric", "relevancy", "rejected", "fallback", "none", …
     score: float = float("nan")
 
 
@@ -424,6 +437,9 @@ def answer_query(
     policy = conf.get("policy", "corefgs")
     if policy not in POLICIES:
         raise ReferringError(f"unknown policy {policy!r} (have {', '.join(POLICIES)})")
+    # the parser's ordinal / negation (getattr: a ParsedQuery without them reads as neither)
+    ordinal = getattr(parsed, "ordinal", None)
+    negated = bool(getattr(parsed, "negated", False)) and policy == "corefgs"
     if policy == "random-candidate":
         import zlib
 
@@ -431,6 +447,10 @@ def answer_query(
         return answer(targets[vis_t[int(rng.integers(len(vis_t)))]], "random")
     if policy == "semantic-only" or (policy == "nearest-landmark" and parsed.landmark_phrase is None):
         return answer(targets[best_rel], "relevancy", targets[best_rel].cosine)
+    if policy == "corefgs" and rel_name in UNARY_RELATIONS:
+        pool = _class_pool(targets, vis_t, conf.get("class_cos_margin", 0.2))
+        cen_C, vol = _candidate_geometry(smap, [targets[k] for k in pool], T_F_C)
+        return answer(targets[pool[_unary_choice(cen_C, vol, rel_name, ordinal)]], "geometric")
     if rel_name is None or parsed.landmark_phrase is None:
         return answer(targets[best_rel], "relevancy", targets[best_rel].cosine)
     landmarks = retrieve(
@@ -441,8 +461,10 @@ def answer_query(
     if policy == "nearest-landmark":
         k = _geometric_choice(smap, targets, vis_t, landmarks, vis_l or list(range(len(landmarks))), "closest_to")
         return answer(targets[best_rel if k is None else k], "nearest-landmark")
+    # "the chair not next to the table" is chosen among the named class only
+    pool = _class_pool(targets, vis_t, conf.get("class_cos_margin", 0.2)) if negated else vis_t
     if not vis_l or rel_name in ("between", "closest_to", "farthest_from") or models.gnn is None:
-        choice = _geometric_choice(smap, targets, vis_t, landmarks, vis_l, rel_name)
+        choice = _geometric_choice(smap, targets, pool, landmarks, vis_l, rel_name, negated)
         k = best_rel if choice is None else choice
         return answer(targets[k], "geometric" if choice is not None else "fallback")
     # nodes: in-view targets ∪ in-view landmarks (a candidate may be both)
@@ -478,6 +500,14 @@ def answer_query(
     e = graph.edges[graph.query_edges]
     tk = np.array([nodes[keys[graph.node_ids[i]]]["t"] for i in e[:, 0]])
     lk = np.array([nodes[keys[graph.node_ids[j]]]["l"] for j in e[:, 1]])
+    if negated:
+        # the target that least satisfies the relation to the most relevant in-view landmark
+        lm = vis_l[0]
+        out = [k for k in vis_t if k not in pool or targets[k].instances == landmarks[lm].instances]
+        neg = _negated_choice(tk, lk, g.edge_scores, lm, out)
+        if neg is None:
+            return answer(targets[best_rel], "fallback")
+        return answer(targets[neg[0]], "negated", neg[1])
     total = g.edge_scores + conf["relevancy_weight"] * (
         np.array([targets[k].cosine for k in tk]) + np.array([landmarks[k].cosine for k in lk])
     )
@@ -488,8 +518,9 @@ def answer_query(
     return answer(targets[k], "relation", float(g.edge_scores[best]))
 
 
-def _geometric_choice(smap, targets, vis_t, landmarks, vis_l, rel_name) -> int | None:
-    """closest_to / farthest_from / between on 3D centroids (no learned part); None otherwise."""
+def _geometric_choice(smap, targets, vis_t, landmarks, vis_l, rel_name, negated: bool = False) -> int | None:
+    """closest_to / farthest_from / between on 3D centroids (no learned part); None otherwise.
+    `negated` ("not closest to") takes the opposite end of the same ranking."""
     if not vis_l or rel_name not in ("closest_to", "farthest_from", "between"):
         return None
     cen = lambda c: np.mean([smap.instances[i].centroid for i in c.instances], axis=0)  # noqa: E731
@@ -499,7 +530,82 @@ def _geometric_choice(smap, targets, vis_t, landmarks, vis_l, rel_name) -> int |
     # a target is never its own landmark
     pool = [k for k in vis_t if targets[k].instances != landmarks[vis_l[0]].instances] or list(vis_t)
     d = [np.linalg.norm(cen(targets[k]) - ref) for k in pool]
-    return pool[int(np.argmax(d) if rel_name == "farthest_from" else np.argmin(d))]
+    far = (rel_name == "farthest_from") != negated
+    return pool[int(np.argmax(d) if far else np.argmin(d))]
+
+
+def _class_pool(targets: Sequence[Candidate], vis_t: Sequence[int], margin: float) -> list[int]:
+    """The in-view targets (indices into `targets`, most relevant first) whose cosine to the
+    target phrase is within `margin` of the best in-view one's: the candidates of the named
+    class, which a ranking ("the leftmost chair", "the chair not on the rug") is over."""
+    if not vis_t:
+        return []
+    best = max(targets[k].cosine for k in vis_t)
+    return [k for k in vis_t if targets[k].cosine >= best - margin]
+
+
+def _candidate_geometry(smap: SemanticMap, cands: Sequence[Candidate], T_F_C: np.ndarray):
+    """Each candidate's centroid (mean of its instances' centroids) in the camera frame of the
+    camera-to-map pose T_F_C, p_C = T_F_C⁻¹ p_F (OpenCV: x right, y down, z forward), (N, 3),
+    and the volume of the union of its instances' boxes, (N,)."""
+    T = np.linalg.inv(np.asarray(T_F_C, np.float64))
+    cen = np.array([np.mean([smap.instances[i].centroid for i in c.instances], axis=0) for c in cands], np.float64)
+    cen_C = cen.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
+    vol = []
+    for c in cands:
+        lo = np.min([smap.instances[i].box_min for i in c.instances], axis=0)
+        hi = np.max([smap.instances[i].box_max for i in c.instances], axis=0)
+        vol.append(float(np.prod(np.maximum(np.asarray(hi, np.float64) - lo, 0.0))))
+    return cen_C, np.asarray(vol, np.float64)
+
+
+def _unary_choice(centroids_C, volumes, relation: str, ordinal: int | None = None) -> int:
+    """The index of the candidate a unary relation picks, from centroids in the query camera's
+    frame (N, 3: x right, y down, z forward) and box volumes (N,). The camera is taken as level:
+    x is the ground-projected right coordinate, z the forward one, y ignored.
+
+    leftmost / rightmost: min / max x. nth_from_left / nth_from_right: x ascending / descending,
+    position `ordinal` − 1 (None = 1; past the end: the last). closest_to_me / farthest_from_me:
+    min / max horizontal distance hypot(x, z). left_of_me / right_of_me: those left (x < 0) /
+    right (x > 0) of the optical-axis line, the one furthest to that side (none there: the one
+    furthest to that side anyway — the same candidate as leftmost / rightmost). biggest /
+    smallest: max / min volume. Ties go to the earlier (more relevant) candidate."""
+    P = np.asarray(centroids_C, np.float64).reshape(-1, 3)
+    v = np.asarray(volumes, np.float64).reshape(-1)
+    if len(P) == 0 or len(v) != len(P):
+        raise ReferringError(f"unary relation over {len(P)} centroids and {len(v)} volumes")
+    x, z = P[:, 0], P[:, 2]
+    if relation in ("leftmost", "left_of_me"):
+        return int(np.argmin(x))
+    if relation in ("rightmost", "right_of_me"):
+        return int(np.argmax(x))
+    if relation in ("nth_from_left", "nth_from_right"):
+        order = np.argsort(x if relation == "nth_from_left" else -x, kind="stable")
+        n = 1 if ordinal is None else max(int(ordinal), 1)
+        return int(order[min(n, len(order)) - 1])
+    if relation in ("closest_to_me", "farthest_from_me"):
+        d = np.hypot(x, z)
+        return int(np.argmin(d) if relation == "closest_to_me" else np.argmax(d))
+    if relation in ("biggest", "smallest"):
+        return int(np.argmax(v) if relation == "biggest" else np.argmin(v))
+    raise ReferringError(f"unknown unary relation {relation!r} (have {', '.join(UNARY_RELATIONS)})")
+
+
+def _negated_choice(edge_targets, edge_landmarks, scores, landmark, exclude=()) -> tuple[int, float] | None:
+    """Negation on the relation graph: (target, its score) for the target whose best score over
+    its edges to `landmark` is the lowest — the one that least satisfies the relation. Edges are
+    given by their target and landmark ids and scores (Q,); targets in `exclude` (the landmark
+    itself) are left out. None when no edge to `landmark` remains."""
+    best: dict = {}
+    for t, lm, sc in zip(list(edge_targets), list(edge_landmarks), np.asarray(scores, np.float64).reshape(-1)):
+        if lm != landmark or t in exclude:
+            continue
+        t = int(t)
+        best[t] = max(best.get(t, -np.inf), float(sc))
+    if not best:
+        return None
+    t = min(best, key=lambda k: (best[k], k))
+    return t, best[t]
 
 
 # --------------------------------------------------------------------------- a scene
