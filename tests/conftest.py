@@ -119,6 +119,52 @@ def look_at(eye, target):
     return T
 
 
+def box_gaussians(center, size, rng, n=600):
+    """Points on the faces of an axis-aligned box (n, 3), for hand-made Gaussian maps."""
+    import numpy as np
+
+    c, s = np.asarray(center, float), np.asarray(size, float)
+    face = rng.integers(6, size=n)
+    p = rng.uniform(-0.5, 0.5, size=(n, 3))
+    p[np.arange(n), face % 3] = np.where(face < 3, -0.5, 0.5)
+    return c + p * s
+
+
+def box_semantic_map(objects, encoder, rng, agent="B", n=600):
+    """A CoRef-GS SemanticMap of boxes `objects` = [(phrase, center, size, rgb)] in frame
+    local_<agent>: small isotropic splats on each box's faces, one leaf and one one-hot instance
+    feature per box, leaf embeddings the phrase's text embedding."""
+    import numpy as np
+
+    from methods.corefgs.gaussians import GaussianMap
+    from methods.corefgs.referring import SemanticMap, _summary
+
+    pts, cols, leaf, feats = [], [], [], []
+    for k, (_, c, s, col) in enumerate(objects):
+        p = box_gaussians(c, s, rng, n)
+        pts.append(p)
+        cols.append(np.tile(col, (len(p), 1)))
+        leaf.append(np.full(len(p), k))
+        f = np.zeros(6)
+        f[k % 6] = 1.0
+        feats.append(np.tile(f, (len(p), 1)))
+    P = np.concatenate(pts)
+    gm = GaussianMap.from_arrays(
+        P,
+        log_scales=np.full((len(P), 3), np.log(0.03)),
+        opacity_logits=np.full(len(P), 3.0),
+        colors=np.concatenate(cols),
+        frame=f"local_{agent}",
+    )
+    gm.instance_feats = np.concatenate(feats).astype(np.float32)
+    gm.leaf_ids = np.concatenate(leaf).astype(np.int32)
+    emb = encoder.encode([o[0] for o in objects])
+    inst = [
+        _summary(f"{agent}:{k}", [(agent, k)], np.nonzero(gm.leaf_ids == k)[0], gm, emb[k]) for k in range(len(objects))
+    ]
+    return SemanticMap(gm, inst)
+
+
 def amodal_covers_visible(rend, poses) -> int:
     """For each pose, every visible instance's amodal mask contains its visible pixels (both
     renderers' check); returns how many instances were checked."""

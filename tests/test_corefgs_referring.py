@@ -4,6 +4,8 @@ after moving it into another frame gives the same predictions."""
 
 import numpy as np
 import pytest
+from conftest import box_semantic_map
+from conftest import look_at as _look_at
 
 from coquad.geometry import Sim3, axis_angle_rotation
 
@@ -20,56 +22,8 @@ def encoder():
     return default_encoder()
 
 
-def _box_gaussians(center, size, rng, n=600):
-    """Points on the faces of an axis-aligned box, small isotropic splats."""
-    c, s = np.asarray(center, float), np.asarray(size, float)
-    face = rng.integers(6, size=n)
-    p = rng.uniform(-0.5, 0.5, size=(n, 3))
-    ax = face % 3
-    p[np.arange(n), ax] = np.where(face < 3, -0.5, 0.5)
-    return c + p * s
-
-
 def _map(objects, encoder, rng):
-    """A SemanticMap of boxes `objects` = [(phrase, center, size, colour)] in frame local_B."""
-    from methods.corefgs.gaussians import GaussianMap
-    from methods.corefgs.referring import SemanticMap, _summary
-
-    pts, cols, leaf, feats = [], [], [], []
-    for k, (_, c, s, col) in enumerate(objects):
-        p = _box_gaussians(c, s, rng)
-        pts.append(p)
-        cols.append(np.tile(col, (len(p), 1)))
-        leaf.append(np.full(len(p), k))
-        f = np.zeros(6)
-        f[k % 6] = 1.0
-        feats.append(np.tile(f, (len(p), 1)))
-    P = np.concatenate(pts)
-    gm = GaussianMap.from_arrays(
-        P,
-        log_scales=np.full((len(P), 3), np.log(0.03)),
-        opacity_logits=np.full(len(P), 3.0),
-        colors=np.concatenate(cols),
-        frame="local_B",
-    )
-    gm.instance_feats = np.concatenate(feats).astype(np.float32)
-    gm.leaf_ids = np.concatenate(leaf).astype(np.int32)
-    emb = encoder.encode([o[0] for o in objects])
-    inst = [_summary(f"B:{k}", [("B", k)], np.nonzero(gm.leaf_ids == k)[0], gm, emb[k]) for k in range(len(objects))]
-    return SemanticMap(gm, inst)
-
-
-def _look_at(eye, target):
-    """Camera-to-frame pose (OpenCV axes: x right, y down, z forward), world z up."""
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, [0, 0, 1.0])
-    r /= np.linalg.norm(r)
-    d = np.cross(f, r)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([r, d, f], axis=1)
-    T[:3, 3] = eye
-    return T
+    return box_semantic_map(objects, encoder, rng, "B", 600)
 
 
 def _box_silhouette(center, size, T_F_C):

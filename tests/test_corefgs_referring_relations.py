@@ -7,6 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import box_semantic_map
+from conftest import look_at as _look_at
 
 from methods.corefgs import referring
 from methods.corefgs.referring import (
@@ -18,19 +20,6 @@ from methods.corefgs.referring import (
     _negated_choice,
     _unary_choice,
 )
-
-
-def _look_at(eye, target):
-    """Camera-to-frame pose (OpenCV axes: x right, y down, z forward), world z up."""
-    eye = np.asarray(eye, float)
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    r = np.cross(f, [0, 0, 1.0])
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([r, np.cross(f, r), f], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 def _inst(centroid, size):
@@ -184,47 +173,16 @@ RED, BLUE, GREEN, TABLE = range(4)
 CAM = _look_at([0.0, 0.0, 0.6], [3.0, 0.0, 0.4])
 
 
-def _box_gaussians(center, size, rng, n=500):
-    c, s = np.asarray(center, float), np.asarray(size, float)
-    face = rng.integers(6, size=n)
-    p = rng.uniform(-0.5, 0.5, size=(n, 3))
-    p[np.arange(n), face % 3] = np.where(face < 3, -0.5, 0.5)
-    return c + p * s
-
-
 @pytest.fixture(scope="module")
 def scene():
     pytest.importorskip("torch")
-    from methods.corefgs.gaussians import GaussianMap
     from methods.corefgs.rasterizer import Camera, render_map
-    from methods.corefgs.referring import Models, SemanticMap, _summary
+    from methods.corefgs.referring import Models
     from methods.corefgs.text_encoder import default_encoder
 
     encoder = default_encoder()
-    rng = np.random.default_rng(0)
-    pts, cols, leaf, feats = [], [], [], []
-    for k, (_, c, s, col) in enumerate(SCENE):
-        p = _box_gaussians(c, s, rng)
-        pts.append(p)
-        cols.append(np.tile(col, (len(p), 1)))
-        leaf.append(np.full(len(p), k))
-        f = np.zeros(6)
-        f[k] = 1.0
-        feats.append(np.tile(f, (len(p), 1)))
-    P = np.concatenate(pts)
-    gm = GaussianMap.from_arrays(
-        P,
-        log_scales=np.full((len(P), 3), np.log(0.03)),
-        opacity_logits=np.full(len(P), 3.0),
-        colors=np.concatenate(cols),
-        frame="local_A",
-    )
-    gm.instance_feats = np.concatenate(feats).astype(np.float32)
-    gm.leaf_ids = np.concatenate(leaf).astype(np.int32)
-    emb = encoder.encode([o[0] for o in SCENE])
-    smap = SemanticMap(
-        gm, [_summary(f"A:{k}", [("A", k)], np.nonzero(gm.leaf_ids == k)[0], gm, emb[k]) for k in range(len(SCENE))]
-    )
+    smap = box_semantic_map(SCENE, encoder, np.random.default_rng(0), "A", 500)
+    gm = smap.gmap
 
     def embed(rgb, masks, depth, K_):  # node embeddings from mean colour (no learned part)
         return np.stack([np.r_[rgb[m].mean(0) / 255.0 if m.any() else np.zeros(3), np.zeros(381)] for m in masks])
