@@ -33,7 +33,7 @@ def phrasing_split(split: str) -> str:
 
 # --------------------------------------------------------------------------- words
 
-#: Category → (seen names, held-out names). The first seen name is the category word.
+#: Category → (seen names, held-out names). The only seen name is `coquad.categories.category_word`.
 CATEGORY_NAMES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "table": (("table",), ("coffee table", "side table")),
     "chair": (("chair",), ()),
@@ -66,12 +66,6 @@ CATEGORY_NAMES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "bowl": (("bowl",), ("dish",)),
     "pillow": (("pillow",), ("cushion",)),
 }
-
-
-def category_word(c: str) -> str:
-    """The category's own word ("floor lamp", "small plant"); a name with no entry: "_" → " "."""
-    names = CATEGORY_NAMES.get(c)
-    return names[0][0] if names else c.replace("_", " ")
 
 
 def plural(word: str) -> str:
@@ -313,13 +307,10 @@ def write_query(
         )
         return _finish(rng, text, fam.name, unseen, tw, None, None)
     if relation_kind == "unary":
-        from coquad.relations import UNARY_RELATIONS
-
         seen_p, held_p = UNARY_PHRASES[relation]
         fam = FAMILIES["unary_more" if unseen else "unary"]
         np_ = _pick(rng, held_p if unseen else seen_p).format(t=tw, n=ORDINAL_WORDS.get(ordinal or 0, ""))
         text = _pick(rng, fam.frames).format(np=np_, cmd2=_pick(rng, _HELD_OUT_COMMANDS))
-        assert relation in UNARY_RELATIONS
         return _finish(rng, text, fam.name, unseen, tw, np_, None)
     # pairwise
     from coquad.relations import RELATIONS

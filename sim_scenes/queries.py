@@ -43,7 +43,7 @@ from coquad.relations import (
     unique_unary,
 )
 from sim_scenes import language
-from sim_scenes.language import NEGATABLE, category_word  # noqa: F401  (category_word re-exported)
+from sim_scenes.language import NEGATABLE
 
 MIN_AMODAL_PX = 400
 SEEN_MIN_PX = 400

@@ -436,9 +436,5 @@ def test_self_measure_accuracy(capsys):
     assert acc[3] >= 0.9
 
 
-def test_unary_names_match_coquad_relations():
-    from coquad import relations
-
-    if hasattr(relations, "UNARY_RELATIONS"):  # the contract's names, defined there too
-        assert set(relations.UNARY_RELATIONS) == set(UNARY_RELATIONS)
+def test_unary_names_are_apart_from_the_pairwise_ones():
     assert not set(UNARY_RELATIONS) & (set(RELATIONS) | set(EXTRA_RELATIONS))

@@ -80,6 +80,17 @@ def test_category_list():
     assert required <= set(CATEGORIES)
 
 
+def test_the_registry_builds_the_benchmarks_categories_and_queries_name_them_alike():
+    from coquad import categories
+    from sim_scenes.language import CATEGORY_NAMES
+    from sim_scenes.scanned.model import CATEGORY_MAP
+
+    assert CATEGORIES == categories.CATEGORIES
+    assert set(CATEGORY_NAMES) == set(CATEGORIES)
+    assert all(CATEGORY_NAMES[c][0] == (categories.category_word(c),) for c in CATEGORIES)
+    assert set(CATEGORY_MAP.values()) <= set(CATEGORIES)
+
+
 def test_colour_names():
     names = tx.colour_names()
     for c in ("red", "green", "blue", "yellow", "white", "black", "grey", "brown", "orange", "purple", "pink", "beige"):

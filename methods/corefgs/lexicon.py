@@ -8,19 +8,8 @@ noun phrase from what surrounds it. Nothing here is read from the query generato
 
 from __future__ import annotations
 
-#: The benchmark's object categories (ids).
-CATEGORIES = (
-    "table chair armchair sofa bed cabinet nightstand wardrobe shelf desk tv_stand floor_lamp "
-    "table_lamp plant plant_small box bin stool rug picture clock monitor laptop tv mug book vase "
-    "bottle bowl pillow"
-).split()
-
-
-def category_word(cat: str) -> str:
-    """The word a query uses for a category id ("floor_lamp" → "floor lamp", "plant_small" →
-    "small plant")."""
-    return "small plant" if cat == "plant_small" else cat.replace("_", " ")
-
+# the benchmark's vocabulary (category ids and their words) is the core's
+from coquad.categories import CATEGORIES, category_word
 
 #: Multi-word synonym phrases (each maps via its own category entry below).
 _MULTI: dict[str, str] = {

@@ -56,6 +56,7 @@ from rapidfuzz import distance, process
 
 from coquad.errors import CoquadError
 from coquad.relations import RELATIONS
+from coquad.relations import UNARY_RELATIONS as UNARY
 from methods.corefgs import lexicon as L
 
 
@@ -65,19 +66,8 @@ class ParseError(CoquadError):
 
 #: Relations beyond coquad.relations' pairwise predicates.
 EXTRA_RELATIONS = ("between", "closest_to", "farthest_from")
-#: Relations with no landmark, among the same-class instances in the querying view (contract).
-UNARY_RELATIONS = (
-    "leftmost",
-    "rightmost",
-    "nth_from_left",
-    "nth_from_right",
-    "closest_to_me",
-    "farthest_from_me",
-    "left_of_me",
-    "right_of_me",
-    "biggest",
-    "smallest",
-)
+#: Relations with no landmark, among the same-class instances in the querying view (coquad.relations).
+UNARY_RELATIONS = tuple(UNARY)
 EXTRA_PHRASES = L.EXTRA_PHRASES
 
 

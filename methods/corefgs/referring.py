@@ -43,7 +43,7 @@ import numpy as np
 
 from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
-from coquad.geometry import SE3, Sim3
+from coquad.geometry import SE3, Sim3, invert_T, transform_points
 from coquad.relations import UNARY_RELATIONS as _UNARY
 from methods.corefgs.rgb_track import usable_frames
 
@@ -548,9 +548,8 @@ def _candidate_geometry(smap: SemanticMap, cands: Sequence[Candidate], T_F_C: np
     """Each candidate's centroid (mean of its instances' centroids) in the camera frame of the
     camera-to-map pose T_F_C, p_C = T_F_C⁻¹ p_F (OpenCV: x right, y down, z forward), (N, 3),
     and the volume of the union of its instances' boxes, (N,)."""
-    T = np.linalg.inv(np.asarray(T_F_C, np.float64))
     cen = np.array([np.mean([smap.instances[i].centroid for i in c.instances], axis=0) for c in cands], np.float64)
-    cen_C = cen.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
+    cen_C = transform_points(invert_T(T_F_C), cen.reshape(-1, 3))
     vol = []
     for c in cands:
         lo = np.min([smap.instances[i].box_min for i in c.instances], axis=0)
