@@ -7,10 +7,12 @@ import argparse
 from pathlib import Path
 
 from coquad.clikit import Command, parse_key_values
+from coquad.executor import GIB, add_executor_arguments
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
     from baselines.registry import BASELINES
+    from baselines.run import TASK_CPUS, TASK_MEMORY_BYTES
 
     p.description = "Run a CPU baseline on a dataset's public data and write a submission. Baselines: " + "; ".join(
         f"{n}: {b.description}" for n, b in BASELINES.items()
@@ -35,6 +37,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--merge", action="store_true", help="add to an existing submission in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no per-scene lines")
+    add_executor_arguments(p, TASK_CPUS, f"{TASK_MEMORY_BYTES / GIB:g} GiB")
 
 
 def _check_output(args: argparse.Namespace) -> None:
@@ -56,20 +59,27 @@ def _check_output(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from baselines.run import run_baseline
+    from baselines.run import TASK_CPUS, TASK_MEMORY_BYTES, run_baseline
+    from coquad.executor import executor_from_args, task_resources
 
     _check_output(args)
-    res = run_baseline(
-        args.name,
-        args.dataset,
-        args.out,
-        scenes=args.scenes,
-        conf=args.conf,
-        overrides=parse_key_values(args.set),
-        init=args.init,
-        merge=args.merge,
-        progress=not args.quiet,
-    )
+    cpus, memory = task_resources(args, TASK_CPUS, TASK_MEMORY_BYTES)
+    # the submission is written by the driver once every scene ran: a failed scene writes nothing
+    with executor_from_args(args) as ex:
+        res = run_baseline(
+            args.name,
+            args.dataset,
+            args.out,
+            scenes=args.scenes,
+            conf=args.conf,
+            overrides=parse_key_values(args.set),
+            init=args.init,
+            merge=args.merge,
+            progress=not args.quiet,
+            executor=ex,
+            task_cpus=cpus,
+            task_memory_bytes=memory,
+        )
     print(f"wrote {args.out}/submission.json ({args.name}, {len(res.scenes)} scene(s))")
     return 0
 

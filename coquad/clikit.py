@@ -23,6 +23,8 @@ from coquad.errors import CoquadError
 EXIT_OK = 0
 #: A check that ran and found problems (`coquad check`, a failed trigger check).
 EXIT_CHECK_FAILED = 1
+#: Some of a command's tasks (scenes, submissions) failed, each said in one line; the others finished.
+EXIT_TASKS_FAILED = 1
 #: Bad input or usage: one line on standard error.
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -42,6 +44,7 @@ EXTRA_OF = {
     "pycolmap": "method",
     "rosbags": "calib",
     "threadpoolctl": "calib",
+    "ray": "ray",
 }
 
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from coquad.clikit import (
     EXIT_BAD_INPUT,
     EXIT_CHECK_FAILED,
+    EXIT_TASKS_FAILED,
     Command,
     add_scenes_argument,
     resolve_scenes,
@@ -99,10 +101,24 @@ validate_submission = Command(
 
 
 def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    from coquad.evaluate import TASK_CPUS, TASK_MEMORY_BYTES
+    from coquad.executor import GIB, add_executor_arguments
+
     p.add_argument("--data", required=True, help="dataset root (with annotations/)")
-    p.add_argument("--submission", required=True, help="submission folder, .zip or submission.json")
     p.add_argument(
-        "--out", required=True, help="results folder (new, empty, or an earlier results folder, replaced whole)"
+        "--submission",
+        required=True,
+        nargs="+",
+        action="extend",  # `--submission a --submission b` adds b, rather than silently dropping a
+        metavar="SUB",
+        help="submission folder, .zip or submission.json; several: one task each (locally or on Ray), "
+        "each written to OUT/NAME, NAME the submission's folder name, .zip stem or submission.json's folder",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        help="results folder (new, empty, or an earlier results folder, replaced whole); with several "
+        "submissions, the folder of their results folders (new, empty, or an earlier such folder, replaced whole)",
     )
     add_scenes_argument(p, "scenes to score")
     p.add_argument(
@@ -111,39 +127,85 @@ def _evaluate_arguments(p: argparse.ArgumentParser) -> None:
         help="score a dataset whose files differ from its manifest (listed in results.json) instead of refusing",
     )
     p.add_argument("--quiet", action="store_true", help="no table, no progress bar")
+    add_executor_arguments(p, TASK_CPUS, f"{TASK_MEMORY_BYTES / GIB:g} GiB", per="submission")
 
 
 def _evaluate(args: argparse.Namespace) -> int:
     from coquad.dataset import Dataset
-    from coquad.evaluate import EvaluationError, Evaluator, not_a_results_folder
+    from coquad.evaluate import (
+        TASK_CPUS,
+        TASK_MEMORY_BYTES,
+        EvaluationError,
+        evaluate_submissions,
+        evaluation_time,
+        not_a_results_collection,
+        not_a_results_folder,
+        results_names,
+    )
+    from coquad.executor import executor_from_args, failure_lines, task_resources
     from coquad.io import check_output_folder
-    from coquad.submission import load_submission
+    from coquad.submission import SubmissionError
 
     # every reason not to write there, before any work (docs/FORMAT.md §1.1)
-    out = check_output_folder(args.out, inputs=(args.data, args.submission))
-    if out.is_dir() and (why := not_a_results_folder(out)):
+    evaluated_at = evaluation_time()  # one stamp for the whole run; SOURCE_DATE_EPOCH checked here
+    subs = list(args.submission)
+    several = len(subs) > 1
+    names = results_names(subs) if several else None
+    out = check_output_folder(args.out, inputs=(args.data, *subs))
+    replaceable = not_a_results_collection if several else not_a_results_folder
+    if out.is_dir() and (why := replaceable(out)):
         raise EvaluationError(f"--out {out}: will not replace it: {why}")
+    cpus, memory = task_resources(args, TASK_CPUS, TASK_MEMORY_BYTES)
     ds = Dataset(args.data)
     keys = resolve_scenes(ds.scene_keys, args.scenes, str(ds.root)) if args.scenes else None
-    with load_submission(args.submission) as sub:
-        ev = Evaluator(ds, sub, keys, progress=not args.quiet, allow_modified=args.allow_modified)
-        ev.load().evaluate()
-        ev.accumulate()
+    for s in map(Path, subs):  # a typo is bad input, not a failed task (nor a path a Ray node lacks)
+        if not s.exists():
+            raise SubmissionError(f"{s}: not found")
+    with executor_from_args(args) as ex:
+        outcomes = evaluate_submissions(
+            args.data,
+            subs,
+            out,
+            ex,
+            keys,
+            allow_modified=args.allow_modified,
+            evaluated_at=evaluated_at,
+            progress=not args.quiet,
+            task_cpus=cpus,
+            task_memory_bytes=memory,
+        )
+    if not several:
+        (o,) = outcomes
+        if not o.ok:  # off this process (Ray): the task's error, as the one line of bad input
+            raise EvaluationError(o.error)
         if not args.quiet:
-            print(ev.summarize())
-        out = ev.write(args.out)
-    for f in ev.modified_files:
-        print(f"warning: scored a file that differs from the manifest: {f}", file=sys.stderr)
-    print(f"wrote {out / 'results.json'} and {out / 'per_query.csv'}")
-    return 0
+            print(o.value["table"])
+        for f in o.value["modified_files"]:
+            print(f"warning: scored a file that differs from the manifest: {f}", file=sys.stderr)
+        print(f"wrote {out / 'results.json'} and {out / 'per_query.csv'}")
+        return 0
+    for n, o in zip(names, outcomes, strict=True):
+        if o.ok:
+            for f in o.value["modified_files"]:
+                print(f"warning: {n}: scored a file that differs from the manifest: {f}", file=sys.stderr)
+            print(f"{n}: method {o.value['method']!r} ({o.value['track']} track): {out / n}")
+    for line in failure_lines(outcomes):
+        print(f"coquad evaluate: error: {line}", file=sys.stderr)
+    done = sum(o.ok for o in outcomes)
+    if done:
+        print(f"wrote {out}: {done} of {len(outcomes)} submission(s) evaluated")
+    else:
+        print(f"coquad evaluate: error: no submission could be evaluated; {out} was not written", file=sys.stderr)
+    return 0 if done == len(outcomes) else EXIT_TASKS_FAILED
 
 
 evaluate = Command(
-    "score a submission: registration and referring metrics",
+    "score submissions: registration and referring metrics",
     _evaluate_arguments,
     _evaluate,
     description="Score a submission against a dataset's annotations; writes OUT/results.json (coquad-results/1) "
-    "and OUT/per_query.csv and prints a table.",
+    "and OUT/per_query.csv and prints a table. Several submissions: one task each, here or on a Ray cluster "
+    "(--executor ray), written to OUT/NAME/; SOURCE_DATE_EPOCH fixes evaluated_at (docs/FORMAT.md §12.1).",
 )
 
 # --------------------------------------------------------------------------- show

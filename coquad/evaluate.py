@@ -7,6 +7,10 @@
     print(ev.summarize())
     ev.write(out_dir) # results.json (coquad-results/1) and per_query.csv, atomically
 
+`coquad evaluate` runs one `evaluate_task` per submission on an executor (coquad.executor): in
+this process or as Ray tasks, with one `evaluated_at` for the whole run, so that the results
+files are the same bytes wherever they were computed.
+
 Each step leaves its output on the object (`query_records`, `registration_records`, `results`)
 so it can be inspected. Missing predictions score zero and are counted, never skipped; a missing
 transform is scored as the identity (the no-alignment starting point) and counted.
@@ -18,6 +22,8 @@ import csv
 import io as _io
 import math
 import os
+import re
+import shutil
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
@@ -55,6 +61,36 @@ from coquad.submission import (
 
 class EvaluationError(CoquadError):
     """The submission cannot be scored against this dataset."""
+
+
+#: What one submission's task declares to a scheduler (Ray). Measured on two sim scenes at
+#: 640×480 (40 frames, 160 queries; oracle and perturbed submissions): 0.12–0.20 s CPU, one
+#: thread (CPU time ≈ wall time); peak RSS 40 MB in a fresh process (35 MB of it the imports),
+#: 109 MB in a Ray worker (100 MB before the task); the toy dataset: 38 MB. Memory grows little
+#: with the scenes (masks are decoded one at a time), so 512 MiB leaves room for a full split and
+#: PNG-mask submissions while letting many submissions share a node.
+TASK_CPUS = 1.0
+TASK_MEMORY_BYTES = 512 << 20
+
+
+def evaluation_time(environ: dict | None = None) -> str:
+    """The `evaluated_at` of results.json: ISO 8601 UTC, seconds. `SOURCE_DATE_EPOCH` (the
+    reproducible-builds convention: integer seconds since 1970-01-01 UTC) when set, so that an
+    evaluation run twice writes the same bytes; now otherwise. A malformed value is an error."""
+    env = os.environ if environ is None else environ
+    raw = env.get("SOURCE_DATE_EPOCH", "")
+    if not raw:  # unset or empty: as py_compile does, empty counts as unset
+        return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    # digits only: int() would also take "+5", " 5", "5_0", and the convention is `date +%s`'s output
+    if not re.fullmatch(r"[0-9]+", raw):
+        raise EvaluationError(
+            f"SOURCE_DATE_EPOCH must be an integer number of seconds since 1970-01-01 UTC, got {raw!r}"
+        )
+    try:
+        t = datetime.fromtimestamp(int(raw), timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        raise EvaluationError(f"SOURCE_DATE_EPOCH {raw} is beyond the dates this system can represent") from None
+    return t.isoformat(timespec="seconds")
 
 
 @dataclass
@@ -165,11 +201,14 @@ class Evaluator:
         scene_keys: list[str] | None = None,
         progress: bool = False,
         allow_modified: bool = False,
+        evaluated_at: str | None = None,
     ):
         self.ds = dataset
         self.sub = submission
         self.progress = progress
         self.allow_modified = allow_modified
+        #: results.json's `evaluated_at` (None: `evaluation_time()` when accumulating)
+        self.evaluated_at = evaluated_at
         if scene_keys is None:
             scene_keys = list(dataset.scene_keys)
         for k in scene_keys:
@@ -427,7 +466,7 @@ class Evaluator:
         self.results = {
             "format": RESULTS_FORMAT,
             "coquad_version": __version__,
-            "evaluated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "evaluated_at": self.evaluated_at or evaluation_time(),
             "method": self.sub.method.to_json(),
             # the sensor condition the scores hold for (docs/FORMAT.md §8.1): tables never mix them
             "sensor_condition": (
@@ -675,15 +714,194 @@ def evaluate(
     scene_keys: list[str] | None = None,
     progress: bool = False,
     allow_modified: bool = False,
+    evaluated_at: str | None = None,
 ) -> dict:
     """Load, evaluate, accumulate and (if `out_dir`) write; returns the results dict."""
     from coquad.submission import load_submission
 
     ds = Dataset(dataset_root)
     with load_submission(submission_path) as sub:
-        ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified)
+        ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified, evaluated_at=evaluated_at)
         ev.load().evaluate()
         res = ev.accumulate()
         if out_dir is not None:
             ev.write(out_dir)
     return res
+
+
+# --------------------------------------------------------------------------- one task per submission
+
+
+def evaluate_task(
+    dataset_root: str,
+    submission_path: str,
+    out_dir: str,
+    scene_keys: list[str] | None,
+    allow_modified: bool,
+    evaluated_at: str,
+    progress: bool = False,
+    dataset_label: str | None = None,
+) -> dict:
+    """One submission's task (`coquad.executor.Task`): load, evaluate, accumulate and write its
+    results folder `out_dir`. `dataset_label` is the dataset path as the user gave it, recorded
+    as `dataset.root` in place of the (absolute) path the task read, so that a Ray task writes
+    what a local run does. Returns a summary for the driver (it pickles: strings and lists)."""
+    from coquad.submission import load_submission
+
+    ds = Dataset(dataset_root)
+    with load_submission(submission_path) as sub:
+        ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified, evaluated_at=evaluated_at)
+        ev.load().evaluate()
+        res = ev.accumulate()
+        if dataset_label is not None:
+            res["dataset"]["root"] = dataset_label
+        out = ev.write(out_dir)
+    return {
+        "method": res["method"]["name"],
+        "track": res["method"]["track"],
+        "modified_files": list(ev.modified_files),
+        "table": format_results_table(res),
+        "out": str(out),
+    }
+
+
+def results_name(submission: str | os.PathLike) -> str:
+    """The name of a submission's results folder among several: its folder's name, a .zip's
+    stem, or the folder of a submission.json given itself."""
+    p = Path(os.path.abspath(submission))  # abspath: `.` and `..` have the folder's real name
+    if p.is_file():
+        return p.parent.name if p.name == "submission.json" else p.stem
+    return p.name
+
+
+def results_names(submissions: list[str]) -> list[str]:
+    """`results_name` of each submission, refused (EvaluationError, one line) when two would
+    share a folder (also by case: a case-insensitive file system would merge them) or a name
+    cannot be a visible folder name."""
+    names = [results_name(s) for s in submissions]
+    seen: dict[str, str] = {}
+    for s, n in zip(submissions, names, strict=True):
+        if not n or n.startswith("."):
+            raise EvaluationError(
+                f"--submission {s}: its results folder would be named {n!r}, which is hidden or empty "
+                "(several submissions are written to folders named after them); rename it"
+            )
+        key = n.casefold()
+        if key in seen:
+            raise EvaluationError(
+                f"--submission {seen[key]} and {s} would both be written to the results folder {n!r} "
+                "(named after the submission's folder, .zip stem, or the folder of its submission.json); "
+                "rename one"
+            )
+        seen[key] = s
+    return names
+
+
+def not_a_results_collection(path: Path) -> str | None:
+    """Why `path` may not be replaced by a folder of results folders (None: it is empty or an
+    earlier one: every entry a results folder)."""
+    entries = sorted(path.iterdir())
+    if "results.json" in {e.name for e in entries}:
+        return "it is the results folder of one submission, not a folder of results folders"
+    for e in entries:
+        if e.is_symlink() or not e.is_dir() or e.name.startswith("."):
+            return f"it holds {e.name}, which is not a results folder (not an earlier results collection)"
+        if why := not_a_results_folder(e):
+            return f"{e.name}: {why}"
+    return None
+
+
+class _NothingEvaluated(Exception):
+    """Every submission failed: the collection is not written (an old one stays as it was)."""
+
+
+def _nearest_folder(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def evaluate_submissions(
+    dataset_root: str | os.PathLike,
+    submissions: list[str],
+    out_dir: str | os.PathLike,
+    executor=None,
+    scene_keys: list[str] | None = None,
+    allow_modified: bool = False,
+    evaluated_at: str | None = None,
+    progress: bool = True,
+    task_cpus: float = TASK_CPUS,
+    task_memory_bytes: int = TASK_MEMORY_BYTES,
+) -> list:
+    """Evaluate each submission as a task on `executor` (default: this process); one Outcome per
+    submission, keyed by its results folder name, in submission order.
+
+    One submission: `out_dir` is its results folder, written as `Evaluator.write` does; run in
+    this process its error is raised (as it always was), elsewhere it is a failed Outcome.
+    Several: `out_dir` holds one results folder per submission (`results_names`), built aside
+    and put in place whole (an earlier collection is replaced), with the folders of the
+    submissions that succeeded; when none did, nothing is written. `evaluated_at` (default
+    `evaluation_time()`) is stamped on every results.json of the run."""
+    from coquad.executor import LocalExecutor, Outcome, Task
+
+    ex = executor if executor is not None else LocalExecutor()
+    stamp = evaluated_at or evaluation_time()
+    one = len(submissions) == 1
+    names = [results_name(submissions[0])] if one else results_names(submissions)
+    here = ex.in_process
+
+    def where(p) -> str:  # a Ray worker's working folder is not ours: absolute paths there
+        return str(p) if here else os.path.abspath(p)
+
+    label = str(Path(dataset_root))  # what results.json records, whoever reads the files
+
+    def tasks(folder_of) -> list:
+        return [
+            Task(
+                n,
+                evaluate_task,
+                (
+                    where(dataset_root),
+                    where(s),
+                    where(folder_of(n)),
+                    scene_keys,
+                    allow_modified,
+                    stamp,
+                    progress and here and one,  # per-scene bars only where they are not under the run's
+                    label,
+                ),
+                num_cpus=task_cpus,
+                memory_bytes=task_memory_bytes,
+            )
+            for n, s in zip(names, submissions, strict=True)
+        ]
+
+    shared = {"the dataset": dataset_root}
+    shared.update({f"the submission {n}": s for n, s in zip(names, submissions, strict=True)})
+    out = Path(out_dir)
+    if one:
+        (task,) = tasks(lambda n: out)
+        if here:
+            return [Outcome(task.key, evaluate_task(*task.args))]
+        ex.check_shared(shared, writable=_nearest_folder(out.parent))
+        return ex.map([task], desc="evaluate", unit="submission", progress=False)
+    outcomes: list = []
+    try:
+        with atomic_directory(out, overwrite=True, replaceable=not_a_results_collection) as tmp:
+            ex.check_shared(shared, writable=tmp)
+            outcomes = ex.map(tasks(lambda n: tmp / n), desc="evaluate", unit="submission", progress=progress)
+            ok = {o.key for o in outcomes if o.ok}
+            for e in tmp.iterdir():  # what a failed or killed task left (a dot-named partial folder)
+                if e.name in ok:
+                    continue
+                if e.is_dir() and not e.is_symlink():
+                    shutil.rmtree(e, ignore_errors=True)
+                else:
+                    e.unlink()
+            if not ok:
+                raise _NothingEvaluated
+    except _NothingEvaluated:
+        pass
+    except IOFormatError as e:
+        raise EvaluationError(f"--out {e}") from None
+    return outcomes

@@ -3,27 +3,18 @@
     from pipelines.benchmark import leaderboard
     leaderboard("data/coquad", ["subs/identity", "subs/icp", "subs/fpfh"], "out/board")
 
-writes `out/board/<name>/results.json` (+ per_query.csv) for each submission through
-`coquad.evaluate` and `out/board/leaderboard.md` through `leaderboard.render` (the same tables
-as `coquad leaderboard --format md`).
+writes `out/board/results/<name>/results.json` (+ per_query.csv) for each submission through
+`coquad.evaluate.evaluate_submissions` (one task per submission, on any executor:
+docs/SCALING.md) and `out/board/leaderboard.md` through `leaderboard.render` (the same tables as
+`coquad leaderboard --format md`).
 """
 
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 from coquad.io import atomic_write_text, check_output_folder
-
-
-def _slug(path: Path, used: set[str]) -> str:
-    base = re.sub(r"[^A-Za-z0-9_.-]+", "_", path.stem if path.suffix == ".zip" else path.name) or "submission"
-    name, k = base, 2
-    while name in used:
-        name, k = f"{base}_{k}", k + 1
-    used.add(name)
-    return name
 
 
 def evaluate_all(
@@ -31,20 +22,27 @@ def evaluate_all(
     submissions: list[str | os.PathLike],
     out_dir: str | os.PathLike,
     scene_keys: list[str] | None = None,
+    executor=None,
 ) -> list[Path]:
-    """`coquad evaluate` of each submission into `out_dir/<name>/`; returns the results.json paths."""
-    from coquad.evaluate import evaluate
+    """`coquad evaluate` of the submissions into `out_dir/<name>/` (named as `coquad evaluate`
+    names several: `coquad.evaluate.results_names`), on `executor` (default: this process);
+    returns the results.json paths. A submission that cannot be scored is an EvaluationError
+    naming it (and every other that failed)."""
+    from coquad.evaluate import EvaluationError, evaluate_submissions, results_name
 
     # before any work: the results folder may not be, hold or lie inside the dataset or a submission
     check_output_folder(out_dir, (dataset_root, *submissions), option="out_dir")
+    subs = [str(s) for s in submissions]
     out = Path(out_dir)
-    used: set[str] = set()
-    paths = []
-    for s in submissions:
-        d = out / _slug(Path(s), used)
-        evaluate(dataset_root, s, d, scene_keys)
-        paths.append(d / "results.json")
-    return paths
+    if len(subs) == 1:  # a collection of one: its folder is named like the others'
+        out.mkdir(parents=True, exist_ok=True)
+        outcomes = evaluate_submissions(dataset_root, subs, out / results_name(subs[0]), executor, scene_keys)
+    else:
+        outcomes = evaluate_submissions(dataset_root, subs, out, executor, scene_keys, progress=False)
+    failed = [f"{o.key}: {o.error}" for o in outcomes if not o.ok]
+    if failed:
+        raise EvaluationError("; ".join(failed))
+    return [out / o.key / "results.json" for o in outcomes]
 
 
 def leaderboard(
@@ -53,12 +51,14 @@ def leaderboard(
     out_dir: str | os.PathLike,
     scene_keys: list[str] | None = None,
     reported: bool = True,
+    executor=None,
 ) -> Path:
-    """Evaluate `submissions` and write `out_dir/leaderboard.md` (with the paper's published
-    numbers beside them when `reported`); returns the Markdown path."""
+    """Evaluate `submissions` into `out_dir/results/` and write `out_dir/leaderboard.md` (with
+    the paper's published numbers beside them when `reported`); returns the Markdown path."""
     from leaderboard import render
 
-    results = evaluate_all(dataset_root, submissions, out_dir, scene_keys)
+    check_output_folder(out_dir, (dataset_root, *submissions), option="out_dir")
+    results = evaluate_all(dataset_root, submissions, Path(out_dir) / "results", scene_keys, executor)
     md = render([str(p) for p in results], reported, "md")
     path = Path(out_dir) / "leaderboard.md"
     atomic_write_text(path, md)

@@ -32,6 +32,10 @@ DEMO_ENTRIES = frozenset(
         "leaderboard.html",
         "leaderboard.md",
         "report.html",
+        "data_scanned",
+        "scanned_source",
+        "scanned_R01_contact_sheet.png",
+        "scale_out",
     }
 )
 
@@ -112,7 +116,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         from sim_scenes.generate import main as generate
         from sim_scenes.sheet import contact_sheet
 
-        say("[1/6] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
+        say("[1/7] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
         gcfg = GenerateConfig(
             frames=24 if fast else 60,
             query_views=6 if fast else 10,
@@ -126,7 +130,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         done.append(f"contact sheet {tmp / 'sim_S1_contact_sheet.png'}")
         done.append(f"query gallery {show(data, 'sim/S1', tmp / 'queries')}")
     else:
-        say('[1/6] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
+        say('[1/7] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
         make_toy_dataset(
             data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8, query_views=3)
         )
@@ -135,13 +139,13 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         )
     done.append(f"dataset      {data}")
 
-    say("[2/6] check: manifest and format")
+    say("[2/7] check: manifest and format")
     rep = check_dataset(data)
     say("      " + rep.summary().replace("\n", "\n      "))
     if not rep.ok:
         raise CoquadError("the demo dataset failed its own check")
 
-    say("[3/6] submissions: evaluator reference submissions (oracle, perturbed, empty)")
+    say("[3/7] submissions: evaluator reference submissions (oracle, perturbed, empty)")
     subs = {
         kind: reference_submission(data, tmp / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
     }
@@ -163,7 +167,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
     done.append(f"submissions  {tmp / 'submissions'}")
 
-    say("[4/6] evaluate")
+    say("[4/7] evaluate")
     results, table = {}, {}
     for label, sub in subs.items():
         table[label] = evaluate(data, sub, tmp / "results" / label)
@@ -184,9 +188,11 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     if on_sim:
         paths += _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out)
         paths += _scanned_scene(tmp, gcfg, with_method, fast, say, done, out)
+        _scale_out(tmp, data, gcfg, subs, say, done, skipped)
     else:
         skipped.append('the D435i sensor condition (it renders the scene again): pip install "coquad[sim]"')
         skipped.append('the scanned scene (Replica layout, rendered with pyrender): pip install "coquad[sim]"')
+        skipped.append('the scene and the evaluations again as Ray tasks: pip install "coquad[sim,ray]"')
 
     from leaderboard import write as write_leaderboard
 
@@ -264,7 +270,7 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
     from sim_scenes.sheet import sensor_sheet
 
     say(
-        "[5/6] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
+        "[5/7] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
         "registration, motion blur, noise, auto exposure), the methods again"
     )
     data2 = tmp / "data_d435i"
@@ -304,7 +310,7 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
     from sim_scenes.splits import scanned_scene
 
     say(
-        "[6/6] scanned: a room in Replica's file layout (mesh.ply, habitat/mesh_semantic.ply, "
+        "[6/7] scanned: a room in Replica's file layout (mesh.ply, habitat/mesh_semantic.ply, "
         "info_semantic.json) loaded with trimesh and rendered with pyrender, the methods again"
     )
     src = export_procedural(tmp / "scanned_source" / "room_0", "replica", room_type="office", seed=3)
@@ -333,6 +339,64 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
             fused = table["scenes"]["scanned/R01"]["referring"]["fused"]["amodal"]["mIoU"]
             say(f"      {label}: rotation {reg['rot_deg']:.3f}°, fused mIoU {100 * fused:.1f}")
     return paths
+
+
+def _digest(root: Path) -> dict[str, str]:
+    import hashlib
+
+    return {
+        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+def _scale_out(tmp, data, gcfg, subs, say, done, skipped) -> None:
+    """The scene generated again and every submission evaluated again as Ray tasks
+    (docs/SCALING.md): on a local Ray instance the demo starts (or the cluster of RAY_ADDRESS),
+    with the same bytes as the local runs."""
+    import shutil
+
+    if not is_available("ray"):
+        skipped.append('the scene and the evaluations again as Ray tasks: pip install "coquad[ray]"')
+        return
+    from coquad.evaluate import evaluate_submissions, evaluation_time
+    from coquad.executor import RayExecutor
+    from sim_scenes.generate import main as generate
+
+    say(
+        "[7/7] scale out: sim/S1 generated again and the submissions evaluated again as Ray tasks "
+        "(a local Ray instance, or the cluster of RAY_ADDRESS; docs/SCALING.md)"
+    )
+    root = tmp / "scale_out"
+    stamp = evaluation_time()  # one time for both evaluations, so that their files can be compared
+    paths = [str(p) for p in subs.values()]
+    t0 = time.time()
+    with RayExecutor() as ex:
+        generate("sim", str(root / "data"), ["S1"], gcfg, progress=False, executor=ex)
+        t_gen = time.time() - t0
+        on_ray = evaluate_submissions(data, paths, root / "results_ray", ex, evaluated_at=stamp)
+    t_ray = time.time() - t0
+    here = evaluate_submissions(data, paths, root / "results_local", evaluated_at=stamp)
+    failed = [f"{o.key}: {o.error}" for o in (*on_ray, *here) if not o.ok]
+    if failed:
+        raise CoquadError("the demo's evaluations as Ray tasks failed: " + "; ".join(failed))
+    same_data = _digest(root / "data") == _digest(data)
+    same_results = _digest(root / "results_ray") == _digest(root / "results_local")
+    n_files = len(_digest(data))
+    shutil.rmtree(root / "data")  # a copy of data/, kept only to be compared
+    shutil.rmtree(root / "results_local")
+    say(
+        f"      generated as a Ray task in {t_gen:.0f} s: {n_files} files, "
+        + ("byte-identical to data/" if same_data else "DIFFERENT from data/")
+    )
+    say(
+        f"      {len(subs)} submissions evaluated as Ray tasks ({t_ray - t_gen:.0f} s): results "
+        + ("byte-identical to the local evaluation" if same_results else "DIFFERENT from the local evaluation")
+    )
+    if not (same_data and same_results):
+        raise CoquadError("the demo's Ray run did not reproduce the local one")
+    done.append(f"scale out    {root / 'results_ray'} (the evaluations as Ray tasks, identical to the local ones)")
 
 
 def comparison(results: dict[str, dict]) -> str:

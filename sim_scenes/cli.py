@@ -7,8 +7,17 @@ Only the argument table and the command body live here; the work is `sim_scenes.
 from __future__ import annotations
 
 import argparse
+import sys
 
-from coquad.clikit import Command, UsageError, add_quiet_argument, parse_resolution, resolve_scenes
+from coquad.clikit import (
+    EXIT_TASKS_FAILED,
+    Command,
+    UsageError,
+    add_quiet_argument,
+    parse_resolution,
+    resolve_scenes,
+)
+from coquad.executor import add_executor_arguments
 
 SPLIT_CHOICES = ("sim", "train", "scanned")
 FORMAT_CHOICES = ("replica", "hm3d", "gltf")  # sim_scenes.scanned.FORMATS (a test keeps them equal)
@@ -44,9 +53,14 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT (default: 640x480)")
     p.add_argument(
-        "--workers", type=int, default=1, help="scenes in parallel (default: 1; llvmpipe already uses 2 cores)"
+        "--workers",
+        type=int,
+        help="--executor local: scenes in parallel processes (default: 1; llvmpipe already uses 2 cores)",
     )
-    p.add_argument("--shard", help="i/n: generate every n-th scene starting at i (for cluster schedulers)")
+    p.add_argument(
+        "--shard",
+        help="i/n: generate every n-th scene starting at i (one job of a scheduler's array; docs/SCALING.md)",
+    )
     done = p.add_mutually_exclusive_group()
     done.add_argument("--resume", action="store_true", help="skip scenes that are already finished")
     done.add_argument(
@@ -75,11 +89,15 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override one parameter of the sensor model (repeatable), e.g. subpixel_rms_px=0.05",
     )
+    from sim_scenes.generate import TASK_CPUS
+
+    add_executor_arguments(p, TASK_CPUS, "1 GiB; a scanned scene adds 12× its files' size")
     add_quiet_argument(p)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim_scenes.generate import GenerateConfig, max_query_views, parse_shard, plan, run
+    from coquad.executor import executor_from_args, task_resources
+    from sim_scenes.generate import TASK_CPUS, GenerateConfig, max_query_views, parse_shard, plan, run
     from sim_scenes.splits import SPLITS
 
     w, h = parse_resolution(args.resolution)
@@ -117,11 +135,23 @@ def _run(args: argparse.Namespace) -> int:
         cfg.sensor_model().condition,
         defs,
     )
-    print(p.describe(cfg), flush=True)
-    result = run(p, cfg, workers=args.workers, progress=not args.quiet)
+    cpus, memory = task_resources(args, TASK_CPUS, None)
+    print(p.describe(cfg) + ("" if args.executor == "local" else f"; executor {args.executor}"), flush=True)
+    with executor_from_args(args, args.workers) as ex:
+        result = run(
+            p,
+            cfg,
+            progress=not args.quiet,
+            executor=ex,
+            task_cpus=cpus,
+            task_memory_bytes=memory,
+        )
     for line in result.summary_lines():
         print(line)
     print(f"done in {result.seconds:.0f} s; manifest {result.manifest}")
+    if result.failed:
+        print(f"coquad generate: error: {result.failure_message()}", file=sys.stderr)
+        return EXIT_TASKS_FAILED
     return 0
 
 

@@ -5,8 +5,10 @@ world (a procedural layout built into MuJoCo, or a scanned scene loaded with tri
 with pyrender: `make_world`) → paired paths → each robot walks its path (physics trot by default) →
 mapping frames and held-out query views sampled from the walk → RGB, z-depth, instance ids,
 class-agnostic masks2d → poses in each robot's own local frame → queries (when the query
-generator exists) → an atomic scene folder. `--shard i/n`, `--workers N` and `--resume` let a
-split be made in pieces; the manifest is rewritten over every finished scene at the end.
+generator exists) → an atomic scene folder. One task per scene, run by an executor (this
+process, `--workers N` processes, or a Ray cluster: coquad.executor, docs/SCALING.md); `--shard
+i/n` and `--resume` let a split be made in pieces; the manifest is rewritten over every finished
+scene at the end, by the driver.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import fcntl
 import math
 import platform
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -677,9 +680,29 @@ def _versions(scanned: bool = False) -> dict:
     return out
 
 
-def _worker(args):
-    root, scene, cfg = args
-    return generate_scene(Path(root), scene, cfg, progress=False)
+#: What a scene's task declares to a scheduler (docs/SCALING.md, measured here at 640×480 with 200
+#: frames and physics: 58 s wall, 95 s CPU (llvmpipe renders on 2 threads), 0.53 GB peak RSS;
+#: 0.44 GB at 200×150 with 10 frames; a Replica-layout office of 10.3 MB on disk, 225 k faces:
+#: 0.55 GB). Memory is about twice the measured peak; a scanned scene adds
+#: SCANNED_MEMORY_PER_FILE_BYTE times the size of its files (trimesh's arrays, pyrender's and
+#: llvmpipe's copies of the mesh: a few times its file here; 12 leaves room for textured meshes).
+TASK_CPUS = 2.0
+TASK_MEMORY_BYTES = 1 << 30
+SCANNED_MEMORY_PER_FILE_BYTE = 12
+
+
+def scene_task_memory(scene: SceneDef) -> int:
+    """The memory a scene's task declares: TASK_MEMORY_BYTES, plus a scanned scene's share."""
+    if not scene.format:
+        return TASK_MEMORY_BYTES
+    src = Path(scene.source)
+    size = sum(f.stat().st_size for f in src.rglob("*") if f.is_file()) if src.is_dir() else src.stat().st_size
+    return TASK_MEMORY_BYTES + SCANNED_MEMORY_PER_FILE_BYTE * size
+
+
+def generate_task(root: str, scene: SceneDef, cfg: GenerateConfig, progress: bool = False) -> dict:
+    """One scene's task (`coquad.executor.Task`): `generate_scene` into the shared root."""
+    return generate_scene(Path(root), scene, cfg, progress=progress)
 
 
 def parse_shard(s: str | tuple[int, int] | None) -> tuple[int, int]:
@@ -734,6 +757,23 @@ class GenerateResult:
     manifest: Path
     gl_backend: str
     seconds: float
+    #: scenes that failed (key → one-line error); their folders were not written
+    failed: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def _keys(self) -> list[str]:
+        return sorted({*self.written, *self.failed})
+
+    def raise_failures(self) -> None:
+        """A GenerateError naming every failed scene, if any."""
+        if self.failed:
+            raise GenerateError(self.failure_message())
+
+    def failure_message(self) -> str:
+        from coquad.executor import Outcome, failure_message
+
+        outcomes = [Outcome(k, error=self.failed[k]) if k in self.failed else Outcome(k) for k in self._keys]
+        return failure_message(outcomes, then="the others are finished (--resume makes the rest)") or ""
 
     def summary_lines(self) -> list[str]:
         """Two lines per scene written (layout, overlap, walks; queries), in key order."""
@@ -850,32 +890,46 @@ def _check_one_condition(root: Path, condition: str) -> None:
 
 
 def run(
-    p: GeneratePlan, cfg: GenerateConfig = GenerateConfig(), workers: int = 1, progress: bool = True
+    p: GeneratePlan,
+    cfg: GenerateConfig = GenerateConfig(),
+    workers: int = 1,
+    progress: bool = True,
+    executor=None,
+    task_cpus: float = TASK_CPUS,
+    task_memory_bytes: int | None = None,
 ) -> GenerateResult:
-    """Generate the scenes of a plan (`workers` > 1: scenes in parallel processes), then rewrite
-    the manifest over every finished scene in the root (other shards' too), under a lock."""
-    root = p.root
-    results = []
+    """Generate the scenes of a plan, one task per scene on `executor` (default: this process,
+    or `workers` processes), then rewrite the manifest over every finished scene in the root
+    (other shards' too), under a lock. A scene that fails is in `GenerateResult.failed` with its
+    error and the others are finished; a worker that dies mid-scene leaves only its scene's
+    dot-named `.partial` folders, which the task's retry (or the next run) replaces.
+
+    `task_cpus` / `task_memory_bytes` (None: `scene_task_memory(scene)`): what each task declares
+    to the executor's scheduler (Ray)."""
+    from coquad.dataset import ANNOTATIONS
+    from coquad.executor import LocalExecutor, Task
+
+    root = p.root.resolve()
     t0 = time.time()
-    if workers > 1 and len(p.todo) > 1:
-        import multiprocessing as mp
-
-        from tqdm import tqdm
-
-        with mp.get_context("spawn").Pool(min(workers, len(p.todo)), maxtasksperchild=1) as pool:
-            for r in tqdm(
-                pool.imap_unordered(_worker, [(str(root), d, cfg) for d in p.todo]),
-                total=len(p.todo),
-                desc="scenes",
-                unit="scene",
-                disable=not progress,
-            ):
-                results.append(r)
-    else:
-        from tqdm import tqdm
-
-        for d in tqdm(p.todo, desc="scenes", unit="scene", disable=not progress):
-            results.append(generate_scene(root, d, cfg, progress=progress))
+    ex = executor if executor is not None else LocalExecutor(workers)
+    scanned = {f"the scanned scene {d.key}": d.source for d in p.todo if d.format}
+    ex.check_shared(scanned, writable=root)
+    tasks = [
+        Task(
+            d.key,
+            generate_task,
+            (str(root), d, cfg, progress and ex.in_process),
+            num_cpus=task_cpus,
+            memory_bytes=scene_task_memory(d) if task_memory_bytes is None else task_memory_bytes,
+        )
+        for d in p.todo
+    ]
+    outcomes = ex.map(tasks, desc="scenes", unit="scene", progress=progress)
+    failed = {o.key: o.error for o in outcomes if not o.ok}
+    for d in p.todo:
+        if d.key in failed:  # what a failed scene's last attempt left; no task of it runs now
+            for part in (root / d.split / f".{d.name}.partial", root / ANNOTATIONS / d.split / f".{d.name}.partial"):
+                shutil.rmtree(part, ignore_errors=True)
     with open(root / ".manifest.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         write_manifest(
@@ -887,15 +941,16 @@ def run(
                 "split_seeds": {d.key: d.seed for d in (p.split_defs or scenes_of(p.split))},
             },
         )
-    summaries = {r["scene"]: r for r in results}
+    summaries = {o.key: o.value for o in outcomes if o.ok}
     return GenerateResult(
-        root,
+        p.root,
         [d.key for d in p.todo if d.key in summaries],
         [d.key for d in p.skipped],
         summaries,
-        root / MANIFEST,
+        p.root / MANIFEST,
         p.gl_backend,
         time.time() - t0,
+        failed,
     )
 
 
@@ -910,6 +965,7 @@ def main(
     progress: bool = True,
     overwrite: bool = False,
     defs: list[SceneDef] | None = None,
+    executor=None,
 ) -> GenerateResult:
     """Generate scenes of a split into the dataset root `out` (the library entry of `coquad generate`).
 
@@ -917,9 +973,13 @@ def main(
     every n-th scene from the i-th; `resume`: skip finished scenes, `overwrite`: regenerate them
     (with neither, a finished scene is a GenerateError, before any work); `defs`: scenes of the
     user's (scanned scenes, `sim_scenes.splits.scanned_scene`). With `progress`, a line
-    saying what will be made, then progress bars. Raises GenerateError / SplitError /
-    IOFormatError (an unusable `out`) on bad input."""
+    saying what will be made, then progress bars; `executor`: where the scenes' tasks run
+    (`coquad.executor`; default this process, or `workers` processes). Raises GenerateError /
+    SplitError / IOFormatError (an unusable `out`) on bad input, and GenerateError naming the
+    scenes that failed after the others are finished."""
     p = plan(split, out, scenes, shard, resume, overwrite, cfg.sensor_model().condition, defs)
     if progress:
         print(p.describe(cfg), flush=True)
-    return run(p, cfg, workers=workers, progress=progress)
+    result = run(p, cfg, workers=workers, progress=progress, executor=executor)
+    result.raise_failures()
+    return result

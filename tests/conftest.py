@@ -218,3 +218,36 @@ def tiny_root(tmp_path_factory) -> Path:
     generate_scene(root, SceneDef("sim", "S1", "living", 1000), cfg, progress=False)
     write_manifest(root)
     return root
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A simulated two-node Ray cluster on this machine (`ray.cluster_utils.Cluster`, 1 CPU per
+    node, small object stores): its address, for `RAY_ADDRESS`. Skips without the ray extra.
+    Per module: an idle cluster's processes would otherwise slow every later test."""
+    from coquad.clikit import is_available
+
+    if not is_available("ray"):
+        pytest.skip('needs Ray: pip install "coquad[ray]"')
+    from ray.cluster_utils import Cluster
+
+    store = 80 << 20
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 1, "object_store_memory": store, "include_dashboard": False},
+    )
+    cluster.add_node(num_cpus=1, object_store_memory=store)
+    cluster.wait_for_nodes()
+    yield cluster.address
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    cluster.shutdown()
+
+
+@pytest.fixture
+def on_ray(ray_cluster, monkeypatch):
+    """`--executor ray` in this test reaches the two-node cluster (RAY_ADDRESS)."""
+    monkeypatch.setenv("RAY_ADDRESS", ray_cluster)
+    return ray_cluster

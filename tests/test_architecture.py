@@ -189,3 +189,16 @@ def test_every_docs_section_the_code_cites_exists():
                     bad.append(f"{rel}: docs/{m.group(1)} has no section §{m.group(2)}")
     assert n > 50  # the check reads the citations
     assert not bad, "\n".join(bad)
+
+
+def test_only_the_executor_imports_ray():
+    """Ray is an optional extra (`coquad[ray]`): one module of ours imports it (docs/SCALING.md)."""
+    users = []
+    for mod, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            if any(n == "ray" or n.startswith("ray.") for n in names):
+                users.append(mod)
+    assert sorted(set(users)) == ["coquad.executor"]

@@ -5,6 +5,7 @@ import pytest
 from conftest import run_cli
 
 from coquad.cli import build_parser
+from coquad.clikit import is_available
 
 COMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
@@ -73,6 +74,14 @@ def test_demo_runs_every_stage_end_to_end(tmp_path):
         )
     assert "(rgb track)" in board
     assert (tmp_path / "demo" / "sensor_contact_sheet.png").stat().st_size > 10_000
+    # the scene and the evaluations as Ray tasks: the same bytes as the local runs
+    if is_available("ray"):
+        assert "byte-identical to data/" in r.stdout and "byte-identical to the local evaluation" in r.stdout
+        assert (tmp_path / "demo" / "scale_out" / "results_ray" / "CoRef-GS" / "results.json").is_file()
+    # everything it wrote is its own: a second demo may replace this one
+    from pipelines.demo import earlier_demo
+
+    assert earlier_demo(tmp_path / "demo") is None
     # it refuses to delete a folder that is not its own
     other = tmp_path / "mine"
     other.mkdir()

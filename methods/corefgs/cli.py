@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from coquad.clikit import Command, UsageError, add_quiet_argument, add_scenes_argument
+from coquad.executor import GIB, add_executor_arguments
 
 #: Where `coquad train corefgs` writes by default: the shipped weights.
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -19,7 +20,7 @@ WEIGHTS_DIR = Path(__file__).with_name("weights")
 
 def _run_arguments(p: argparse.ArgumentParser) -> None:
     from methods.corefgs import coarse, mapping, referring, refine
-    from methods.corefgs.run import STAGES, TRACKS
+    from methods.corefgs.run import STAGES, TASK_CPUS, TASK_MEMORY_BYTES, TRACKS
 
     p.add_argument("dataset", help="dataset root (format 1)")
     p.add_argument(
@@ -65,6 +66,7 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
         help="rgb track, stage full: skip the Sim(3) from matches lifted into the SfM points "
         "(docs/METHOD.md §5.2 step 4); L_CAA then starts from the coarse transform",
     )
+    add_executor_arguments(p, TASK_CPUS, f"{TASK_MEMORY_BYTES / GIB:g} GiB")
     add_quiet_argument(p)
 
 
@@ -78,8 +80,9 @@ def _fresh(out: Path) -> str | None:
 def _run(a: argparse.Namespace) -> int:
     import dataclasses
 
+    from coquad.executor import executor_from_args, task_resources
     from coquad.io import atomic_directory, check_output_folder
-    from methods.corefgs.run import RunConfig, main
+    from methods.corefgs.run import TASK_CPUS, TASK_MEMORY_BYTES, RunConfig, main
 
     out = Path(a.out)
     # before any work: --out must not be, hold or lie inside an input (the dataset, the weights)
@@ -112,10 +115,11 @@ def _run(a: argparse.Namespace) -> int:
         sfm=a.sfm,
         point_align=None if a.no_point_align else "default",
     )
-    # built in a hidden sibling folder and put in place whole when the run ends, so an error or
-    # Ctrl-C leaves no half-written maps (the files record no path of their folder)
-    with atomic_directory(out, overwrite=True, replaceable=_fresh) as tmp:
-        res = main(a.dataset, str(tmp), a.scenes, cfg, progress=not a.quiet)
+    cpus, memory = task_resources(a, TASK_CPUS, TASK_MEMORY_BYTES)
+    # built in a hidden sibling folder and put in place whole when the run ends, so an error, a
+    # failed scene or Ctrl-C leaves no half-written maps (the files record no path of their folder)
+    with executor_from_args(a) as ex, atomic_directory(out, overwrite=True, replaceable=_fresh) as tmp:
+        res = main(a.dataset, str(tmp), a.scenes, cfg, not a.quiet, ex, cpus, memory)
     print(dataclasses.replace(res, path=out).summary())
     return 0
 

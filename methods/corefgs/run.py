@@ -9,6 +9,8 @@ with a stats file. Reads only the scenes' public data (never `annotations/`).
 
 from __future__ import annotations
 
+import functools
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -17,10 +19,19 @@ from pathlib import Path
 
 from coquad.confs import resolve_conf
 from coquad.errors import CoquadError
+from coquad.executor import GIB, failure_message
 from coquad.io import write_tum
 
 STAGES = ("coarse", "full")
 TRACKS = ("rgbd-posed", "rgb")
+#: What one scene's task declares to the executor's scheduler (Ray; `--task-cpus/--task-memory`).
+#: Peak memory and CPU of `coquad run corefgs` on one sim/S1 scene (two agents, 2 query views),
+#: measured with /usr/bin/time on 2 cores: 320×240 × 40 frames: --fast 0.61 GiB, 1.15 CPUs;
+#: default 0.78 GiB, 0.94 CPUs; 640×480 × 40 frames: 0.93 GiB, 0.78 CPUs; 320×240 × 120 frames:
+#: 1.04 GiB, 1.07 CPUs. Torch runs one thread per declared CPU on Ray (OMP_NUM_THREADS) and the
+#: submission does not depend on it; 4 GiB leaves room for a 640×480 × 200-frame scene.
+TASK_CPUS = 1.0
+TASK_MEMORY_BYTES = 4 * GIB
 
 
 class RunError(CoquadError):
@@ -115,7 +126,7 @@ def refer_scene(scene, maps: dict, S_B_to_A, cfg: RunConfig, models, progress: b
     return body, r["stats"]
 
 
-def rgb_scene(scene, cfg: RunConfig, progress: bool = False):
+def rgb_scene(scene, cfg: RunConfig):
     """The scene as the rgb track sees it (`rgb_track.RgbScene`): SfM per agent, read from
     `cfg.sfm` or run now (pycolmap, in a temporary folder)."""
     import tempfile
@@ -132,13 +143,89 @@ def rgb_scene(scene, cfg: RunConfig, progress: bool = False):
         with tempfile.TemporaryDirectory(prefix="coquad-sfm-") as work:
             m = reconstruct_agent(scene, a, Path(work), resolve_conf(sfm_confs, cfg.sfm_conf, "default", "sfm conf"))
         sfm[a] = agent_sfm(m, scene.timestamps(a))
-        if progress:
-            st = m.stats
-            print(
-                f"  {scene.key} {a}: SfM registered {st.get('registered_frames', 0)}/{len(scene.timestamps(a))} frames",
-                file=sys.stderr,
-            )
     return RgbScene(scene, sfm)
+
+
+def _file_stamp(path: str | os.PathLike) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None  # referring.load_models says what is missing
+    return st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=2)
+def _load_models_once(visual_weights: str | None, gnn_weights: str | None, stamps: tuple):
+    from methods.corefgs import referring
+
+    return referring.load_models(visual_weights, gnn_weights)
+
+
+def load_models(visual_weights: str | None = None, gnn_weights: str | None = None):
+    """`referring.load_models`, once per process and weight files: the driver loads them before
+    any task (an unusable file is an error before any work) and the tasks of this process (the
+    local executor) or of one Ray worker reuse them. Keyed by the files' times and sizes too, so a
+    long-lived process reloads weights retrained since."""
+    from methods.corefgs.visual import DEFAULT_WEIGHTS
+
+    gnn_default = Path(__file__).with_name("weights") / "relation_gnn.pt"
+    stamps = (_file_stamp(visual_weights or DEFAULT_WEIGHTS), _file_stamp(gnn_weights or gnn_default))
+    return _load_models_once(visual_weights, gnn_weights, stamps)
+
+
+def _sfm_stats(sc) -> dict:
+    return {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
+
+
+def corefgs_scene_task(dataset: str, key: str, cfg: RunConfig, out: str, progress: bool = False) -> dict:
+    """One scene of `main` as an executor task (`coquad.executor.Task`; paths absolute, on a file
+    system every node shares): writes the scene's maps and (rgb track) trajectories into the
+    submission folder `out` (the same paths again when the task is re-run) and returns
+    `{"body": its submission entry, "stats": its stats, "failed": None or why it has no
+    transform}`. A scene whose coarse or mapping stage finds nothing to register is a result
+    (scored as missing); any other error fails the task."""
+    from coquad.dataset import Dataset
+    from methods.corefgs.coarse import CoarseAlignmentError
+    from methods.corefgs.mapping import MappingError
+
+    outp = Path(out)
+    sc = Dataset(dataset).scene(key)
+    t_sfm, trajs = 0.0, {}
+    if cfg.track == "rgb":
+        t = time.time()
+        sc = rgb_scene(sc, cfg)
+        t_sfm = time.time() - t
+        for a in sc.agents:
+            tr = sc.registered_trajectory(a)
+            if not len(tr):  # nothing registered: no trajectory, scored as not registered
+                continue
+            rel = f"trajectories/{key}/{a}.txt"
+            write_tum(outp / rel, tr, f"T_M_C of agent {a}: its SfM model frame, rescaled (CoRef-GS rgb track)")
+            trajs[a] = rel
+    try:
+        r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
+    except (CoarseAlignmentError, MappingError) as e:
+        body, stats = {"registration": {}}, {"failed": str(e)}
+        if cfg.track == "rgb":
+            body["registration"]["trajectories"] = trajs
+            stats["sfm"] = _sfm_stats(sc)
+        return {"body": body, "stats": stats, "failed": str(e)}
+    body = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
+    maps = r.pop("maps")
+    stats = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
+    if cfg.track == "rgb":
+        body["registration"]["trajectories"] = trajs
+        stats["sfm"] = _sfm_stats(sc)
+        # run here, SfM is part of the scene's time; read from --sfm, its time is in that run's stats
+        stats["seconds"]["sfm" if cfg.sfm is None else "sfm_read"] = t_sfm
+        stats["seconds"]["total"] += t_sfm
+    if cfg.referring is not None:
+        models = load_models(cfg.visual_weights, cfg.gnn_weights)
+        t = time.time()
+        body["referring"], stats["referring"] = refer_scene(sc, maps, r["S_B_to_A"], cfg, models, progress)
+        stats["seconds"]["referring"] = time.time() - t
+        stats["seconds"]["total"] += time.time() - t
+    return {"body": body, "stats": stats, "failed": None}
 
 
 @dataclass
@@ -169,19 +256,50 @@ class RunResult:
         return f"wrote {self.submission} ({len(self.scenes)} scene(s), stage {cfg.stage}, {what}{failed})"
 
 
+def _say_scene(o, cfg: RunConfig, progress: bool) -> None:
+    """The lines of a finished scene, printed by the driver (so they show whatever ran the task)."""
+    from tqdm import tqdm
+
+    if not o.ok:
+        return  # said in the error at the end
+    st = o.value["stats"]
+    if progress and cfg.track == "rgb" and cfg.sfm is None:
+        for a, s in st["sfm"].items():
+            tqdm.write(
+                f"  {o.key} {a}: SfM registered {s.get('registered_frames', 0)}/{s.get('num_frames', '?')} frames",
+                file=sys.stderr,
+            )
+    if o.value["failed"] is not None:
+        tqdm.write(f"  {o.key}: no transform submitted: {o.value['failed']}", file=sys.stderr)
+    elif progress:
+        S = o.value["body"]["registration"]["T_B_to_A"]
+        tqdm.write(
+            f"  {o.key}: {st['coarse']['kept_pairs']} pairs, scale {S.scale:.4f}, {st['seconds']['total']:.0f} s"
+        )
+
+
 def main(
     dataset: str,
     out: str,
     scenes: Sequence[str] | str | None = None,
     cfg: RunConfig = RunConfig(),
     progress: bool = True,
+    executor=None,
+    task_cpus: float = TASK_CPUS,
+    task_memory_bytes: int = TASK_MEMORY_BYTES,
 ) -> RunResult:
     """CoRef-GS over the `scenes` of `dataset` (keys or names, as `--scenes` takes them: `S1` or
-    `sim/S1`; None: all), written to the new submission folder `out` with its stats and maps."""
-    from tqdm import tqdm
+    `sim/S1`; None: all), written to the new submission folder `out` with its stats and maps.
+
+    One task per scene (`corefgs_scene_task`) on `executor` (`coquad.executor`; default: this
+    process, one scene after the other), declaring `task_cpus` and `task_memory_bytes`. Every
+    check of the inputs comes before any task; when a task fails, RunError names every failed
+    scene after the others ran, and no submission is written (the CLI then discards `out`)."""
+    import dataclasses
 
     from coquad.clikit import resolve_scenes
     from coquad.dataset import Dataset
+    from coquad.executor import LocalExecutor, Task
     from coquad.io import atomic_write_json
     from coquad.submission import MethodInfo, write_submission
     from methods.corefgs import coarse, mapping, refine
@@ -194,9 +312,9 @@ def main(
         raise RunError("--sfm is for the rgb track (--track rgb)")
     ds = Dataset(dataset)
     keys = resolve_scenes(ds.scene_keys, scenes, dataset)
-    outp = Path(out)
-    if (outp / "submission.json").exists():
-        raise RunError(f"{outp}/submission.json exists; choose a new folder")
+    if (Path(out) / "submission.json").exists():
+        raise RunError(f"{out}/submission.json exists; choose a new folder")
+    outp = Path(out).absolute()  # the tasks' working folder is not this one (Ray)
     # every conf name checked before any work
     resolve_conf(mapping.confs, cfg.mapping, mapping.DEFAULT_CONF, "mapping conf")
     resolve_conf(coarse.confs, cfg.coarse, coarse.DEFAULT_CONF, "coarse conf")
@@ -205,71 +323,52 @@ def main(
         from methods.corefgs import point_align
 
         resolve_conf(point_align.confs, cfg.point_align, point_align.DEFAULT_CONF, "point-align conf")
-    from methods.corefgs.coarse import CoarseAlignmentError
-    from methods.corefgs.mapping import MappingError
-
-    models = None
+    # the tasks get absolute paths: a Ray worker's working folder is not this one
+    cfg_task = dataclasses.replace(
+        cfg,
+        **{f: os.path.abspath(getattr(cfg, f)) for f in ("visual_weights", "gnn_weights", "sfm") if getattr(cfg, f)},
+    )
     if cfg.referring is not None:
         from methods.corefgs import referring
 
         resolve_conf(referring.confs, cfg.referring, referring.DEFAULT_CONF, "referring conf")
-        models = referring.load_models(cfg.visual_weights, cfg.gnn_weights)
-    body, stats, failed = {}, {}, []
+        load_models(cfg_task.visual_weights, cfg_task.gnn_weights)  # cached: this process's tasks reuse them
     if cfg.track == "rgb" and cfg.sfm is not None:
         from methods.sfm.run import read_agent
 
         for key in keys:  # every scene's SfM readable before any work
             for a in ds.scene(key).agents:
                 read_agent(cfg.sfm, ds.scene(key), a)
-    for key in tqdm(keys, desc="corefgs: scenes", unit="scene", disable=not progress):
-        sc = ds.scene(key)
-        t_sfm = 0.0
-        if cfg.track == "rgb":
-            t = time.time()
-            sc = rgb_scene(sc, cfg, progress)
-            t_sfm = time.time() - t
-            trajs = {}
-            for a in sc.agents:
-                tr = sc.registered_trajectory(a)
-                if not len(tr):  # nothing registered: no trajectory, scored as not registered
-                    continue
-                rel = f"trajectories/{key}/{a}.txt"
-                write_tum(outp / rel, tr, f"T_M_C of agent {a}: its SfM model frame, rescaled (CoRef-GS rgb track)")
-                trajs[a] = rel
-        try:
-            r = register_scene(sc, cfg, progress, outp / "maps" / key if cfg.save_maps else None)
-        except (CoarseAlignmentError, MappingError) as e:
-            # one scene the method cannot register is a result (scored as missing), not a crash
-            tqdm.write(f"  {key}: no transform submitted: {e}", file=sys.stderr)
-            body[key] = {"registration": {}}
-            stats[key] = {"failed": str(e)}
-            failed.append(key)
-            if cfg.track == "rgb":
-                body[key]["registration"]["trajectories"] = trajs
-                stats[key]["sfm"] = {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
-            continue
-        body[key] = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
-        maps = r.pop("maps")
-        stats[key] = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
-        if cfg.track == "rgb":
-            body[key]["registration"]["trajectories"] = trajs
-            stats[key]["sfm"] = {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
-            # run here, SfM is part of the scene's time; read from --sfm, its time is in that run's stats
-            stats[key]["seconds"]["sfm" if cfg.sfm is None else "sfm_read"] = t_sfm
-            stats[key]["seconds"]["total"] += t_sfm
-        if models is not None:
-            t = time.time()
-            body[key]["referring"], stats[key]["referring"] = refer_scene(
-                sc, maps, r["S_B_to_A"], cfg, models, progress
-            )
-            stats[key]["seconds"]["referring"] = time.time() - t
-            stats[key]["seconds"]["total"] += time.time() - t
-        if progress:
-            tqdm.write(
-                f"  {key}: {r['coarse']['kept_pairs']} pairs, scale {r['S_B_to_A'].scale:.4f}, "
-                f"{stats[key]['seconds']['total']:.0f} s"
-            )
+    ex = executor if executor is not None else LocalExecutor()
+    outp.mkdir(parents=True, exist_ok=True)
+    ex.check_shared(
+        {
+            "the dataset": Path(dataset).absolute(),
+            "the --sfm output": cfg_task.sfm,
+            "the visual head weights": cfg_task.visual_weights,
+            "the relation GNN weights": cfg_task.gnn_weights,
+        },
+        writable=outp,
+    )
+    tasks = [
+        Task(
+            key,
+            corefgs_scene_task,
+            (str(Path(dataset).absolute()), key, cfg_task, str(outp), progress and ex.in_process),
+            num_cpus=task_cpus,
+            memory_bytes=task_memory_bytes,
+        )
+        for key in keys
+    ]
+    say = functools.partial(_say_scene, cfg=cfg, progress=progress)
+    outcomes = ex.map(tasks, desc="corefgs: scenes", unit="scene", progress=progress, on_outcome=say)
+    why = failure_message(outcomes)
+    if why:
+        raise RunError(why)
+    body = {o.key: o.value["body"] for o in outcomes}
+    stats = {o.key: o.value["stats"] for o in outcomes}
+    failed = [o.key for o in outcomes if o.value["failed"] is not None]
     inputs = ["rgb", "camera", "masks2d"] if cfg.track == "rgb" else ["rgb", "depth", "poses", "masks2d"]
     write_submission(outp, MethodInfo("CoRef-GS (coquad)", "0.1", "", cfg.track, inputs), body)
     atomic_write_json(outp / "corefgs_stats.json", stats)
-    return RunResult(outp, list(body), failed, stats, cfg)
+    return RunResult(Path(out), list(body), failed, stats, cfg)

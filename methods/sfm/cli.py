@@ -6,10 +6,12 @@ import argparse
 from pathlib import Path
 
 from coquad.clikit import Command, UsageError, add_quiet_argument, add_scenes_argument, split_list
+from coquad.executor import GIB, add_executor_arguments
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
     from methods.sfm.local import DEFAULT_CONF, confs
+    from methods.sfm.run import TASK_CPUS, TASK_MEMORY_BYTES
 
     p.add_argument("dataset", help="dataset root (only images and camera.json are read)")
     p.add_argument(
@@ -26,21 +28,25 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="the joint-SfM baseline: all agents of a scene in one reconstruction; when the model holds "
         "both, T_<X>_to_A is read off it (docs/BASELINES.md)",
     )
+    add_executor_arguments(p, TASK_CPUS, f"{TASK_MEMORY_BYTES / GIB:g} GiB")
     add_quiet_argument(p)
 
 
 def _run(a: argparse.Namespace) -> int:
     import dataclasses
 
+    from coquad.executor import executor_from_args, task_resources
     from coquad.io import atomic_directory, check_output_folder
-    from methods.sfm.run import main
+    from methods.sfm.run import TASK_CPUS, TASK_MEMORY_BYTES, main
 
     out = Path(a.out)
     check_output_folder(out, (a.dataset,), option="--out")
     if out.is_dir() and any(out.iterdir()):
         raise UsageError(f"--out {out}: it is not empty; choose a new or empty folder")
-    with atomic_directory(out, overwrite=True) as tmp:
-        res = main(a.dataset, str(tmp), a.scenes, split_list(a.agents), a.conf, progress=not a.quiet, joint=a.joint)
+    cpus, memory = task_resources(a, TASK_CPUS, TASK_MEMORY_BYTES)
+    # a failed job raises inside: the hidden folder is discarded, nothing is written
+    with executor_from_args(a) as ex, atomic_directory(out, overwrite=True) as tmp:
+        res = main(a.dataset, str(tmp), a.scenes, split_list(a.agents), a.conf, not a.quiet, a.joint, ex, cpus, memory)
     print(dataclasses.replace(res, path=out).summary())
     return 0
 

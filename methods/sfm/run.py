@@ -17,6 +17,7 @@ track's identity baseline; `coquad run corefgs --track rgb --sfm SUB` starts fro
 
 from __future__ import annotations
 
+import functools
 import sys
 import tempfile
 import time
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from coquad.errors import CoquadError
+from coquad.executor import GIB, failure_message
 from coquad.geometry import SE3
 from coquad.io import Trajectory, atomic_write_text, format_tum, read_text
 from methods.sfm.local import DEFAULT_CONF, SfmModel, confs, reconstruct
@@ -37,6 +39,13 @@ class SfmRunError(CoquadError):
 
 
 FRAME_DIR, QUERY_DIR = "frames", "query_views"
+#: What one job's task declares to the executor's scheduler (Ray; `--task-cpus/--task-memory`):
+#: pycolmap runs the confs' num_threads (2). Peak memory and CPU of `coquad run sfm` on sim/S1,
+#: measured with /usr/bin/time on 2 cores: one agent, 320×240 × 40 frames + 2 query views: 0.15
+#: GiB, 1.04 CPUs; 640×480 × 40: 0.27 GiB, 1.63 CPUs; 320×240 × 120: 0.19 GiB, 1.33 CPUs;
+#: --joint (both agents) at 320×240 × 40: 0.18 GiB, 1.09 CPUs. 1 GiB: room for 200 frames.
+TASK_CPUS = 2.0
+TASK_MEMORY_BYTES = 1 * GIB
 
 
 def frame_image_name(i: int) -> str:
@@ -235,12 +244,71 @@ def rebase_to_first_camera(a: AgentSfm):
 
 
 def _line(key: str, a: str, st: dict) -> str:
+    # a model that registered nothing has no frame counts in its stats
     return (
-        f"  {key} {a}: {st['registered_frames']}/{st['num_frames']} frames, "
+        f"  {key} {a}: {st.get('registered_frames', 0)}/{st.get('num_frames', '?')} frames, "
         f"{st.get('registered_extra', 0)} query views, {st['sub_models']} sub-model(s) "
         f"({st['merged']} merged), {st.get('mean_reprojection_error_px', float('nan')):.2f} px, "
         f"{st['seconds_total']:.0f} s"
     )
+
+
+def sfm_task(dataset: str, key: str, agent: str | None, conf: dict, out: str, progress: bool = False) -> dict:
+    """One job of `main` as an executor task (`coquad.executor.Task`; paths absolute, on a file
+    system every node shares): SfM of `agent` of scene `key` (None: joint SfM of all its agents),
+    whose files it writes into the submission folder `out` (the same paths again when re-run).
+    Returns `{"scene": key, "registration": the scene's entries it gives (trajectories,
+    T_<X>_to_A), "stats": {agent: stats}, "present": the agents in the joint model}`."""
+    from tqdm import tqdm
+
+    from coquad.dataset import Dataset
+
+    outp = Path(out)
+    sc = Dataset(dataset).scene(key)
+    # in this process, a line under the driver's bar says which step runs
+    with tqdm(total=0, desc=f"{key} {agent or ''}", bar_format="  {desc}", leave=False, disable=not progress) as bar:
+
+        def step(s: str) -> None:
+            bar.set_description_str(f"{key} {agent or ''}: {s}")
+
+        t = time.time()
+        with tempfile.TemporaryDirectory(prefix="coquad-sfm-") as work:
+            if agent is None:
+                models = reconstruct_joint(sc, Path(work), conf, progress=step)
+            else:
+                models = {agent: reconstruct_agent(sc, agent, Path(work), conf, progress=step)}
+    reg, stats = {"trajectories": {}}, {}
+    present = next(iter(models.values())).stats.get("agents_in_model", []) if agent is None else []
+    for a, model in models.items():
+        asf = agent_sfm(model, sc.timestamps(a))
+        if agent is None and a != "A" and len(asf.trajectory):
+            # X's trajectory in the frame of its first registered camera, and T_X_to_A that
+            # camera's pose in the joint model (A's frame): one frame for both would make
+            # T the identity with no translation, whose direction error is undefined
+            asf, G = rebase_to_first_camera(asf)
+            if "A" in present and a in present:
+                reg[f"T_{a}_to_A"] = G
+        stats[a] = {**model.stats, "seconds_total": time.time() - t}
+        rel = write_agent(outp, key, a, asf, model.points_error)
+        if len(asf.trajectory):  # none: the evaluator scores the agent as not registered
+            reg["trajectories"][a] = rel
+    return {"scene": key, "registration": reg, "stats": stats, "present": present}
+
+
+def _say_job(o, joint: bool, progress: bool) -> None:
+    """A finished job's lines, printed by the driver (so they show whatever ran the task)."""
+    from tqdm import tqdm
+
+    if not o.ok:
+        return  # said in the error at the end
+    key = o.value["scene"]
+    for a, st in o.value["stats"].items():
+        if a not in o.value["registration"]["trajectories"]:
+            tqdm.write(f"  {key} {a}: nothing registered", file=sys.stderr)
+        if progress:
+            tqdm.write(_line(key, a, st))
+    if joint and progress:
+        tqdm.write(f"  {key}: joint model holds {', '.join(o.value['present']) or 'no agent'}")
 
 
 def main(
@@ -251,6 +319,9 @@ def main(
     conf: str | dict = DEFAULT_CONF,
     progress: bool = True,
     joint: bool = False,
+    executor=None,
+    task_cpus: float = TASK_CPUS,
+    task_memory_bytes: int = TASK_MEMORY_BYTES,
 ) -> SfmRun:
     """Local SfM of `agents` (default: all) of the `scenes` of `dataset` into the new submission
     folder `out` (the caller makes it atomic: `coquad.io.atomic_directory`).
@@ -258,19 +329,23 @@ def main(
     `joint`: the joint-SfM baseline instead: all agents of a scene in one reconstruction
     (`reconstruct_joint`): A's trajectory in the model frame, every other agent's in the frame of
     its first registered camera (`rebase_to_first_camera`), and when the model holds frames of A
-    and of X, `T_<X>_to_A` is that camera's pose in the model (otherwise missing)."""
-    from tqdm import tqdm
+    and of X, `T_<X>_to_A` is that camera's pose in the model (otherwise missing).
 
+    One task (`sfm_task`) per scene and agent (`joint`: per scene) on `executor`
+    (`coquad.executor`; default this process), each declaring `task_cpus` and
+    `task_memory_bytes`. When a task fails, SfmRunError names every failed job after the others
+    ran, and no submission is written."""
     from coquad.clikit import resolve_scenes
     from coquad.confs import resolve_conf
     from coquad.dataset import Dataset
+    from coquad.executor import LocalExecutor, Task
     from coquad.io import atomic_write_json
     from coquad.submission import MethodInfo, write_submission
 
     c = resolve_conf(confs, conf, DEFAULT_CONF, "sfm conf")
     ds = Dataset(dataset)
     keys = resolve_scenes(ds.scene_keys, scenes, dataset)
-    outp = Path(out)
+    outp = Path(out).absolute()
     if joint and agents:
         raise SfmRunError("--joint reconstructs every agent of a scene together: leave out --agents")
     for key in keys:
@@ -278,42 +353,34 @@ def main(
         for a in agents or ():
             if a not in sc.agents:
                 raise SfmRunError(f"--agents: {key} has no agent {a!r} (agents: {', '.join(sc.agents)})")
-    body, stats = {}, {}
+    ex = executor if executor is not None else LocalExecutor()
+    outp.mkdir(parents=True, exist_ok=True)
+    root = Path(dataset).absolute()
+    ex.check_shared({"the dataset": root}, writable=outp)
     jobs = [(k, None) for k in keys] if joint else [(k, a) for k in keys for a in (agents or ds.scene(k).agents)]
-    bar = tqdm(jobs, desc="joint sfm" if joint else "sfm", unit="scene" if joint else "agent", disable=not progress)
-    for key, agent in bar:
-        sc = ds.scene(key)
-        bar.set_postfix_str(f"{key} {agent or ''}")
-        step = lambda s, k=key, a=agent: bar.set_postfix_str(f"{k} {a or ''}: {s}")
-        t = time.time()
-        with tempfile.TemporaryDirectory(prefix="coquad-sfm-") as work:
-            if joint:
-                models = reconstruct_joint(sc, Path(work), c, progress=step)
-            else:
-                models = {agent: reconstruct_agent(sc, agent, Path(work), c, progress=step)}
+    tasks = [
+        Task(
+            key if joint else f"{key} {agent}",
+            sfm_task,
+            (str(root), key, agent, c, str(outp), progress and ex.in_process),
+            num_cpus=task_cpus,
+            memory_bytes=task_memory_bytes,
+        )
+        for key, agent in jobs
+    ]
+    unit = "scene" if joint else "agent"
+    say = functools.partial(_say_job, joint=joint, progress=progress)
+    outcomes = ex.map(tasks, desc="joint sfm" if joint else "sfm", unit=unit, progress=progress, on_outcome=say)
+    why = failure_message(outcomes, "scene(s)" if joint else "scene agent(s)")
+    if why:
+        raise SfmRunError(why)
+    body, stats = {}, {}
+    for (key, _), o in zip(jobs, outcomes):  # in job order: the same files whatever ran the jobs
         reg = body.setdefault(key, {"registration": {"trajectories": {}}})["registration"]
-        present = next(iter(models.values())).stats.get("agents_in_model", []) if joint else []
-        for a, model in models.items():
-            asf = agent_sfm(model, sc.timestamps(a))
-            if joint and a != "A" and len(asf.trajectory):
-                # X's trajectory in the frame of its first registered camera, and T_X_to_A that
-                # camera's pose in the joint model (A's frame): one frame for both would make
-                # T the identity with no translation, whose direction error is undefined
-                asf, G = rebase_to_first_camera(asf)
-                if "A" in present and a in present:
-                    reg[f"T_{a}_to_A"] = G
-            st = {**model.stats, "seconds_total": time.time() - t}
-            stats.setdefault(key, {})[a] = st
-            rel = write_agent(outp, key, a, asf, model.points_error)
-            if len(asf.trajectory):
-                reg["trajectories"][a] = rel
-            else:  # no trajectory: the evaluator scores the agent as not registered
-                tqdm.write(f"  {key} {a}: nothing registered", file=sys.stderr)
-            if progress:
-                tqdm.write(_line(key, a, st))
-        if joint and progress:
-            tqdm.write(f"  {key}: joint model holds {', '.join(present) or 'no agent'}")
+        reg["trajectories"].update(o.value["registration"]["trajectories"])
+        reg.update({k: v for k, v in o.value["registration"].items() if k != "trajectories"})
+        stats.setdefault(key, {}).update(o.value["stats"])
     name = "joint SfM (pycolmap)" if joint else "SfM (pycolmap, per agent)"
     write_submission(outp, MethodInfo(name, "0.1", "", "rgb", ["rgb", "camera"]), body)
     atomic_write_json(outp / "sfm_stats.json", stats)
-    return SfmRun(outp, keys, stats)
+    return SfmRun(Path(out), keys, stats)
