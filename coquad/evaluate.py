@@ -717,6 +717,14 @@ def evaluate(
     evaluated_at: str | None = None,
 ) -> dict:
     """Load, evaluate, accumulate and (if `out_dir`) write; returns the results dict."""
+    return _evaluate_one(dataset_root, submission_path, out_dir, scene_keys, progress, allow_modified, evaluated_at)[0]
+
+
+def _evaluate_one(
+    dataset_root, submission_path, out_dir, scene_keys, progress, allow_modified, evaluated_at, dataset_label=None
+) -> tuple[dict, list[str], Path | None]:
+    """The four steps on one submission: (results, the files that differ from the manifest, the
+    results folder written or None). `dataset_label`: recorded as `dataset.root` instead."""
     from coquad.submission import load_submission
 
     ds = Dataset(dataset_root)
@@ -724,9 +732,10 @@ def evaluate(
         ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified, evaluated_at=evaluated_at)
         ev.load().evaluate()
         res = ev.accumulate()
-        if out_dir is not None:
-            ev.write(out_dir)
-    return res
+        if dataset_label is not None:
+            res["dataset"]["root"] = dataset_label
+        out = ev.write(out_dir) if out_dir is not None else None
+    return res, list(ev.modified_files), out
 
 
 # --------------------------------------------------------------------------- one task per submission
@@ -746,20 +755,13 @@ def evaluate_task(
     results folder `out_dir`. `dataset_label` is the dataset path as the user gave it, recorded
     as `dataset.root` in place of the (absolute) path the task read, so that a Ray task writes
     what a local run does. Returns a summary for the driver (it pickles: strings and lists)."""
-    from coquad.submission import load_submission
-
-    ds = Dataset(dataset_root)
-    with load_submission(submission_path) as sub:
-        ev = Evaluator(ds, sub, scene_keys, progress=progress, allow_modified=allow_modified, evaluated_at=evaluated_at)
-        ev.load().evaluate()
-        res = ev.accumulate()
-        if dataset_label is not None:
-            res["dataset"]["root"] = dataset_label
-        out = ev.write(out_dir)
+    res, modified, out = _evaluate_one(
+        dataset_root, submission_path, out_dir, scene_keys, progress, allow_modified, evaluated_at, dataset_label
+    )
     return {
         "method": res["method"]["name"],
         "track": res["method"]["track"],
-        "modified_files": list(ev.modified_files),
+        "modified_files": modified,
         "table": format_results_table(res),
         "out": str(out),
     }
