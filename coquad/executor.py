@@ -229,6 +229,8 @@ class RayExecutor(Executor):
         if not ray.is_initialized():
             import logging
 
+            _check_reachable(ray)
+
             # ray.init replaces the SIGTERM handler; coquad's (clean up, exit 143) is put back
             old = signal.getsignal(signal.SIGTERM)
             try:
@@ -350,6 +352,46 @@ class RayExecutor(Executor):
         if self._ray is not None and self._connected_here:
             self._ray.shutdown()
         self._ray, self._connected_here = None, False
+
+
+#: seconds a Ray head's port gets to answer before the cluster counts as unreachable
+REACH_TIMEOUT_S = 3.0
+
+
+def _cluster_address(ray) -> tuple[str, str] | None:
+    """(what names it, address) of the cluster `ray.init()` will join, or None when it will
+    start a local instance: `RAY_ADDRESS`, else the record `ray start` leaves on this machine
+    (`$RAY_TMPDIR/ray/ray_current_cluster`, by default under /tmp)."""
+    if os.environ.get("RAY_ADDRESS"):
+        return "RAY_ADDRESS", os.environ["RAY_ADDRESS"]
+    try:  # Ray's own reader of that record; a Ray without it just skips this check
+        from ray._common.utils import get_ray_address_file
+
+        record = Path(get_ray_address_file(None))
+        address = record.read_text().strip() if record.is_file() else ""
+    except Exception:
+        return None
+    return (f"the record of the last `ray start` here ({record})", address) if address else None
+
+
+def _check_reachable(ray) -> None:
+    """One line instead of Ray's minutes of retries when the cluster it would join does not
+    answer (a mistyped RAY_ADDRESS; a head that died without `ray stop`, whose record stays)."""
+    found = _cluster_address(ray)
+    if found is None:
+        return
+    source, address = found
+    host_port = address.removeprefix("ray://")
+    host, _, port = host_port.rpartition(":")
+    if not host or not port.isdigit():  # "auto", "local", a URL: Ray's to interpret
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=REACH_TIMEOUT_S).close()
+    except OSError as e:
+        fix = "set RAY_ADDRESS to a running head" if source == "RAY_ADDRESS" else "`ray stop` clears the record"
+        raise ExecutorError(
+            f"no Ray cluster answers at {address} (from {source}): {e.strerror or type(e).__name__}; {fix}"
+        ) from None
 
 
 def _first_line(e: BaseException) -> str:

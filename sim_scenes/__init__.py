@@ -23,9 +23,10 @@ class _ChooseGLBackendFirst:
         if name == "mujoco" and not self.done:
             self.done = True
             try:
-                from sim_scenes.render import select_gl_backend
+                from sim_scenes import render
 
-                select_gl_backend()
+                if not render._choosing:  # else select_gl_backend itself is looking mujoco up
+                    render.select_gl_backend()
             except Exception:  # no backend or no mujoco: physics still works; rendering will say what is missing
                 pass
         return None

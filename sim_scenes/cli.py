@@ -146,9 +146,10 @@ def _run(args: argparse.Namespace) -> int:
             task_cpus=cpus,
             task_memory_bytes=memory,
         )
-    for line in result.summary_lines():
-        print(line)
-    print(f"done in {result.seconds:.0f} s; manifest {result.manifest}")
+        # said before the executor closes: stopping a Ray instance takes a second or more
+        for line in result.summary_lines():
+            print(line, flush=True)
+        print(f"done in {result.seconds:.0f} s; manifest {result.manifest}", flush=True)
     if result.failed:
         print(f"coquad generate: error: {result.failure_message()}", file=sys.stderr)
         return EXIT_TASKS_FAILED

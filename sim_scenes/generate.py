@@ -17,6 +17,7 @@ import fcntl
 import math
 import platform
 import shutil
+import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -700,8 +701,14 @@ def scene_task_memory(scene: SceneDef) -> int:
     return TASK_MEMORY_BYTES + SCANNED_MEMORY_PER_FILE_BYTE * size
 
 
-def generate_task(root: str, scene: SceneDef, cfg: GenerateConfig, progress: bool = False) -> dict:
-    """One scene's task (`coquad.executor.Task`): `generate_scene` into the shared root."""
+def generate_task(
+    root: str, scene: SceneDef, cfg: GenerateConfig, progress: bool = False, gl: tuple[str, str] | None = None
+) -> dict:
+    """One scene's task (`coquad.executor.Task`): `generate_scene` into the shared root. `gl`:
+    the driver's (host, GL backend); a worker on the same host takes it instead of probing."""
+    from sim_scenes.render import adopt_gl_backend
+
+    adopt_gl_backend(gl)
     return generate_scene(Path(root), scene, cfg, progress=progress)
 
 
@@ -813,7 +820,7 @@ def plan(
     defs: list[SceneDef] | None = None,
 ) -> GeneratePlan:
     """Resolve the scenes (names `S1` or keys `sim/S1`; None: the whole split), take every n-th
-    from the i-th (`shard`), choose the GL backend, create the root and decide the finished scenes
+    from the i-th (`shard`), choose the GL backend and decide the finished scenes
     (`coquad.dataset.is_finished_scene`): `resume` skips them, `overwrite` regenerates them, and
     with neither they are a GenerateError. With `sensor_condition` (the config's), a root whose
     finished scenes were made under another sensor condition is a GenerateError too: one dataset,
@@ -847,7 +854,6 @@ def plan(
             "--resume to skip finished scenes, --overwrite to regenerate them"
         )
     backend = select_gl_backend()
-    root.mkdir(parents=True, exist_ok=True)
     done = finished if resume else []
     return GeneratePlan(
         split, root, [d for d in defs if d not in done], done, backend, finished if overwrite else [], split_defs
@@ -913,12 +919,23 @@ def run(
     t0 = time.time()
     ex = executor if executor is not None else LocalExecutor(workers)
     scanned = {f"the scanned scene {d.key}": d.source for d in p.todo if d.format}
-    ex.check_shared(scanned, writable=root)
+    created = [a for a in (root, *root.parents) if not a.exists()]  # made here: removed if nothing runs
+    root.mkdir(parents=True, exist_ok=True)
+    try:
+        ex.check_shared(scanned, writable=root)
+    except BaseException:
+        for folder in created:  # the deepest first; a folder something else wrote into stays
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+    gl = (socket.gethostname(), p.gl_backend)
     tasks = [
         Task(
             d.key,
             generate_task,
-            (str(root), d, cfg, progress and ex.in_process),
+            (str(root), d, cfg, progress and ex.in_process, gl),
             num_cpus=task_cpus,
             memory_bytes=scene_task_memory(d) if task_memory_bytes is None else task_memory_bytes,
         )

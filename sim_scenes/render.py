@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import subprocess
 import sys
 from functools import lru_cache
@@ -42,13 +43,41 @@ _PROBE = (
 )
 
 
+#: True while `select_gl_backend` looks mujoco up (sim_scenes' import finder then leaves it alone)
+_choosing = False
+#: the backend a process on this host already probed (`adopt_gl_backend`), so no probe is needed
+_ADOPTED: str | None = None
+
+
+def adopt_gl_backend(verified: tuple[str, str] | None) -> None:
+    """Take the backend a process on this same host probed, `(host, backend)`, so a
+    worker process does not probe again (half a second per worker, docs/SCALING.md). Ignored on
+    another host (its GL may differ), when MUJOCO_GL names another backend, or once chosen."""
+    global _ADOPTED
+    if verified is None or select_gl_backend.cache_info().currsize:
+        return
+    host, backend = verified
+    if host == socket.gethostname() and backend in GL_BACKENDS and os.environ.get("MUJOCO_GL", backend) == backend:
+        os.environ["MUJOCO_GL"] = backend
+        os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+        _ADOPTED = backend
+
+
 @lru_cache(maxsize=1)
 def select_gl_backend() -> str:
     """Set MUJOCO_GL to a working headless backend (respecting one the user set) and return it.
 
     Without mujoco installed this is one MissingExtraError naming `pip install "coquad[sim]"`,
     not a failed probe."""
-    require("mujoco")
+    global _choosing
+    # find_spec("mujoco") consults sim_scenes' finder, which would choose (and probe) again inside
+    _choosing = True
+    try:
+        require("mujoco")
+    finally:
+        _choosing = False
+    if _ADOPTED is not None and os.environ.get("MUJOCO_GL") == _ADOPTED:
+        return _ADOPTED
     if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL"):
         return os.environ["MUJOCO_GL"]
     wanted = os.environ.get("MUJOCO_GL")

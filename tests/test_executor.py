@@ -150,3 +150,34 @@ def test_ray_refuses_what_no_node_can_run_before_any_task(ray_ex, tmp_path):
         ray_ex.check_shared({"the dataset": tmp_path / "nowhere"}, writable=tmp_path)
     ray_ex.check_shared({"the dataset": tmp_path}, writable=tmp_path)  # seen by both nodes
     assert not list(tmp_path.glob(".coquad-probe-*"))  # the probe file is removed
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on once this socket is closed
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.skipif(not is_available("ray"), reason="needs Ray (coquad[ray])")
+@pytest.mark.parametrize("source", ["RAY_ADDRESS", "record"])
+def test_a_cluster_that_does_not_answer_is_one_line_not_minutes_of_retries(source, tmp_path, monkeypatch):
+    import ray
+
+    address = f"127.0.0.1:{_closed_port()}"
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    if source == "RAY_ADDRESS":
+        monkeypatch.setenv("RAY_ADDRESS", address)
+        names = ["RAY_ADDRESS", address]
+    else:  # a head that died without `ray stop` leaves its record behind
+        monkeypatch.setenv("RAY_TMPDIR", str(tmp_path))
+        (tmp_path / "ray").mkdir()
+        (tmp_path / "ray" / "ray_current_cluster").write_text(address + "\n")
+        names = [address, "ray_current_cluster", "ray stop"]
+    assert not ray.is_initialized()
+    t0 = time.time()
+    with pytest.raises(ExecutorError) as e:
+        RayExecutor().nodes()
+    assert time.time() - t0 < 10 and not ray.is_initialized()
+    assert "\n" not in str(e.value) and all(n in str(e.value) for n in names)

@@ -101,3 +101,38 @@ def test_an_out_that_cannot_be_a_folder_is_refused(tmp_path):
         ro = tmp_path / "ro"
         ro.mkdir(0o555)
         assert_refused(_generate(ro / "data"), tmp_path, names=["--out", "not writable"])
+
+
+_ADOPT = """
+import os, socket, subprocess, sys
+from sim_scenes import render
+probes = []
+real_run = subprocess.run
+def run(cmd, *a, **k):
+    if render._PROBE in cmd:
+        probes.append(cmd)
+    return real_run(cmd, *a, **k)
+subprocess.run = run
+render.adopt_gl_backend((sys.argv[1], sys.argv[2]))
+print(render.select_gl_backend(), len(probes), os.environ.get("MUJOCO_GL"))
+"""
+
+
+@needs_mujoco
+@pytest.mark.parametrize("same_host", [True, False])
+def test_a_worker_on_the_drivers_host_takes_its_gl_backend_without_a_probe(same_host):
+    import socket
+    import subprocess
+    import sys
+
+    from sim_scenes.render import select_gl_backend
+
+    backend = select_gl_backend()  # what the driver probed
+    host = socket.gethostname() if same_host else "another-node"
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    r = subprocess.run([sys.executable, "-c", _ADOPT, host, backend], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    chosen, n_probes, env_gl = r.stdout.split()
+    assert (chosen, env_gl) == (backend, backend)
+    # on another host the worker probes for itself (its GL may differ)
+    assert int(n_probes) == (0 if same_host else 1)
