@@ -9,7 +9,8 @@ up. The referring baselines (semantic-only, nearest-landmark, random-candidate) 
 maps, leaf semantics and candidates (methods/corefgs/referring.py) and differ from it only in
 the rule that picks the answer, so a table row isolates what relation reasoning adds
 (docs/BASELINES.md). They take T_B_to_A from `--init SUB` (a CoRef-GS output) and its saved maps
-when SUB has them.
+when SUB has them, and refuse scenes of more than two agents. The registration baselines register
+every pair of agents of such a scene and synchronise the pairs (`_register_agents`).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ class SceneOutput:
 
     transforms: dict[str, Sim3] = field(default_factory=dict)
     referring: dict[str, dict[str, Any]] = field(default_factory=dict)
-    info: dict[str, Any] = field(default_factory=dict)  # per-agent diagnostics (fitness, time …)
+    # per-agent diagnostics (fitness, time …); with more than two agents "pairs" and "sync" instead
+    info: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         reg = {f"T_{a}_to_A": T.to_json() for a, T in sorted(self.transforms.items())}
@@ -122,62 +124,142 @@ def _schedule(conf: dict) -> list[tuple[float, float, int]]:
     return [(float(v), float(v) * conf["corr_factor"], int(conf["iterations"])) for v in conf["voxels_m"]]
 
 
-def run_icp(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
-    """Multi-scale point-to-plane ICP of each agent's depth cloud onto A's, from `init` (identity
-    when none is given). See `baselines.icp` for what is estimated (SE(3) unless with_scale)."""
-    from baselines.icp import multiscale_icp
+def _pairs(scene: Scene) -> list[tuple[str, str]]:
+    """Every pair of agents once, as (src, dst) with the later agent registered onto the earlier:
+    (X, A) for every X ≠ A first, then (Y, X) for X < Y."""
+    ags = ["A"] + [a for a in scene.agents if a != "A"]
+    return [(y, x) for i, x in enumerate(ags) for y in ags[i + 1 :]]
 
-    clouds = _clouds(scene, conf)
-    out = SceneOutput()
-    for a in _others(scene):
-        t0 = time.perf_counter()
-        T0 = init.get(a, Sim3.identity())
-        if len(clouds[a]) < 6 or len(clouds["A"]) < 6:
-            raise BaselineError(f"{scene.key}: too few valid depth points for ICP (agent {a} or A)")
-        res = multiscale_icp(clouds[a], clouds["A"], T0, _schedule(conf), conf["with_scale"], conf["tukey_factor"])
-        out.transforms[a] = res.T_dst_src
-        out.info[a] = {
-            "fitness": res.fitness,
-            "inlier_rmse_m": res.inlier_rmse,
-            "iterations": res.iterations,
-            "init": "given" if a in init else "identity",
-            "seconds": time.perf_counter() - t0,
-        }
+
+#: What one pair's registration returns: T_src_to_dst, its weight (fitness, in [0, 1]) and info.
+PairFn = Callable[[str, str, Sim3, bool], tuple[Sim3, float, dict]]
+
+
+def _register_agents(
+    scene: Scene, conf: dict, init: dict[str, Sim3], pair: PairFn, estimate_scale: bool
+) -> SceneOutput:
+    """Each agent onto A: with two agents, B's registration onto A is the answer (as before N
+    agents); with more, every pair (`_pairs`) is registered, pairs whose weight (fitness) is
+    under `min_pair_fitness` are dropped, and the rest are synchronised
+    (`coquad.synchronization.synchronize_sim3`, conf `sync`) into T_X_to_A. Agents the kept
+    pairs do not connect to A get no transform (the evaluation scores a missing one as identity).
+    `init` starts the pairs (X, A) from init[X]; every other pair starts from the identity."""
+    if len(scene.agents) <= 2:
+        out = SceneOutput()
+        for a in _others(scene):
+            T, _w, info = pair(a, "A", init.get(a, Sim3.identity()), a in init)
+            out.transforms[a] = T
+            out.info[a] = info
+        return out
+    from coquad.synchronization import PairwiseSim3, synchronize_sim3
+
+    edges, pairs, dropped = [], {}, []
+    for src, dst in _pairs(scene):
+        given = dst == "A" and src in init
+        T, w, info = pair(src, dst, init[src] if given else Sim3.identity(), given)
+        used = bool(w > 0 and w >= conf["min_pair_fitness"])
+        pairs[f"{src}->{dst}"] = {**info, "weight": float(w), "used": used}
+        if used:
+            edges.append(PairwiseSim3(src, dst, T, float(w)))
+        else:
+            dropped.append(f"{src}->{dst}")
+    r = synchronize_sim3(edges, scene.agents, "A", estimate_scale=estimate_scale, conf=conf["sync"])
+    out = SceneOutput({a: S for a, S in r.S_to_reference.items() if a != "A"})
+    name = lambda e: f"{e[0]}->{e[1]}"
+    out.info["pairs"] = pairs
+    out.info["sync"] = {
+        "kept": [name(e) for e in r.kept],
+        "rejected": [name(e) for e in r.rejected],
+        "dropped": dropped,
+        "unreached": r.unreached,
+        "residuals": {name(e): v for e, v in r.residuals.items()},
+        **r.stats,
+    }
     return out
 
 
-def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
-    """FPFH + RANSAC global registration on the depth clouds, refined by point-to-plane ICP."""
-    from baselines.clouds import estimate_normals, voxel_downsample
-    from baselines.fpfh import compute_fpfh, mutual_matches, ransac_registration
+def _icp_pair(
+    clouds: dict, src: str, dst: str, T0: Sim3, given: bool, conf: dict, key: str
+) -> tuple[Sim3, float, dict]:
+    """ICP of `src`'s cloud onto `dst`'s from T0: (T_src_to_dst, fitness, info)."""
     from baselines.icp import multiscale_icp
 
+    t0 = time.perf_counter()
+    if len(clouds[src]) < 6 or len(clouds[dst]) < 6:
+        raise BaselineError(f"{key}: too few valid depth points for ICP (agent {src} or {dst})")
+    res = multiscale_icp(clouds[src], clouds[dst], T0, _schedule(conf), conf["with_scale"], conf["tukey_factor"])
+    info = {
+        "fitness": res.fitness,
+        "inlier_rmse_m": res.inlier_rmse,
+        "iterations": res.iterations,
+        "init": "given" if given else "identity",
+        "seconds": time.perf_counter() - t0,
+    }
+    return res.T_dst_src, res.fitness, info
+
+
+def run_icp(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+    """Multi-scale point-to-plane ICP of each agent's depth cloud onto A's, from `init` (identity
+    when none is given). See `baselines.icp` for what is estimated (SE(3) unless with_scale).
+    With more than two agents: every pair, synchronised (`_register_agents`)."""
     clouds = _clouds(scene, conf)
+    scaled = conf["with_scale"] or any(abs(T.scale - 1.0) > 1e-12 for T in init.values())
+    return _register_agents(
+        scene,
+        conf,
+        init,
+        lambda src, dst, T0, given: _icp_pair(clouds, src, dst, T0, given, conf, scene.key),
+        estimate_scale=scaled,
+    )
+
+
+def _fpfh_prepare(clouds: dict, conf: dict, key: str) -> dict:
+    from baselines.clouds import estimate_normals, voxel_downsample
+    from baselines.fpfh import compute_fpfh
+
     v = float(conf["voxel_m"])
     prep = {}
     for a, pts in clouds.items():
         p = voxel_downsample(pts, v)
         if len(p) < 10:
-            raise BaselineError(f"{scene.key}: agent {a} has too few depth points for FPFH ({len(p)})")
+            raise BaselineError(f"{key}: agent {a} has too few depth points for FPFH ({len(p)})")
         n = estimate_normals(p, conf["normal_radius_factor"] * v)
         prep[a] = (p, compute_fpfh(p, n, conf["feature_radius_factor"] * v, conf["feature_max_nn"]))
-    out = SceneOutput()
-    pA, fA = prep["A"]
-    for a in _others(scene):
-        t0 = time.perf_counter()
-        p, f = prep[a]
-        m = mutual_matches(f, fA)
-        rr = ransac_registration(p, pA, m, conf["ransac_corr_factor"] * v, conf["ransac_hypotheses"], seed=conf["seed"])
-        T = rr.T_dst_src
-        info = {"matches": rr.num_matches, "ransac_inliers": rr.num_inliers, "hypotheses": rr.hypotheses}
-        if conf["refine_icp"]:
-            res = multiscale_icp(clouds[a], clouds["A"], T, _schedule(conf), False, conf["tukey_factor"])
-            T = res.T_dst_src
-            info.update(fitness=res.fitness, inlier_rmse_m=res.inlier_rmse)
-        out.transforms[a] = T
-        info["seconds"] = time.perf_counter() - t0
-        out.info[a] = info
-    return out
+    return prep
+
+
+def _fpfh_pair(clouds: dict, prep: dict, src: str, dst: str, conf: dict) -> tuple[Sim3, float, dict]:
+    """FPFH + RANSAC of `src` onto `dst` (+ ICP): (T_src_to_dst, weight, info); the weight is the
+    ICP fitness when refine_icp, else the RANSAC inlier ratio."""
+    from baselines.fpfh import mutual_matches, ransac_registration
+    from baselines.icp import multiscale_icp
+
+    v = float(conf["voxel_m"])
+    t0 = time.perf_counter()
+    p, f = prep[src]
+    pD, fD = prep[dst]
+    m = mutual_matches(f, fD)
+    rr = ransac_registration(p, pD, m, conf["ransac_corr_factor"] * v, conf["ransac_hypotheses"], seed=conf["seed"])
+    T = rr.T_dst_src
+    info = {"matches": rr.num_matches, "ransac_inliers": rr.num_inliers, "hypotheses": rr.hypotheses}
+    weight = rr.num_inliers / max(rr.num_matches, 1)
+    if conf["refine_icp"]:
+        res = multiscale_icp(clouds[src], clouds[dst], T, _schedule(conf), False, conf["tukey_factor"])
+        T = res.T_dst_src
+        info.update(fitness=res.fitness, inlier_rmse_m=res.inlier_rmse)
+        weight = res.fitness
+    info["seconds"] = time.perf_counter() - t0
+    return T, weight, info
+
+
+def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+    """FPFH + RANSAC global registration on the depth clouds, refined by point-to-plane ICP (no
+    initial transform is used). With more than two agents: every pair, synchronised."""
+    clouds = _clouds(scene, conf)
+    prep = _fpfh_prepare(clouds, conf, scene.key)
+    return _register_agents(
+        scene, conf, {}, lambda src, dst, T0, given: _fpfh_pair(clouds, prep, src, dst, conf), estimate_scale=False
+    )
 
 
 # --------------------------------------------------------------------------- referring baselines
@@ -185,6 +267,11 @@ def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOut
 
 def _referring_runner(policy: str) -> Runner:
     def run(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
+        if sorted(scene.agents) != ["A", "B"]:
+            raise BaselineError(
+                f"{scene.key}: the referring baselines fuse two agents' maps (A and B); this scene has "
+                f"{len(scene.agents)} agents ({', '.join(scene.agents)})"
+            )
         from pathlib import Path
 
         from coquad.io import rle_encode
@@ -237,6 +324,9 @@ REFERRING_INPUTS = [
 ]
 
 _CLOUD = {"pixel_stride": 4, "frame_stride": 1, "max_depth_m": 8.0}
+#: More than two agents (`_register_agents`): the least fitness of a pair that is used, and the
+#: synchronisation conf (a name of `coquad.synchronization.confs`).
+_MULTI = {"min_pair_fitness": 0.3, "sync": "default"}
 
 BASELINES: dict[str, Baseline] = {
     "identity": Baseline(
@@ -257,6 +347,7 @@ BASELINES: dict[str, Baseline] = {
                 "iterations": 30,
                 "with_scale": False,
                 "tukey_factor": 1.0,
+                **_MULTI,
             },
             "fine": {
                 **_CLOUD,
@@ -266,6 +357,7 @@ BASELINES: dict[str, Baseline] = {
                 "iterations": 40,
                 "with_scale": False,
                 "tukey_factor": 1.0,
+                **_MULTI,
             },
             "sim3": {
                 **_CLOUD,
@@ -274,6 +366,7 @@ BASELINES: dict[str, Baseline] = {
                 "iterations": 30,
                 "with_scale": True,
                 "tukey_factor": 1.0,
+                **_MULTI,
             },
         },
         "point-to-plane ICP on the depth clouds (from identity, or from --init)",
@@ -297,6 +390,7 @@ BASELINES: dict[str, Baseline] = {
                 "corr_factor": 3.0,
                 "iterations": 30,
                 "tukey_factor": 1.0,
+                **_MULTI,
             }
         },
         "FPFH features + RANSAC global registration, refined by point-to-plane ICP",

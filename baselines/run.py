@@ -57,13 +57,22 @@ def _say_scene(o, progress: bool) -> None:
     info = o.value["info"]
     tqdm.write(
         f"{o.key}: "
-        + ", ".join(
-            f"{a}: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in d.items())
-            for a, d in info.items()
-        )
+        + ", ".join(f"{a}: " + " ".join(filter(None, (_fmt(k, v) for k, v in d.items()))) for a, d in info.items())
         if info
         else f"{o.key}: done"
     )
+
+
+def _fmt(k: str, v: Any) -> str | None:
+    """One diagnostic of a scene's line: numbers, lists joined, a nested entry (a pair of agents
+    of an N-agent registration) by its weight; other nested entries are left to the run's info."""
+    if isinstance(v, float):
+        return f"{k}={v:.4g}"
+    if isinstance(v, list):
+        return f"{k}=" + ",".join("-".join(map(str, x)) if isinstance(x, list) else str(x) for x in v)
+    if isinstance(v, dict):
+        return f"{k}:w={v['weight']:.3g}" if isinstance(v.get("weight"), float) else None
+    return f"{k}={v}"
 
 
 def run_baseline(

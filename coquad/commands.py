@@ -84,6 +84,8 @@ def _validate(args: argparse.Namespace) -> int:
                     else ""
                 )
             )
+            if rep.missing_summary():  # which ones: "missing: T_<X>_to_A of <scene>:<X> (scored as identity); …"
+                print(rep.missing_summary())
             return 0
         print(f"FAILED: {len(rep.problems)} problem(s)", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -189,6 +189,10 @@ def _relation_kind(qt) -> str:
     return "attribute" if qt.relation is None else "pairwise"
 
 
+#: The per-agent registration values that `splits.<split>.by_agents.<N>` averages per agent.
+PER_AGENT_METRICS = ("rot_deg", "tdir_deg", "scale_err", "registration_induced_rmse")
+
+
 def _group_order(v: str) -> tuple:
     return (0, int(v), "") if v.isdigit() else (1, 0, v)
 
@@ -439,8 +443,14 @@ class Evaluator:
         groups: dict[tuple, list[QueryRecord]] = defaultdict(list)
         for r in self.query_records:
             groups[(r.scene, r.setting, r.mask)].append(r)
+        # scenes with other than two agents (docs/METRICS.md "More than two agents"): each scene
+        # record says how many it has and each split is also summarised per agent count; a
+        # two-agent evaluation writes neither, so its results.json stays what it always was
+        num_agents = {k: len(self.ds.scene(k).agents) for k in self.scene_keys}
+        by_agents = any(n != 2 for n in num_agents.values())
         for reg in self.registration_records:
-            by_scene[reg.scene] = {"registration": self._scene_registration_json(reg), "referring": {}}
+            rec = {"num_agents": num_agents[reg.scene]} if by_agents else {}
+            by_scene[reg.scene] = {**rec, "registration": self._scene_registration_json(reg), "referring": {}}
         for (scene, setting, mask), recs in groups.items():
             st = _seg_stats(recs)
             st["breakdown"] = {
@@ -458,6 +468,11 @@ class Evaluator:
         for split in sorted({k.split("/")[0] for k in self.scene_keys}):
             keys = [k for k in self.scene_keys if k.split("/")[0] == split]
             splits[split] = self._split_summary(keys, by_scene, groups)
+            if by_agents:
+                splits[split]["by_agents"] = {
+                    str(n): self._agents_summary([k for k in keys if num_agents[k] == n], by_scene, groups)
+                    for n in sorted({num_agents[k] for k in keys})
+                }
         missing_pred = defaultdict(int)
         for r in self.query_records:
             if r.missing and r.mask == "amodal":
@@ -525,6 +540,9 @@ class Evaluator:
         for p in reg.per_agent:
             for m, why in p.undefined.items():
                 undefined.setdefault(m, f"agent {p.agent}: {why}")
+        if not reg.per_agent:  # a scene of agent A alone: nothing to register
+            for m in ("rot_deg", "tdir_deg", "scale_err"):
+                undefined[m] = "the scene has no agent other than the reference A"
         if not math.isfinite(reg.ate_rmse):
             undefined["ate_rmse"] = reg.note or "ATE undefined"
 
@@ -558,6 +576,30 @@ class Evaluator:
             **({"undefined": undefined} if undefined else {}),
             **({"note": reg.note} if reg.note else {}),
         }
+
+    @classmethod
+    def _agents_summary(cls, keys: list[str], by_scene: dict, groups: dict) -> dict:
+        """`splits.<split>.by_agents.<N>`: the split summary over its scenes of N agents, and in
+        its registration `per_agent.<X>.<metric>`: each agent's values over those scenes."""
+        out = cls._split_summary(keys, by_scene, groups)
+        agents = sorted({a for k in keys for a in by_scene[k]["registration"]["per_agent"]})
+        per_agent = {}
+        for a in agents:
+            pa = [
+                by_scene[k]["registration"]["per_agent"][a]
+                for k in keys
+                if a in by_scene[k]["registration"]["per_agent"]
+            ]
+            per_agent[a] = {}
+            for m in PER_AGENT_METRICS:
+                vals = [p.get(m) for p in pa]
+                per_agent[a][m] = {
+                    "mean": _mean(vals),
+                    "median": _median(vals),
+                    "num_undefined": sum(v is None for v in vals),
+                }
+        out["registration"]["per_agent"] = per_agent
+        return out
 
     @staticmethod
     def _split_summary(keys: list[str], by_scene: dict, groups: dict) -> dict:
@@ -683,23 +725,33 @@ def format_results_table(results: dict) -> str:
             a = s["referring"].get(st, {}).get("amodal")
             row += f" {_fmt(a and a['mIoU'], True):>11} {_fmt(a and a['mAcc'], True):>11}"
         lines.append(row)
-    for split, sp in results["splits"].items():
+
+    def mean_row(label: str, sp: dict) -> str:
         r = sp["registration"]
         row = (
-            f"{split + ' mean':<12} {_fmt(r['rot_deg']['mean']):>8} {_fmt(r['tdir_deg']['mean']):>8} "
+            f"{label:<12} {_fmt(r['rot_deg']['mean']):>8} {_fmt(r['tdir_deg']['mean']):>8} "
             f"{_fmt(r['ate_rmse']['mean']):>8}"
         )
         for st in settings:
             a = sp["referring"].get(st, {}).get("amodal")
             row += f" {_fmt(a and a['mIoU'], True):>11} {_fmt(a and a['mAcc'], True):>11}"
+        return row
+
+    for split, sp in results["splits"].items():
         lines.append("-" * len(hdr))
-        lines.append(row)
+        lines.append(mean_row(split + " mean", sp))
+        # scenes of other than two agents: the split's means per agent count too
+        for n, group in sp.get("by_agents", {}).items():
+            lines.append(mean_row(f"  {n} agent{'' if n == '1' else 's'}", group))
     lines.append("mIoU / mAcc in %, amodal masks (official); mAcc = IoU > 0.25. Lower is better for Rot, T-dir, ATE.")
     miss = results["missing"]
     if miss["transforms"] or any(miss["predictions"].values()):
         parts = []
         if miss["transforms"]:
             parts.append(f"{len(miss['transforms'])} transform(s) missing (scored as identity)")
+            if any("by_agents" in sp for sp in results["splits"].values()):
+                # with more than two agents, which ones (a two-agent table says as it always did)
+                parts[-1] += f": {', '.join(miss['transforms'])}"
         for s, n in sorted(miss["predictions"].items()):
             if n:
                 parts.append(f"{s}: {n}/{miss['queries_per_setting'].get(s, '?')} predictions missing (scored 0)")

@@ -1,10 +1,10 @@
 """The metrics of CoQuad-Ref, exactly as docs/METRICS.md defines them.
 
-Registration (per scene, estimate and truth both B→A): rotation error, translation-direction
-error, scale error, aligned ATE RMSE over the joint A+B trajectory (equal to
-`evo_ape tum truth.txt estimate.txt -a -s`). Referring (per query): IoU of binary masks; a scene's
-mIoU is the mean IoU, mAcc the fraction with IoU > 0.25 (strict); a split's value is the plain
-mean of its scenes'.
+Registration (per scene and agent X ≠ A, estimate and truth both X→A): rotation error,
+translation-direction error, scale error; aligned ATE RMSE over the joint trajectory of all
+agents (A+B, or A+B+C+…; equal to `evo_ape tum truth.txt estimate.txt -a -s`). Referring (per
+query): IoU of binary masks; a scene's mIoU is the mean IoU, mAcc the fraction with IoU > 0.25
+(strict); a split's value is the plain mean of its scenes'.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class RegistrationErrors:
 
 
 def registration_errors(T_est: Sim3, T_gt: Sim3) -> RegistrationErrors:
-    """Rotation, translation-direction and scale errors of an estimated B→A similarity.
+    """Rotation, translation-direction and scale errors of an estimated X→A similarity (X ≠ A).
 
     A `Sim3` already holds R with the scale removed (from a matrix it is split by
     `geometry.split_scaled_rotation`: s = det^(1/3), R = polar(sR / s)), so the clip in the
@@ -143,7 +143,7 @@ def joint_ate(
 
 
 def registration_induced_rmse(centres_B: np.ndarray, T_est: Sim3, T_gt: Sim3) -> float:
-    """Un-aligned diagnostic: RMSE of ‖T_est(c) − T_gt(c)‖ over B's centres, in A's units."""
+    """Un-aligned diagnostic: RMSE of ‖T_est(c) − T_gt(c)‖ over agent X's centres, in A's units."""
     d = T_est.apply(centres_B) - T_gt.apply(centres_B)
     return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 

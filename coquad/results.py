@@ -47,6 +47,7 @@ def read_results(path: str | os.PathLike) -> dict:
 
 _REG_KEYS = ("rot_deg", "tdir_deg", "scale_err", "ate_rmse")  # every registration metric a table or the CSV shows
 _REF_KEYS = ("mIoU", "mAcc")  # the referring metrics they show (fractions 0-1)
+_AGENT_KEYS = ("rot_deg", "tdir_deg", "scale_err")  # per agent (more than two agents: a table per agent)
 
 
 def _what(v) -> str:
@@ -114,18 +115,51 @@ def check_results(data: dict, path: str | Path) -> None:
     cond = data.get("sensor_condition", "ideal")
     if not isinstance(cond, str) or not cond:
         fail("sensor_condition", "a non-empty string", cond)
+
+    def split_means(sp: dict, f: str) -> dict:
+        reg = member(obj(sp, f), "registration", f)
+        for k in _REG_KEYS:
+            number(member(reg, k, f"{f}.registration"), "mean", f"{f}.registration.{k}")
+        referring(member(sp, "referring", f), f"{f}.referring")
+        return reg
+
     for key, sc in data["scenes"].items():
         f = f"scenes.{key}"
         reg = member(obj(sc, f), "registration", f)
         for k in _REG_KEYS:
             number(reg, k, f"{f}.registration")
+        for a, pa in member(reg, "per_agent", f"{f}.registration").items():
+            for k in _AGENT_KEYS:
+                number(obj(pa, f"{f}.registration.per_agent.{a}"), k, f"{f}.registration.per_agent.{a}")
+        if "num_agents" in sc:
+            v = sc["num_agents"]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                fail(f"{f}.num_agents", "a positive integer", v)
         referring(member(sc, "referring", f), f"{f}.referring")
     for split, sp in data["splits"].items():
         f = f"splits.{split}"
-        reg = member(obj(sp, f), "registration", f)
-        for k in _REG_KEYS:
-            number(member(reg, k, f"{f}.registration"), "mean", f"{f}.registration.{k}")
-        referring(member(sp, "referring", f), f"{f}.referring")
+        split_means(sp, f)
+        for n, group in member(sp, "by_agents", f).items():
+            g = f"{f}.by_agents.{n}"
+            if not n.isdigit() or int(n) < 1:
+                raise ResultsError(f"{path}: {g}: the key must be a number of agents (1, 2, …)")
+            reg = split_means(group, g)
+            for a, pa in member(reg, "per_agent", f"{g}.registration").items():
+                for k in _AGENT_KEYS:
+                    pf = f"{g}.registration.per_agent.{a}"
+                    number(member(obj(pa, pf), k, pf), "mean", f"{pf}.{k}")
+
+
+def num_agents(scene: dict) -> int:
+    """A scene record's number of agents: its `num_agents` (written when an evaluation has a scene
+    of other than two agents), else A and the agents of its `registration.per_agent` (results
+    from before `num_agents`), else 2 (the only count written without `num_agents`)."""
+    n = scene.get("num_agents")
+    if isinstance(n, int) and not isinstance(n, bool):
+        return n
+    reg = scene.get("registration")
+    per_agent = reg.get("per_agent") if isinstance(reg, dict) else None
+    return 1 + len(per_agent) if isinstance(per_agent, dict) and per_agent else 2
 
 
 def sensor_condition(data: dict) -> str:

@@ -7,7 +7,8 @@
           "registration": {"T_B_to_A": Sim3, "trajectories": {"A": "path.txt", "B": "..."}},
           "referring": {"fused": {query_id: RLE | "mask.png"}, "A": {...}, "B": {...}}}}}
 
-A mask is a COCO RLE object or the path (inside the submission) of a 0/255 PNG. A `.zip` is
+With N agents, one `T_<X>_to_A` per agent X ≠ A and a referring setting per agent letter
+(`fused`, `A`, `B`, `C`, …). A mask is a COCO RLE object or the path (inside the submission) of a 0/255 PNG. A `.zip` is
 extracted only after every member is checked: no absolute path, no `..`, no link, bounded size.
 """
 
@@ -367,7 +368,9 @@ def read_trajectory(sub: Submission, ss: SceneSubmission, agent: str, where: str
 class ValidationReport:
     problems: list[str] = field(default_factory=list)
     missing_predictions: dict[str, int] = field(default_factory=dict)  # setting → count
-    missing_transforms: list[str] = field(default_factory=list)
+    missing_transforms: list[str] = field(default_factory=list)  # "<scene>:<agent>", T_<agent>_to_A absent
+    #: "<scene>:<setting>" of the map settings (fused, or an agent's own map) without any prediction
+    missing_settings: list[str] = field(default_factory=list)
     #: rgb track: agents with fewer than 3 usable poses (no trajectory, or too few / collinear)
     unregistered_agents: list[str] = field(default_factory=list)
     num_masks: int = 0
@@ -376,8 +379,24 @@ class ValidationReport:
     def ok(self) -> bool:
         return not self.problems
 
+    def missing_summary(self) -> str:
+        """What is missing, by name (not problems: scored as identity / 0 and counted), in one
+        line; "" when nothing is. E.g. `missing: T_<X>_to_A of sim/T0:C (scored as identity);
+        no predictions at all for sim/T0:C; predictions missing per setting: C 42, fused 3`."""
+        parts = []
+        if self.missing_transforms:
+            parts.append(f"T_<X>_to_A of {', '.join(self.missing_transforms)} (scored as identity)")
+        if self.missing_settings:
+            parts.append(f"no predictions at all for {', '.join(self.missing_settings)}")
+        preds = {s: n for s, n in self.missing_predictions.items() if n}
+        if preds:
+            order = sorted(preds, key=lambda s: (s != FUSED, s))
+            parts.append("predictions missing per setting (scored 0): " + ", ".join(f"{s} {preds[s]}" for s in order))
+        return "missing: " + "; ".join(parts) if parts else ""
+
 
 def _settings(scene: Scene) -> list[str]:
+    """The map settings of a scene: `fused` and each of its agents' letters (A, B, C, …)."""
     return [FUSED] + scene.agents
 
 
@@ -399,10 +418,14 @@ def validate_submission(
             rep.missing_transforms.extend(f"{key}:{a}" for a in sc.agents if a != "A")
             for s in _settings(sc):
                 rep.missing_predictions[s] = rep.missing_predictions.get(s, 0) + len(sc.queries())
+                rep.missing_settings.append(f"{key}:{s}")
             continue
         for a in ss.transforms:
             if a not in sc.info.agents or a == "A":
-                rep.problems.append(f"{w}.registration.T_{a}_to_A: scene has no agent {a} other than the reference A")
+                rep.problems.append(
+                    f"{w}.registration.T_{a}_to_A: scene has no agent {a} other than the reference A "
+                    f"(agents: {', '.join(sc.agents)})"
+                )
         for a in sc.agents:
             if a == "A":
                 continue
@@ -415,7 +438,7 @@ def validate_submission(
         for a, _rel in ss.trajectories.items() if sub.method.track == "rgb" else ():
             tw = f"{w}.registration.trajectories.{a}"
             if a not in sc.info.agents:
-                rep.problems.append(f"{tw}: scene has no agent {a}")
+                rep.problems.append(f"{tw}: scene has no agent {a} (agents: {', '.join(sc.agents)})")
                 continue
             try:
                 tr = read_trajectory(sub, ss, a, tw)
@@ -455,6 +478,8 @@ def validate_submission(
             n = len(qids - set(ss.referring.get(s, {})))
             if n:
                 rep.missing_predictions[s] = rep.missing_predictions.get(s, 0) + n
+            if qids and not set(ss.referring.get(s, {})) & qids:
+                rep.missing_settings.append(f"{key}:{s}")
     return rep
 
 

@@ -1,6 +1,7 @@
 """A tiny analytic scene in dataset format 1, made without a renderer.
 
-Oriented boxes on a textured floor, seen by two agents on complementary arcs, ray-cast exactly in
+Oriented boxes on a textured floor, seen by two agents (or `ToyConfig.agents`: A, B, C, …) on
+complementary arcs of a ring around them, ray-cast exactly in
 numpy (depth, instance ids, amodal masks). It exists so the format, the evaluator and the
 demo can be exercised end to end in a second, with geometry that is right by construction: depth
 is the z-depth of the box hit, the instance map is the nearest box, the amodal mask is the box
@@ -44,6 +45,34 @@ class ToyConfig:
     query_views: int = 3
     fov_deg: float = 70.0
     camera_height_m: float = 0.35
+    #: agents A, B, C, … (1–26), each on its own arc of the ring (`toy_arcs`)
+    agents: int = 2
+
+    def manifest_json(self) -> dict:
+        """The config as the manifest records it: `agents` only when it is not 2 (a two-agent
+        dataset's coquad.json stays the bytes it was before agents could be chosen)."""
+        d = dict(self.__dict__)
+        if d["agents"] == 2:
+            del d["agents"]
+        return d
+
+
+def toy_arcs(agents: int = 2) -> dict[str, tuple[float, float]]:
+    """Each agent's arc (start, end angle in radians) on the ring of radius 2.6 m.
+
+    Two agents: A on -100°…0°, B on 80°…200° (the arcs the toy scene always had). N agents:
+    arcs centred at -50° + k·360°/N (A's centre as with two), each min(100°, 0.8·360°/N) wide, so
+    neighbouring arcs never overlap."""
+    if not 1 <= agents <= 26:
+        raise ValueError(f"a toy scene has 1 to 26 agents (A…Z), got {agents}")
+    if agents == 2:
+        return {"A": (math.radians(-100), math.radians(0)), "B": (math.radians(80), math.radians(200))}
+    span = min(100.0, 0.8 * 360.0 / agents)
+    out = {}
+    for k in range(agents):
+        c = -50.0 + k * 360.0 / agents
+        out[chr(ord("A") + k)] = (math.radians(c - span / 2), math.radians(c + span / 2))
+    return out
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> SE3:
@@ -153,7 +182,7 @@ def make_toy_scene(
     f = 0.5 * H / math.tan(math.radians(config.fov_deg) / 2)
     cam = Camera(np.array([[f, 0, W / 2 - 0.5], [0, f, H / 2 - 0.5], [0, 0, 1]]), W, H)
     instances = toy_instances()
-    arcs = {"A": (math.radians(-100), math.radians(0)), "B": (math.radians(80), math.radians(200))}
+    arcs = toy_arcs(config.agents)
     S_W_L = {a: random_local_frame(rng_paths) for a in arcs}
     queries: list[Query] = []
     truths: dict[str, QueryTruth] = {}
@@ -279,5 +308,5 @@ def make_toy_dataset(
     root.mkdir(parents=True, exist_ok=True)
     for i, s in enumerate(scenes):
         make_toy_scene(root, split, s, seed + i, config)
-    write_manifest(root, generator={"name": "coquad.toyscene", "seed": seed, "config": config.__dict__})
+    write_manifest(root, generator={"name": "coquad.toyscene", "seed": seed, "config": config.manifest_json()})
     return root

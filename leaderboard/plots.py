@@ -95,13 +95,20 @@ def _per_scene(table: Table, title: str, rows: list[tuple[str, Row]], metric: st
     )
 
 
+def gain_title(table: Table) -> str:
+    """The gain plot's title: Fused - max(the table's local maps) (GAIN_TITLE with two agents)."""
+    local = list(dict.fromkeys(c.group for c in table.columns if c.group.startswith("Local ")))
+    return f"Cooperative gain: Fused - max({', '.join(local)})"
+
+
 def _gain(table: Table) -> Figure:
+    # the gain is the last two columns, whatever the number of local maps before them
     rows = [r for _, r in table.rows()]
     names = [" / ".join(x for x in r.labels[:2] if x != "–") for r in rows]
     return bar_chart(
-        GAIN_TITLE,
+        gain_title(table),
         names,
-        [("mIoU gain", [r.cells[6].value for r in rows]), ("mAcc gain", [r.cells[7].value for r in rows])],
+        [("mIoU gain", [r.cells[-2].value for r in rows]), ("mAcc gain", [r.cells[-1].value for r in rows])],
         "points",
         rotate=True,
     )
@@ -120,8 +127,10 @@ def page_charts(table: Table) -> list[str]:
             title = f"{table.title}: {metric} per scene ({tag})"
             fig = _per_scene(table, title, [(r.labels[0], r) for r in sec.rows], metric)
             out.append(figure_svg(fig, title, f"{table.key}-{len(out)}-"))
-    elif table.key.startswith("cooperation") and any(c.value is not None for _, r in table.rows() for c in r.cells[6:]):
-        out.append(figure_svg(_gain(table), GAIN_TITLE, f"{table.key}-0-"))
+    elif table.key.startswith("cooperation") and any(
+        c.value is not None for _, r in table.rows() for c in r.cells[-2:]
+    ):
+        out.append(figure_svg(_gain(table), gain_title(table), f"{table.key}-0-"))
     return out
 
 
@@ -142,7 +151,7 @@ def plot_per_scene(table: Table, out: str | Path, metric: str = "mIoU") -> Path:
 
 
 def plot_gain(table: Table, out: str | Path) -> Path:
-    """Bars of the cooperative gain (Fused - max(Local A, Local B)) in mIoU and mAcc points."""
+    """Bars of the cooperative gain (Fused - max(Local A, Local B, …)) in mIoU and mAcc points."""
     return _save_png(_gain(table), out)
 
 

@@ -242,25 +242,40 @@ def tidy_rows(results: list[Result], reported: list[dict] | None) -> list[dict]:
                     }
                 )
 
-        def add_ref(split, scene, ref):
+        def add_ref(split, scene, ref, prefix=""):
             for setting, masks in (ref or {}).items():
                 for mask, e in (masks or {}).items():
                     for m in ("mIoU", "mAcc"):
-                        add(split, scene, m, _pct(_get(e, m)), "%", setting, mask)
+                        add(split, scene, m, _pct(_get(e, m)), "%", setting, mask, prefix.rstrip(";"))
                     for grp, vals in (e.get("breakdown") or {}).items():
                         for val, be in vals.items():
                             for m in ("mIoU", "mAcc"):
-                                add(split, scene, m, _pct(_get(be, m)), "%", setting, mask, f"{grp}={val}")
+                                add(split, scene, m, _pct(_get(be, m)), "%", setting, mask, f"{prefix}{grp}={val}")
+
+        def add_agents(split, scene, per_agent, prefix="", stat=()):
+            # per agent X ≠ A (scenes of more than two agents only: a two-agent CSV is as it was)
+            for a, pa in (per_agent or {}).items():
+                for m in ("rot_deg", "tdir_deg", "scale_err"):
+                    add(split, scene, m, _get(pa, m, *stat), _REG_UNITS[m], group=f"{prefix}agent={a}")
 
         for key, sc in res.data["scenes"].items():
             split = key.split("/", 1)[0] if "/" in key else ""
             for m, u in _REG_UNITS.items():
                 add(split, key, m, _get(sc, "registration", m), u)
+            if "num_agents" in sc:
+                add_agents(split, key, (sc.get("registration") or {}).get("per_agent"))
             add_ref(split, key, sc.get("referring"))
         for split, sp in res.data["splits"].items():
             for m, u in _REG_UNITS.items():
                 add(split, "mean", m, _get(sp, "registration", m, "mean"), u)
             add_ref(split, "mean", sp.get("referring"))
+            # the split's means over its scenes of N agents (group "agents=N")
+            for n, g in (sp.get("by_agents") or {}).items():
+                for m, u in _REG_UNITS.items():
+                    add(split, "mean", m, _get(g, "registration", m, "mean"), u, group=f"agents={n}")
+                reg = g.get("registration") or {}
+                add_agents(split, "mean", reg.get("per_agent"), f"agents={n};", ("mean",))
+                add_ref(split, "mean", g.get("referring"), f"agents={n};")
     return rows
 
 

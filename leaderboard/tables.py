@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from coquad.results import ResultsError, method_name, read_results, results_path, sensor_condition
+from coquad.results import ResultsError, method_name, num_agents, read_results, results_path, sensor_condition
 
 from .reported_data import LeaderboardError
 
@@ -176,6 +176,28 @@ class Result:
         a table (docs/FORMAT.md §11.2)."""
         return str((self.data.get("method") or {}).get("track") or "rgbd-posed")
 
+    def agent_counts(self) -> list[int]:
+        """The numbers of agents of its scenes, ascending."""
+        return sorted({num_agents(sc) for sc in self.data.get("scenes", {}).values() if isinstance(sc, dict)})
+
+    def agents_view(self, n: int) -> Result | None:
+        """This result restricted to its scenes of `n` agents: those scenes, and per split the
+        means over them (`splits.<split>.by_agents.<n>`; a split without `by_agents` whose scenes
+        all have n agents is its own mean). None when it has no such scene."""
+        scenes = {k: sc for k, sc in self.data.get("scenes", {}).items() if num_agents(sc) == n}
+        if not scenes:
+            return None
+        splits = {}
+        for split, sp in self.data.get("splits", {}).items():
+            keys = [k for k in self.data.get("scenes", {}) if _split_of(k) == split]
+            by = (sp.get("by_agents") or {}) if isinstance(sp, dict) else {}
+            if str(n) in by:
+                splits[split] = by[str(n)]
+            elif not by and keys and all(k in scenes for k in keys):
+                splits[split] = sp
+        view = Result(self.name, self.path, {**self.data, "scenes": scenes, "splits": splits}, self.merged_paths)
+        return view
+
     def headline(self) -> float:
         vals = [_get(self.split(s), "referring", SETTING, MASK, "mIoU") for s in self.splits()]
         vals = [v for v in vals if v is not None]
@@ -196,6 +218,11 @@ def _get(d, *keys):
             return None
         d = d[k]
     return d if isinstance(d, (int, float)) and not isinstance(d, bool) else None
+
+
+def _registration(scene: dict) -> dict:
+    reg = scene.get("registration") if isinstance(scene, dict) else None
+    return reg if isinstance(reg, dict) else {}
 
 
 def _pct(v):
@@ -384,23 +411,27 @@ def referring_tables(results: list[Result], reported: list[dict] | None) -> list
     return tables
 
 
-def cooperation_table(results: list[Result], reported: list[dict] | None) -> Table:
-    """Local map A, local map B and the fused (cooperative) map, with the gain
-    fused - max(A, B) in points (Table 3b layout)."""
+def cooperation_table(
+    results: list[Result], reported: list[dict] | None, agents: tuple[str, ...] = ("A", "B")
+) -> Table:
+    """Each agent's local map (A, B, …) and the fused (cooperative) map, with the gain
+    fused - max(local maps) in points (Table 3b layout). The gain is the last two columns."""
     cols = []
-    for g in ("Local A", "Local B", "Fused"):
+    for g in [f"Local {a}" for a in agents] + ["Fused"]:
         cols += [Column("mIoU", g, False), Column("mAcc", g, False)]
     cols += [Column("mIoU", "Gain", False), Column("mAcc", "Gain", False)]
     sections = []
+    local_names = ", ".join(f"Local {a}" for a in agents)
 
-    def row(labels, a, b, f, dec):
+    def row(labels, *maps, dec):
+        *local, f = maps
         gains = []
         for k in range(2):
-            gains.append(None if None in (a[k], b[k], f[k]) else f[k] - max(a[k], b[k]))
-        vals = [a[0], a[1], b[0], b[1], f[0], f[1]] + gains
-        return Row(labels, [Cell(v, dec) for v in vals])
+            vals = [m[k] for m in local]
+            gains.append(None if None in (*vals, f[k]) else f[k] - max(vals))
+        return Row(labels, [Cell(v, dec) for m in maps for v in m] + [Cell(v, dec) for v in gains])
 
-    if reported:
+    if reported and tuple(agents) == ("A", "B"):  # the paper's two robots
         idx, _ = _reported_index(reported)
         g = lambda m, k: (idx.get(("3b", "", m, "mean", k)) or {}).get("value")
         if g("Cooperative aligned map", "mIoU") is not None:
@@ -414,7 +445,7 @@ def cooperation_table(results: list[Result], reported: list[dict] | None) -> Tab
                             [g("Agent A local map", "mIoU"), g("Agent A local map", "mAcc")],
                             [g("Agent B local map", "mIoU"), g("Agent B local map", "mAcc")],
                             [g("Cooperative aligned map", "mIoU"), g("Cooperative aligned map", "mAcc")],
-                            2,
+                            dec=2,
                         )
                     ],
                 )
@@ -427,21 +458,64 @@ def cooperation_table(results: list[Result], reported: list[dict] | None) -> Tab
                 sec.rows.append(
                     row(
                         [res.name, split, REPRODUCED],
-                        [ref("A", "mIoU"), ref("A", "mAcc")],
-                        [ref("B", "mIoU"), ref("B", "mAcc")],
+                        *[[ref(a, "mIoU"), ref(a, "mAcc")] for a in agents],
                         [ref(SETTING, "mIoU"), ref(SETTING, "mAcc")],
-                        1,
+                        dec=1,
                     )
                 )
         sections.append(sec)
     return Table(
         "cooperation",
         "Local maps vs cooperative (fused) map",
-        "mIoU / mAcc in %, higher is better; Gain = Fused - max(Local A, Local B), in points. "
+        f"mIoU / mAcc in %, higher is better; Gain = Fused - max({local_names}), in points. "
         f"coquad rows: {MASK} masks, split mean over scenes.",
         ["Method", "Split", "Source"],
         cols,
         sections,
+    ).mark_best()
+
+
+AGENT_REG_METRICS = [("rot_deg", "Rot."), ("tdir_deg", "T-dir"), ("scale_err", "Scale")]
+
+
+def per_agent_registration_table(results: list[Result]) -> Table:
+    """Scenes of more than two agents: each agent X ≠ A's registration errors (of `T_<X>_to_A`),
+    mean over the split's scenes (`splits.<split>.by_agents.<N>.registration.per_agent`, given
+    here as views of N agents, `Result.agents_view`). A row per method and agent; one section
+    per agent, so the best of a column is marked among the methods for that agent."""
+    splits = list(dict.fromkeys(s for res in results for s in res.splits()))
+    agents = sorted(
+        {
+            a
+            for res in results
+            for s in res.splits()
+            for a in (res.split(s).get("registration") or {}).get("per_agent", {})
+        }
+    )
+    cols = [Column(lab, SPLIT_NAMES.get(s, s), True) for s in splits for _, lab in AGENT_REG_METRICS]
+    sections = []
+    for a in agents:
+        sec = Section(REPRODUCED)
+        for res in results:
+            cells = [
+                Cell(_get(res.split(s), "registration", "per_agent", a, k, "mean"), 3)
+                for s in splits
+                for k, _ in AGENT_REG_METRICS
+            ]
+            if any(c.value is not None for c in cells):
+                sec.rows.append(Row([res.name, a, REPRODUCED], cells))
+        if sec.rows:
+            sections.append(sec)
+    return Table(
+        "registration_per_agent",
+        "Registration per agent",
+        "Errors of each agent's T_<X>_to_A: Rot. and T-dir in degrees, Scale = |log(s_e/s_g)|; mean over "
+        "the split's scenes; lower is better. A scene's value in the registration table is the mean "
+        "over its agents X ≠ A. Best per column in bold, per agent.",
+        ["Method", "Agent", "Source"],
+        cols,
+        sections,
+        ("Source", "Agent"),
     ).mark_best()
 
 
@@ -512,14 +586,54 @@ def ablation_tables(reported: list[dict]) -> list[Table]:
     return out
 
 
-def _condition_tables(results: list[Result], reported: list[dict] | None, track: str = "rgbd-posed") -> list[Table]:
+def agent_counts(results: list[Result]) -> list[int]:
+    """The numbers of agents of the results' scenes, ascending."""
+    return sorted({n for r in results for n in r.agent_counts()})
+
+
+def _tables_of(results: list[Result], reported: list[dict] | None, track: str, agents: tuple[str, ...]) -> list[Table]:
     tables = [
         registration_table(results, reported, RGB_REG_METRICS if track == "rgb" else REG_METRICS),
         *referring_tables(results, reported),
-        cooperation_table(results, reported),
+        cooperation_table(results, reported, agents),
     ]
+    if len(agents) > 2 and results:
+        tables.append(per_agent_registration_table(results))
     if results:
         tables.append(breakdown_table(results))
+    return tables
+
+
+def _condition_tables(results: list[Result], reported: list[dict] | None, track: str = "rgbd-posed") -> list[Table]:
+    """The tables of one track and sensor condition. Results whose scenes all have two agents:
+    one set. Scenes of other numbers of agents (docs/METRICS.md "More than two agents"): a set per
+    number of agents N, keys `…-<N>-agents`, titles `… (N agents)`, from the means over those
+    scenes (`by_agents`), with a per-agent registration table where N > 2; where the counts are
+    mixed, first the set over all scenes (titles `… (all scenes)`). The published numbers are
+    of two robots: they go with the two-agent set (alone, as with no results, when there is none)."""
+    counts = agent_counts(results)
+    if set(counts) <= {2}:
+        tables = _tables_of(results, reported, track, ("A", "B"))
+    else:
+        tables = []
+        if len(counts) > 1:
+            part = _tables_of(results, None, track, ("A", "B"))
+            for t in part:
+                t.key += "-all-scenes"
+                t.title += " (all scenes)"
+            tables += part
+        if reported and 2 not in counts:
+            tables += _tables_of([], reported, track, ("A", "B"))
+        for n in counts:
+            views = [v for r in results if (v := r.agents_view(n)) is not None]
+            letters = {
+                a for v in views for sc in v.data["scenes"].values() for a in _registration(sc).get("per_agent", {})
+            }
+            part = _tables_of(views, reported if n == 2 else None, track, tuple(sorted(letters | {"A"})))
+            for t in part:
+                t.key += f"-{n}-agents"
+                t.title += f" ({n} agent{'s' if n != 1 else ''})"
+            tables += part
     if reported:
         tables += ablation_tables(reported)
     return tables

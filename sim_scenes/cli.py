@@ -44,6 +44,13 @@ def _arguments(p: argparse.ArgumentParser) -> None:
         help="glTF / OBJ / PLY only: the file's up axis (default: its stage config, else y for glTF, z for OBJ / PLY)",
     )
     sc.add_argument("--scene-list", help='a JSON file {"scenes": [{"name", "format", "path"}, ...]} of many scenes')
+    p.add_argument(
+        "--agents",
+        type=int,
+        default=2,
+        help="robots per scene, 2–8, named A, B, C, … (A is the reference frame); more than two split the "
+        "floor into overlapping regions (docs/GENERATION.md, 'More than two robots'; default: 2)",
+    )
     p.add_argument("--frames", type=int, default=200, help="mapping frames per agent (default: 200)")
     p.add_argument(
         "--query-views",
@@ -97,9 +104,20 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from coquad.executor import executor_from_args, task_resources
-    from sim_scenes.generate import TASK_CPUS, GenerateConfig, max_query_views, parse_shard, plan, run
+    from sim_scenes.generate import (
+        MAX_AGENTS,
+        MIN_AGENTS,
+        TASK_CPUS,
+        GenerateConfig,
+        max_query_views,
+        parse_shard,
+        plan,
+        run,
+    )
     from sim_scenes.splits import SPLITS
 
+    if not MIN_AGENTS <= args.agents <= MAX_AGENTS:
+        raise UsageError(f"--agents must be {MIN_AGENTS}–{MAX_AGENTS} (robots A, B, C, …), got {args.agents}")
     w, h = parse_resolution(args.resolution)
     if args.frames < 2 or args.query_views < 1:
         raise UsageError("--frames must be ≥ 2 and --query-views ≥ 1")
@@ -124,6 +142,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         sensor=args.sensor,
         sensor_set=tuple(sorted(parse_overrides(args.sensor_set).items())),
+        agents=args.agents,
     )
     p = plan(
         args.split,
@@ -181,11 +200,12 @@ def _scanned_defs(args: argparse.Namespace):
 
 
 generate = Command(
-    "generate the simulated split (MuJoCo rooms, or scanned Replica / HM3D / glTF scenes; two quadrupeds)",
+    "generate the simulated split (MuJoCo rooms, or scanned Replica / HM3D / glTF scenes; two quadrupeds, or up to 8)",
     _arguments,
     _run,
     description="Procedural rooms (MuJoCo) or scanned scenes (Replica, HM3D-Semantics, glTF; loaded with trimesh, "
-    "rendered with pyrender), two Go2-sized robots walking complementary paths, RGB / depth / instances / poses, "
+    "rendered with pyrender), two Go2-sized robots (or up to eight: --agents) walking complementary paths, "
+    "RGB / depth / instances / poses, "
     "written as dataset format 1 with its manifest.",
     needs=("mujoco",),
 )

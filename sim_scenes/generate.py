@@ -61,6 +61,22 @@ WIDE_VIEW_DEG = 90.0
 #: A scene whose paths miss the rule is re-planned (a new paths stream, everything after it redrawn)
 #: up to this many times; attempt 0 is the plain seed, so scenes that pass at once are unchanged.
 MAX_PATH_ATTEMPTS = 4
+#: With more than two robots every pair of the overlap graph must meet the rule, and a miss is
+#: found before any image is rendered (a pass of instance maps alone): up to this many attempts.
+MAX_PATH_ATTEMPTS_MANY = 12
+#: Robots per scene (`--agents`): named A, B, C, … (A is the reference frame).
+MIN_AGENTS, MAX_AGENTS = 2, 8
+AGENT_LETTERS = "ABCDEFGH"
+
+
+def agent_names(n: int) -> tuple[str, ...]:
+    """The names of `n` agents: A, B, C, …"""
+    return tuple(AGENT_LETTERS[:n])
+
+
+def max_path_attempts(n_agents: int) -> int:
+    """How many path plans a scene of `n_agents` robots may try for the view-angle rule."""
+    return MAX_PATH_ATTEMPTS if n_agents == 2 else MAX_PATH_ATTEMPTS_MANY
 
 
 class GenerateError(CoquadError):
@@ -86,10 +102,15 @@ class GenerateConfig:
     camera_pitch_deg: float = 5.0
     sensor: str = "ideal"  # the camera model (sim_scenes.sensors): ideal | d435i
     sensor_set: tuple = ()  # (name, value) parameter overrides of the model
+    agents: int = 2  # robots per scene, A, B, C, … (MIN_AGENTS–MAX_AGENTS)
 
     def __post_init__(self) -> None:
         from sim_scenes.sensors import make_sensor
 
+        if isinstance(self.agents, bool) or not isinstance(self.agents, int):
+            raise GenerateError(f"agents must be an integer {MIN_AGENTS}–{MAX_AGENTS}, got {self.agents!r}")
+        if not MIN_AGENTS <= self.agents <= MAX_AGENTS:
+            raise GenerateError(f"agents must be {MIN_AGENTS}–{MAX_AGENTS}, got {self.agents}")
         make_sensor(self.sensor, dict(self.sensor_set))  # a SensorError (one line) before any scene
         # refused here, before any scene is started: the frame sampler cannot meet these
         if self.frames < 2:
@@ -101,7 +122,10 @@ class GenerateConfig:
             )
 
     def to_json(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        if self.agents == 2:
+            del out["agents"]  # two robots: the config as it was before --agents existed
+        return out
 
     def sensor_model(self):
         from sim_scenes.sensors import make_sensor
@@ -338,16 +362,19 @@ def generate_scene(root: Path, scene: SceneDef, cfg: GenerateConfig, progress: b
     """Generate one scene into `root` (atomically, replacing the scene if it is there: whether a
     finished scene may be replaced is `plan`'s decision); returns its summary.
 
-    Re-plans the paths (up to MAX_PATH_ATTEMPTS) when the view-angle rule is missed; raises
-    GenerateError if no attempt meets it."""
+    Re-plans the paths (up to `max_path_attempts(cfg.agents)`) when the view-angle rule is missed
+    (with more than two robots: by any pair of the overlap graph); raises GenerateError if no
+    attempt meets it."""
     missed = []
-    for attempt in range(MAX_PATH_ATTEMPTS):
+    for attempt in range(max_path_attempts(cfg.agents)):
         try:
             summary = _generate_attempt(root, scene, cfg, progress, attempt)
         except _ViewRuleMissed as e:
             missed.append(str(e))
             continue
         return summary
+    if cfg.agents > 2 and len(missed) > 4:  # one line: the first and the last misses
+        missed = [*missed[:2], f"… {len(missed) - 3} more", missed[-1]]
     raise GenerateError(f"{scene.key}: the view-angle rule failed on every path plan ({'; '.join(missed)})")
 
 
@@ -363,8 +390,9 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     sensing = _Sensing(sensor, cfg.width, cfg.height, cfg.fovy_deg)
     world = make_world(scene, rngs, sensing.buffer_size)
     layout = world.layout
-    plan = plan_paired_paths(layout, rngs["paths"])
+    plan = plan_paired_paths(layout, rngs["paths"], agents=agent_names(cfg.agents))
     agents = sorted(plan.waypoints)
+    many = len(agents) > 2
     walks = {}
     for a in agents:
         wc = WalkConfig(mode=cfg.motion, fps=30.0, camera_pitch_deg=cfg.camera_pitch_deg)
@@ -381,6 +409,21 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     px_scale = (W * H) / (640 * 480)
     with world.renderer(W, H, cfg.fovy_deg, cfg.shadows) as rend:
         cam = Camera(rend.K, W, H, sensor=sensor.record())
+        if many:
+            # the rule over every pair, from instance maps alone, before anything is rendered or written
+            pre_px: dict[str, dict[int, list]] = {}
+            for a in agents:
+                w = walks[a]
+                n = len(w.times)
+                if n < cfg.frames + cfg.query_views + 2:
+                    raise GenerateError(f"{scene.key}: walk of {a} too short ({n} samples)")
+                pre_px[a] = {}
+                for i in np.round(np.linspace(0, n - 1, cfg.frames)).astype(int):
+                    rend.set_pose(w.T_W_C[i])
+                    ids = rend.instances()
+                    for j, c in zip(*np.unique(ids[ids > 0], return_counts=True)):
+                        pre_px[a].setdefault(int(j), []).append((int(i), int(c)))
+            _view_rule(plan, _seen_sets(pre_px, agents, cfg, px_scale), pre_px, walks, layout, attempt, many)
         with (
             SceneWriter(root, scene.split, scene.name, overwrite=True) as wr,
             ThreadPoolExecutor(max_workers=1) as writer,
@@ -451,12 +494,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     "camera_height_mean_m": float(np.mean(w.T_W_C[:, 2, 3])),
                     "fell": bool(w.fell),
                 }
-            # in a robot's map: seen clearly in several of its frames, not glimpsed through a doorway
-            min_frames = max(1, math.ceil(SEEN_MIN_FRAME_FRACTION * cfg.frames))
-            seen = {
-                a: {i for i, v in seen_px[a].items() if sum(c >= SEEN_MIN_PX * px_scale for _, c in v) >= min_frames}
-                for a in agents
-            }
+            seen = _seen_sets(seen_px, agents, cfg, px_scale)
             # held-out query views, between mapping frames: half as walked, half turned on the spot
             # towards an object only the other robot mapped (what cooperative queries are about)
             query_views: dict[str, list[np.ndarray]] = {}
@@ -489,25 +527,21 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     ids = rend.instances()
                     query_instance_maps[(a, v)] = ids
                     wr.write_query_view_instance(a, v, ids)
-            # shared objects and the view-angle rule
-            shared = sorted(seen[agents[0]] & seen[agents[1]])
-            angles, max_angles = [], []
-            for i in shared:
-                c = np.asarray(layout.by_id(i).obb()[0], float)
-                xy = [walks[a].T_W_C[[f for f, _ in seen_px[a][i]]][:, :2, 3] for a in agents]
-                mean = [np.mean(_view_dirs_xy(x, c), axis=0) for x in xy]
-                cosang = float(np.dot(mean[0], mean[1]) / (np.linalg.norm(mean[0]) * np.linalg.norm(mean[1]) + 1e-12))
-                angles.append(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))))
-                # the widest pair of views of the object, one from each robot
-                max_angles.append(widest_view_angle_deg(xy[0], xy[1], c))
-            n_wide = int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG))
-            # a scanned room with fewer objects than the rule asks for needs all of them
-            need = min(MIN_WIDE_SHARED, len(layout.objects))
-            if n_wide < need:
-                raise _ViewRuleMissed(
-                    f"attempt {attempt}: {n_wide} of {len(shared)} shared objects seen "
-                    f"≥ {WIDE_VIEW_DEG:.0f}° apart, {need} needed"
-                )
+            # shared objects and the view-angle rule, for each pair of the overlap graph (two
+            # robots: the one pair A–B)
+            pairs = _view_rule(plan, seen, seen_px, walks, layout, attempt, many)
+            if many:
+                # over the pairs: each object shared by a pair, at its widest over the pairs
+                widest: dict[int, float] = {}
+                angles = []
+                for _f, sh, an, mx in pairs.values():
+                    angles += an
+                    for i, m in zip(sh, mx):
+                        widest[i] = max(widest.get(i, 0.0), m)
+                shared = sorted(widest)
+                max_angles = [widest[i] for i in shared]
+            else:
+                _f, shared, angles, max_angles = pairs[tuple(agents)]
             instances = []
             for o in layout.objects:
                 c, s, yaw = o.obb()
@@ -523,7 +557,17 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     )
                 )
             qstats = _write_queries(
-                wr, layout, agents, query_views, query_instance_maps, seen, rend, rngs["queries"], W * H, scene.split
+                wr,
+                layout,
+                agents,
+                query_views,
+                query_instance_maps,
+                seen,
+                rend,
+                rngs["queries"],
+                W * H,
+                scene.split,
+                seen_by=many,
             )
             wr.write_truth(SceneTruth(S_W_L, instances, qstats.pop("_truths")))
             summary["queries"] = qstats
@@ -536,15 +580,21 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     "overlap_fraction": plan.overlap_fraction,
                     "seen_objects": {a: len(seen[a]) for a in agents},
                     "shared_objects": len(shared),
-                    "shared_view_angle_deg": {
-                        "mean_directions_median": float(np.median(angles)) if angles else None,
-                        "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
-                        "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90))
-                        if max_angles
-                        else None,
-                        "count_widest_pair_ge_90": n_wide,
-                        "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)},
-                    },
+                    "shared_view_angle_deg": _view_angle_summary(shared, angles, max_angles),
+                    **(
+                        {
+                            "pairs": {
+                                f"{x}-{y}": {
+                                    "overlap_fraction": f,
+                                    "shared_objects": len(sh),
+                                    "shared_view_angle_deg": _view_angle_summary(sh, an, mx),
+                                }
+                                for (x, y), (f, sh, an, mx) in pairs.items()
+                            }
+                        }
+                        if many
+                        else {}
+                    ),
                     "gl_backend": backend,
                     "world": world.kind,
                     "floor_z_m": world.floor_z,
@@ -571,6 +621,7 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
                     "paths": plan.to_json(),
                 },
                 sensor=sensor.record(),
+                overlap_graph=plan.overlap_graph() if many else None,
             )
             wr.close(info)
         summary["render_calls"] = dict(rend.calls)
@@ -578,8 +629,70 @@ def _generate_attempt(root: Path, scene: SceneDef, cfg: GenerateConfig, progress
     return summary
 
 
-def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, rng, image_px, split) -> dict:
-    """Generate, balance and write the scene's queries (sim_scenes.queries); returns the counts."""
+def _seen_sets(seen_px: dict, agents, cfg: GenerateConfig, px_scale: float) -> dict[str, set[int]]:
+    """Each robot's map: the objects it saw clearly in several of its frames (SEEN_MIN_PX pixels,
+    scaled with the image area, in SEEN_MIN_FRAME_FRACTION of them), not glimpsed through a doorway."""
+    min_frames = max(1, math.ceil(SEEN_MIN_FRAME_FRACTION * cfg.frames))
+    return {
+        a: {i for i, v in seen_px[a].items() if sum(c >= SEEN_MIN_PX * px_scale for _, c in v) >= min_frames}
+        for a in agents
+    }
+
+
+def _view_rule(plan, seen, seen_px, walks, layout, attempt: int, many: bool) -> dict:
+    """The view-angle rule for each pair (X, Y) of the overlap graph: {(X, Y): (overlap fraction,
+    shared objects, mean-direction angles, widest angles)}; _ViewRuleMissed at the first pair with
+    fewer than MIN_WIDE_SHARED shared objects seen ≥ WIDE_VIEW_DEG apart."""
+    pairs = {}
+    for x, y, frac in plan.overlap_edges():
+        pairs[(x, y)] = (frac, *_pair_view_angles(x, y, seen, seen_px, walks, layout))
+    # a scanned room with fewer objects than the rule asks for needs all of them
+    need = min(MIN_WIDE_SHARED, len(layout.objects))
+    for (x, y), (_f, shared, _angles, max_angles) in pairs.items():
+        n_wide = int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG))
+        if n_wide < need:
+            raise _ViewRuleMissed(
+                f"attempt {attempt}: "
+                + (f"robots {x} and {y}: " if many else "")
+                + f"{n_wide} of {len(shared)} shared objects seen "
+                f"≥ {WIDE_VIEW_DEG:.0f}° apart, {need} needed"
+            )
+    return pairs
+
+
+def _pair_view_angles(x: str, y: str, seen, seen_px, walks, layout) -> tuple[list[int], list[float], list[float]]:
+    """The objects robots x and y both mapped, with, per object, the angle between their mean view
+    directions and the widest angle between a view of x and one of y (degrees)."""
+    shared = sorted(seen[x] & seen[y])
+    angles, max_angles = [], []
+    for i in shared:
+        c = np.asarray(layout.by_id(i).obb()[0], float)
+        xy = [walks[a].T_W_C[[f for f, _ in seen_px[a][i]]][:, :2, 3] for a in (x, y)]
+        mean = [np.mean(_view_dirs_xy(p, c), axis=0) for p in xy]
+        cosang = float(np.dot(mean[0], mean[1]) / (np.linalg.norm(mean[0]) * np.linalg.norm(mean[1]) + 1e-12))
+        angles.append(math.degrees(math.acos(max(-1.0, min(1.0, cosang)))))
+        # the widest pair of views of the object, one from each robot
+        max_angles.append(widest_view_angle_deg(xy[0], xy[1], c))
+    return shared, angles, max_angles
+
+
+def _view_angle_summary(shared: list[int], angles: list[float], max_angles: list[float]) -> dict:
+    """scene.json `extra.summary.shared_view_angle_deg` of some shared objects."""
+    return {
+        "mean_directions_median": float(np.median(angles)) if angles else None,
+        "widest_pair_median": float(np.median(max_angles)) if max_angles else None,
+        "fraction_widest_pair_ge_90": float(np.mean(np.array(max_angles) >= 90)) if max_angles else None,
+        "count_widest_pair_ge_90": int(np.sum(np.array(max_angles) >= WIDE_VIEW_DEG)),
+        "widest_pair_by_instance": {int(i): float(x) for i, x in zip(shared, max_angles)},
+    }
+
+
+def _write_queries(
+    wr, layout, agents, query_views, instance_maps, seen, rend, rng, image_px, split, seen_by: bool = False
+) -> dict:
+    """Generate, balance and write the scene's queries (sim_scenes.queries); returns the counts.
+    `seen_by`: record in each query's truth which agents mapped its target and its landmark (scenes
+    of more than two agents)."""
     from coquad.dataset import Query, QueryTruth, view_name
     from coquad.relations import Box
     from sim_scenes.queries import QueryView, balance_report, generate_candidates, select, write_texts
@@ -637,6 +750,16 @@ def _write_queries(wr, layout, agents, query_views, instance_maps, seen, rend, r
             c.num_distractors,
             float(vis.sum() / max(1, am.sum())),
             parse,
+            **(
+                {
+                    "target_seen_by": tuple(a for a in agents if c.target in seen[a]),
+                    "landmark_seen_by": None
+                    if c.landmark is None
+                    else tuple(a for a in agents if c.landmark in seen[a]),
+                }
+                if seen_by
+                else {}
+            ),
         )
     queries.sort(key=lambda q: q.query_id)
     wr.write_queries(queries)
@@ -745,7 +868,9 @@ class GeneratePlan:
         return (
             f"generating {len(self.todo)} scene(s) of split {self.split} into {self.root} "
             f"({cfg.width}×{cfg.height}, {cfg.frames} frames + {cfg.query_views} query views per agent, "
-            f"{cfg.motion} motion, sensor {cfg.sensor_model().condition}, GL {self.gl_backend})"
+            f"{cfg.motion} motion, sensor {cfg.sensor_model().condition}, GL {self.gl_backend}"
+            + (f", {cfg.agents} agents" if cfg.agents != 2 else "")
+            + ")"
             + (f"; {n_skip} already done (--resume)" if n_skip else "")
             + (f"; {n_repl} finished scene(s) replaced (--overwrite)" if n_repl else "")
         )
@@ -802,7 +927,8 @@ class GenerateResult:
                 lines.append(
                     f"      queries: {q['num_queries']} ({q['fraction_cooperative']:.0%} cooperative, "
                     f"{q['fraction_view_dependent']:.0%} view-dependent, "
-                    f"{q['fraction_attribute_only']:.0%} attribute-only, {q['paired']} in A/B pairs)"
+                    f"{q['fraction_attribute_only']:.0%} attribute-only, {q['paired']} in "
+                    + ("A/B pairs)" if len(r["agents"]) == 2 else "left/right pairs)")
                 )
             else:
                 lines.append("      queries: none")

@@ -16,13 +16,14 @@ the phrasing families). A pairwise query is accepted only if
 - target and landmark are in the query view: amodal area ≥ `MIN_AMODAL_PX` (at 640×480, scaled
   with the image area);
 - the landmark is unique by its category, or by colour and category;
-- its kind is decided: **local** if target and landmark were seen (≥ `SEEN_MIN_PX` visible
-  pixels in at least one mapping frame) by the querying robot, **cooperative** if one of them was
-  seen only by the other robot; queries about objects no robot mapped are dropped.
+- its kind is decided: **local** if target and landmark are in the querying robot's map (`seen`:
+  sim_scenes.generate decides it from the mapping frames), **cooperative** if one of them is only
+  in other robots' maps (with more than two robots, any of them); queries about objects no robot
+  mapped are dropped.
 
-Expressions for the same target and landmark asked from A and from B where the view-dependent
-relation flips (left ↔ right, front ↔ behind) are paired (`paired_with` in the truth) and kept
-together. A final selection balances the scene towards ≥ 30 % cooperative, ≥ 40 % view-dependent
+Expressions for the same target and landmark asked from two different robots where the
+view-dependent relation flips (left ↔ right, front ↔ behind) are paired (`paired_with` in the
+truth) and kept together. A final selection balances the scene towards ≥ 30 % cooperative, ≥ 40 % view-dependent
 and ≥ 15 % attribute-only queries.
 """
 

@@ -1,5 +1,7 @@
-"""A contact sheet of one scene: each robot's frames, depth and instance maps, plus a top view of
-the room with both paths. For docs and for a first look at generated data."""
+"""A contact sheet of one scene: each robot's frames, depth and instance maps (three rows per
+robot), plus a top view of the room with every robot's path in its own colour (and, for more than
+two robots, each robot's region and the overlap graph). For docs and for a first look at generated
+data."""
 
 from __future__ import annotations
 
@@ -27,6 +29,27 @@ def _colour_depth(d: np.ndarray, far: float = 8.0) -> np.ndarray:
     return rgb
 
 
+#: one colour per robot, A first (two robots: red and blue, as the sheets always had)
+AGENT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan")
+
+
+def _draw_regions(ax, paths: dict, agents: list[str], colours: dict) -> None:
+    """Each robot's region (scene.json `extra.paths.regions`, N > 2) as a tint and an outline."""
+    from matplotlib.colors import ListedColormap
+
+    from coquad.io import rle_decode
+
+    res, (x0, y0) = paths["grid_res_m"], paths["grid_origin_xy"]
+    for a in agents:
+        if a not in paths["regions"]:
+            continue
+        m = rle_decode(paths["regions"][a], f"extra.paths.regions.{a}")
+        ext = (x0, x0 + m.shape[1] * res, y0, y0 + m.shape[0] * res)
+        tint = np.ma.masked_where(~m, np.ones(m.shape))
+        ax.imshow(tint, origin="lower", extent=ext, cmap=ListedColormap([colours[a]]), alpha=0.13, zorder=0)
+        ax.contour(m.astype(float), levels=[0.5], origin="lower", extent=ext, colors=[colours[a]], linewidths=0.7)
+
+
 def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: int = 4) -> Path:
     import matplotlib
 
@@ -36,8 +59,10 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
     ds = Dataset(data)
     sc, ann = ds.scene(scene_key), ds.annotations(scene_key)
     agents = sc.agents
-    fig = plt.figure(figsize=(3.2 * per_agent + 4.5, 2.5 * 3 * len(agents)))
-    gs = fig.add_gridspec(3 * len(agents), per_agent + 2)
+    colours = dict(zip(agents, AGENT_COLOURS))
+    wide = min(len(agents) - 2, 2)  # a taller sheet gets a wider map (two robots: as it always was)
+    fig = plt.figure(figsize=(3.2 * (per_agent + wide) + 4.5, 2.5 * 3 * len(agents)))
+    gs = fig.add_gridspec(3 * len(agents), per_agent + 2 + wide)
     for ai, a in enumerate(agents):
         n = sc.info.agents[a].num_frames
         for k, i in enumerate(np.linspace(0, n - 1, per_agent).astype(int)):
@@ -76,17 +101,25 @@ def contact_sheet(data: str | Path, scene_key: str, out: str | Path, per_agent: 
         )
         if anchor not in ("support",):
             ax.text(c[0], c[1], o["category"], fontsize=6, ha="center", va="center")
-    for a, col in zip(agents, ("tab:red", "tab:blue", "tab:green")):
+    paths = extra.get("paths", {})
+    if "regions" in paths:
+        _draw_regions(ax, paths, agents, colours)
+    for a in agents:
         P = ann.world_poses(a).positions
-        ax.plot(P[:, 0], P[:, 1], "-", color=col, lw=1.5, label=f"robot {a}")
-        ax.plot(P[0, 0], P[0, 1], "o", color=col)
+        ax.plot(P[:, 0], P[:, 1], "-", color=colours[a], lw=1.5, label=f"robot {a}")
+        ax.plot(P[0, 0], P[0, 1], "o", color=colours[a])
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(
+    title = (
         f"{scene_key}: {extra['summary']['room_type']} room, "
-        f"{extra['summary']['num_objects']} objects, overlap {extra['summary']['overlap_fraction']:.0%}",
-        fontsize=9,
+        f"{extra['summary']['num_objects']} objects, overlap {extra['summary']['overlap_fraction']:.0%}"
     )
+    graph = sc.info.overlap_graph
+    if graph:
+        title += f"\n{len(agents)} robots, overlap graph: " + ", ".join(
+            f"{x}–{y} {f:.0%}" for x, y, f in graph["edges"]
+        )
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

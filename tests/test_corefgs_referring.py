@@ -124,3 +124,50 @@ def test_fusion_merges_the_shared_object_and_the_ablation_keeps_both(encoder):
     assert len(fused.fused.gmap) == len(mA.gmap) + len(mB.gmap)
     alone = referring.fuse_maps(mA, mB, S, associate=False)
     assert alone.stats["matched"] == 0 and len(alone.fused.instances) == 6
+
+
+def test_three_maps_fuse_into_one_instance_per_object_and_a_map_without_transform_is_left_out(encoder):
+    from methods.corefgs import referring
+
+    rng = np.random.default_rng(5)
+    S_B = Sim3(1.0, axis_angle_rotation([0, 0, 1.0], np.radians(30)), np.array([1.0, 0.5, 0.0]))
+    S_C = Sim3(1.0, axis_angle_rotation([0, 0, 1.0], np.radians(-70)), np.array([-2.0, 0.3, 0.0]))
+    # A saw the chairs, B the chairs and the plant, C the plant and the table: 4 objects in all
+    mA = _map(OBJECTS[:2], encoder, rng)
+    mA.gmap.frame = "local"
+    mB = _map(OBJECTS[:3], encoder, rng).transformed(S_B.inverse(), "local_B")
+    mC = _map(OBJECTS[2:], encoder, rng).transformed(S_C.inverse(), "local_C")
+    sem = {"A": mA, "B": mB, "C": mC}
+    fus = referring.fuse_all(sem, {"B": S_B, "C": S_C})
+    assert len(fus.fused.instances) == 4 and fus.stats["fused_agents"] == ["A", "B", "C"]
+    assert len(fus.fused.gmap) == len(mA.gmap) + len(mB.gmap) + len(mC.gmap)
+    # the fused centroids are the objects' centres in A's frame, wherever each map lives
+    got = np.sort(np.array([m.centroid[0] for m in fus.fused.instances]))
+    assert np.allclose(got, np.sort([o[1][0] for o in OBJECTS]), atol=0.1)
+    # with two agents the N-map fusion is the two-map fusion
+    two = referring.fuse_all({"A": mA, "B": mB}, {"B": S_B})
+    assert len(two.fused.instances) == len(referring.fuse_maps(mA, mB, S_B).fused.instances) == 3
+    left = referring.fuse_all(sem, {"B": S_B})  # C has no transform: not in the fused map
+    assert left.stats["left_out"] == ["C"] and len(left.fused.gmap) == len(mA.gmap) + len(mB.gmap)
+
+
+def test_a_query_pose_moves_between_any_two_agents_frames_through_A():
+    from methods.corefgs.referring import query_pose_in
+
+    rng = np.random.default_rng(0)
+
+    def rand_sim3():
+        return Sim3(1.0, axis_angle_rotation(rng.normal(size=3), rng.uniform(0, 3.0)), rng.normal(size=3))
+
+    S = {"B": rand_sim3(), "C": rand_sim3()}
+    T_Q_C = np.eye(4)
+    T_Q_C[:3, :3] = axis_angle_rotation([1.0, 2.0, 0.5], 0.7)
+    T_Q_C[:3, 3] = [0.3, -1.0, 2.0]
+    # C's view in B's frame: x_B = S_B⁻¹ S_C x_C, so T_B_cam = M_B⁻¹ M_C T_C_cam in matrices
+    want = np.linalg.inv(S["B"].matrix()) @ S["C"].matrix() @ T_Q_C
+    assert np.allclose(query_pose_in("B", "C", T_Q_C, S), want)
+    assert np.allclose(query_pose_in("A", "C", T_Q_C, S), S["C"].matrix() @ T_Q_C)
+    assert np.allclose(query_pose_in("C", "A", T_Q_C, S), np.linalg.inv(S["C"].matrix()) @ T_Q_C)
+    # two agents: the dict form and the single transform agree exactly
+    assert np.array_equal(query_pose_in("A", "B", T_Q_C, {"B": S["B"]}), query_pose_in("A", "B", T_Q_C, S["B"]))
+    assert np.array_equal(query_pose_in("B", "A", T_Q_C, {"B": S["B"]}), query_pose_in("B", "A", T_Q_C, S["B"]))

@@ -205,6 +205,9 @@ class SceneInfo:
     query_stats: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
     sensor: SensorRecord = field(default_factory=SensorRecord)
+    #: truth, not for methods: which agents' regions overlap (docs/FORMAT.md §6, `overlap_graph`);
+    #: written for scenes of more than two agents, None otherwise
+    overlap_graph: dict | None = None
 
     @property
     def key(self) -> str:
@@ -223,6 +226,7 @@ class SceneInfo:
             "tracks": list(self.tracks),
             "query_stats": self.query_stats,
             "sensor": self.sensor.to_json(),
+            **({"overlap_graph": self.overlap_graph} if self.overlap_graph is not None else {}),
             **({"extra": self.extra} if self.extra else {}),
         }
 
@@ -266,7 +270,33 @@ class SceneInfo:
             query_stats=_dict(obj, "query_stats", where),
             extra=_dict(obj, "extra", where),
             sensor=SensorRecord.from_json(obj.get("sensor"), f"{where}: sensor"),
+            overlap_graph=_overlap_graph(obj.get("overlap_graph"), agents, f"{where}: overlap_graph"),
         )
+
+
+def _overlap_graph(obj: Any, agents: dict, where: str) -> dict | None:
+    """scene.json `overlap_graph` (absent: None), checked: `edges` [[X, Y, fraction]] between two
+    different agents of the scene, `region_fraction` {agent: fraction}, fractions in 0–1."""
+    if obj is None:
+        return None
+    if not isinstance(obj, dict):
+        raise DatasetError(f"{where}: must be an object")
+
+    def frac(v: Any, what: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 1.0:
+            raise DatasetError(f"{where}: {what} must be a number in 0–1")
+        return float(v)
+
+    edges = _need(obj, "edges", where, list)
+    for k, e in enumerate(edges):
+        if not (isinstance(e, list) and len(e) == 3 and e[0] in agents and e[1] in agents and e[0] != e[1]):
+            raise DatasetError(f"{where}: edges[{k}] must be [agent, another agent, fraction]")
+        frac(e[2], f"edges[{k}] fraction")
+    for a, v in _need(obj, "region_fraction", where, dict).items():
+        if a not in agents:
+            raise DatasetError(f"{where}: region_fraction names agent {a!r} that the scene lacks")
+        frac(v, f"region_fraction.{a}")
+    return dict(obj)
 
 
 @dataclass(frozen=True)
@@ -330,6 +360,10 @@ class QueryTruth:
     num_distractors: int = 0
     visible_fraction: float = 1.0
     parse: dict = field(default_factory=dict)  # {"target": ..., "relation": ..., "landmark": ...}
+    #: the agents whose maps hold the target / the landmark (generated scenes of more than two
+    #: agents; None: not recorded, and the landmark's None when there is no landmark)
+    target_seen_by: tuple[str, ...] | None = None
+    landmark_seen_by: tuple[str, ...] | None = None
 
     @property
     def view_dependent(self) -> bool:
@@ -343,6 +377,14 @@ class QueryTruth:
             "relation_type": self.relation_type,
             "view_dependent": self.view_dependent,
             "kind": self.kind,
+            **(
+                {
+                    "target_seen_by": list(self.target_seen_by),
+                    "landmark_seen_by": None if self.landmark_seen_by is None else list(self.landmark_seen_by),
+                }
+                if self.target_seen_by is not None
+                else {}
+            ),
             "num_distractors": self.num_distractors,
             "visible_fraction": self.visible_fraction,
             "parse": self.parse,
@@ -367,7 +409,19 @@ class QueryTruth:
             num_distractors=int(_float(o, "num_distractors", where, 0)),
             visible_fraction=_float(o, "visible_fraction", where, 1.0),
             parse=_dict(o, "parse", where),
+            target_seen_by=_agent_list(o, "target_seen_by", where),
+            landmark_seen_by=_agent_list(o, "landmark_seen_by", where),
         )
+
+
+def _agent_list(o: Any, key: str, where: str) -> tuple[str, ...] | None:
+    """An optional list of agent names (absent or null: None)."""
+    v = o.get(key) if isinstance(o, dict) else None
+    if v is None:
+        return None
+    if not isinstance(v, list) or not all(isinstance(a, str) and AGENT_RE.match(a) for a in v):
+        raise DatasetError(f"{where}: field '{key}' must be a list of agent names")
+    return tuple(v)
 
 
 @dataclass

@@ -436,3 +436,19 @@ def main(scene, agent: str, conf: dict | str = DEFAULT_CONF, progress: bool = Fa
         **rstats,
     }
     return LocalMap(agent, gmap, keyframes, stats)
+
+
+def agent_maps(scene, agents, conf, progress: bool, save_dir, times: dict, out: dict) -> dict:
+    """`main` for each agent: {agent: its LocalMap}; each map's time and stats go into `times`
+    and `out` under `map_<agent>`, and its Gaussians into `save_dir/<agent>.npz|.ply` if given."""
+    maps = {}
+    for ag in agents:
+        t = time.time()
+        maps[ag] = main(scene, ag, conf, progress)
+        times[f"map_{ag}"] = time.time() - t
+        out[f"map_{ag}"] = maps[ag].stats
+        if save_dir is not None:
+            save_dir.mkdir(parents=True, exist_ok=True)
+            maps[ag].gmap.save_npz(save_dir / f"{ag}.npz")
+            maps[ag].gmap.save_ply(save_dir / f"{ag}.ply")
+    return maps

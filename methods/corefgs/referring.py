@@ -610,19 +610,52 @@ def _negated_choice(edge_targets, edge_landmarks, scores, landmark, exclude=()) 
 # --------------------------------------------------------------------------- a scene
 
 
-def query_pose_in(frame_agent: str, query_agent: str, T_Q_C: np.ndarray, S_B_to_A: Sim3) -> np.ndarray:
+def query_pose_in(frame_agent: str, query_agent: str, T_Q_C: np.ndarray, S_to_A: Sim3 | dict) -> np.ndarray:
     """A query view's camera-to-frame pose moved from its agent's frame into `frame_agent`'s
-    (rigid part; CoRef-GS on rgbd-posed input keeps s = 1)."""
+    (rigid part; CoRef-GS on rgbd-posed input keeps s = 1). `S_to_A`: agent X → S_X_to_A, or
+    (two agents) S_B_to_A alone."""
     if frame_agent == query_agent:
         return T_Q_C
-    S = S_B_to_A if query_agent == "B" else S_B_to_A.inverse()
+    if not isinstance(S_to_A, dict):
+        S = S_to_A if query_agent == "B" else S_to_A.inverse()
+    elif frame_agent == "A":
+        S = S_to_A[query_agent]
+    elif query_agent == "A":
+        S = S_to_A[frame_agent].inverse()
+    else:  # X's view into Y's frame: through A
+        S = S_to_A[frame_agent].inverse() @ S_to_A[query_agent]
     return S.apply_to_pose(SE3.from_matrix(T_Q_C)).matrix()
+
+
+def fuse_all(sem: dict, S_to_A: dict, associate: bool = True, agents: Sequence[str] | None = None) -> Fusion:
+    """The fused map of every agent placed in A's frame: A's map, then each other agent's fused
+    in turn by the two-map association (`fuse_maps`; docs/METHOD.md §6). Agents without a
+    transform are left out of it (`stats.left_out`). `agents`: only these (e.g. a pair, for
+    the bench's best pair of maps); the first is moved into A's frame when it is not A."""
+    names = sorted(sem) if agents is None else list(agents)
+    first = names[0]
+    base = sem[first] if first == "A" else sem[first].transformed(S_to_A[first], sem["A"].gmap.frame)
+    fus = Fusion(base, [], {})
+    per_agent, placed = {}, [first]
+    for x in names[1:]:
+        if x not in S_to_A:
+            continue
+        fus_x = fuse_maps(fus.fused, sem[x], S_to_A[x], associate=associate)
+        per_agent[x] = fus_x.stats
+        fus = Fusion(fus_x.fused, fus.matches + [(x, i, j, c) for i, j, c in fus_x.matches], {})
+        placed.append(x)
+    left_out = sorted(set(names) - set(placed))
+    return Fusion(
+        fus.fused,
+        fus.matches,
+        {"fused_agents": placed, "left_out": left_out, "steps": per_agent, "global": len(fus.fused.instances)},
+    )
 
 
 def answer_scene(
     scene,
     maps: dict,
-    S_B_to_A: Sim3,
+    S_to_A: Sim3 | dict,
     models: Models,
     conf: dict | str = DEFAULT_CONF,
     settings: Sequence[str] = SETTINGS,
@@ -630,21 +663,34 @@ def answer_scene(
     progress: bool = False,
 ) -> dict:
     """Masks for every query of a scene in each setting: {setting: {query_id: mask}} plus stats.
-    `maps[agent]` are the agents' GaussianMaps in their local frames (with leaf ids)."""
+    `maps[agent]` are the agents' GaussianMaps in their local frames (with leaf ids); `S_to_A`:
+    agent X → S_X_to_A (the fused setting fuses every agent with one; a query from or into an
+    agent without one is not answered there), or, two agents, S_B_to_A alone. A setting
+    `fused:XY` (not a submission setting; the bench's pairs) fuses the maps of X and Y alone."""
     from tqdm import tqdm
 
     conf = resolve_conf(confs, conf, DEFAULT_CONF, "referring conf")
     t0 = time.time()
-    sem = {ag: semantic_map(maps[ag], scene, ag, models.embed_fn, conf) for ag in ("A", "B")}
+    agents = tuple(scene.agents) if isinstance(S_to_A, dict) else ("A", "B")
+    placed = {"A", *S_to_A} if isinstance(S_to_A, dict) else set(agents)
+    sem = {ag: semantic_map(maps[ag], scene, ag, models.embed_fn, conf) for ag in agents}
     t_sem = time.time() - t0
-    fus = fuse_maps(sem["A"], sem["B"], S_B_to_A, associate=fusion)
-    home = {"A": sem["A"], "B": sem["B"], "fused": fus.fused}
-    home_agent = {"A": "A", "B": "B", "fused": "A"}
+    extra = {}  # "fused:XY": the maps of X and Y alone, fused in A's frame (the bench's pairs)
+    for s_ in settings:
+        if s_.startswith("fused:"):
+            extra[s_] = fuse_all(sem, S_to_A, associate=fusion, agents=list(s_[6:])).fused
+    if len(agents) > 2:
+        fus = fuse_all(sem, S_to_A, associate=fusion)
+    else:  # two agents: the paper's fusion of two maps
+        S = S_to_A["B"] if isinstance(S_to_A, dict) else S_to_A
+        fus = fuse_maps(sem["A"], sem["B"], S, associate=fusion)
+    home = {**sem, "fused": fus.fused, **extra}
+    home_agent = {**{ag: ag for ag in agents}, "fused": "A", **dict.fromkeys(extra, "A")}
     queries = scene.queries()
     out: dict = {s: {} for s in settings}
     how: dict = {s: {} for s in settings}
     caches: dict = {}
-    poses = {ag: scene.query_view_poses(ag) for ag in ("A", "B")}
+    poses = {ag: scene.query_view_poses(ag) for ag in agents}
     views = {}
     it = tqdm(queries, desc=f"{scene.key}: queries", unit="query", disable=not progress, leave=False)
     unposed = 0
@@ -661,7 +707,9 @@ def answer_scene(
         T_Q_C = poses[q.agent].pose(int(q.view[1:])).matrix()
         for s in settings:
             smap = home[s]
-            T_F_C = query_pose_in(home_agent[s], q.agent, T_Q_C, S_B_to_A)
+            if s != q.agent and not {q.agent, home_agent[s]} <= placed:
+                continue  # an agent without a transform: its view has no pose in the other's map
+            T_F_C = query_pose_in(home_agent[s], q.agent, T_Q_C, S_to_A)
             cache = caches.setdefault((s, q.agent, q.view), {})
             a = answer_query(smap, q.text, rgb, K, T_F_C, models, conf, cache)
             out[s][q.query_id] = a.mask

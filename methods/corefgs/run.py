@@ -2,7 +2,9 @@
 
 Per scene: a local map per agent (`mapping`) → coarse S_B_to_A (`coarse`) → rendering refinement
 (`refine`, stage "full") → `T_B_to_A` in the submission → referring (`referring`: leaf semantics,
-fusion, relation grounding) → a mask per query for the settings A, B and fused. The maps are saved
+fusion, relation grounding) → a mask per query for the settings A, B and fused. Three or more
+agents: every pair coarse, synchronised, refined in turn (`multi`), `T_<X>_to_A` for each agent
+reached and the settings fused (all maps) and each agent. The maps are saved
 beside it for reuse (`maps/<split>/<scene>/<agent>.npz` and `.ply`, in each agent's local frame)
 with a stats file. Reads only the scenes' public data (never `annotations/`).
 """
@@ -63,13 +65,29 @@ class RunConfig:
         return "rgb" if self.track == "rgb" else "default"
 
 
+def build_maps(scene, agents, cfg: RunConfig, progress: bool, maps_dir: Path | None, times: dict, out: dict) -> dict:
+    """Each agent's local map when a later stage needs it (`mapping.agent_maps`), saved to
+    `maps_dir` with `cfg.save_maps`; {} otherwise."""
+    from methods.corefgs import mapping
+
+    if not (cfg.stage == "full" or cfg.save_maps or cfg.referring is not None):
+        return {}
+    return mapping.agent_maps(scene, agents, cfg.mapping, progress, maps_dir if cfg.save_maps else None, times, out)
+
+
 def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path | None = None) -> dict:
     """Maps, coarse and (stage full) refined S_B_to_A for one scene; returns stats and transforms."""
-    from methods.corefgs import coarse, mapping, refine
+    from methods.corefgs import coarse, refine
 
     agents = scene.agents
-    if len(agents) != 2 or agents[0] != "A":
-        raise RunError(f"{scene.key}: CoRef-GS registers two agents A and B, this scene has {agents}")
+    if len(agents) < 2 or agents[0] != "A":
+        raise RunError(f"{scene.key}: CoRef-GS registers agents onto A, this scene has {agents}")
+    if len(agents) > 2:  # the overlap graph, synchronised (docs/METHOD.md §6)
+        if getattr(scene, "track", None) == "rgb":
+            raise RunError(f"{scene.key}: the rgb track is for two agents so far, this scene has {agents}")
+        from methods.corefgs import multi
+
+        return multi.register_agents(scene, cfg, progress, maps_dir)
     a, b = agents
     times, out = {}, {"scene": scene.key}
     t0 = time.time()
@@ -78,18 +96,7 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
     out["S_coarse"] = co.S_B_to_A
     out["coarse"] = co.stats
     S = co.S_B_to_A
-    need_maps = cfg.stage == "full" or cfg.save_maps or cfg.referring is not None
-    maps = {}
-    if need_maps:
-        for ag in agents:
-            t = time.time()
-            maps[ag] = mapping.main(scene, ag, cfg.mapping, progress)
-            times[f"map_{ag}"] = time.time() - t
-            out[f"map_{ag}"] = maps[ag].stats
-            if maps_dir is not None and cfg.save_maps:
-                maps_dir.mkdir(parents=True, exist_ok=True)
-                maps[ag].gmap.save_npz(maps_dir / f"{ag}.npz")
-                maps[ag].gmap.save_ply(maps_dir / f"{ag}.ply")
+    maps = build_maps(scene, agents, cfg, progress, maps_dir, times, out)
     if cfg.stage == "full" and cfg.point_align is not None and getattr(scene, "track", None) == "rgb":
         from methods.corefgs import point_align
 
@@ -111,17 +118,22 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
         times["refine"] = time.time() - t
         out["refine"] = rr.stats
     out["S_B_to_A"] = S
+    out["S_to_A"] = {b: S}
     out["maps"] = {ag: maps[ag].gmap for ag in maps}
     out["seconds"] = {**times, "total": time.time() - t0}
     return out
 
 
-def refer_scene(scene, maps: dict, S_B_to_A, cfg: RunConfig, models, progress: bool = False) -> tuple[dict, dict]:
-    """The referring body of a scene's submission ({setting: {query_id: RLE}}) and its stats."""
+def refer_scene(scene, maps: dict, S_to_A, cfg: RunConfig, models, progress: bool = False) -> tuple[dict, dict]:
+    """The referring body of a scene's submission ({setting: {query_id: RLE}}) and its stats;
+    `S_to_A`: agent X → S_X_to_A (or, two agents, S_B_to_A)."""
     from coquad.io import rle_encode
     from methods.corefgs import referring
 
-    r = referring.answer_scene(scene, maps, S_B_to_A, models, cfg.referring, fusion=cfg.fusion, progress=progress)
+    settings = (*scene.agents, "fused")
+    r = referring.answer_scene(
+        scene, maps, S_to_A, models, cfg.referring, settings, fusion=cfg.fusion, progress=progress
+    )
     body = {s: {q: rle_encode(m) for q, m in masks.items()} for s, masks in r["masks"].items()}
     return body, r["stats"]
 
@@ -173,6 +185,15 @@ def load_models(visual_weights: str | None = None, gnn_weights: str | None = Non
     return _load_models_once(visual_weights, gnn_weights, stamps)
 
 
+def _jsonable(v):
+    """Stats values as JSON: Sim3s (alone or in a dict by agent) by their to_json."""
+    if hasattr(v, "to_json"):
+        return v.to_json()
+    if isinstance(v, dict) and v and all(hasattr(x, "to_json") for x in v.values()):
+        return {k: x.to_json() for k, x in v.items()}
+    return v
+
+
 def _sfm_stats(sc) -> dict:
     return {a: {**sc.sfm[a].stats, "scale_to_nominal": sc.scale[a]} for a in sc.agents}
 
@@ -210,9 +231,10 @@ def corefgs_scene_task(dataset: str, key: str, cfg: RunConfig, out: str, progres
             body["registration"]["trajectories"] = trajs
             stats["sfm"] = _sfm_stats(sc)
         return {"body": body, "stats": stats, "failed": str(e)}
-    body = {"registration": {"T_B_to_A": r["S_B_to_A"]}}
+    S_to_A = r.pop("S_to_A")
+    body = {"registration": {f"T_{x}_to_A": S for x, S in S_to_A.items()}}
     maps = r.pop("maps")
-    stats = {k: (v.to_json() if hasattr(v, "to_json") else v) for k, v in r.items()}
+    stats = {k: _jsonable(v) for k, v in r.items()}
     if cfg.track == "rgb":
         body["registration"]["trajectories"] = trajs
         stats["sfm"] = _sfm_stats(sc)
@@ -222,7 +244,7 @@ def corefgs_scene_task(dataset: str, key: str, cfg: RunConfig, out: str, progres
     if cfg.referring is not None:
         models = load_models(cfg.visual_weights, cfg.gnn_weights)
         t = time.time()
-        body["referring"], stats["referring"] = refer_scene(sc, maps, r["S_B_to_A"], cfg, models, progress)
+        body["referring"], stats["referring"] = refer_scene(sc, maps, S_to_A, cfg, models, progress)
         stats["seconds"]["referring"] = time.time() - t
         stats["seconds"]["total"] += time.time() - t
     return {"body": body, "stats": stats, "failed": None}
@@ -249,6 +271,7 @@ class RunResult:
         cfg = self.config
         what = (
             "referring A/B/fused" + ("" if cfg.fusion else " without instance fusion")
+            # (three or more agents: every agent's map and the fused map of all)
             if cfg.referring is not None
             else "no referring"
         )
@@ -271,10 +294,19 @@ def _say_scene(o, cfg: RunConfig, progress: bool) -> None:
             )
     if o.value["failed"] is not None:
         tqdm.write(f"  {o.key}: no transform submitted: {o.value['failed']}", file=sys.stderr)
-    elif progress:
+    elif progress and "T_B_to_A" in o.value["body"]["registration"] and "coarse" in st:
         S = o.value["body"]["registration"]["T_B_to_A"]
         tqdm.write(
             f"  {o.key}: {st['coarse']['kept_pairs']} pairs, scale {S.scale:.4f}, {st['seconds']['total']:.0f} s"
+        )
+    elif progress:  # three or more agents: the synchronised graph
+        sync = st["synchronization"]
+        placed = sorted(x.split("_")[1] for x in o.value["body"]["registration"] if x.startswith("T_"))
+        tqdm.write(
+            f"  {o.key}: {len(sync['kept'])} pairs of agents kept, {len(sync['rejected'])} rejected, "
+            f"{', '.join(placed)} placed in A"
+            + (f", {', '.join(sync['unreached'])} not reached" if sync["unreached"] else "")
+            + f", {st['seconds']['total']:.0f} s"
         )
 
 
