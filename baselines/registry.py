@@ -8,9 +8,10 @@ and one `Baseline(...)` entry: the CLI (`coquad run baseline NAME`), `--conf` an
 up. The referring baselines (semantic-only, nearest-landmark, random-candidate) run on CoRef-GS's
 maps, leaf semantics and candidates (methods/corefgs/referring.py) and differ from it only in
 the rule that picks the answer, so a table row isolates what relation reasoning adds
-(docs/BASELINES.md). They take T_B_to_A from `--init SUB` (a CoRef-GS output) and its saved maps
-when SUB has them, and refuse scenes of more than two agents. The registration baselines register
-every pair of agents of such a scene and synchronise the pairs (`_register_agents`).
+(docs/BASELINES.md). They take T_B_to_A (with more than two agents: each `T_<X>_to_A` it has)
+from `--init SUB` (a CoRef-GS output) and its saved maps when SUB has them. The registration
+baselines register every pair of agents of such a scene and synchronise the pairs
+(`_register_agents`).
 """
 
 from __future__ import annotations
@@ -267,26 +268,26 @@ def run_fpfh_ransac(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOut
 
 def _referring_runner(policy: str) -> Runner:
     def run(scene: Scene, conf: dict, init: dict[str, Sim3]) -> SceneOutput:
-        if sorted(scene.agents) != ["A", "B"]:
-            raise BaselineError(
-                f"{scene.key}: the referring baselines fuse two agents' maps (A and B); this scene has "
-                f"{len(scene.agents)} agents ({', '.join(scene.agents)})"
-            )
         from pathlib import Path
 
         from coquad.io import rle_encode
         from methods.corefgs import lifting, mapping, referring
         from methods.corefgs.gaussians import GaussianMap
 
-        if "B" not in init:
+        agents = list(scene.agents)
+        others = [ag for ag in agents if ag != "A"]
+        placed = [ag for ag in others if ag in init]
+        two = agents == ["A", "B"]
+        if not placed or (two and "B" not in init):
+            need = "T_B_to_A" if two else f"T_<X>_to_A of some agent of {', '.join(others)}"
             raise BaselineError(
-                f"{scene.key}: the referring baselines need T_B_to_A: pass --init SUB, a CoRef-GS "
+                f"{scene.key}: the referring baselines need {need}: pass --init SUB, a CoRef-GS "
                 "output (coquad run corefgs) that registered this scene"
             )
         t0 = time.perf_counter()
         maps = {}
         saved = Path(conf["maps_from"]) / "maps" / scene.key if conf["maps_from"] else None
-        for ag in ("A", "B"):
+        for ag in agents:
             if saved is not None and (saved / f"{ag}.npz").is_file():
                 gm = GaussianMap.load_npz(saved / f"{ag}.npz")
                 gm.leaf_ids = lifting.main(gm, scene, ag)  # the current leaf lifting, whatever the run used
@@ -295,15 +296,29 @@ def _referring_runner(policy: str) -> Runner:
             maps[ag] = gm
         models = referring.load_models()
         rconf = {**resolve_conf(referring.confs, conf["referring"], what="referring conf"), "policy": policy}
-        r = referring.answer_scene(scene, maps, init["B"], models, rconf)
-        out = SceneOutput({"B": init["B"]})
+        if two:  # the paper's two maps, exactly as before N agents
+            r = referring.answer_scene(scene, maps, init["B"], models, rconf)
+        else:  # every agent placed by --init, its map in the fused one (docs/METHOD.md §6)
+            S_to_A = {ag: init[ag] for ag in placed}
+            r = referring.answer_scene(scene, maps, S_to_A, models, rconf, settings=(*agents, "fused"))
+        out = SceneOutput({ag: init[ag] for ag in placed})
         out.referring = {s: {q: rle_encode(m) for q, m in ms.items()} for s, ms in r["masks"].items()}
-        out.info["B"] = {
-            "seconds": time.perf_counter() - t0,
-            "maps": "saved" if saved is not None else "built",
-            "instances_A": r["stats"]["instances"]["A"],
-            "instances_B": r["stats"]["instances"]["B"],
-        }
+        n_inst = r["stats"]["instances"]
+        if two:
+            out.info["B"] = {
+                "seconds": time.perf_counter() - t0,
+                "maps": "saved" if saved is not None else "built",
+                "instances_A": n_inst["A"],
+                "instances_B": n_inst["B"],
+            }
+        else:  # one entry of diagnostics (the scene's line prints each entry's fields)
+            out.info["referring"] = {
+                "seconds": time.perf_counter() - t0,
+                "maps": "saved" if saved is not None else "built",
+                "placed": ["A", *placed],
+                "fused": r["stats"]["fusion"].get("fused_agents", []),
+                **{f"instances_{ag}": n for ag, n in n_inst.items()},
+            }
         return out
 
     return run

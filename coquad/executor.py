@@ -350,8 +350,29 @@ class RayExecutor(Executor):
 
     def close(self) -> None:
         if self._ray is not None and self._connected_here:
+            _stop_monitor(self._ray)
             self._ray.shutdown()
         self._ray, self._connected_here = None, False
+
+
+def _stop_monitor(ray) -> None:
+    """Kill the autoscaler monitor of a local instance this process started, before
+    `ray.shutdown()`: the monitor does not exit on SIGTERM, so shutdown waits out its 1-s grace
+    (measured: 1.0 of 1.4 s; docs/SCALING.md). A local instance has nothing to autoscale. Ray's
+    node object is private API: anything unexpected leaves shutdown to do it all."""
+    try:
+        from ray._private import ray_constants
+        from ray._private import worker as ray_worker
+
+        node = ray_worker._global_node
+        if node is None or not node.is_head():
+            return  # connected to a cluster someone else started: its processes are not ours
+        for info in node.all_processes.get(ray_constants.PROCESS_TYPE_MONITOR, []):
+            if info.process.poll() is None:
+                info.process.kill()
+                info.process.wait(timeout=1.0)
+    except Exception:  # noqa: BLE001 -- an optimisation only; ray.shutdown() still stops it
+        return
 
 
 #: seconds a Ray head's port gets to answer before the cluster counts as unreachable

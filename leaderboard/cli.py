@@ -1,4 +1,5 @@
-"""`coquad leaderboard [RESULTS...] [--reported] --format md|latex|csv|html [--out FILE] [--plots DIR]`."""
+"""`coquad leaderboard [RESULTS...] [--reported] --format md|latex|csv|html [--out FILE] [--plots DIR]
+[--map-compatibility FILE]`."""
 
 from __future__ import annotations
 
@@ -16,14 +17,20 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", required=True, choices=["md", "latex", "csv", "html"])
     p.add_argument("--out", help="output file (default: standard output)")
     p.add_argument("--plots", help="also write matplotlib plots (per-scene bars, cooperative gain) into this folder")
+    p.add_argument(
+        "--map-compatibility",
+        metavar="FILE",
+        help="add the map-compatibility table (paper Table 3a) from this map_compatibility.json of "
+        "bench/map_compatibility.py (md, latex, html); with --reported, beside the paper's",
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
     # refused before anything is printed or read, even when the table goes to standard output
-    check_outputs(args.results, args.reported, args.out, args.plots)
+    check_outputs(args.results, args.reported, args.out, args.plots, args.map_compatibility)
     if args.out is None:
-        sys.stdout.write(render(args.results, args.reported, args.format))
-    for p in write(args.results, args.reported, args.format, args.out, args.plots):
+        sys.stdout.write(render(args.results, args.reported, args.format, args.map_compatibility))
+    for p in write(args.results, args.reported, args.format, args.out, args.plots, args.map_compatibility):
         print(f"wrote {p}", file=sys.stderr)
     return 0
 

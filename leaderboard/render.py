@@ -15,7 +15,18 @@ from coquad.io import IOFormatError, atomic_write_bytes, atomic_write_text, chec
 from coquad.results import results_path
 
 from .reported_data import REPORTED_CSV, LeaderboardError, check_reported, load_reported
-from .tables import DOWN, REPRODUCED, Result, Table, _get, _pct, build_tables, load_results
+from .tables import (
+    DOWN,
+    REPRODUCED,
+    Result,
+    Table,
+    _get,
+    _pct,
+    build_tables,
+    load_map_compatibility,
+    load_results,
+    map_compatibility_table,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -96,6 +107,8 @@ _TEX_UNICODE = {
     "×": r"$\times$",
     "Δ": r"$\Delta$",
     "÷": r"$\div$",
+    "→": r"$\rightarrow$",
+    "−": "--",
     "<": r"$<$",
     ">": r"$>$",
 }
@@ -394,37 +407,62 @@ def _inputs(results: list[str], reported: bool) -> tuple[list[Result], list[dict
     return res, rep
 
 
+def _compat_inputs(
+    results: list[str], reported: bool, map_compatibility: str | Path | None
+) -> tuple[list[Result], list[dict] | None, dict | None]:
+    """`_inputs`, and the map-compatibility figures if given (then they alone are enough to show)."""
+    if map_compatibility is None:
+        return (*_inputs(results, reported), None)
+    compat = load_map_compatibility(map_compatibility)
+    return load_results(list(results or [])), (load_reported() if reported else None), compat
+
+
 def _format(fmt: str) -> str:
     if fmt not in FORMATS:
         raise LeaderboardError(f"unknown format {fmt!r}: use one of md, latex, csv, html")
     return FORMATS[fmt]
 
 
-def _render(res: list[Result], rep: list[dict] | None, fmt: str) -> str:
+def _check_compat_format(fmt: str, map_compatibility) -> None:
+    if map_compatibility is not None and fmt == "csv":
+        raise LeaderboardError(
+            "--map-compatibility: the csv format holds results.json rows only; use md, latex or html"
+        )
+
+
+def _render(res: list[Result], rep: list[dict] | None, fmt: str, compat: dict | None = None) -> str:
     notes = [str(d) for d in check_reported(rep)] if rep else []
     if fmt == "csv":
         return to_csv(res, rep)
     tables = build_tables(res, rep)
+    if compat is not None:
+        tables.append(map_compatibility_table(compat, rep))
     if not tables:
         raise LeaderboardError("nothing to show: the inputs have no registration or referring numbers")
     return {"md": to_markdown, "latex": to_latex, "html": to_html}[fmt](tables, notes)
 
 
-def render(results: list[str], reported: bool, fmt: str) -> str:
+def render(results: list[str], reported: bool, fmt: str, map_compatibility: str | Path | None = None) -> str:
     """The leaderboard of the results.json files `results` (and the paper's published numbers if
-    `reported`) as text in format `fmt` (md, latex, csv, html). Raises LeaderboardError."""
+    `reported`) as text in format `fmt` (md, latex, csv, html). `map_compatibility`: the figures
+    file of bench/map_compatibility.py, whose table (Table 3a) comes last (md, latex, html).
+    Raises LeaderboardError."""
     fmt = _format(fmt)
-    return _render(*_inputs(results, reported), fmt)
+    _check_compat_format(fmt, map_compatibility)
+    res, rep, compat = _compat_inputs(results, reported, map_compatibility)
+    return _render(res, rep, fmt, compat)
 
 
-def _input_paths(results: list[str], reported: bool) -> list[Path]:
+def _input_paths(results: list[str], reported: bool, map_compatibility: str | Path | None = None) -> list[Path]:
     """Every file or folder the leaderboard reads: each argument as given, the results.json it
-    names, and the shipped published numbers."""
+    names, the shipped published numbers and the map-compatibility figures."""
     paths: list[Path] = []
     for r in results or []:
         paths += [Path(r), results_path(r)]
     if reported:
         paths.append(REPORTED_CSV)
+    if map_compatibility is not None:
+        paths.append(Path(map_compatibility))
     return paths
 
 
@@ -435,13 +473,17 @@ def _beside(a: Path, b: Path) -> bool:
 
 
 def check_outputs(
-    results: list[str], reported: bool, out: str | Path | None = None, plots: str | Path | None = None
+    results: list[str],
+    reported: bool,
+    out: str | Path | None = None,
+    plots: str | Path | None = None,
+    map_compatibility: str | Path | None = None,
 ) -> None:
     """Refuse, before anything is read or written, an `out` file or `plots` folder that cannot be
     written or would overwrite an input (the same file by inode), a `plots` folder on, inside or
     around an input folder, and an `out` and `plots` that take each other's place. One
     LeaderboardError line naming the option (docs/FORMAT.md §1.1)."""
-    inputs = _input_paths(results, reported)
+    inputs = _input_paths(results, reported, map_compatibility)
     try:
         if out is not None:
             check_output_file(out, inputs, option="--out")
@@ -454,18 +496,25 @@ def check_outputs(
 
 
 def write(
-    results: list[str], reported: bool, fmt: str, out: str | Path | None = None, plots: str | Path | None = None
+    results: list[str],
+    reported: bool,
+    fmt: str,
+    out: str | Path | None = None,
+    plots: str | Path | None = None,
+    map_compatibility: str | Path | None = None,
 ) -> list[Path]:
     """Write the leaderboard in format `fmt` to the file `out` (atomically) if given, and the
     matplotlib plots (per-scene bars per method, the cooperative gain, PNG) into the folder `plots`
-    if given. Returns the files written, the leaderboard first. Raises LeaderboardError.
+    if given. `map_compatibility`: as in `render`. Returns the files written, the leaderboard
+    first. Raises LeaderboardError.
 
     Every output is checked (`check_outputs`) before any input is read, and everything is
     rendered in memory before the first file is written: bad input writes nothing."""
     fmt = _format(fmt)
-    check_outputs(results, reported, out, plots)
-    res, rep = _inputs(results, reported)
-    text = _render(res, rep, fmt) if out is not None else None
+    _check_compat_format(fmt, map_compatibility)
+    check_outputs(results, reported, out, plots, map_compatibility)
+    res, rep, compat = _compat_inputs(results, reported, map_compatibility)
+    text = _render(res, rep, fmt, compat) if out is not None else None
     pngs: dict[str, bytes] = {}
     if plots is not None:
         from .plots import render_plots

@@ -234,8 +234,9 @@ def load_results(paths: list[str]) -> list[Result]:
     checks every field a table reads), ranked by the headline (fused amodal mIoU averaged over the splits, best
     first; ties keep the given order). Each is named by its method; results of one method on
     different splits (sim and scanned, sim and real: each scored on its own dataset) under one
-    sensor condition and track are one row; a name given twice otherwise gets its folder's
-    name, then a number."""
+    sensor condition and track are one row; a name given twice otherwise gets, where the numbers
+    of agents of their scenes differ, that number ("CoRef-GS (3 agents)"), then its folder's name,
+    then a number."""
     out: list[Result] = []
     for p in paths:
         try:
@@ -243,11 +244,24 @@ def load_results(paths: list[str]) -> list[Result]:
         except ResultsError as e:
             raise LeaderboardError(str(e)) from None
         r = Result(method_name(data, p), str(results_path(p)), data)
-        same = [o for o in out if (o.name, o.condition, o.track) == (r.name, r.condition, r.track)]
+        same = [
+            o
+            for o in out
+            if (o.name, o.condition, o.track, o.agent_counts()) == (r.name, r.condition, r.track, r.agent_counts())
+        ]
         if len(same) == 1 and not set(same[0].splits()) & set(r.splits()):
             same[0].merge(r)
             continue
         out.append(r)
+    # a method on scenes of another number of agents (docs/METRICS.md §4) is a row of its own,
+    # named by that number: tables per agent count, and the robustness table pairs by name
+    counts_of: dict[tuple, set] = {}
+    for r in out:
+        counts_of.setdefault((r.name, r.condition, r.track), set()).add(tuple(r.agent_counts()))
+    for r in out:
+        n = tuple(r.agent_counts())
+        if len(counts_of[(r.name, r.condition, r.track)]) > 1 and n != (2,):
+            r.name = f"{r.name} ({'/'.join(map(str, n))} agents)"
     # names need to be unique within a sensor condition only: conditions never share a table,
     # and the robustness table pairs a method's rows across conditions by its name
     seen: dict[tuple, int] = {}
@@ -753,3 +767,117 @@ def _track_tables(results: list[Result], reported: list[dict] | None, track: str
             tables += part
         tables.append(robustness_table(groups))
     return [t for t in tables if t.nonempty()]
+
+
+# ------------------------------------------------------------------ map compatibility (Table 3a)
+
+#: The figures file of bench/map_compatibility.py (`coquad leaderboard --map-compatibility FILE`).
+MAP_COMPAT_FORMAT = "coquad-map-compatibility/1"
+#: Its settings (the keys of each method's `mean`), with their column names.
+MAP_COMPAT_SETTINGS = [
+    ("own", "B"),
+    ("other_decoder", "B→A, A's decoder"),
+    ("coordinates_only", "B→A, B's decoder"),
+]
+#: The paper's Table 3a rows (reported `method` names): row label → {setting or relative change: name}.
+MAP_COMPAT_REPORTED = {
+    "ReferSplat": {
+        "own": "ReferSplat B",
+        "other_decoder": "ReferSplat B->A with A's net",
+        "coordinates_only": "ReferSplat B->A with B's net (coordinates only)",
+        "relative:other_decoder": "ReferSplat change full",
+        "relative:coordinates_only": "ReferSplat change coordinates only",
+    },
+    "CoRef-GS": {
+        "own": "CoRef-GS B",
+        "other_decoder": "CoRef-GS B->A with A's net",
+        "coordinates_only": "CoRef-GS B->A coordinates only",
+    },
+}
+
+
+def load_map_compatibility(path: str | Path) -> dict:
+    """The figures of bench/map_compatibility.py (format coquad-map-compatibility/1), checked:
+    `methods.<name>` with a `label` and `mean.<setting>.mIoU|mAcc`, fractions 0–1 (or null).
+    Raises LeaderboardError naming the file and the field."""
+    from coquad.io import IOFormatError, read_json
+
+    p = Path(path)
+    if not p.is_file():
+        raise LeaderboardError(f"map-compatibility figures not found: {path} (run bench/map_compatibility.py)")
+    try:
+        data = read_json(p)
+    except IOFormatError as e:
+        raise LeaderboardError(str(e)) from None
+    if not isinstance(data, dict) or data.get("format") != MAP_COMPAT_FORMAT:
+        raise LeaderboardError(f"{p}: not map-compatibility figures (format must be {MAP_COMPAT_FORMAT!r})")
+    methods = data.get("methods")
+    if not isinstance(methods, dict) or not methods:
+        raise LeaderboardError(f"{p}: methods: expected an object keyed by method, got {type(methods).__name__}")
+    for name, m in methods.items():
+        where = f"{p}: methods.{name}"
+        if not isinstance(m, dict) or not isinstance(m.get("label"), str) or not isinstance(m.get("mean"), dict):
+            raise LeaderboardError(f"{where}: expected an object with a text `label` and a `mean` object")
+        for s, _ in MAP_COMPAT_SETTINGS:
+            for k in ("mIoU", "mAcc"):
+                v = _get(m["mean"], s, k)
+                ok = v is None or (
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v <= 1
+                )
+                if not ok:
+                    raise LeaderboardError(f"{where}.mean.{s}.{k}: expected a fraction 0-1 or null, got {v!r}")
+    return data
+
+
+def _relative(v: float | None, base: float | None) -> float | None:
+    return None if v is None or base is None or base == 0 else 100.0 * (v - base) / base
+
+
+def map_compatibility_table(data: dict | None, reported: list[dict] | None) -> Table:
+    """Table 3a: B's queries on B's map in its own frame with its own decoder (B), moved into A's
+    frame by the estimated S_B_to_A and read with A's decoder, and moved with B's own decoder
+    (coordinates only); mIoU with the relative change against B, and mAcc. Rows of the bench's
+    figures (`load_map_compatibility`) and, with `reported`, the paper's."""
+    cols = [Column(lab, "mIoU") for _, lab in MAP_COMPAT_SETTINGS]
+    cols += [Column(lab, "Relative change (%)", None) for _, lab in MAP_COMPAT_SETTINGS[1:]]
+    cols += [Column(lab, "mAcc") for _, lab in MAP_COMPAT_SETTINGS]
+    sections = []
+    if reported:
+        idx, _ = _reported_index(reported)
+        src = "reported in the CoRef-GS paper, Table 3a"
+        rows = []
+        for label, names in MAP_COMPAT_REPORTED.items():
+
+            def cell(key: str, metric: str) -> Cell:
+                return _rcell(idx, ("3a", "", names[key], "mean", metric)) if key in names else Cell(None)
+
+            cells = [cell(s, "mIoU") for s, _ in MAP_COMPAT_SETTINGS]
+            cells += [cell(f"relative:{s}", "relative_percent") for s, _ in MAP_COMPAT_SETTINGS[1:]]
+            cells += [Cell(None) for _ in MAP_COMPAT_SETTINGS]  # the paper gives mIoU only
+            if any(c.value is not None for c in cells):
+                rows.append(Row([label, src], cells))
+        if rows:
+            sections.append(Section(src, rows))
+    if data is not None:
+        rows = []
+        for m in data["methods"].values():
+            miou = [_pct(_get(m["mean"], s, "mIoU")) for s, _ in MAP_COMPAT_SETTINGS]
+            cells = [Cell(v, 1) for v in miou]
+            cells += [Cell(_relative(v, miou[0]), 1) for v in miou[1:]]
+            cells += [Cell(_pct(_get(m["mean"], s, "mAcc")), 1) for s, _ in MAP_COMPAT_SETTINGS]
+            rows.append(Row([m["label"], REPRODUCED], cells))
+        sections.append(Section(REPRODUCED, rows))
+    scenes = ", ".join(data.get("scenes", [])) if data is not None else ""
+    return Table(
+        "map_compatibility",
+        "Map compatibility: B's map queried through another map's decoder",
+        "mIoU / mAcc in %, higher is better, on agent B's queries (amodal masks). B: B's map in its "
+        "own frame and semantic space; B→A, A's decoder: moved into A's frame by the estimated "
+        "S_B_to_A and read through A's decoder; B→A, B's decoder: moved, read through its own "
+        "(coordinates only). Relative change = (setting − B) / B. A per-map space (ReferSplat-style) "
+        "has a decoder per map; CoRef-GS's shared space has none (docs/METHOD.md §4.12)."
+        + (f" Scenes: {scenes}." if scenes else ""),
+        ["Method", "Source"],
+        cols,
+        sections,
+    ).mark_best()

@@ -36,6 +36,8 @@ DEMO_ENTRIES = frozenset(
         "scanned_source",
         "scanned_R01_contact_sheet.png",
         "scale_out",
+        "data_agents3",
+        "sim_S1_agents3_contact_sheet.png",
     }
 )
 
@@ -116,7 +118,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         from sim_scenes.generate import main as generate
         from sim_scenes.sheet import contact_sheet
 
-        say("[1/7] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
+        say("[1/8] dataset: one small MuJoCo scene (sim/S1: two quadrupeds walking a living room)")
         gcfg = GenerateConfig(
             frames=24 if fast else 60,
             query_views=6 if fast else 10,
@@ -130,7 +132,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         done.append(f"contact sheet {tmp / 'sim_S1_contact_sheet.png'}")
         done.append(f"query gallery {show(data, 'sim/S1', tmp / 'queries')}")
     else:
-        say('[1/7] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
+        say('[1/8] dataset: toy scene (analytic ray casting; for MuJoCo scenes: pip install "coquad[sim]")')
         make_toy_dataset(
             data, ("T0",) if fast else ("T0", "T1"), config=ToyConfig(frames=4 if fast else 8, query_views=3)
         )
@@ -139,13 +141,13 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         )
     done.append(f"dataset      {data}")
 
-    say("[2/7] check: manifest and format")
+    say("[2/8] check: manifest and format")
     rep = check_dataset(data)
     say("      " + rep.summary().replace("\n", "\n      "))
     if not rep.ok:
         raise CoquadError("the demo dataset failed its own check")
 
-    say("[3/7] submissions: evaluator reference submissions (oracle, perturbed, empty)")
+    say("[3/8] submissions: evaluator reference submissions (oracle, perturbed, empty)")
     subs = {
         kind: reference_submission(data, tmp / "submissions" / kind, kind) for kind in ("oracle", "perturbed", "empty")
     }
@@ -167,7 +169,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
         skipped.append('CoRef-GS and the baselines: pip install "coquad[method]"')
     done.append(f"submissions  {tmp / 'submissions'}")
 
-    say("[4/7] evaluate")
+    say("[4/8] evaluate")
     results, table = {}, {}
     for label, sub in subs.items():
         table[label] = evaluate(data, sub, tmp / "results" / label)
@@ -188,10 +190,12 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     if on_sim:
         paths += _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out)
         paths += _scanned_scene(tmp, gcfg, with_method, fast, say, done, out)
+        paths += _three_robots(tmp, gcfg, with_method, fast, say, done, out)
         _scale_out(tmp, data, gcfg, subs, say, done, skipped)
     else:
         skipped.append('the D435i sensor condition (it renders the scene again): pip install "coquad[sim]"')
         skipped.append('the scanned scene (Replica layout, rendered with pyrender): pip install "coquad[sim]"')
+        skipped.append('the scene with three robots: pip install "coquad[sim]"')
         skipped.append('the scene and the evaluations again as Ray tasks: pip install "coquad[sim,ray]"')
 
     from leaderboard import write as write_leaderboard
@@ -270,7 +274,7 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
     from sim_scenes.sheet import sensor_sheet
 
     say(
-        "[5/7] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
+        "[5/8] sensor: the same scene through a RealSense D435i model (stereo depth noise and holes, "
         "registration, motion blur, noise, auto exposure), the methods again"
     )
     data2 = tmp / "data_d435i"
@@ -310,7 +314,7 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
     from sim_scenes.splits import scanned_scene
 
     say(
-        "[6/7] scanned: a room in Replica's file layout (mesh.ply, habitat/mesh_semantic.ply, "
+        "[6/8] scanned: a room in Replica's file layout (mesh.ply, habitat/mesh_semantic.ply, "
         "info_semantic.json) loaded with trimesh and rendered with pyrender, the methods again"
     )
     src = export_procedural(tmp / "scanned_source" / "room_0", "replica", room_type="office", seed=3)
@@ -341,6 +345,73 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
     return paths
 
 
+def _three_robots(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
+    """The scene with three robots (docs/GENERATION.md, "More than two robots"; docs/METHOD.md §6):
+    generated, checked and drawn; CoRef-GS registers every pair it finds overlapping and
+    synchronises them, and answers in each robot's map and the fused map of all three; ICP and
+    the semantic-only baseline start from it; everything is scored per agent."""
+    from dataclasses import replace
+
+    from baselines import run_baseline
+    from coquad.dataset import check_dataset
+    from coquad.evaluate import evaluate
+    from coquad.io import atomic_write_json, read_json
+    from coquad.sanity import reference_submission
+    from methods.corefgs.run import RunConfig
+    from methods.corefgs.run import main as corefgs
+    from sim_scenes.generate import main as generate
+    from sim_scenes.sheet import contact_sheet
+
+    say(
+        "[7/8] three robots: sim/S1 walked by robots A, B and C (overlapping regions, the view-angle "
+        "rule per overlapping pair), CoRef-GS on every pair, synchronised, all three maps fused"
+    )
+    data3 = tmp / "data_agents3"
+    # at least 40 frames a robot: a third of the floor each leaves fewer shared views per pair
+    cfg3 = replace(gcfg, agents=3, frames=max(gcfg.frames, 40))
+    for line in generate("sim", str(data3), ["S1"], cfg3, progress=True).summary_lines():
+        say(line)
+    if not check_dataset(data3).ok:
+        raise CoquadError("the demo's three-robot dataset failed its own check")
+    sheet = tmp / "sim_S1_agents3_contact_sheet.png"
+    contact_sheet(data3, "sim/S1", sheet)
+    done.append(f"dataset      {data3} (three robots)")
+    done.append(f"contact sheet {sheet}")
+    root = tmp / "submissions" / "agents3"
+    subs = {"oracle": reference_submission(data3, root / "oracle", "oracle")}
+    if with_method:
+        sub = root / "CoRef-GS"
+        cfg = RunConfig(stage="full", mapping="default", refine="fast", referring="fast" if fast else "default")
+        say("      " + corefgs(str(data3), str(sub), None, cfg, progress=True).summary())
+        subs["CoRef-GS"] = sub
+        for label, name, kw in (
+            ("icp (CoRef-GS init)", "icp", {"init": str(sub)}),
+            ("semantic-only", "semantic-only", {"init": str(sub), "conf": "fast" if fast else None}),
+        ):
+            subs[label] = run_baseline(name, str(data3), str(root / _slug(label)), **kw).path
+    paths = []
+    for label, sub in subs.items():
+        res = tmp / "results" / "agents3" / label
+        table = evaluate(data3, sub, res)
+        rec = read_json(res / "results.json")
+        rec["dataset"]["root"] = str(out / "data_agents3")
+        atomic_write_json(res / "results.json", rec)
+        paths.append(str(res / "results.json"))
+        if label != "oracle":
+            sc = table["scenes"]["sim/S1"]
+            per = sc["registration"].get("per_agent", {})
+            rot = ", ".join(f"{x} {per[x]['rot_deg']:.2f}°" for x in sorted(per) if per[x].get("rot_deg") is not None)
+            if label.startswith("icp"):  # registration only
+                say(f"      {label}: rotation {rot}")
+                continue
+            miou = {s: 100 * v["amodal"]["mIoU"] for s, v in sc["referring"].items()}
+            say(
+                f"      {label}: rotation {rot}; mIoU "
+                + ", ".join(f"{s} {miou[s]:.1f}" for s in ("A", "B", "C", "fused") if s in miou)
+            )
+    return paths
+
+
 def _digest(root: Path) -> dict[str, str]:
     import hashlib
 
@@ -365,7 +436,7 @@ def _scale_out(tmp, data, gcfg, subs, say, done, skipped) -> None:
     from sim_scenes.generate import main as generate
 
     say(
-        "[7/7] scale out: sim/S1 generated again and the submissions evaluated again as Ray tasks "
+        "[8/8] scale out: sim/S1 generated again and the submissions evaluated again as Ray tasks "
         "(a local Ray instance, or the cluster of RAY_ADDRESS; docs/SCALING.md)"
     )
     root = tmp / "scale_out"

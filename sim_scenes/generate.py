@@ -62,8 +62,10 @@ WIDE_VIEW_DEG = 90.0
 #: up to this many times; attempt 0 is the plain seed, so scenes that pass at once are unchanged.
 MAX_PATH_ATTEMPTS = 4
 #: With more than two robots every pair of the overlap graph must meet the rule, and a miss is
-#: found before any image is rendered (a pass of instance maps alone): up to this many attempts.
-MAX_PATH_ATTEMPTS_MANY = 12
+#: found before any image is rendered (a pass of instance maps alone): up to this many attempts
+#: (the four-robot sim/S5 at 40 frames a robot first passes on attempt 23; 12 until issue 24's
+#: second landing, so a scene that passed then is unchanged).
+MAX_PATH_ATTEMPTS_MANY = 40
 #: Robots per scene (`--agents`): named A, B, C, … (A is the reference frame).
 MIN_AGENTS, MAX_AGENTS = 2, 8
 AGENT_LETTERS = "ABCDEFGH"

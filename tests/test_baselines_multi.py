@@ -100,7 +100,7 @@ def test_fpfh_ransac_synchronises_its_pairs(monkeypatch):
     assert sorted(out.info["sync"]["kept"]) == ["B->A", "C->A", "C->B"] and out.info["sync"]["optimised"]
 
 
-def test_referring_baselines_refuse_more_than_two_agents():
+def test_referring_baselines_on_more_than_two_agents_need_some_transform():
     b = get("semantic-only")
-    with pytest.raises(BaselineError, match=r"sim/F4: .*3 agents \(A, B, C\)"):
-        b.run(SimpleNamespace(key="sim/F4", agents=["A", "B", "C"]), b.conf(None), {"B": Sim3.identity()})
+    with pytest.raises(BaselineError, match=r"sim/F4: .*T_<X>_to_A of some agent of B, C: pass --init"):
+        b.run(SimpleNamespace(key="sim/F4", agents=["A", "B", "C"]), b.conf(None), {})

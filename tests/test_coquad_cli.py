@@ -74,6 +74,15 @@ def test_demo_runs_every_stage_end_to_end(tmp_path):
         )
     assert "(rgb track)" in board
     assert (tmp_path / "demo" / "sensor_contact_sheet.png").stat().st_size > 10_000
+    # three robots: every agent placed near the truth, answered in every map and the fused one
+    three = json.loads((tmp_path / "demo" / "results" / "agents3" / "CoRef-GS" / "results.json").read_text())
+    per = three["scenes"]["sim/S1"]["registration"]["per_agent"]
+    assert set(per) == {"B", "C"} and all(per[x]["rot_deg"] < 5.0 for x in per)
+    for name in ("CoRef-GS", "semantic-only"):
+        res = json.loads((tmp_path / "demo" / "results" / "agents3" / name / "results.json").read_text())
+        assert res["missing"]["predictions"] == {}, (name, res["missing"])
+        assert set(res["scenes"]["sim/S1"]["referring"]) == {"A", "B", "C", "fused"}
+    assert "(3 agents)" in board and (tmp_path / "demo" / "sim_S1_agents3_contact_sheet.png").is_file()
     # the scene and the evaluations as Ray tasks: the same bytes as the local runs
     if is_available("ray"):
         assert "byte-identical to data/" in r.stdout and "byte-identical to the local evaluation" in r.stdout

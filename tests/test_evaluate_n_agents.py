@@ -422,3 +422,22 @@ def test_leaderboard_tables_per_agent_count(mixed_root, toy_root, tmp_path):
     evaluate(toy_root, _write(tmp_path / "two", _perfect(toy_root)), tmp_path / "r3")
     keys = [t.key for t in build_tables(load_results([str(tmp_path / "r3")]), None)]
     assert keys == ["registration", "referring_sim", "cooperation", "breakdown"]
+
+
+def test_one_method_on_two_and_three_agent_datasets_is_two_rows_named_by_the_count(toy_root, tmp_path):
+    """As the demo scores CoRef-GS on the two-robot scene and on the three-robot one: one method
+    name, two datasets of the same split; two rows, never one results file hiding the other."""
+    from leaderboard import build_tables, load_results
+
+    three = tmp_path / "three"
+    three.mkdir()
+    make_toy_scene(three, "sim", "N3", seed=3, config=ToyConfig(**CFG, agents=3))
+    write_manifest(three, generator={"name": "test", "seed": 3})
+    evaluate(toy_root, _write(tmp_path / "two_sub", _perfect(toy_root), "same"), tmp_path / "r2")
+    evaluate(three, _write(tmp_path / "three_sub", _perfect(three), "same"), tmp_path / "r3")
+    res = load_results([str(tmp_path / "r2"), str(tmp_path / "r3")])
+    assert sorted(r.name for r in res) == ["same", "same (3 agents)"]
+    tables = {t.key: t for t in build_tables(res, None)}
+    rows2 = [r.labels[0] for _, r in tables["registration-2-agents"].rows()]
+    rows3 = [r.labels[0] for _, r in tables["registration-3-agents"].rows()]
+    assert rows2 == ["same"] and rows3 == ["same (3 agents)"]

@@ -2,6 +2,7 @@
 once, a bug's traceback kept, a killed worker's task re-run by Ray, refusals before any task."""
 
 import os
+import shutil
 import signal
 import sys
 import time
@@ -181,3 +182,32 @@ def test_a_cluster_that_does_not_answer_is_one_line_not_minutes_of_retries(sourc
         RayExecutor().nodes()
     assert time.time() - t0 < 10 and not ray.is_initialized()
     assert "\n" not in str(e.value) and all(n in str(e.value) for n in names)
+
+
+@pytest.mark.skipif(not is_available("ray"), reason="needs Ray (coquad[ray])")
+def test_an_instance_started_here_is_stopped_whole_and_its_monitor_killed_first(monkeypatch):
+    import tempfile
+
+    import ray
+    from ray._private import ray_constants
+    from ray._private import worker as ray_worker
+
+    from coquad.executor import _stop_monitor
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    # no record of another cluster to join; short, as Ray's socket paths must be < 108 bytes
+    ray_tmp = tempfile.mkdtemp(prefix="coquad-ray-")
+    monkeypatch.setenv("RAY_TMPDIR", ray_tmp)
+    assert not ray.is_initialized()
+    ex = RayExecutor()
+    assert len(ex.nodes()) == 1
+    procs = [i.process for infos in ray_worker._global_node.all_processes.values() for i in infos]
+    (monitor,) = [i.process for i in ray_worker._global_node.all_processes[ray_constants.PROCESS_TYPE_MONITOR]]
+    assert all(p.poll() is None for p in procs)
+    _stop_monitor(ray)
+    assert monitor.poll() is not None  # killed, not left to shutdown's 1-s grace
+    assert all(p.poll() is None for p in procs if p is not monitor)  # the rest untouched
+    ex.close()
+    assert not ray.is_initialized()
+    assert all(p.poll() is not None for p in procs)  # nothing of the instance left running
+    shutil.rmtree(ray_tmp, ignore_errors=True)

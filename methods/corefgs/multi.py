@@ -3,7 +3,8 @@ refined agent by agent.
 
 1. **Pairwise coarse Sim(3)** (`coarse`, unchanged) on every pair of agents. A pair whose
    cross-agent image pairs do not verify gives no edge: the method finds the overlap graph from
-   its own image matching and never reads the truth's graph in scene.json.
+   its own image matching and never reads the truth's graph in scene.json. On the rgb track
+   each pair's lifted-match Sim(3) (`point_align`) replaces its coarse one where accepted.
 2. **Synchronisation** (`coquad.synchronization.synchronize_sim3`): a robust spanning-tree
    initialisation, the edges inconsistent with it rejected, a Sim(3) pose graph over the rest;
    each edge weighted by the inliers of its kept image pairs.
@@ -46,6 +47,22 @@ def coarse_edges(scene, cfg, progress: bool = False) -> tuple[list, dict, dict]:
         results[(x, y)] = co
         stats[f"{x}-{y}"] = {**co.stats, "weight": weight, f"S_{y}_to_{x}": co.S_B_to_A.to_json()}
     return edges, results, stats
+
+
+def _point_align_edges(scene, cfg, edges: list, pair_results: dict) -> tuple[list, dict]:
+    """The rgb track: each pair's coarse Sim(3) replaced by its lifted-match Sim(3) where that is
+    accepted (`point_align`, as for two agents: docs/METHOD.md §5.2 step 4), before the
+    synchronisation; the edges' weights are kept."""
+    from coquad.synchronization import PairwiseSim3
+    from methods.corefgs import point_align
+
+    out, stats = [], {}
+    for e in edges:
+        x, y = e.dst, e.src  # the edge Y → X of the pair (X, Y)
+        pa = point_align.main(scene, pair_results[(x, y)].pairs, e.S_src_to_dst, cfg.point_align, (x, y))
+        out.append(PairwiseSim3(e.src, e.dst, pa.S_B_to_A, e.weight))
+        stats[f"{x}-{y}"] = pa.stats
+    return out, stats
 
 
 def _bfs_order(agents: list[str], kept: list[tuple[str, str]], S_to_A: dict) -> list[str]:
@@ -156,6 +173,10 @@ def register_agents(
     out["pairwise"] = pair_stats
     if not edges:
         raise coarse.CoarseAlignmentError(f"{scene.key}: no pair of agents verified a coarse alignment")
+    if cfg.stage == "full" and cfg.point_align is not None and getattr(scene, "track", None) == "rgb":
+        t = time.time()
+        edges, out["point_align"] = _point_align_edges(scene, cfg, edges, pair_results)
+        times["point_align"] = time.time() - t
     t = time.time()
     sync = synchronize_sim3(edges, agents, "A", estimate_scale=est_scale)
     times["synchronization"] = time.time() - t

@@ -146,8 +146,11 @@ def _summary(key, members, index, gmap, emb) -> MapInstance:
     return MapInstance(key, members, index, _unit(emb), _unit(f), np.median(pts, axis=0), lo, hi)
 
 
-def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> dict[int, np.ndarray]:
-    """Leaf id → mean crop embedding over the segments it dominates (stage 1)."""
+def leaf_embeddings(
+    gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict, record: list | None = None
+) -> dict[int, np.ndarray]:
+    """Leaf id → mean crop embedding over the segments it dominates (stage 1). `record`: a list
+    that gets one (agent, frame, leaf id, segment area in pixels, embedding) per segment used."""
     from methods.corefgs import lifting
 
     lconf = resolve_conf(lifting.confs, what="lifting conf")
@@ -182,6 +185,8 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
             continue
         E = np.asarray(embed_fn(scene.rgb(agent, i), np.stack(masks), depth, K), np.float64)
         for (lid, a), e in zip(owners, E):
+            if record is not None:
+                record.append((agent, i, lid, a, e))
             w = math.sqrt(a)
             acc[lid] = acc.get(lid, 0.0) + w * _unit(e)
             wsum[lid] = wsum.get(lid, 0.0) + w
@@ -191,7 +196,11 @@ def leaf_embeddings(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict) -> d
 def semantic_map(gmap, scene, agent: str, embed_fn: EmbedFn, conf: dict | str = DEFAULT_CONF) -> SemanticMap:
     """An agent's map with one instance per embedded leaf, in the map's own frame (stage 1)."""
     conf = resolve_conf(confs, conf, DEFAULT_CONF, "referring conf")
-    emb = leaf_embeddings(gmap, scene, agent, embed_fn, conf)
+    return semantic_map_from_embeddings(gmap, agent, leaf_embeddings(gmap, scene, agent, embed_fn, conf))
+
+
+def semantic_map_from_embeddings(gmap, agent: str, emb: dict[int, np.ndarray]) -> SemanticMap:
+    """An agent's map with one instance per leaf of `emb` (leaf id → embedding), in the map's frame."""
     inst = []
     for lid in sorted(emb):
         index = np.nonzero(gmap.leaf_ids == lid)[0]

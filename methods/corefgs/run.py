@@ -83,8 +83,6 @@ def register_scene(scene, cfg: RunConfig, progress: bool = False, maps_dir: Path
     if len(agents) < 2 or agents[0] != "A":
         raise RunError(f"{scene.key}: CoRef-GS registers agents onto A, this scene has {agents}")
     if len(agents) > 2:  # the overlap graph, synchronised (docs/METHOD.md §6)
-        if getattr(scene, "track", None) == "rgb":
-            raise RunError(f"{scene.key}: the rgb track is for two agents so far, this scene has {agents}")
         from methods.corefgs import multi
 
         return multi.register_agents(scene, cfg, progress, maps_dir)
@@ -269,9 +267,13 @@ class RunResult:
     def summary(self) -> str:
         """The one line `coquad run corefgs` prints."""
         cfg = self.config
+        # the settings answered: every agent's map (A/B, or A/B/C/… with more agents) and fused
+        agents = sorted(
+            {k[4:] for st in self.stats.values() if isinstance(st, dict) for k in st if k.startswith("map_")}
+        )
+        settings = "/".join([*(agents if len(agents) > 2 else ["A", "B"]), "fused"])
         what = (
-            "referring A/B/fused" + ("" if cfg.fusion else " without instance fusion")
-            # (three or more agents: every agent's map and the fused map of all)
+            f"referring {settings}" + ("" if cfg.fusion else " without instance fusion")
             if cfg.referring is not None
             else "no referring"
         )
