@@ -3,7 +3,7 @@ pairwise coarse transforms (no synchronisation), the synchronised ones and the r
 referring mIoU of each single map, the best pair of maps (fused in A's frame) and all maps fused.
 
     python bench/n_agents.py [--agents 3,4] [--scenes S1,...,S7] [--resolution 320x240]
-                             [--frames 40] [--fast] [--out DIR] [--json FILE]
+                             [--frames 40] [--fast] [--out DIR] [--json FILE] [--compare-refinement]
 
 Generates `sim/<scene>` with N robots into DIR/agents<N> (kept, `--resume` on a second run), runs
 the method per scene in this process, and scores every variant with `coquad evaluate`: the
@@ -89,6 +89,53 @@ def run_scene(root: Path, key: str, a, models) -> dict:
     return {"bodies": bodies, "stats": stats, "agents": sc.agents}
 
 
+def compare_refinement(root: Path, key: str, a) -> dict:
+    """`--compare-refinement`: the two refinement forms of methods/corefgs/multi.py from the same
+    coarse pairs, synchronisation and maps; per agent X ≠ A the rotation / translation-direction
+    error of S_X_to_A against the truth (the evaluator's rot_deg / tdir_deg) for the synchronised
+    coarse transforms, `pairs` and `sequential`."""
+    from dataclasses import astuple
+
+    from coquad.dataset import Dataset
+    from coquad.metrics import registration_errors
+    from coquad.synchronization import synchronize_sim3
+    from methods.corefgs import coarse, mapping, multi
+    from methods.corefgs.run import RunConfig
+
+    ds = Dataset(root)
+    sc, truth = ds.scene(key), ds.annotations(key).truth
+    cfg = RunConfig(mapping="fast" if a.fast else "default", refine="fast" if a.fast else None, save_maps=False)
+    agents = list(sc.agents)
+    est_scale = not coarse.scene_has_metric_depth(sc, agents)
+    edges, pair_results, _ = multi.coarse_edges(sc, cfg)
+    sync = synchronize_sim3(edges, agents, "A", estimate_scale=est_scale)
+    S0 = {x: S for x, S in sync.S_to_reference.items() if x != "A"}
+    maps = mapping.agent_maps(sc, agents, cfg.mapping, False, None, {}, {})
+    t = time.time()
+    S_pairs = multi._refine_pairs(sc, cfg, maps, pair_results, sync, S0, est_scale, False)[0]
+    t_pairs = time.time() - t
+    t = time.time()
+    S_seq = multi._refine_sequential(sc, cfg, maps, pair_results, sync, S0, est_scale, False)[0]
+    t_seq = time.time() - t
+
+    def err(S_to_A):
+        return {x: astuple(registration_errors(S, truth.T_to_A(x)))[:2] for x, S in S_to_A.items()}
+
+    row = {"synchronised": err(S0), "pairs": err(S_pairs), "sequential": err(S_seq)}
+    row["seconds"] = {"pairs": t_pairs, "sequential": t_seq}
+    print(
+        f"{key}: "
+        + "; ".join(
+            f"{x} rot° sync {row['synchronised'][x][0]:.3f} / pairs {row['pairs'][x][0]:.3f} / "
+            f"sequential {row['sequential'][x][0]:.3f}"
+            for x in sorted(S0)
+        )
+        + f" | {t_pairs:.0f} s / {t_seq:.0f} s",
+        flush=True,
+    )
+    return row
+
+
 def score(root: Path, key: str, bodies: dict, tmp: Path) -> dict:
     from coquad.evaluate import evaluate
     from coquad.submission import MethodInfo, write_submission
@@ -110,6 +157,11 @@ def main() -> int:
     ap.add_argument("--fast", action="store_true", help="the method's fast settings")
     ap.add_argument("--out", default="/tmp/coquad-bench-n-agents")
     ap.add_argument("--json", help="write the figures here")
+    ap.add_argument(
+        "--compare-refinement",
+        action="store_true",
+        help="only the two refinement forms (pairs, sequential) from the same coarse pairs and maps: registration",
+    )
     a = ap.parse_args()
     from methods.corefgs.referring import load_models
 
@@ -120,6 +172,11 @@ def main() -> int:
         root = Path(a.out) / f"agents{n}"
         generate(root, scenes, n, a)
         rows = {}
+        if a.compare_refinement:
+            rows = {f"sim/{s}": compare_refinement(root, f"sim/{s}", a) for s in scenes}
+            figures[str(n)] = rows
+            _refine_table(n, rows)
+            continue
         for s in scenes:
             key = f"sim/{s}"
             run = run_scene(root, key, a, models)
@@ -196,6 +253,22 @@ def _table(n: int, rows: dict) -> None:
         f"| **mean** | {mean2(cols['p'])} | {mean2(cols['s'])} | {mean2(cols['r'])} | "
         f"{np.mean(cols['single']):.1f} | {np.nanmean(cols['pair']):.1f} | {np.mean(cols['fused']):.1f} |"
     )
+
+
+def _refine_table(n: int, rows: dict) -> None:
+    print(f"\n{n} robots, refinement forms (rot° / tdir°, mean over agents X ≠ A)")
+    print("| scene | synchronised | pairs | sequential | seconds pairs / sequential |")
+    print("|:---|---:|---:|---:|---:|")
+    cols: dict[str, list] = {k: [] for k in ("synchronised", "pairs", "sequential")}
+    for key, r in rows.items():
+        cells = []
+        for k in cols:
+            v = np.array(list(r[k].values())) if r[k] else np.full((1, 2), np.nan)
+            cols[k].append(v.mean(0))
+            cells.append(f"{v[:, 0].mean():.3f} / {v[:, 1].mean():.3f}")
+        print(f"| {key} | {' | '.join(cells)} | {r['seconds']['pairs']:.0f} / {r['seconds']['sequential']:.0f} |")
+    means = [np.nanmean(np.array(cols[k]), axis=0) for k in cols]
+    print("| **mean** | " + " | ".join(f"{m[0]:.3f} / {m[1]:.3f}" for m in means) + " | |")
 
 
 if __name__ == "__main__":

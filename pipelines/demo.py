@@ -93,8 +93,7 @@ def run_demo(out: str | Path = "demo_out", fast: bool = False) -> dict[str, Path
 def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], list[str]]:
     """The demo's stages, writing under `tmp`; what they print names `out`, where it will be."""
     from coquad.dataset import Dataset, check_dataset
-    from coquad.evaluate import evaluate, format_results_table
-    from coquad.io import atomic_write_json, read_json
+    from coquad.evaluate import format_results_table
     from coquad.sanity import reference_submission
     from coquad.toyscene import ToyConfig, make_toy_dataset
 
@@ -172,12 +171,7 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     say("[4/8] evaluate")
     results, table = {}, {}
     for label, sub in subs.items():
-        table[label] = evaluate(data, sub, tmp / "results" / label)
-        results[label] = tmp / "results" / label / "results.json"
-        # results.json records the dataset "as given": name the folder it will be in, not the hidden one
-        rec = read_json(results[label])
-        rec["dataset"]["root"] = str(out / "data")
-        atomic_write_json(results[label], rec)
+        table[label], results[label] = _score(data, sub, tmp / "results" / label, out / "data")
     done.append(f"results      {tmp / 'results'}/<submission>/results.json, per_query.csv")
 
     say()
@@ -216,6 +210,20 @@ def _run(tmp: Path, out: Path, fast: bool) -> tuple[dict[str, Path], list[str], 
     report = write_report(tmp / "report.html", data, key, rgbd_subs, results, tmp / "leaderboard.html")
     done.insert(0, f"REPORT       {report}  (open in a browser)")
     return results, [shown(d) for d in done], skipped
+
+
+def _score(data: Path, sub: Path, res: Path, shown_root: Path) -> tuple[dict, Path]:
+    """`coquad evaluate` of one submission into `res`: the results and the results.json path.
+    results.json records the dataset "as given": the folder it will be in (`shown_root`), not
+    the hidden one the demo builds in."""
+    from coquad.evaluate import evaluate
+    from coquad.io import atomic_write_json, read_json
+
+    table = evaluate(data, sub, res)
+    rec = read_json(res / "results.json")
+    rec["dataset"]["root"] = str(shown_root)
+    atomic_write_json(res / "results.json", rec)
+    return table, res / "results.json"
 
 
 def _run_methods(data: Path, root: Path, fast: bool, say) -> dict[str, Path]:
@@ -267,8 +275,6 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
     methods run again on it and are scored; the leaderboard's robustness table sets both side by side."""
     from dataclasses import replace
 
-    from coquad.evaluate import evaluate
-    from coquad.io import atomic_write_json, read_json
     from coquad.sanity import reference_submission
     from sim_scenes.generate import main as generate
     from sim_scenes.sheet import sensor_sheet
@@ -290,12 +296,7 @@ def _sensor_condition(tmp, data, gcfg, subs, with_method, fast, say, done, out) 
         subs2.update(_run_methods(data2, tmp / "submissions" / "d435i", fast, say))
     paths = []
     for label, sub in subs2.items():
-        res = tmp / "results" / "d435i" / label
-        evaluate(data2, sub, res)
-        rec = read_json(res / "results.json")
-        rec["dataset"]["root"] = str(out / "data_d435i")
-        atomic_write_json(res / "results.json", rec)
-        paths.append(str(res / "results.json"))
+        paths.append(str(_score(data2, sub, tmp / "results" / "d435i" / label, out / "data_d435i")[1]))
     return paths
 
 
@@ -305,8 +306,6 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
     with pyrender, generated, checked and scored like the procedural scene; the methods run on it
     unchanged."""
     from coquad.dataset import check_dataset
-    from coquad.evaluate import evaluate
-    from coquad.io import atomic_write_json, read_json
     from coquad.sanity import reference_submission
     from sim_scenes.generate import main as generate
     from sim_scenes.scanned.export import export_procedural
@@ -332,12 +331,8 @@ def _scanned_scene(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
         subs3.update(_run_methods(data3, tmp / "submissions" / "scanned", fast, say))
     paths = []
     for label, sub in subs3.items():
-        res = tmp / "results" / "scanned" / label
-        table = evaluate(data3, sub, res)
-        rec = read_json(res / "results.json")
-        rec["dataset"]["root"] = str(out / "data_scanned")
-        atomic_write_json(res / "results.json", rec)
-        paths.append(str(res / "results.json"))
+        table, path = _score(data3, sub, tmp / "results" / "scanned" / label, out / "data_scanned")
+        paths.append(str(path))
         if label != "oracle":
             reg = table["scenes"]["scanned/R01"]["registration"]
             fused = table["scenes"]["scanned/R01"]["referring"]["fused"]["amodal"]["mIoU"]
@@ -354,8 +349,6 @@ def _three_robots(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
 
     from baselines import run_baseline
     from coquad.dataset import check_dataset
-    from coquad.evaluate import evaluate
-    from coquad.io import atomic_write_json, read_json
     from coquad.sanity import reference_submission
     from methods.corefgs.run import RunConfig
     from methods.corefgs.run import main as corefgs
@@ -391,12 +384,8 @@ def _three_robots(tmp, gcfg, with_method, fast, say, done, out) -> list[str]:
             subs[label] = run_baseline(name, str(data3), str(root / _slug(label)), **kw).path
     paths = []
     for label, sub in subs.items():
-        res = tmp / "results" / "agents3" / label
-        table = evaluate(data3, sub, res)
-        rec = read_json(res / "results.json")
-        rec["dataset"]["root"] = str(out / "data_agents3")
-        atomic_write_json(res / "results.json", rec)
-        paths.append(str(res / "results.json"))
+        table, path = _score(data3, sub, tmp / "results" / "agents3" / label, out / "data_agents3")
+        paths.append(str(path))
         if label != "oracle":
             sc = table["scenes"]["sim/S1"]
             per = sc["registration"].get("per_agent", {})
