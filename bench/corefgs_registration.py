@@ -51,11 +51,7 @@ def main() -> int:
     p.add_argument("--from-run", help="a finished `coquad run corefgs` output: read its transforms and times")
     a = p.parse_args()
     ds = Dataset(a.data)
-    keys = (
-        resolve_scenes(ds.scene_keys, a.scenes, a.data)
-        if a.scenes
-        else [k for k in ds.scene_keys if k.startswith("sim/")]
-    )
+    keys = resolve_scenes(ds.scene_keys, a.scenes, a.data, default_split="sim")
     run_stats = None
     if a.from_run:
         f = Path(a.from_run) / "corefgs_stats.json"

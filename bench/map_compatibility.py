@@ -171,11 +171,7 @@ def main() -> int:
     p.add_argument("--out", help="folder for the figures and the submissions (default: a temporary one)")
     a = p.parse_args()
     ds = Dataset(a.data)
-    keys = (
-        resolve_scenes(ds.scene_keys, a.scenes, a.data)
-        if a.scenes
-        else [k for k in ds.scene_keys if k.startswith("sim/")]
-    )
+    keys = resolve_scenes(ds.scene_keys, a.scenes, a.data, default_split="sim")
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="map_compatibility_"))
     t_start = time.time()
     models = referring.load_models()

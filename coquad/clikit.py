@@ -190,21 +190,25 @@ def split_list(s: str | None) -> list[str] | None:
 
 
 def resolve_scenes(
-    available: Iterable[str], spec: str | Iterable[str] | None, where: str = "", option: str = "--scenes"
+    available: Iterable[str],
+    spec: str | Iterable[str] | None,
+    where: str = "",
+    option: str = "--scenes",
+    default_split: str | None = None,
 ) -> list[str]:
     """The scene keys (`split/scene`) that `--scenes` names, in the order given, each once.
 
     `spec` is a comma-separated string or a list; each entry is a key (`sim/S1`) or a scene name
-    (`S1`, every split that has it). None or empty: every available scene. An entry that matches
-    nothing is a UsageError naming it and what there is (`where` says where we looked, `option`
-    which argument it came from).
+    (`S1`, every split that has it). None or empty: every available scene (of `default_split`
+    only, when given). An entry that matches nothing is a UsageError naming it and what there is
+    (`where` says where we looked, `option` which argument it came from).
     """
     keys = list(available)
     names = (
         split_list(spec) if isinstance(spec, str) or spec is None else [str(x).strip() for x in spec if str(x).strip()]
     )
     if not names:
-        return keys
+        return keys if default_split is None else [k for k in keys if k.split("/", 1)[0] == default_split]
     out: list[str] = []
     for n in names:
         hits = [k for k in keys if k == n] if "/" in n else [k for k in keys if k.split("/", 1)[-1] == n]

@@ -196,3 +196,15 @@ def test_demo_without_the_sim_extra_runs_on_the_toy_scene(tmp_path):
     res = json.loads((tmp_path / "demo" / "results" / "oracle" / "results.json").read_text())
     assert res["splits"]["sim"]["referring"]["fused"]["amodal"]["mIoU"] == 1.0
     assert (tmp_path / "demo" / "report.html").is_file() and (tmp_path / "demo" / "leaderboard.html").is_file()
+
+
+def test_resolve_scenes_names_keys_and_defaults_to_a_split():
+    from coquad.clikit import UsageError, resolve_scenes
+
+    keys = ["sim/S1", "sim/S2", "scanned/S1", "train/T01"]
+    assert resolve_scenes(keys, None) == keys
+    assert resolve_scenes(keys, "", default_split="sim") == ["sim/S1", "sim/S2"]
+    assert resolve_scenes(keys, "S1", default_split="sim") == ["sim/S1", "scanned/S1"]  # --scenes wins
+    assert resolve_scenes(keys, "train/T01,sim/S2,train/T01") == ["train/T01", "sim/S2"]
+    with pytest.raises(UsageError, match="--scenes: no scene 'S9' in data"):
+        resolve_scenes(keys, "S9", "data")
