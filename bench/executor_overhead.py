@@ -8,10 +8,11 @@ the local one, and whether the datasets are byte-identical (every file, the mani
 
 On this 2-core machine a scene's task declares 2 CPUs, so Ray runs one scene at a time, like the
 local executor: the ratio is the overhead (starting or reaching Ray, the workers' imports, the
-shared-folder probe), not a speed-up.
+shared-folder probe), not a speed-up. This VM's speed varies by up to 1.6× within a session, so the
+rounds are interleaved and the minimum of each reported (the median beside it).
 
 Run:  python bench/executor_overhead.py [--scenes S1,S2,S3,S4] [--frames 10] [--resolution 200x150]
-                                        [--repeats 3]
+                                        [--repeats 5]
 Target: Ray ≤ 1.2× the local wall time.
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -52,7 +54,7 @@ def main() -> int:
     ap.add_argument("--scenes", default="S1,S2,S3,S4")
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--resolution", default="200x150")
-    ap.add_argument("--repeats", type=int, default=3, help="rounds of the three runs (the minimum is reported)")
+    ap.add_argument("--repeats", type=int, default=5, help="rounds of the three runs (default: 5)")
     args = ap.parse_args()
     from ray.cluster_utils import Cluster
 
@@ -76,12 +78,16 @@ def main() -> int:
             finally:
                 head.shutdown()
     n = len(args.scenes.split(","))
-    base = min(times["local"])
+    base, base_median = min(times["local"]), statistics.median(times["local"])
     print(f"{n} scenes ({args.resolution}, {args.frames} frames per agent, kinematic), {os.cpu_count()} CPUs")
-    print(f"{'executor':40s} {'wall s':>8s} {'× local':>8s}  identical to local")
+    print(f"{args.repeats} rounds; the minimum (and the median) of each, as × the local minimum (median)")
+    print(f"{'executor':40s} {'wall s':>14s} {'× local':>14s}  identical to local")
     for mode, ts in times.items():
         same = digests[mode] == digests["local"]
-        print(f"{mode:40s} {min(ts):8.1f} {min(ts) / base:8.2f}  {'yes' if same else 'NO'}")
+        lo, med = min(ts), statistics.median(ts)
+        walls = f"{lo:.1f} ({med:.1f})"
+        ratios = f"{lo / base:.2f} ({med / base_median:.2f})"
+        print(f"{mode:40s} {walls:>14s} {ratios:>14s}  {'yes' if same else 'NO'}")
     return 0
 
 

@@ -22,6 +22,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 import traceback
 import uuid
 from collections.abc import Callable, Iterable, Sequence
@@ -130,6 +131,10 @@ class Executor:
         """Make sure every worker sees `paths` (name → path, e.g. `{"the dataset": …}`) and can
         write in the folder `writable`; an ExecutorError naming what is not seen otherwise."""
 
+    def start(self) -> Executor:
+        """Begin what takes time to set up (Ray's start), without waiting for it; returns self."""
+        return self
+
     def close(self) -> None:
         """Release what the executor started (a local Ray instance)."""
 
@@ -205,9 +210,9 @@ class RayExecutor(Executor):
     of exceptions is off: a task that raises fails once (`run_task` returns its error).
 
     Connects as `ray.init()` does (docs.ray.io, Starting Ray): `RAY_ADDRESS`, else the latest
-    cluster `ray start` made on this machine, else a new local instance. `close` disconnects
-    (and so stops an instance `ray.init` started); a Ray this process was already connected to
-    is left as it was."""
+    cluster `ray start` made on this machine, else a new local instance; in the background
+    after `start`, else at the first call that needs Ray. `close` disconnects (and so stops an
+    instance `ray.init` started); a Ray this process was already connected to is left as it was."""
 
     name = "ray"
 
@@ -217,8 +222,51 @@ class RayExecutor(Executor):
         self.retries = retries
         self._ray: Any = None
         self._connected_here = False
+        self._local_instance = False
+        self._start: tuple[threading.Thread, threading.Event, threading.Event] | None = None
+        self._start_error: BaseException | None = None
+
+    def start(self) -> RayExecutor:
+        """Connect in a background thread and return at once, so that Ray's own start (2–4 s for
+        a local instance, most of it waiting for Ray's processes; docs/SCALING.md) overlaps the
+        command's preparation. The first call that needs Ray waits for it and raises what the
+        connection raised; a missing extra is said here and now."""
+        if self._ray is None and self._start is None:
+            from coquad.clikit import require
+
+            require("ray")
+            ready, release = threading.Event(), threading.Event()
+
+            def connect() -> None:
+                try:
+                    self._connect_now()
+                except BaseException as e:  # noqa: BLE001 -- raised again by the thread that waits
+                    self._start_error = e
+                    return
+                finally:
+                    ready.set()
+                # the processes of a local instance get Linux's parent-death signal when the
+                # *thread* that started them ends: this one lives until the executor closes
+                release.wait()
+
+            thread = threading.Thread(target=connect, name="coquad: ray.init", daemon=True)
+            self._start = (thread, ready, release)
+            thread.start()
+        return self
+
+    def _join_start(self) -> None:
+        """Wait for the connection `start` began; raise its error (once)."""
+        if self._start is not None:
+            self._start[1].wait()
+            if self._start_error is not None:
+                e, self._start_error = self._start_error, None
+                raise e
 
     def _connect(self):
+        self._join_start()
+        return self._connect_now()
+
+    def _connect_now(self):
         if self._ray is not None:
             return self._ray
         from coquad.clikit import require
@@ -231,16 +279,22 @@ class RayExecutor(Executor):
 
             _check_reachable(ray)
 
-            # ray.init replaces the SIGTERM handler; coquad's (clean up, exit 143) is put back
+            # ray.init replaces the SIGTERM handler; coquad's (clean up, exit 143) is put back.
+            # Off the main thread (`start`) Ray leaves it alone, and says so: that line is dropped.
             old = signal.getsignal(signal.SIGTERM)
+            quiet = _DropLine("not the main thread")
+            ray_log = logging.getLogger("ray._private.worker")
+            ray_log.addFilter(quiet)
             try:
                 ray.init(logging_level=logging.WARNING, log_to_driver=False)
             except ConnectionError as e:
                 raise ExecutorError(f"cannot reach the Ray cluster ({_first_line(e)})") from None
             finally:
+                ray_log.removeFilter(quiet)
                 if _in_main_thread() and old is not None:
                     signal.signal(signal.SIGTERM, old)
             self._connected_here = True
+            self._local_instance = _is_local_head(ray)
         self._ray = ray
         return ray
 
@@ -259,25 +313,34 @@ class RayExecutor(Executor):
         ]
 
     def check_shared(self, paths, writable=None):
+        ray = self._connect()  # first: while `start`'s thread imports Ray, this one must not
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        ray = self._connect()
         paths = {name: str(Path(p).resolve()) for name, p in paths.items() if p is not None}
         probe = None
         if writable is not None:
             probe = Path(writable).resolve() / f".coquad-probe-{uuid.uuid4().hex}"
             probe.write_text("written by the driver: every node must see this file\n")
         try:
-            remote = ray.remote(_probe)
-            refs = [
-                remote.options(
-                    num_cpus=0,
-                    scheduling_strategy=NodeAffinitySchedulingStrategy(n["id"], soft=False),
-                    name="coquad:probe",
-                ).remote(paths, None if probe is None else str(probe))
-                for n in self.nodes()
-            ]
-            for host, missing in ray.get(refs):
+            nodes = self.nodes()
+            arg = None if probe is None else str(probe)
+            if self._local_instance and [n["host"] for n in nodes] == [socket.gethostname()]:
+                # an instance started here has one node, this machine, which sees what the
+                # driver sees: the probe runs here (on a node, a worker's start would be on the
+                # command's critical path)
+                answers = [_probe(paths, arg)]
+            else:
+                remote = ray.remote(_probe)
+                refs = [
+                    remote.options(
+                        num_cpus=0,
+                        scheduling_strategy=NodeAffinitySchedulingStrategy(n["id"], soft=False),
+                        name="coquad:probe",
+                    ).remote(paths, arg)
+                    for n in nodes
+                ]
+                answers = ray.get(refs)
+            for host, missing in answers:
                 if missing:
                     seen_not = f"the folder {writable} (written here, not seen there)"
                     what = [seen_not if m == "__probe__" else f"{m} {paths[m]}" for m in missing]
@@ -349,10 +412,42 @@ class RayExecutor(Executor):
         return [out[i] for i in range(len(tasks))]
 
     def close(self) -> None:
+        try:
+            self._join_start()  # a connection still under way is waited for, then closed
+        except BaseException:  # noqa: BLE001 -- it never connected: nothing to close
+            self._start_error = None
         if self._ray is not None and self._connected_here:
             _stop_monitor(self._ray)
             self._ray.shutdown()
-        self._ray, self._connected_here = None, False
+        if self._start is not None:
+            thread, _, release = self._start
+            release.set()
+            thread.join()
+            self._start = None
+        self._ray, self._connected_here, self._local_instance = None, False, False
+
+
+class _DropLine:
+    """A logging filter dropping the records whose message contains `text`."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def filter(self, record) -> bool:
+        return self.text not in record.getMessage()
+
+
+def _is_local_head(ray) -> bool:
+    """Whether `ray.init()` started a new instance here (its head node is this process's)
+    rather than joining a cluster. Ray's node object is private API: anything unexpected says
+    no, which only costs the shared-folder probe."""
+    try:
+        from ray._private import worker as ray_worker
+
+        node = ray_worker._global_node
+        return node is not None and node.is_head()
+    except Exception:  # noqa: BLE001
+        return False
 
 
 def _stop_monitor(ray) -> None:
@@ -360,13 +455,13 @@ def _stop_monitor(ray) -> None:
     `ray.shutdown()`: the monitor does not exit on SIGTERM, so shutdown waits out its 1-s grace
     (measured: 1.0 of 1.4 s; docs/SCALING.md). A local instance has nothing to autoscale. Ray's
     node object is private API: anything unexpected leaves shutdown to do it all."""
+    if not _is_local_head(ray):
+        return  # connected to a cluster someone else started: its processes are not ours
     try:
         from ray._private import ray_constants
         from ray._private import worker as ray_worker
 
         node = ray_worker._global_node
-        if node is None or not node.is_head():
-            return  # connected to a cluster someone else started: its processes are not ours
         for info in node.all_processes.get(ray_constants.PROCESS_TYPE_MONITOR, []):
             if info.process.poll() is None:
                 info.process.kill()
@@ -421,8 +516,6 @@ def _first_line(e: BaseException) -> str:
 
 
 def _in_main_thread() -> bool:
-    import threading
-
     return threading.current_thread() is threading.main_thread()
 
 
@@ -466,7 +559,9 @@ def add_executor_arguments(p: argparse.ArgumentParser, cpus: float, memory: str,
 
 
 def executor_from_args(args: argparse.Namespace, workers: int | None = None) -> Executor:
-    return make_executor(args.executor, workers, args.retries)
+    """The command's executor, already starting (`Executor.start`): made before the command's
+    own preparation, Ray's start overlaps it."""
+    return make_executor(args.executor, workers, args.retries).start()
 
 
 def task_resources(args: argparse.Namespace, cpus: float, memory_bytes: int | None) -> tuple[float, int | None]:

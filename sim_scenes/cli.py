@@ -144,19 +144,19 @@ def _run(args: argparse.Namespace) -> int:
         sensor_set=tuple(sorted(parse_overrides(args.sensor_set).items())),
         agents=args.agents,
     )
-    p = plan(
-        args.split,
-        args.out,
-        keys if args.scenes else None,
-        parse_shard(args.shard),
-        args.resume,
-        args.overwrite,
-        cfg.sensor_model().condition,
-        defs,
-    )
     cpus, memory = task_resources(args, TASK_CPUS, None)
-    print(p.describe(cfg) + ("" if args.executor == "local" else f"; executor {args.executor}"), flush=True)
-    with executor_from_args(args, args.workers) as ex:
+    with executor_from_args(args, args.workers) as ex:  # Ray starts while the scenes are planned
+        p = plan(
+            args.split,
+            args.out,
+            keys if args.scenes else None,
+            parse_shard(args.shard),
+            args.resume,
+            args.overwrite,
+            cfg.sensor_model().condition,
+            defs,
+        )
+        print(p.describe(cfg) + ("" if args.executor == "local" else f"; executor {args.executor}"), flush=True)
         result = run(
             p,
             cfg,

@@ -162,8 +162,9 @@ def _closed_port() -> int:
 
 
 @pytest.mark.skipif(not is_available("ray"), reason="needs Ray (coquad[ray])")
+@pytest.mark.parametrize("background", [False, True], ids=["connect", "start"])
 @pytest.mark.parametrize("source", ["RAY_ADDRESS", "record"])
-def test_a_cluster_that_does_not_answer_is_one_line_not_minutes_of_retries(source, tmp_path, monkeypatch):
+def test_a_cluster_that_does_not_answer_is_one_line_not_minutes_of_retries(source, background, tmp_path, monkeypatch):
     import ray
 
     address = f"127.0.0.1:{_closed_port()}"
@@ -178,10 +179,14 @@ def test_a_cluster_that_does_not_answer_is_one_line_not_minutes_of_retries(sourc
         names = [address, "ray_current_cluster", "ray stop"]
     assert not ray.is_initialized()
     t0 = time.time()
+    ex = RayExecutor()
+    if background:  # the connection's error, met in `start`'s thread, is raised where Ray is first needed
+        assert ex.start() is ex
     with pytest.raises(ExecutorError) as e:
-        RayExecutor().nodes()
+        ex.nodes()
     assert time.time() - t0 < 10 and not ray.is_initialized()
     assert "\n" not in str(e.value) and all(n in str(e.value) for n in names)
+    ex.close()  # nothing to close: no error
 
 
 @pytest.mark.skipif(not is_available("ray"), reason="needs Ray (coquad[ray])")
@@ -211,3 +216,48 @@ def test_an_instance_started_here_is_stopped_whole_and_its_monitor_killed_first(
     assert not ray.is_initialized()
     assert all(p.poll() is not None for p in procs)  # nothing of the instance left running
     shutil.rmtree(ray_tmp, ignore_errors=True)
+
+
+@pytest.mark.skipif(not is_available("ray"), reason="needs Ray (coquad[ray])")
+def test_an_instance_started_in_the_background_lives_until_close(monkeypatch, tmp_path, capfd):
+    """`start` returns at once; the instance its thread started outlives that thread's ray.init
+    (Linux kills a thread's children when the thread ends: they must not die before close);
+    coquad's SIGTERM handler stays; the shared-folder check runs on this machine."""
+    import math
+    import socket
+    import tempfile
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    ray_tmp = tempfile.mkdtemp(prefix="coquad-ray-")
+    monkeypatch.setenv("RAY_TMPDIR", ray_tmp)
+
+    def handler(signum, frame):
+        pass
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        t0 = time.time()
+        ex = RayExecutor().start()
+        assert time.time() - t0 < 1.0  # Ray's start (seconds) is not waited for
+        (node,) = ex.nodes()  # waits for it
+        assert node["host"] == socket.gethostname()
+        from ray._private import worker as ray_worker
+
+        procs = [i.process for infos in ray_worker._global_node.all_processes.values() for i in infos]
+        time.sleep(1.0)  # the connecting thread's work is long done
+        assert all(p.poll() is None for p in procs)
+        (o,) = ex.map([Task("t", math.factorial, (5,))], progress=False)
+        assert o == Outcome("t", 120)
+        assert signal.getsignal(signal.SIGTERM) is handler
+        with pytest.raises(ExecutorError, match=f"Ray node {node['host']} does not see the dataset .*nowhere"):
+            ex.check_shared({"the dataset": tmp_path / "nowhere"}, writable=tmp_path)
+        ex.check_shared({"the dataset": tmp_path}, writable=tmp_path)
+        assert not list(tmp_path.glob(".coquad-probe-*"))
+        thread = ex._start[0]
+        ex.close()
+        assert not thread.is_alive()
+        assert all(p.poll() is not None for p in procs)  # nothing of the instance left running
+        assert "not the main thread" not in capfd.readouterr().err
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        shutil.rmtree(ray_tmp, ignore_errors=True)
