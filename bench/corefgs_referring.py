@@ -30,32 +30,24 @@ from coquad.dataset import Dataset  # noqa: E402
 from coquad.geometry import Sim3  # noqa: E402
 from coquad.io import atomic_write_json, rle_encode  # noqa: E402
 
-PAPER_CSV = Path(__file__).resolve().parents[2] / "shared" / "data" / "paper_reported"
-
 
 def paper_figures() -> dict:
-    """Table 2 (CoRef-GS, sim, per scene), 3b (A, B, fused) and 4b (w/o fusion), in percent."""
-    out = {"per_scene": {}, "A": {}, "B": {}, "fused": {}, "no_fusion": {}}
-    try:
-        import csv
+    """Table 2 (CoRef-GS, sim, per scene), 3b (A, B, fused) and 4b (w/o fusion), in percent, from
+    the published numbers that ship with coquad (leaderboard/reported/paper_reported.csv)."""
+    from leaderboard.reported_data import load_reported
 
-        with open(PAPER_CSV / "referring_per_scene.csv") as f:
-            for row in csv.DictReader(r for r in f if not r.startswith("#")):
-                if row["split"] == "sim" and row["method"] == "CoRef-GS":
-                    out["per_scene"][row["metric"]] = {k: float(v) for k, v in row.items() if k.startswith("S") and v}
-                    out["per_scene"][row["metric"]]["mean"] = float(row["mean"])
-        with open(PAPER_CSV / "ablations.csv") as f:
-            for row in csv.DictReader(r for r in f if not r.startswith("#")):
-                key = {
-                    "Agent A local map": "A",
-                    "Agent B local map": "B",
-                    "Cooperative aligned map": "fused",
-                    "w/o fusion": "no_fusion",
-                }.get(row["setting"])
-                if key and row["table"] in ("3b_cooperation", "4b_instance_fusion"):
-                    out[key][row["metric"]] = float(row["value"])
-    except OSError:
-        pass
+    out = {"per_scene": {}, "A": {}, "B": {}, "fused": {}, "no_fusion": {}}
+    keys = {
+        "Agent A local map": "A",
+        "Agent B local map": "B",
+        "Cooperative aligned map": "fused",
+        "w/o fusion": "no_fusion",
+    }
+    for r in load_reported():
+        if r["table"] == "2" and r["split"] == "sim" and r["method"] == "CoRef-GS":
+            out["per_scene"].setdefault(r["metric"], {})[r["scene"]] = r["value"]
+        elif r["table"] in ("3b", "4b") and r["method"] in keys:
+            out[keys[r["method"]]][r["metric"]] = r["value"]
     return out
 
 

@@ -17,7 +17,6 @@ table) and the six submissions it scored.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import tempfile
 import time
@@ -28,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from corefgs_referring import PAPER_CSV, load_reused  # noqa: E402
+from corefgs_referring import load_reused  # noqa: E402
 
 from coquad.clikit import resolve_scenes  # noqa: E402
 from coquad.dataset import Dataset  # noqa: E402
@@ -51,16 +50,15 @@ PAPER_ROWS = {
 
 
 def paper_figures() -> dict:
-    """Table 3a as published: {method: {setting: mIoU %, "relative:setting": %}}."""
+    """Table 3a as published: {method: {setting: mIoU %, "relative:setting": %}}, from the
+    published numbers that ship with coquad (leaderboard/reported/paper_reported.csv)."""
+    from leaderboard.reported_data import load_reported
+
     out: dict = {"per_map": {}, "corefgs": {}}
-    try:
-        with open(PAPER_CSV / "ablations.csv") as f:
-            for row in csv.DictReader(r for r in f if not r.startswith("#")):
-                if row["table"] == "3a_map_compatibility" and row["setting"] in PAPER_ROWS:
-                    m, s = PAPER_ROWS[row["setting"]]
-                    out[m][s] = float(row["value"])
-    except OSError:
-        pass
+    for r in load_reported():
+        if r["table"] == "3a" and r["method"] in PAPER_ROWS:
+            m, s = PAPER_ROWS[r["method"]]
+            out[m][s] = r["value"]
     return out
 
 
@@ -163,8 +161,10 @@ def main() -> int:
     from methods.corefgs.run import RunConfig, register_scene
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", default="data")
-    p.add_argument("--scenes")
+    p.add_argument("--data", default="data", help="a dataset root holding the scenes (default: data)")
+    p.add_argument(
+        "--scenes", help="scene names or keys, comma-separated (default: the sim split's that the dataset holds)"
+    )
     p.add_argument("--reuse", help="a coquad run corefgs output with maps/ to take Gaussians and T_B_to_A from")
     p.add_argument("--fast", action="store_true", help="the fast referring and per-map confs")
     p.add_argument("--seed-b", type=int, help="train B's space with this seed instead of the conf's (A keeps it)")
