@@ -9,7 +9,8 @@ the local one, and whether the datasets are byte-identical (every file, the mani
 On this 2-core machine a scene's task declares 2 CPUs, so Ray runs one scene at a time, like the
 local executor: the ratio is the overhead (starting or reaching Ray, the workers' imports, the
 shared-folder probe), not a speed-up. This VM's speed varies by up to 1.6× within a session, so the
-rounds are interleaved and the minimum of each reported (the median beside it).
+rounds are interleaved, and two ratios are printed: of the minima, and the median of each round's
+own ratio (its runs are back to back, at the VM's speed of the moment).
 
 Run:  python bench/executor_overhead.py [--scenes S1,S2,S3,S4] [--frames 10] [--resolution 200x150]
                                         [--repeats 5]
@@ -78,16 +79,19 @@ def main() -> int:
             finally:
                 head.shutdown()
     n = len(args.scenes.split(","))
-    base, base_median = min(times["local"]), statistics.median(times["local"])
+    base = min(times["local"])
     print(f"{n} scenes ({args.resolution}, {args.frames} frames per agent, kinematic), {os.cpu_count()} CPUs")
-    print(f"{args.repeats} rounds; the minimum (and the median) of each, as × the local minimum (median)")
-    print(f"{'executor':40s} {'wall s':>14s} {'× local':>14s}  identical to local")
+    print(
+        f"{args.repeats} rounds of the three runs, back to back. wall s: the minimum (median); × local: the "
+        "minimum over the local minimum, and the median of each round's own ratio (a round's runs share "
+        "the VM's speed of the moment)"
+    )
+    print(f"{'executor':40s} {'wall s':>13s} {'× local, minima':>16s} {'× local, rounds':>16s}  identical to local")
     for mode, ts in times.items():
         same = digests[mode] == digests["local"]
-        lo, med = min(ts), statistics.median(ts)
-        walls = f"{lo:.1f} ({med:.1f})"
-        ratios = f"{lo / base:.2f} ({med / base_median:.2f})"
-        print(f"{mode:40s} {walls:>14s} {ratios:>14s}  {'yes' if same else 'NO'}")
+        walls = f"{min(ts):.1f} ({statistics.median(ts):.1f})"
+        paired = statistics.median(t / t_local for t, t_local in zip(ts, times["local"], strict=True))
+        print(f"{mode:40s} {walls:>13s} {min(ts) / base:16.2f} {paired:16.2f}  {'yes' if same else 'NO'}")
     return 0
 
 
