@@ -51,6 +51,17 @@ def paper_figures() -> dict:
     return out
 
 
+def scene_maps(sc, key: str, cfg, reuse: str | None = None):
+    """({agent: GaussianMap with leaf instances}, S_B_to_A) of one scene: taken from a `coquad run
+    corefgs` output (`load_reused`) or built here (`run.register_scene` with `cfg`)."""
+    if reuse:
+        return load_reused(Path(reuse), key, sc)
+    from methods.corefgs.run import register_scene
+
+    r = register_scene(sc, cfg)
+    return dict(r["maps"].items()), r["S_B_to_A"]
+
+
 def load_reused(sub: Path, key: str, scene):
     from methods.corefgs import lifting
     from methods.corefgs.gaussians import GaussianMap
@@ -69,7 +80,7 @@ def main() -> int:
     from coquad.evaluate import evaluate
     from coquad.submission import MethodInfo, write_submission
     from methods.corefgs import referring
-    from methods.corefgs.run import RunConfig, register_scene
+    from methods.corefgs.run import RunConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data")
@@ -94,11 +105,7 @@ def main() -> int:
     for key in keys:
         sc = ds.scene(key)
         t0 = time.time()
-        if a.reuse:
-            maps, S = load_reused(Path(a.reuse), key, sc)
-        else:
-            r = register_scene(sc, cfg)
-            maps, S = dict(r["maps"].items()), r["S_B_to_A"]
+        maps, S = scene_maps(sc, key, cfg, a.reuse)
         t1 = time.time()
         full = referring.answer_scene(sc, maps, S, models, conf)
         t2 = time.time()

@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from corefgs_referring import load_reused  # noqa: E402
+from corefgs_referring import scene_maps  # noqa: E402
 
 from coquad.clikit import resolve_scenes  # noqa: E402
 from coquad.dataset import Dataset  # noqa: E402
@@ -158,7 +158,7 @@ def print_table(figures: dict, keys: list[str], paper: dict) -> None:
 def main() -> int:
     from coquad.submission import MethodInfo, write_submission
     from methods.corefgs import permap, referring
-    from methods.corefgs.run import RunConfig, register_scene
+    from methods.corefgs.run import RunConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data", help="a dataset root holding the scenes (default: data)")
@@ -186,11 +186,7 @@ def main() -> int:
     for key in keys:
         sc = ds.scene(key)
         t0 = time.time()
-        if a.reuse:
-            maps, S = load_reused(Path(a.reuse), key, sc)
-        else:
-            r = register_scene(sc, cfg)
-            maps, S = dict(r["maps"].items()), r["S_B_to_A"]
+        maps, S = scene_maps(sc, key, cfg, a.reuse)
         t1 = time.time()
         records, shared_B = {}, None
         for ag in ("A", "B"):
