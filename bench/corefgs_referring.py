@@ -83,10 +83,10 @@ def main() -> int:
     from methods.corefgs.run import RunConfig
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", default="data")
-    p.add_argument("--scenes")
+    p.add_argument("--data", default="data", help="a dataset root holding the scenes (default: data)")
+    p.add_argument("--scenes", help="scene names or keys, comma-separated (default: the sim split's)")
     p.add_argument("--reuse", help="a coquad run corefgs output with maps/ to take Gaussians and T_B_to_A from")
-    p.add_argument("--fast", action="store_true")
+    p.add_argument("--fast", action="store_true", help="the fast mapping, refinement and referring confs")
     p.add_argument("--out", help="folder for the two submissions and the figures (default: a temporary one)")
     a = p.parse_args()
     ds = Dataset(a.data)

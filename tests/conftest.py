@@ -57,6 +57,27 @@ def chromium_screenshot(page: Path, shot: Path, profile: Path, size: str = "1280
     )
 
 
+PDFLATEX = shutil.which("pdflatex")
+
+
+def compile_latex(folder: Path, tables: str, packages=("booktabs", "graphicx", "amssymb"), timeout: int = 120):
+    """Compile `folder/<tables>` \\input into a minimal article with `packages` (a name, or
+    `[options]{name}`) by pdflatex, halting on the first error: the completed process; the PDF is
+    `folder/paper.pdf`."""
+    (folder / "paper.tex").write_text(
+        "\\documentclass{article}"
+        + "".join(f"\\usepackage{pk}" if "{" in pk else f"\\usepackage{{{pk}}}" for pk in packages)
+        + f"\\begin{{document}}\\input{{{tables}}}\\end{{document}}\n"
+    )
+    return subprocess.run(
+        [PDFLATEX, "-interaction=nonstopmode", "-halt-on-error", "paper.tex"],
+        cwd=folder,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 def run_cli(*args, cwd=None, timeout=300):
     """Run `python -m coquad ARGS` as a user would; returns the CompletedProcess."""
     env = dict(os.environ)

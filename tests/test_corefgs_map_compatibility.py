@@ -5,14 +5,12 @@ file makes a leaderboard table."""
 
 import hashlib
 import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import PDFLATEX, compile_latex, run_cli
 
 from coquad.clikit import is_available
 from coquad.geometry import Sim3, axis_angle_rotation
@@ -209,22 +207,10 @@ def test_leaderboard_map_compatibility_option_and_its_errors(tmp_path, capsys):
     assert "--map-compatibility FILE" in run_cli("leaderboard", "--help").stdout
 
 
-@pytest.mark.skipif(
-    shutil.which("pdflatex") is None, reason="pdflatex not installed (Debian: texlive-latex-recommended)"
-)
+@pytest.mark.skipif(PDFLATEX is None, reason="pdflatex not installed (Debian: texlive-latex-recommended)")
 def test_leaderboard_map_compatibility_latex_compiles(tmp_path):
     import leaderboard as L
 
     L.write([], True, "latex", str(tmp_path / "tables.tex"), map_compatibility=str(_figures(tmp_path)))
-    (tmp_path / "paper.tex").write_text(
-        "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}\\usepackage{amssymb}"
-        "\\begin{document}\\input{tables.tex}\\end{document}\n"
-    )
-    r = subprocess.run(
-        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "paper.tex"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = compile_latex(tmp_path, "tables.tex")
     assert r.returncode == 0, r.stdout[-2000:]

@@ -1,14 +1,9 @@
 """The leaderboard as a person sees it: the LaTeX compiles, the HTML page renders in a browser."""
 
-import shutil
-import subprocess
-
 import pytest
-from conftest import CHROMIUM, chromium_screenshot
+from conftest import CHROMIUM, PDFLATEX, chromium_screenshot, compile_latex
 
 from leaderboard import write as write_leaderboard
-
-PDFLATEX = shutil.which("pdflatex")
 
 
 @pytest.fixture(scope="module")
@@ -40,17 +35,7 @@ def test_latex_compiles_inside_a_paper(results_file, d435i_results_file, tmp_pat
     files = [results_file] + ([d435i_results_file] if conditions == 2 else [])
     write_leaderboard(files, True, "latex", str(tmp_path / "tables.tex"))
     assert ("robustness" in (tmp_path / "tables.tex").read_text()) == (conditions == 2)
-    (tmp_path / "paper.tex").write_text(
-        "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}\\usepackage{amssymb}"
-        "\\begin{document}\\input{tables.tex}\\end{document}\n"
-    )
-    r = subprocess.run(
-        [PDFLATEX, "-interaction=nonstopmode", "-halt-on-error", "paper.tex"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = compile_latex(tmp_path, "tables.tex")
     assert r.returncode == 0, r.stdout[-2000:]
     assert (tmp_path / "paper.pdf").stat().st_size > 1000
 

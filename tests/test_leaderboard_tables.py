@@ -4,13 +4,12 @@ import copy
 import io
 import json
 import re
-import shutil
-import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import PDFLATEX, compile_latex
 
 import leaderboard as L
 from leaderboard.render import CSV_COLUMNS
@@ -248,20 +247,10 @@ def test_latex_booktabs_structure(two_results, tmp_path):
                 n += int(m.group(1)) if m else 1
             assert n == ncol, line
     assert tex.count("{") - tex.count(r"\{") == tex.count("}") - tex.count(r"\}")
-    if shutil.which("pdflatex") is None:
+    if PDFLATEX is None:
         pytest.skip("pdflatex not installed: structure checked, not compiled")
     (tmp_path / "lb.tex").write_text(tex)
-    (tmp_path / "doc.tex").write_text(
-        "\\documentclass{article}\\usepackage{booktabs}\\usepackage{graphicx}"
-        "\\usepackage[utf8]{inputenc}\\begin{document}\\input{lb.tex}\\end{document}\n"
-    )
-    r = subprocess.run(
-        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "doc.tex"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = compile_latex(tmp_path, "lb.tex", packages=("booktabs", "graphicx", "[utf8]{inputenc}"), timeout=60)
     assert r.returncode == 0, r.stdout[-2000:]
 
 
